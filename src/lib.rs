@@ -1,0 +1,23 @@
+//! m6e-track: distance between UHF-RFID tags from a ThingMagic M6e reader's RSSI and phase.
+//!
+//! The data flow, one module per stage (see `DESIGN.md` in the shared folder):
+//!
+//! | stage     | module      | what it holds                                                        |
+//! |-----------|-------------|----------------------------------------------------------------------|
+//! | bytes     | [`capture`] | the capture file format (replay/record), host time stamps per chunk  |
+//! | frames    | [`mercury`] | the Mercury serial protocol: framing, CRC, commands, responses (pure) |
+//! | reads     | [`reads`]   | stream messages -> [`reads::TagRead`] with reconstructed times (pure) |
+//! | pairs     | `track`     | routing reads to probe/target pairs, one estimator bank per pair     |
+//! | estimates | [`model`], [`filter`] | the measurement model and the MHUKF/MHEKF (pure)           |
+//! | outputs   | [`output`]  | the JSON objects, stdout, the UNIX socket server                     |
+//!
+//! [`sim`] produces realistic captures with ground truth; [`config`] is the TOML configuration.
+
+pub mod capture;
+pub mod config;
+pub mod filter;
+pub mod mercury;
+pub mod model;
+pub mod output;
+pub mod reads;
+pub mod sim;

@@ -1,0 +1,85 @@
+//! The `m6e-track` command line (DESIGN.md "Command line").
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand, ValueEnum};
+
+/// Exit codes (DESIGN.md): 0 done, 1 runtime failure, 2 bad usage or configuration.
+const EXIT_RUNTIME: u8 = 1;
+#[allow(dead_code)]
+const EXIT_USAGE: u8 = 2;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Format {
+    /// One compact JSON object per line (NDJSON).
+    Json,
+    /// One human-readable line per object.
+    Text,
+}
+
+/// Estimates, in real time, the distance between a probe RFID tag and a target tag from the RSSI
+/// and phase a ThingMagic M6e reader reports, with a multi-hypothesis unscented Kalman filter per
+/// probe/target pair. Estimates go to stdout (NDJSON) and to a UNIX socket.
+///
+/// Without --replay it runs against the serial port named in the configuration.
+#[derive(Debug, Parser)]
+#[command(name = "m6e-track", version, about, long_about)]
+struct Cli {
+    /// Read this capture file instead of a serial port, as fast as possible, and exit at its end.
+    #[arg(long, value_name = "FILE")]
+    replay: Option<PathBuf>,
+
+    /// With --replay: pace the replay by the capture's time stamps.
+    #[arg(long, requires = "replay")]
+    realtime: bool,
+
+    /// The TOML configuration. Default: the one embedded in the capture (replay), else
+    /// /etc/m6e-track/m6e-track.toml if present, else built-in defaults.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+
+    /// Validate the configuration and exit (0 valid, 2 invalid).
+    #[arg(long)]
+    check_config: bool,
+
+    /// Also emit one READ object per decoded tag read (all tags, not only paired ones).
+    #[arg(long)]
+    reads: bool,
+
+    /// Serve the UNIX socket at PATH (overrides the configuration). A replay serves a socket only
+    /// when this is given.
+    #[arg(long, value_name = "PATH", conflicts_with = "no_socket")]
+    socket: Option<PathBuf>,
+
+    /// Serve no UNIX socket.
+    #[arg(long)]
+    no_socket: bool,
+
+    /// Stdout as NDJSON (default) or as a human-readable line per object.
+    #[arg(long, value_enum)]
+    format: Option<Format>,
+
+    /// While running live, write everything that crosses the wire to this capture file.
+    #[arg(long, value_name = "FILE", conflicts_with = "replay")]
+    record: Option<PathBuf>,
+
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("M6E_TRACK_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .init();
+    eprintln!("m6e-track: not implemented yet: {cli:?}");
+    ExitCode::from(EXIT_RUNTIME)
+}

@@ -1,0 +1,280 @@
+//! The output objects, one JSON object per line, gpsd style (DESIGN.md "Output objects").
+//!
+//! Every object has a `class`; fields without a value are omitted (never `null`); JSON is compact.
+//! Units: metres, seconds, m/s, except the reader's own dBm, degrees and kHz.
+
+use serde::Serialize;
+
+use crate::reads::TagRead;
+
+/// Protocol version of the object stream announced in `VERSION` (bump minor for added fields).
+pub const PROTO_MAJOR: u32 = 1;
+pub const PROTO_MINOR: u32 = 0;
+
+/// One output object. Serialises as `{"class":"DIST",...}`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "class", rename_all = "UPPERCASE")]
+pub enum Object {
+    Version(Version),
+    Dist(Dist),
+    Read(Read),
+    Pair(Pair),
+    Device(Device),
+    Status(Status),
+    Lag(Lag),
+    Error(ErrorObj),
+    Watch(Watch),
+    Poll(Poll),
+    Devices(Devices),
+}
+
+impl Object {
+    /// Compact JSON, no trailing newline.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).expect("output objects always serialise")
+    }
+
+    /// The class name as it appears on the wire.
+    pub fn class(&self) -> &'static str {
+        match self {
+            Object::Version(_) => "VERSION",
+            Object::Dist(_) => "DIST",
+            Object::Read(_) => "READ",
+            Object::Pair(_) => "PAIR",
+            Object::Device(_) => "DEVICE",
+            Object::Status(_) => "STATUS",
+            Object::Lag(_) => "LAG",
+            Object::Error(_) => "ERROR",
+            Object::Watch(_) => "WATCH",
+            Object::Poll(_) => "POLL",
+            Object::Devices(_) => "DEVICES",
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Version {
+    pub release: String,
+    pub proto_major: u32,
+    pub proto_minor: u32,
+}
+
+impl Version {
+    pub fn current() -> Version {
+        Version {
+            release: env!("CARGO_PKG_VERSION").to_string(),
+            proto_major: PROTO_MAJOR,
+            proto_minor: PROTO_MINOR,
+        }
+    }
+}
+
+/// A pair's tracking state (DESIGN.md `state`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TrackState {
+    /// No hypothesis yet clearly best.
+    Converging,
+    Tracking,
+    /// The selected hypothesis no longer explains the reads; the bank is recovering.
+    Lost,
+    /// No probe read for `stale_after_s` (PAIR objects only).
+    Stale,
+}
+
+/// `DIST`: one accepted probe read and the estimate after it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Dist {
+    pub pair: String,
+    /// Seconds on the run's clock.
+    pub t: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub time: Option<String>,
+    /// Estimated distance probe-target, metres.
+    pub d: f64,
+    pub d_sd: f64,
+    /// Estimated rate of change of `d`, m/s.
+    pub v: f64,
+    pub v_sd: f64,
+    pub state: TrackState,
+    /// 0-based slot of the selected hypothesis.
+    pub hyp: u32,
+    /// Live hypotheses.
+    pub hyps: u32,
+    /// Normalised weight of the selected hypothesis, 0..1.
+    pub conf: f64,
+    pub rssi: i32,
+    pub phase: i32,
+    pub freq: u32,
+    pub ant: u8,
+}
+
+/// `READ`: one decoded tag read.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Read {
+    pub t: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub time: Option<String>,
+    pub epc: String,
+    pub rssi: i32,
+    pub phase: i32,
+    pub freq: u32,
+    pub ant: u8,
+}
+
+impl Read {
+    /// The `READ` object of a tag read; `started_unix_us` is the wall clock at `t = 0`, if known.
+    pub fn from_tag_read(read: &TagRead, started_unix_us: Option<i64>) -> Read {
+        Read {
+            t: seconds(read.t_us),
+            time: started_unix_us.map(|s| rfc3339_micros(s, read.t_us)),
+            epc: read.epc.to_hex(),
+            rssi: i32::from(read.rssi_dbm),
+            phase: i32::from(read.phase_deg),
+            freq: read.freq_khz,
+            ant: read.antenna,
+        }
+    }
+}
+
+/// `PAIR`: a pair changed state.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Pair {
+    pub pair: String,
+    pub t: f64,
+    pub state: TrackState,
+    pub reason: String,
+}
+
+/// `DEVICE`: the reader was attached or lost.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Device {
+    pub path: String,
+    pub activated: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub model: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub firmware: Option<String>,
+}
+
+/// `STATUS`: a reader-side condition worth a human's attention.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Status {
+    pub t: f64,
+    /// The status word, e.g. 1284 for 0x0504.
+    pub code: u32,
+    pub name: String,
+    pub message: String,
+}
+
+/// `LAG`: to a socket client that fell behind.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Lag {
+    pub dropped: u64,
+}
+
+/// `ERROR`: to a socket client whose request was not understood.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ErrorObj {
+    pub message: String,
+}
+
+/// `WATCH`: a client's current policy.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Watch {
+    pub reads: bool,
+    /// Only these pairs' `DIST`/`PAIR` objects; omitted = all pairs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pairs: Option<Vec<String>>,
+}
+
+/// `POLL`: the last `DIST` of each pair.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Poll {
+    pub dists: Vec<Dist>,
+}
+
+/// `DEVICES`: the known readers.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Devices {
+    pub devices: Vec<Device>,
+}
+
+/// Microseconds on the run clock to seconds (exact to the microsecond in the JSON text).
+pub fn seconds(t_us: u64) -> f64 {
+    t_us as f64 / 1e6
+}
+
+/// UTC RFC 3339 with microseconds and `Z`, e.g. `2026-12-14T22:49:55.123456Z`.
+pub fn rfc3339_micros(started_unix_us: i64, t_us: u64) -> String {
+    let total_us = started_unix_us.saturating_add(t_us as i64);
+    let secs = total_us.div_euclid(1_000_000);
+    let micros = total_us.rem_euclid(1_000_000);
+    let days = secs.div_euclid(86_400);
+    let sod = secs.rem_euclid(86_400);
+    let (y, m, d) = civil_from_days(days);
+    format!(
+        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}.{micros:06}Z",
+        sod / 3600,
+        (sod / 60) % 60,
+        sod % 60
+    )
+}
+
+/// Days since 1970-01-01 to (year, month, day) in the proleptic Gregorian calendar
+/// (H. Hinnant's `civil_from_days`).
+fn civil_from_days(z: i64) -> (i64, u32, u32) {
+    let z = z + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    (y, m, d)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::reads::{Epc, ReadSource};
+
+    #[test]
+    fn rfc3339_known_instants() {
+        assert_eq!(rfc3339_micros(0, 0), "1970-01-01T00:00:00.000000Z");
+        // 2000-02-29T12:34:56.789012Z = 951827696.789012 s
+        assert_eq!(
+            rfc3339_micros(951_827_696_000_000, 789_012),
+            "2000-02-29T12:34:56.789012Z"
+        );
+        // 2026-12-14T22:49:55Z
+        assert_eq!(
+            rfc3339_micros(1_797_288_595_000_000, 1_500_000),
+            "2026-12-14T22:49:56.500000Z"
+        );
+    }
+
+    #[test]
+    fn read_object_is_compact_with_class_first_and_no_nulls() {
+        let read = TagRead {
+            t_us: 1_234_567,
+            epc: "E200206490090045180059A4".parse::<Epc>().unwrap(),
+            antenna: 1,
+            antenna_byte: 0x11,
+            rssi_dbm: -58,
+            phase_deg: 0,
+            freq_khz: 920_200,
+            timestamp_ms: 629,
+            source: ReadSource::Stream,
+        };
+        let json = Object::Read(Read::from_tag_read(&read, None)).to_json();
+        assert_eq!(
+            json,
+            r#"{"class":"READ","t":1.234567,"epc":"E200206490090045180059A4","rssi":-58,"phase":0,"freq":920200,"ant":1}"#
+        );
+        let with_time = Object::Read(Read::from_tag_read(&read, Some(0))).to_json();
+        assert!(with_time.contains(r#""time":"1970-01-01T00:00:01.234567Z""#));
+    }
+}
