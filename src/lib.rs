@@ -20,4 +20,5 @@ pub mod mercury;
 pub mod model;
 pub mod output;
 pub mod reads;
+pub mod replay;
 pub mod sim;

@@ -80,6 +80,83 @@ fn main() -> ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .init();
+    if let Some(path) = &cli.replay {
+        return run_replay(&cli, path);
+    }
     eprintln!("m6e-track: not implemented yet: {cli:?}");
     ExitCode::from(EXIT_RUNTIME)
+}
+
+/// `--replay FILE`: decode the capture, print `READ` objects with `--reads`, summary on stderr.
+fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
+    use std::io::Write;
+
+    use m6e_track::output::objects::{Object, Read};
+    use m6e_track::reads::ReadEvent;
+    use m6e_track::replay;
+
+    let mut reader = match replay::open(path) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("m6e-track: {}: {e}", path.display());
+            return ExitCode::from(EXIT_RUNTIME);
+        }
+    };
+    if let Some(p) = &reader.header().problem {
+        tracing::warn!("{}: {p}", path.display());
+    }
+    let started = reader.header().started_unix_us;
+    let text = cli.format == Some(Format::Text);
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    let mut write_failed: Option<std::io::Error> = None;
+    let mut sink = |ev: ReadEvent| {
+        if write_failed.is_some() {
+            return;
+        }
+        let line = match ev {
+            ReadEvent::Read(r) if cli.reads => {
+                let o = Read::from_tag_read(&r, started);
+                if text {
+                    format!(
+                        "READ t={:.6} epc={} rssi={} phase={} freq={} ant={}",
+                        o.t, o.epc, o.rssi, o.phase, o.freq, o.ant
+                    )
+                } else {
+                    Object::Read(o).to_json()
+                }
+            }
+            ReadEvent::BadRecord { t_us, error } => {
+                tracing::warn!("t={:.6}s: bad tag record: {error}", t_us as f64 * 1e-6);
+                return;
+            }
+            _ => return,
+        };
+        if let Err(e) = writeln!(out, "{line}") {
+            write_failed = Some(e);
+        }
+    };
+    let result = replay::replay(
+        &mut reader,
+        replay::ReplayOptions {
+            realtime: cli.realtime,
+        },
+        &mut sink,
+    );
+    let flushed = out.flush();
+    let summary = match result {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("m6e-track: {}: {e}", path.display());
+            return ExitCode::from(EXIT_RUNTIME);
+        }
+    };
+    eprintln!("{}", summary.line());
+    if let Some(e) = write_failed.or(flushed.err()) {
+        if e.kind() != std::io::ErrorKind::BrokenPipe {
+            eprintln!("m6e-track: writing stdout: {e}");
+            return ExitCode::from(EXIT_RUNTIME);
+        }
+    }
+    ExitCode::SUCCESS
 }

@@ -8,6 +8,14 @@
 use std::fmt;
 use std::str::FromStr;
 
+use crate::mercury::decoder::{Decoder, DecoderStats};
+use crate::mercury::frame::{Direction, Frame};
+use crate::mercury::opcode;
+use crate::mercury::responses::{ResponseData, ResponseError, TagBuffer, VersionInfo};
+use crate::mercury::status::Status;
+use crate::mercury::stream::{StreamError, StreamMessage};
+use crate::mercury::tag::{tx_port, TagRecord};
+
 /// Longest EPC the protocol can carry in a tag record: 496 bits (the Gen2 EPC bank maximum).
 pub const EPC_MAX_BYTES: usize = 62;
 
@@ -131,6 +139,325 @@ pub struct TagRead {
     pub source: ReadSource,
 }
 
+/// Why a tag record that arrived in a good frame did not become a read.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum BadRead {
+    #[error("streamed tag frame: {0}")]
+    Stream(#[from] StreamError),
+    #[error("tag-buffer reply: {0}")]
+    Buffer(#[from] ResponseError),
+    #[error("tag record lacks the {0} metadata a read needs")]
+    MissingMetadata(&'static str),
+}
+
+/// What the reads stage produces, in input order.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ReadEvent {
+    Read(TagRead),
+    /// A condition the reader reports in the stream: an end-of-cycle frame with a status other
+    /// than 0x0400 (0x0504 temperature, 0x0505 return loss, ...). `t_us` is the frame's time.
+    Status {
+        t_us: u64,
+        status: Status,
+    },
+    /// A tag record that is not a read (reported, never turned into one).
+    BadRecord {
+        t_us: u64,
+        error: BadRead,
+    },
+    /// The module announced a (re)boot with its version (unsolicited 0x04 frame).
+    Boot {
+        t_us: u64,
+        version: VersionInfo,
+    },
+    /// Continuous reading started (start acknowledgement).
+    StreamStarted {
+        t_us: u64,
+    },
+    /// Continuous reading stopped (stop acknowledgement).
+    StreamStopped {
+        t_us: u64,
+    },
+    /// A stats report with a temperature, deg C.
+    Temperature {
+        t_us: u64,
+        celsius: i8,
+    },
+}
+
+/// Counts of what the reads stage saw.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ReadStats {
+    pub stream_reads: u64,
+    pub buffer_reads: u64,
+    pub end_of_cycles: u64,
+    pub start_acks: u64,
+    pub stop_acks: u64,
+    pub stats_frames: u64,
+    pub bad_records: u64,
+}
+
+impl ReadStats {
+    pub fn reads(&self) -> u64 {
+        self.stream_reads + self.buffer_reads
+    }
+}
+
+/// Turns decoded frames of both directions, each with the host time of the record that
+/// completed it, into [`ReadEvent`]s with reconstructed read times (DESIGN.md `t`):
+///
+/// * a streamed read: start of its search cycle + the record's ms offset. A cycle starts at
+///   the start acknowledgement (first cycle) or the previous end-of-cycle frame. With no cycle
+///   start known (capture began mid-stream; after a stop acknowledgement until the next start)
+///   the read's time is its frame's time.
+/// * a tag-buffer (0x29) read: time of the preceding synchronous 0x22 command (host -> module)
+///   + the record's ms offset; without one, its frame's time.
+#[derive(Debug, Clone, Default)]
+pub struct ReadBuilder {
+    cycle_start_us: Option<u64>,
+    stopped: bool,
+    sync_command_us: Option<u64>,
+    /// The last 0x29 request had no data: its reply is buffer indices, not records.
+    buffer_count_request: bool,
+    stats: ReadStats,
+}
+
+impl ReadBuilder {
+    pub fn new() -> ReadBuilder {
+        ReadBuilder::default()
+    }
+
+    pub fn stats(&self) -> ReadStats {
+        self.stats
+    }
+
+    /// Start of the current search cycle, if known (microseconds on the run's clock).
+    pub fn cycle_start_us(&self) -> Option<u64> {
+        self.cycle_start_us
+    }
+
+    /// A host -> module frame the host sent at `t_us` (time of the record carrying its last
+    /// byte). Only synchronous 0x22 commands matter: they are the 0x29 reads' time base.
+    pub fn host_frame(&mut self, frame: &Frame<'_>, t_us: u64) {
+        match frame.opcode() {
+            opcode::READ_TAG_MULTIPLE => self.sync_command_us = Some(t_us),
+            opcode::GET_TAG_BUFFER => self.buffer_count_request = frame.data().is_empty(),
+            _ => {}
+        }
+    }
+
+    /// A module -> host frame completed at `t_us`; events go to `sink` in order.
+    pub fn module_frame(&mut self, frame: &Frame<'_>, t_us: u64, sink: &mut impl FnMut(ReadEvent)) {
+        if frame.opcode() == opcode::GET_TAG_BUFFER {
+            self.tag_buffer(frame, t_us, sink);
+            return;
+        }
+        let msg = match StreamMessage::parse(frame) {
+            Ok(m) => m,
+            Err(e) => {
+                self.bad(t_us, BadRead::Stream(e), sink);
+                return;
+            }
+        };
+        match msg {
+            StreamMessage::Tag(tag) => {
+                let base = self.cycle_start_us.unwrap_or(t_us);
+                match tag_read(&tag.record, base, t_us, ReadSource::Stream) {
+                    Ok(read) => {
+                        self.stats.stream_reads += 1;
+                        sink(ReadEvent::Read(read));
+                    }
+                    Err(e) => self.bad(t_us, e, sink),
+                }
+            }
+            StreamMessage::EndOfCycle(eoc) => {
+                self.stats.end_of_cycles += 1;
+                if !self.stopped {
+                    self.cycle_start_us = Some(t_us);
+                }
+                if eoc.status != Status::NO_TAGS_FOUND {
+                    sink(ReadEvent::Status {
+                        t_us,
+                        status: eoc.status,
+                    });
+                }
+            }
+            StreamMessage::StartAck { .. } => {
+                self.stats.start_acks += 1;
+                self.stopped = false;
+                self.cycle_start_us = Some(t_us);
+                sink(ReadEvent::StreamStarted { t_us });
+            }
+            StreamMessage::StopAck { .. } => {
+                self.stats.stop_acks += 1;
+                self.stopped = true;
+                self.cycle_start_us = None;
+                sink(ReadEvent::StreamStopped { t_us });
+            }
+            StreamMessage::Stats(s) => {
+                self.stats.stats_frames += 1;
+                if let Some(celsius) = s.temperature_c() {
+                    sink(ReadEvent::Temperature { t_us, celsius });
+                }
+            }
+            StreamMessage::Boot(version) => {
+                // A reset ends any streaming the host knew of.
+                self.cycle_start_us = None;
+                sink(ReadEvent::Boot { t_us, version });
+            }
+            StreamMessage::SearchComplete { .. }
+            | StreamMessage::Autonomous { .. }
+            | StreamMessage::Other => {}
+        }
+    }
+
+    fn tag_buffer(&mut self, frame: &Frame<'_>, t_us: u64, sink: &mut impl FnMut(ReadEvent)) {
+        if !frame.status().is_some_and(|s| s.is_success()) {
+            return;
+        }
+        let data = frame.data();
+        // 0x29 with no request data answers two u16 indices, not records (mercury.md 4.12).
+        if self.buffer_count_request {
+            return;
+        }
+        let buffer = match TagBuffer::parse(data) {
+            Ok(b) => b,
+            Err(e) => {
+                self.bad(t_us, BadRead::Buffer(e), sink);
+                return;
+            }
+        };
+        let base = self.sync_command_us.unwrap_or(t_us);
+        for record in &buffer.records {
+            match tag_read(record, base, t_us, ReadSource::Buffer) {
+                Ok(read) => {
+                    self.stats.buffer_reads += 1;
+                    sink(ReadEvent::Read(read));
+                }
+                Err(e) => self.bad(t_us, e, sink),
+            }
+        }
+    }
+
+    fn bad(&mut self, t_us: u64, error: BadRead, sink: &mut impl FnMut(ReadEvent)) {
+        self.stats.bad_records += 1;
+        sink(ReadEvent::BadRecord { t_us, error });
+    }
+}
+
+/// Bytes of both directions with host time stamps -> frames -> [`ReadEvent`]s: the two
+/// decoders and the [`ReadBuilder`] wired together, as the replay and the live reader use them.
+/// Each chunk is the bytes of one read() or write(); a frame that spans chunks has the time of
+/// the chunk that completed it.
+#[derive(Debug, Clone)]
+pub struct ReadPipeline {
+    rx: Decoder,
+    tx: Decoder,
+    builder: ReadBuilder,
+    last_t_us: u64,
+}
+
+impl Default for ReadPipeline {
+    fn default() -> ReadPipeline {
+        ReadPipeline::new()
+    }
+}
+
+impl ReadPipeline {
+    pub fn new() -> ReadPipeline {
+        ReadPipeline {
+            rx: Decoder::module_to_host(),
+            tx: Decoder::host_to_module(),
+            builder: ReadBuilder::new(),
+            last_t_us: 0,
+        }
+    }
+
+    /// Feeds one chunk travelling in `dir`, taken at host time `t_us`.
+    pub fn push(
+        &mut self,
+        dir: Direction,
+        t_us: u64,
+        bytes: &[u8],
+        sink: &mut impl FnMut(ReadEvent),
+    ) {
+        self.last_t_us = t_us;
+        match dir {
+            Direction::ModuleToHost => {
+                self.rx.feed(bytes);
+                self.drain_rx(t_us, sink);
+            }
+            Direction::HostToModule => {
+                self.tx.feed(bytes);
+                self.drain_tx(t_us);
+            }
+        }
+    }
+
+    /// End of input: incomplete tails are resolved (frames behind a false start come out with
+    /// the last chunk's time).
+    pub fn finish(&mut self, sink: &mut impl FnMut(ReadEvent)) {
+        let t = self.last_t_us;
+        self.tx.finish();
+        self.drain_tx(t);
+        self.rx.finish();
+        self.drain_rx(t, sink);
+    }
+
+    fn drain_rx(&mut self, t_us: u64, sink: &mut impl FnMut(ReadEvent)) {
+        while let Some(f) = self.rx.next_frame() {
+            self.builder.module_frame(&f, t_us, sink);
+        }
+    }
+
+    fn drain_tx(&mut self, t_us: u64) {
+        while let Some(f) = self.tx.next_frame() {
+            self.builder.host_frame(&f, t_us);
+        }
+    }
+
+    /// Module -> host decoder counters.
+    pub fn rx_stats(&self) -> DecoderStats {
+        self.rx.stats()
+    }
+
+    /// Host -> module decoder counters.
+    pub fn tx_stats(&self) -> DecoderStats {
+        self.tx.stats()
+    }
+
+    pub fn read_stats(&self) -> ReadStats {
+        self.builder.stats()
+    }
+}
+
+/// A read from a record: `base_us` + the record's ms offset (or `frame_us` without one).
+fn tag_read(
+    r: &TagRecord,
+    base_us: u64,
+    frame_us: u64,
+    source: ReadSource,
+) -> Result<TagRead, BadRead> {
+    let rssi_dbm = r.rssi_dbm.ok_or(BadRead::MissingMetadata("RSSI"))?;
+    let antenna_byte = r.antenna.ok_or(BadRead::MissingMetadata("antenna"))?;
+    let freq_khz = r.freq_khz.ok_or(BadRead::MissingMetadata("frequency"))?;
+    let t_us = match r.timestamp_ms {
+        Some(ms) => base_us + u64::from(ms) * 1000,
+        None => frame_us,
+    };
+    Ok(TagRead {
+        t_us,
+        epc: r.epc,
+        antenna: tx_port(antenna_byte),
+        antenna_byte,
+        rssi_dbm,
+        phase_deg: r.phase_deg.unwrap_or(0),
+        freq_khz,
+        timestamp_ms: r.timestamp_ms.unwrap_or(0),
+        source,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -147,6 +474,9 @@ mod tests {
         assert_eq!("abc".parse::<Epc>(), Err(EpcParseError::OddLength(3)));
         assert_eq!("zz".parse::<Epc>(), Err(EpcParseError::NotHex('z')));
         assert_eq!("".parse::<Epc>(), Err(EpcParseError::Empty));
-        assert_eq!("00".repeat(63).parse::<Epc>(), Err(EpcParseError::TooLong(63)));
+        assert_eq!(
+            "00".repeat(63).parse::<Epc>(),
+            Err(EpcParseError::TooLong(63))
+        );
     }
 }
