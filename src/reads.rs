@@ -211,7 +211,7 @@ impl ReadStats {
 ///   start known (capture began mid-stream; after a stop acknowledgement until the next start)
 ///   the read's time is its frame's time.
 /// * a tag-buffer (0x29) read: time of the preceding synchronous 0x22 command (host -> module)
-///   + the record's ms offset; without one, its frame's time.
+///   + the record's ms offset; without one, its frame's time (no offset added).
 #[derive(Debug, Clone, Default)]
 pub struct ReadBuilder {
     cycle_start_us: Option<u64>,
@@ -261,8 +261,7 @@ impl ReadBuilder {
         };
         match msg {
             StreamMessage::Tag(tag) => {
-                let base = self.cycle_start_us.unwrap_or(t_us);
-                match tag_read(&tag.record, base, t_us, ReadSource::Stream) {
+                match tag_read(&tag.record, self.cycle_start_us, t_us, ReadSource::Stream) {
                     Ok(read) => {
                         self.stats.stream_reads += 1;
                         sink(ReadEvent::Read(read));
@@ -327,9 +326,8 @@ impl ReadBuilder {
                 return;
             }
         };
-        let base = self.sync_command_us.unwrap_or(t_us);
         for record in &buffer.records {
-            match tag_read(record, base, t_us, ReadSource::Buffer) {
+            match tag_read(record, self.sync_command_us, t_us, ReadSource::Buffer) {
                 Ok(read) => {
                     self.stats.buffer_reads += 1;
                     sink(ReadEvent::Read(read));
@@ -431,19 +429,20 @@ impl ReadPipeline {
     }
 }
 
-/// A read from a record: `base_us` + the record's ms offset (or `frame_us` without one).
+/// A read from a record: `base_us` + the record's ms offset; with no base (or no offset in
+/// the record) the time of the frame, `frame_us`.
 fn tag_read(
     r: &TagRecord,
-    base_us: u64,
+    base_us: Option<u64>,
     frame_us: u64,
     source: ReadSource,
 ) -> Result<TagRead, BadRead> {
     let rssi_dbm = r.rssi_dbm.ok_or(BadRead::MissingMetadata("RSSI"))?;
     let antenna_byte = r.antenna.ok_or(BadRead::MissingMetadata("antenna"))?;
     let freq_khz = r.freq_khz.ok_or(BadRead::MissingMetadata("frequency"))?;
-    let t_us = match r.timestamp_ms {
-        Some(ms) => base_us + u64::from(ms) * 1000,
-        None => frame_us,
+    let t_us = match (base_us, r.timestamp_ms) {
+        (Some(base), Some(ms)) => base + u64::from(ms) * 1000,
+        _ => frame_us,
     };
     Ok(TagRead {
         t_us,
