@@ -357,10 +357,12 @@ impl Model {
     /// loops (the same numbers as [`Model::predict`]).
     pub fn channel(&self, freq_khz: u32) -> Channel<'_> {
         let beta = Self::beta(freq_khz);
+        let offset_rad = self.phase_offset(beta, freq_khz);
         Channel {
             model: self,
             beta,
-            offset_rad: self.phase_offset(beta, freq_khz),
+            offset_rad,
+            dir_offset: (2.0 * offset_rad).sin_cos(),
         }
     }
 }
@@ -371,6 +373,8 @@ pub struct Channel<'a> {
     model: &'a Model,
     beta: f64,
     offset_rad: f64,
+    /// (sin, cos) of twice the phase offset.
+    dir_offset: (f64, f64),
 }
 
 impl Channel<'_> {
@@ -386,6 +390,37 @@ impl Channel<'_> {
             m.params.rssi0_dbm + K_DB * ln_mag2 + nr,
             arg2 + self.offset_rad + np,
         )
+    }
+
+    /// RSSI (dBm), phase (rad, not reduced) and the unit vector (cos 2φ, sin 2φ) at `d_m`: the
+    /// doubled phase as a direction, for circular means modulo π without more trigonometry
+    /// (e^{j2φ} = e^{j2·offset}·(CH/|CH|)⁴).
+    #[inline]
+    pub fn predict_with_direction(&self, d_m: f64) -> (f64, f64, (f64, f64)) {
+        let m = self.model;
+        let p = &m.params;
+        let d = d_m.max(p.d_floor_m);
+        let u = d + d * d / p.d0_m;
+        let g = p.gamma0 / u;
+        let theta = p.phi_gamma0_rad - 2.0 * self.beta * d;
+        let (s, c) = theta.sin_cos();
+        let x = 1.0 + g * c;
+        let y = g * s;
+        let mag2 = x * x + y * y;
+        let (nr, np, _, _) = m.near(d);
+        let phase = 2.0 * y.atan2(x) + self.offset_rad + np;
+        let rssi = p.rssi0_dbm + K_DB * mag2.ln() + nr;
+        // (x + jy)⁴ / |CH|⁴ = e^{j4 arg CH}; times e^{j2(offset + near-field offset)}.
+        let (x2, y2) = (x * x - y * y, 2.0 * x * y);
+        let (x4, y4) = (x2 * x2 - y2 * y2, 2.0 * x2 * y2);
+        let k = 1.0 / (mag2 * mag2);
+        let (so, co) = if np == 0.0 {
+            self.dir_offset
+        } else {
+            (2.0 * (self.offset_rad + np)).sin_cos()
+        };
+        let (cd, sd) = (x4 * k, y4 * k);
+        (rssi, phase, (cd * co - sd * so, sd * co + cd * so))
     }
 
     /// Prediction (phase not reduced) and Jacobian at `d_m`, as [`Model::predict_with_jacobian`].
@@ -445,6 +480,18 @@ pub fn wrap_phase_residual(x: f64) -> f64 {
     }
 }
 
+/// The mean phase modulo π, in [0, π), from the weighted sum of doubled-phase directions
+/// (Σ w cos 2φ, Σ w sin 2φ); `None` when the resultant is too short (no meaningful mean)
+/// relative to `weight_norm` (Σ |w|).
+#[inline]
+pub fn mean_mod_pi_from_directions(sum_cos: f64, sum_sin: f64, weight_norm: f64) -> Option<f64> {
+    let r = sum_sin.hypot(sum_cos);
+    if r.is_nan() || r <= 1e-12 * weight_norm {
+        return None;
+    }
+    Some(wrap_mod_pi(0.5 * sum_sin.atan2(sum_cos)))
+}
+
 /// Weighted circular mean of phases defined modulo π, in [0, π).
 ///
 /// Sums the doubled angles as unit vectors (doubling maps "modulo π" onto the circle), so a
@@ -461,11 +508,7 @@ pub fn circular_mean_mod_pi(weights: &[f64], phases_rad: &[f64]) -> Option<f64> 
         c += w * cp;
     }
     let norm: f64 = weights.iter().map(|w| w.abs()).sum();
-    let r = s.hypot(c);
-    if r.is_nan() || r <= 1e-12 * norm {
-        return None;
-    }
-    Some(wrap_mod_pi(0.5 * s.atan2(c)))
+    mean_mod_pi_from_directions(c, s, norm)
 }
 
 #[cfg(test)]
@@ -584,6 +627,13 @@ mod tests {
         let (r, p) = m.channel(867_500).predict_unwrapped(0.1);
         assert_eq!(r, m.predict(0.1, 867_500).rssi_dbm);
         assert!(wrap_phase_residual(p - a).abs() < 1e-12);
+        // ... and its doubled-phase direction is (cos 2φ, sin 2φ).
+        for &d in &[0.004, 0.01, 0.05, 0.3] {
+            let (r2, p2, (c, s)) = m.channel(867_500).predict_with_direction(d);
+            let (r1, p1) = m.channel(867_500).predict_unwrapped(d);
+            assert_eq!((r1, p1), (r2, p2));
+            assert!((c - (2.0 * p2).cos()).abs() < 1e-12 && (s - (2.0 * p2).sin()).abs() < 1e-12);
+        }
     }
 
     #[test]

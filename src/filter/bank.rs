@@ -1,0 +1,972 @@
+//! The multi-hypothesis bank (paper Sec. III-A/B "MHEKF"/"MHUKF"), made robust.
+//!
+//! n_f filter instances start evenly over [d_min, d_max] with σ_d0 = (d_max − d_min)/n_f/6 and
+//! v = 0 (paper Sec. III-A). Each read steps every live instance and adds −½·NIS to its
+//! log-space weight (eqs. 12 and 20); weights are kept bounded by subtracting the maximum. The
+//! online estimate is the instance with the largest weight at each read; the offline one is the
+//! instance with the largest final weight ([`Bank::best_slot`]).
+//!
+//! Beyond the paper (DESIGN.md "The estimator"):
+//! - **Physical hypotheses.** An instance whose d leaves [d_floor, d_ceiling] (or whose filter
+//!   fails) is dropped; [d_min, d_max] is only where instances start and are re-seeded, so a
+//!   target may be tracked beyond d_max.
+//! - **Lost detection.** The selected instance's normalised innovations over the last
+//!   `lost_window` reads are tested against the χ² bound they would meet if it explained the
+//!   reads; failing it makes the state `lost`.
+//! - **Recovery.** Losing (and dropped slots) triggers re-seeding: the distances that best
+//!   explain the recent reads are found on a grid over [d_floor, d_ceiling] and free or hopeless
+//!   slots restart there, with a weight just below the leader's, so they take over only if they
+//!   explain the next reads better. A good track is never replaced by this.
+//! - **Duplicates merged.** Instances that have collapsed onto the selected one (within a fraction
+//!   of its standard deviation) are merged into it (weights added), which makes `conf` mean
+//!   "how much of the belief is on this track", and frees their slots.
+//! - **Optional pruning.** Instances far behind the leader are dropped to save time; recovery
+//!   re-seeds slots when needed.
+//! - **Phase-less mode.** With a reader that reports no phase, the bank runs on RSSI alone
+//!   ([`PhaseMode`]); `auto` detects a constant phase over the first reads and says so in
+//!   [`Estimate::phase_used`].
+//!
+//! No allocation after [`Bank::new`]: every buffer is sized there.
+
+use super::linalg::Cov2;
+use super::{Ekf, Filter, FilterError, MeasNoise, Observation, Ukf};
+use crate::model::{wrap_mod_pi, wrap_phase_residual, Model};
+
+/// Which filter each hypothesis runs (`[pair.filter] kind`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FilterKind {
+    /// `"mhukf"`: unscented (paper Sec. III-B).
+    Mhukf,
+    /// `"mhekf"`: extended (paper Sec. III-A).
+    Mhekf,
+}
+
+impl FilterKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FilterKind::Mhukf => "mhukf",
+            FilterKind::Mhekf => "mhekf",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<FilterKind> {
+        match s {
+            "mhukf" => Some(FilterKind::Mhukf),
+            "mhekf" => Some(FilterKind::Mhekf),
+            _ => None,
+        }
+    }
+}
+
+/// Whether the phase is used (`[pair.filter] phase`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PhaseMode {
+    /// `"auto"`: use it, unless the first [`PHASE_AUTO_READS`] reads all report the same phase
+    /// (an M6e Nano reports 0 or a constant), in which case the bank restarts on RSSI alone and
+    /// replays those reads.
+    Auto,
+    /// `"on"`: always use the phase.
+    On,
+    /// `"off"`: RSSI only.
+    Off,
+}
+
+impl PhaseMode {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            PhaseMode::Auto => "auto",
+            PhaseMode::On => "on",
+            PhaseMode::Off => "off",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<PhaseMode> {
+        match s {
+            "auto" => Some(PhaseMode::Auto),
+            "on" => Some(PhaseMode::On),
+            "off" => Some(PhaseMode::Off),
+            _ => None,
+        }
+    }
+}
+
+/// Reads looked at by [`PhaseMode::Auto`] before deciding that the phase is junk.
+pub const PHASE_AUTO_READS: usize = 24;
+
+/// Longest `lost_window` (and the recent-read buffer used to re-seed).
+pub const MAX_WINDOW: usize = 32;
+
+/// The bank's parameters: `[pair.filter]` in the configuration (DESIGN.md). The defaults are the
+/// daemon's own, chosen for real motion rather than copied from one of the paper's runs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BankParams {
+    /// `kind`: MHUKF or MHEKF. Default MHUKF (the paper's better one).
+    pub kind: FilterKind,
+    /// `hypotheses`: n_f. Default 50 (paper Sec. IV-E, V).
+    pub hypotheses: usize,
+    /// `d_min_m`: hypotheses start (and are re-seeded) evenly over [d_min_m, d_max_m].
+    /// Default 0.01 m (paper).
+    pub d_min_m: f64,
+    /// `d_max_m`: default 0.2 m (paper Sec. IV-F, V).
+    pub d_max_m: f64,
+    /// `d_floor_m`: no hypothesis is trusted below this (the far-field model's pole is at 0).
+    /// Default 0.005 m.
+    pub d_floor_m: f64,
+    /// `d_ceiling_m`: nor above this. Default 1.0 m (beyond ~0.5 m the model is flat).
+    pub d_ceiling_m: f64,
+    /// `sigma_rssi_db`: RSSI noise assumed. Default 0.6 dB: the paper's 0.5 dB plus the
+    /// reader's integer-dBm quantization (uniform, sd 1/√12 ≈ 0.29 dB), root-sum-square.
+    pub sigma_rssi_db: f64,
+    /// `sigma_phase_deg`: phase noise assumed. Default 5°: a few degrees of read noise plus
+    /// model mismatch on a real set-up; the paper's 10° throws away most of the phase's
+    /// information, its 0.2° (Sec. V) trusts the model far beyond what it is.
+    pub sigma_phase_deg: f64,
+    /// `sigma_v0_mps`: initial velocity sd. Default 0.02 m/s: the instances start at v = 0
+    /// while the target may already move at a few cm/s; a tighter prior makes the start lag.
+    pub sigma_v0_mps: f64,
+    /// `sigma_dv_mps`: velocity random walk, sd sigma_dv_mps·√(Δt/1 s). Default 0.004 m/s:
+    /// lets the velocity turn round (±1 cm/s) in a few seconds; the paper's 1e-4..1e-3 m/s
+    /// makes the estimate lag by centimetres at every turn.
+    pub sigma_dv_mps: f64,
+    /// `phase`: use the phase, or not, or detect ("auto", default).
+    pub phase: PhaseMode,
+    /// `prune`: drop instances more than `prune_nats` behind the leader (saves time). Default
+    /// false: the full bank is the most robust.
+    pub prune: bool,
+    /// `prune_nats`: how far behind (in log-weight) an instance is hopeless. Default 50.
+    pub prune_nats: f64,
+    /// `lost_window`: reads in the normalised-innovation test. Default 8.
+    pub lost_window: usize,
+    /// `lost_p`: false-alarm probability of that test per read, if the selection is right.
+    /// Default 1e-4.
+    pub lost_p: f64,
+}
+
+impl Default for BankParams {
+    fn default() -> BankParams {
+        BankParams {
+            kind: FilterKind::Mhukf,
+            hypotheses: 50,
+            d_min_m: 0.01,
+            d_max_m: 0.2,
+            d_floor_m: 0.005,
+            d_ceiling_m: 1.0,
+            sigma_rssi_db: 0.6,
+            sigma_phase_deg: 3.0,
+            sigma_v0_mps: 0.01,
+            sigma_dv_mps: 0.0007,
+            phase: PhaseMode::Auto,
+            prune: false,
+            prune_nats: 50.0,
+            lost_window: 8,
+            lost_p: 1e-4,
+        }
+    }
+}
+
+/// Why [`BankParams`] were refused (names are the configuration keys).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BankError {
+    #[error("{name} must be finite and > 0, got {value}")]
+    NotPositive { name: &'static str, value: f64 },
+    #[error("hypotheses must be 1..=4096, got {0}")]
+    Hypotheses(usize),
+    #[error("need d_floor_m < d_min_m < d_max_m <= d_ceiling_m, got {d_floor_m}, {d_min_m}, {d_max_m}, {d_ceiling_m}")]
+    Range {
+        d_floor_m: f64,
+        d_min_m: f64,
+        d_max_m: f64,
+        d_ceiling_m: f64,
+    },
+    #[error("lost_window must be 2..={MAX_WINDOW}, got {0}")]
+    LostWindow(usize),
+    #[error("lost_p must be in (0, 0.5), got {0}")]
+    LostP(f64),
+}
+
+/// A read refused by [`Bank::step`]; the bank is unchanged and the refusal counted.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ReadError {
+    #[error("read time is not finite: {0}")]
+    Time(f64),
+    #[error("RSSI {0} dBm is not finite or outside -150..=30 dBm")]
+    Rssi(f64),
+    #[error("phase {0}° is not finite or outside 0..=360°")]
+    Phase(f64),
+    #[error("frequency {0} kHz is outside 100 MHz..6 GHz")]
+    Frequency(u32),
+    #[error("every hypothesis failed on this read")]
+    NoHypothesis,
+}
+
+/// One probe read as the reader reports it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Read {
+    /// Time of the read on the run's clock, seconds.
+    pub t_s: f64,
+    /// RSSI, dBm (an integer on the M6e).
+    pub rssi_dbm: f64,
+    /// Phase, degrees (an integer 0..180 on the M6e; taken modulo 180).
+    pub phase_deg: f64,
+    /// Carrier frequency, kHz.
+    pub freq_khz: u32,
+}
+
+/// The bank's state, as DESIGN.md's `DIST` `state`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BankState {
+    /// No hypothesis yet clearly best.
+    Converging,
+    Tracking,
+    /// The selected hypothesis no longer explains the reads; the bank is recovering.
+    Lost,
+}
+
+impl BankState {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            BankState::Converging => "converging",
+            BankState::Tracking => "tracking",
+            BankState::Lost => "lost",
+        }
+    }
+}
+
+/// The estimate after one read: maps 1:1 onto DESIGN.md's `DIST` fields.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    /// `t`: the read's time, seconds.
+    pub t_s: f64,
+    /// `d`: distance probe-target, metres.
+    pub d_m: f64,
+    /// `d_sd`: of the selected hypothesis, metres.
+    pub d_sd_m: f64,
+    /// `v`: rate of change of d, m/s.
+    pub v_mps: f64,
+    /// `v_sd`, m/s.
+    pub v_sd_mps: f64,
+    /// `state`.
+    pub state: BankState,
+    /// `hyp`: 0-based slot of the selected hypothesis.
+    pub hyp: u32,
+    /// `hyps`: live hypotheses.
+    pub hyps: u32,
+    /// `conf`: the selected hypothesis' normalised weight, 0..1.
+    pub conf: f64,
+    /// Whether this read's phase was used (false in phase-less mode).
+    pub phase_used: bool,
+}
+
+/// Counts of what the bank refused or repaired (for the daemon's summary).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct BankCounters {
+    pub reads: u64,
+    pub rejected: u64,
+    /// Hypotheses dropped for leaving [d_floor, d_ceiling].
+    pub out_of_range: u64,
+    /// Hypotheses dropped because their filter failed (typed [`FilterError`]).
+    pub filter_errors: u64,
+    pub merged: u64,
+    pub pruned: u64,
+    /// Re-seeding events, and hypotheses re-seeded.
+    pub reseeds: u64,
+    pub reseeded: u64,
+    /// "Motion changed" hypotheses spawned at the selected distance.
+    pub spawned: u64,
+    /// Times the state went to `lost`.
+    pub lost: u64,
+}
+
+/// Lowest log-weight kept, relative to the leader (bounded weights).
+const W_FLOOR: f64 = -1e4;
+/// A re-seeded hypothesis starts this many nats behind the leader: it must explain the next
+/// reads clearly better than the leader to take over.
+const RESEED_PENALTY_NATS: f64 = 6.0;
+/// A spawned "motion changed" hypothesis starts this many nats behind the leader.
+const SPAWN_PENALTY_NATS: f64 = 2.0;
+/// Distance grid for re-seeding, over [d_floor, d_ceiling].
+const GRID: usize = 256;
+/// Recent reads considered when re-seeding: those within this many seconds of the newest.
+const RESEED_SPAN_S: f64 = 1.0;
+/// Candidate distances taken per re-seeding event.
+const RESEED_CANDIDATES: usize = 6;
+/// Two hypotheses are duplicates within this many of the selected one's sds, in d and v.
+const MERGE_SDS: f64 = 0.25;
+/// `conf` needed (with a passing innovation test) for `tracking`.
+const CONF_TRACKING: f64 = 0.5;
+/// A re-seeded or spawned hypothesis is not selected before it has seen this many reads (one
+/// lucky read must not make the estimate jump).
+const PROBATION_READS: u32 = 3;
+/// How often, in seconds of read time, a "the motion changed" hypothesis is spawned at the
+/// selected one's distance with v = 0 and the initial velocity uncertainty.
+const SPAWN_EVERY_S: f64 = 1.0;
+/// Only slots at least this far behind the leader (nats) are recycled for spawning.
+const SPAWN_RECYCLE_NATS: f64 = 10.0;
+
+/// One hypothesis slot.
+#[derive(Debug, Clone)]
+struct Slot<F> {
+    filter: F,
+    /// Log-space weight w̄ (eqs. 12/20), relative to the leader (≤ 0).
+    w: f64,
+    alive: bool,
+    /// Reads since this slot was (re)seeded.
+    age: u32,
+    /// Re-seeded or spawned (on probation until `PROBATION_READS` reads), not an initial one.
+    fresh: bool,
+    /// Normalised innovations of the last reads, a ring indexed by `age`.
+    nis: [f64; MAX_WINDOW],
+    /// Measurement dimensions of those reads.
+    dims: [u8; MAX_WINDOW],
+}
+
+/// The multi-hypothesis bank over filter type `F` (use [`Bank`] to pick at run time).
+#[derive(Debug, Clone)]
+pub struct HypothesisBank<F: Filter> {
+    model: Model,
+    params: BankParams,
+    slots: Vec<Slot<F>>,
+    noise: MeasNoise,
+    t_prev: Option<f64>,
+    phase_on: bool,
+    /// Auto phase detection: still undecided, and the reads seen so far.
+    phase_undecided: bool,
+    first_reads: Vec<Read>,
+    /// Recent reads (for re-seeding), a ring.
+    recent: Vec<Read>,
+    recent_next: usize,
+    recent_len: usize,
+    /// Grid costs for re-seeding.
+    grid_cost: Vec<f64>,
+    cands: Vec<f64>,
+    selected: usize,
+    lost: bool,
+    /// Read time of the last spawn.
+    t_spawn: Option<f64>,
+    /// χ² bound for the window test, per measurement dimension sum (index = Σ dims).
+    chi2_bound: Vec<f64>,
+    counters: BankCounters,
+    last: Option<Estimate>,
+}
+
+/// The bank the daemon holds: MHUKF or MHEKF chosen by [`BankParams::kind`].
+#[derive(Debug, Clone)]
+pub enum Bank {
+    Ukf(HypothesisBank<Ukf>),
+    Ekf(HypothesisBank<Ekf>),
+}
+
+impl Bank {
+    pub fn new(model: Model, params: BankParams) -> Result<Bank, BankError> {
+        Ok(match params.kind {
+            FilterKind::Mhukf => Bank::Ukf(HypothesisBank::new(model, params)?),
+            FilterKind::Mhekf => Bank::Ekf(HypothesisBank::new(model, params)?),
+        })
+    }
+
+    /// Feed one read; the estimate after it, or why it was refused (counted, bank unchanged).
+    pub fn step(&mut self, read: &Read) -> Result<Estimate, ReadError> {
+        match self {
+            Bank::Ukf(b) => b.step(read),
+            Bank::Ekf(b) => b.step(read),
+        }
+    }
+
+    /// Back to the initial hypotheses (e.g. after the pair went stale).
+    pub fn reset(&mut self) {
+        match self {
+            Bank::Ukf(b) => b.reset(),
+            Bank::Ekf(b) => b.reset(),
+        }
+    }
+
+    /// The slot with the largest weight now (offline selection: call after the last read).
+    pub fn best_slot(&self) -> usize {
+        match self {
+            Bank::Ukf(b) => b.best_slot(),
+            Bank::Ekf(b) => b.best_slot(),
+        }
+    }
+
+    pub fn counters(&self) -> BankCounters {
+        match self {
+            Bank::Ukf(b) => b.counters(),
+            Bank::Ekf(b) => b.counters(),
+        }
+    }
+
+    pub fn last_estimate(&self) -> Option<Estimate> {
+        match self {
+            Bank::Ukf(b) => b.last,
+            Bank::Ekf(b) => b.last,
+        }
+    }
+
+    /// Whether the phase is being used (false once running phase-less).
+    pub fn phase_used(&self) -> bool {
+        match self {
+            Bank::Ukf(b) => b.phase_on,
+            Bank::Ekf(b) => b.phase_on,
+        }
+    }
+}
+
+/// Wilson-Hilferty approximation of the χ²(k) quantile at upper-tail probability `p`.
+fn chi2_quantile(k: f64, p: f64) -> f64 {
+    // Normal quantile by a rational approximation (Abramowitz & Stegun 26.2.23), |error| < 5e-4.
+    let t = (-2.0 * p.ln()).sqrt();
+    let z = t
+        - (2.515517 + 0.802853 * t + 0.010328 * t * t)
+            / (1.0 + 1.432788 * t + 0.189269 * t * t + 0.001308 * t * t * t);
+    let a = 2.0 / (9.0 * k);
+    k * (1.0 - a + z * a.sqrt()).powi(3)
+}
+
+fn check_positive(name: &'static str, value: f64) -> Result<(), BankError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(BankError::NotPositive { name, value })
+    }
+}
+
+impl BankParams {
+    /// Checks the parameters (the configuration calls this to name a bad key).
+    pub fn validate(&self) -> Result<(), BankError> {
+        if !(1..=4096).contains(&self.hypotheses) {
+            return Err(BankError::Hypotheses(self.hypotheses));
+        }
+        check_positive("d_floor_m", self.d_floor_m)?;
+        check_positive("d_min_m", self.d_min_m)?;
+        check_positive("d_max_m", self.d_max_m)?;
+        check_positive("d_ceiling_m", self.d_ceiling_m)?;
+        if !(self.d_floor_m < self.d_min_m
+            && self.d_min_m < self.d_max_m
+            && self.d_max_m <= self.d_ceiling_m)
+        {
+            return Err(BankError::Range {
+                d_floor_m: self.d_floor_m,
+                d_min_m: self.d_min_m,
+                d_max_m: self.d_max_m,
+                d_ceiling_m: self.d_ceiling_m,
+            });
+        }
+        check_positive("sigma_rssi_db", self.sigma_rssi_db)?;
+        check_positive("sigma_phase_deg", self.sigma_phase_deg)?;
+        check_positive("sigma_v0_mps", self.sigma_v0_mps)?;
+        check_positive("sigma_dv_mps", self.sigma_dv_mps)?;
+        check_positive("prune_nats", self.prune_nats)?;
+        if !(2..=MAX_WINDOW).contains(&self.lost_window) {
+            return Err(BankError::LostWindow(self.lost_window));
+        }
+        if !(self.lost_p > 0.0 && self.lost_p < 0.5) {
+            return Err(BankError::LostP(self.lost_p));
+        }
+        Ok(())
+    }
+}
+
+impl<F: Filter> HypothesisBank<F> {
+    /// A bank of `params.hypotheses` instances of `F` over `model`. The model's own floor is
+    /// raised to `d_floor_m` if lower, so no hypothesis is ever evaluated nearer the pole.
+    pub fn new(model: Model, params: BankParams) -> Result<HypothesisBank<F>, BankError> {
+        params.validate()?;
+        let noise = MeasNoise {
+            var_rssi: params.sigma_rssi_db.powi(2),
+            var_phase: params.sigma_phase_deg.to_radians().powi(2),
+        };
+        let n = params.hypotheses;
+        let dummy = Slot {
+            filter: F::init(params.d_min_m, 0.0, Cov2::diag(1.0, 1.0)),
+            w: 0.0,
+            alive: false,
+            age: 0,
+            fresh: false,
+            nis: [0.0; MAX_WINDOW],
+            dims: [0; MAX_WINDOW],
+        };
+        let chi2_bound = (0..=2 * MAX_WINDOW)
+            .map(|k| {
+                if k == 0 {
+                    f64::INFINITY
+                } else {
+                    chi2_quantile(k as f64, params.lost_p)
+                }
+            })
+            .collect();
+        let mut bank = HypothesisBank {
+            model,
+            phase_on: params.phase != PhaseMode::Off,
+            phase_undecided: params.phase == PhaseMode::Auto,
+            first_reads: Vec::with_capacity(PHASE_AUTO_READS),
+            slots: vec![dummy; n],
+            noise,
+            t_prev: None,
+            recent: vec![
+                Read {
+                    t_s: 0.0,
+                    rssi_dbm: 0.0,
+                    phase_deg: 0.0,
+                    freq_khz: 0
+                };
+                MAX_WINDOW
+            ],
+            recent_next: 0,
+            recent_len: 0,
+            grid_cost: vec![0.0; GRID],
+            cands: Vec::with_capacity(RESEED_CANDIDATES),
+            selected: 0,
+            lost: false,
+            t_spawn: None,
+            chi2_bound,
+            counters: BankCounters::default(),
+            last: None,
+            params,
+        };
+        bank.reset();
+        Ok(bank)
+    }
+
+    pub fn params(&self) -> &BankParams {
+        &self.params
+    }
+
+    pub fn counters(&self) -> BankCounters {
+        self.counters
+    }
+
+    /// Back to the paper's initial hypotheses: n_f instances evenly over [d_min, d_max],
+    /// σ_d0 = (d_max − d_min)/n_f/6, v = 0, σ_v0, weights 0.
+    pub fn reset(&mut self) {
+        let n = self.slots.len();
+        let p = &self.params;
+        let span = p.d_max_m - p.d_min_m;
+        let sd0 = span / n as f64 / 6.0;
+        let cov = Cov2::diag(sd0 * sd0, p.sigma_v0_mps * p.sigma_v0_mps);
+        for (i, s) in self.slots.iter_mut().enumerate() {
+            // Centres of n equal segments of [d_min, d_max].
+            let d = p.d_min_m + span * (i as f64 + 0.5) / n as f64;
+            s.filter = F::init(d, 0.0, cov);
+            s.w = 0.0;
+            s.alive = true;
+            s.age = 0;
+            s.fresh = false;
+        }
+        self.t_prev = None;
+        self.t_spawn = None;
+        self.phase_on = p.phase != PhaseMode::Off;
+        self.phase_undecided = p.phase == PhaseMode::Auto;
+        self.first_reads.clear();
+        self.recent_len = 0;
+        self.recent_next = 0;
+        self.selected = 0;
+        self.lost = false;
+        self.last = None;
+    }
+
+    /// The live slot with the largest weight among those off probation (online selection);
+    /// any live slot if all are on probation.
+    fn select(&self) -> usize {
+        let mut best = None;
+        let mut bw = f64::NEG_INFINITY;
+        for (i, s) in self.slots.iter().enumerate() {
+            let eligible = !s.fresh || s.age >= PROBATION_READS;
+            if s.alive && eligible && s.w > bw {
+                bw = s.w;
+                best = Some(i);
+            }
+        }
+        best.unwrap_or_else(|| self.best_slot())
+    }
+
+    /// The live slot with the largest weight (offline selection after the last read).
+    pub fn best_slot(&self) -> usize {
+        let mut best = 0;
+        let mut bw = f64::NEG_INFINITY;
+        for (i, s) in self.slots.iter().enumerate() {
+            if s.alive && s.w > bw {
+                bw = s.w;
+                best = i;
+            }
+        }
+        best
+    }
+
+    /// Slot `i`'s mean [d, v] and log-weight, when live (e.g. for offline trajectories).
+    pub fn hypothesis(&self, i: usize) -> Option<([f64; 2], f64)> {
+        let s = self.slots.get(i)?;
+        s.alive.then(|| (s.filter.mean(), s.w))
+    }
+
+    fn validate_read(read: &Read) -> Result<(), ReadError> {
+        if !read.t_s.is_finite() {
+            return Err(ReadError::Time(read.t_s));
+        }
+        if !(read.rssi_dbm.is_finite() && (-150.0..=30.0).contains(&read.rssi_dbm)) {
+            return Err(ReadError::Rssi(read.rssi_dbm));
+        }
+        if !(read.phase_deg.is_finite() && (0.0..=360.0).contains(&read.phase_deg)) {
+            return Err(ReadError::Phase(read.phase_deg));
+        }
+        if !(100_000..=6_000_000).contains(&read.freq_khz) {
+            return Err(ReadError::Frequency(read.freq_khz));
+        }
+        Ok(())
+    }
+
+    /// Feed one read. Refused reads are counted and leave the bank unchanged.
+    pub fn step(&mut self, read: &Read) -> Result<Estimate, ReadError> {
+        if let Err(e) = Self::validate_read(read) {
+            self.counters.rejected += 1;
+            return Err(e);
+        }
+        self.counters.reads += 1;
+        if self.phase_undecided {
+            if self.first_reads.len() < PHASE_AUTO_READS {
+                self.first_reads.push(*read);
+            }
+            let p0 = self.first_reads[0].phase_deg;
+            if self.first_reads.iter().any(|r| r.phase_deg != p0) {
+                // The phase varies: it is real.
+                self.phase_undecided = false;
+                self.first_reads.clear();
+            } else if self.first_reads.len() == PHASE_AUTO_READS {
+                // A constant phase: junk. Restart on RSSI alone and replay what we saw.
+                let mut buf = [*read; PHASE_AUTO_READS];
+                buf.copy_from_slice(&self.first_reads);
+                let counters = self.counters;
+                self.reset();
+                self.counters = counters;
+                self.phase_undecided = false;
+                self.phase_on = false;
+                let mut est = None;
+                for r in &buf {
+                    est = Some(self.step_inner(r));
+                }
+                return est.expect("PHASE_AUTO_READS > 0");
+            }
+        }
+        self.step_inner(read)
+    }
+
+    fn step_inner(&mut self, read: &Read) -> Result<Estimate, ReadError> {
+        let dt = match self.t_prev {
+            Some(t0) => (read.t_s - t0).max(0.0),
+            None => 0.0,
+        };
+        let q_vv = self.params.sigma_dv_mps.powi(2) * dt;
+        let obs = Observation {
+            rssi_dbm: read.rssi_dbm,
+            phase_rad: self
+                .phase_on
+                .then(|| wrap_mod_pi(read.phase_deg.to_radians())),
+        };
+        let ch = self.model.channel(read.freq_khz);
+        let (floor, ceiling) = (self.params.d_floor_m, self.params.d_ceiling_m);
+        let mut any = false;
+        let mut wmax = f64::NEG_INFINITY;
+        let mut dropped = false;
+        for s in self.slots.iter_mut() {
+            if !s.alive {
+                continue;
+            }
+            match s.filter.step(dt, q_vv, &obs, &ch, &self.noise) {
+                Ok(inn) => {
+                    let d = s.filter.mean()[0];
+                    if d < floor || d > ceiling {
+                        s.alive = false;
+                        self.counters.out_of_range += 1;
+                        dropped = true;
+                        continue;
+                    }
+                    // Eqs. 12/20.
+                    s.w -= 0.5 * inn.nis;
+                    let k = s.age as usize % MAX_WINDOW;
+                    s.nis[k] = inn.nis;
+                    s.dims[k] = inn.dim;
+                    s.age = s.age.saturating_add(1);
+                    any = true;
+                    wmax = wmax.max(s.w);
+                }
+                Err(FilterError::NotPositiveDefinite)
+                | Err(FilterError::NonFinite)
+                | Err(FilterError::SingularInnovation) => {
+                    s.alive = false;
+                    self.counters.filter_errors += 1;
+                    dropped = true;
+                }
+            }
+        }
+        self.t_prev = Some(read.t_s);
+        self.push_recent(read);
+        if !any {
+            // Nothing survived: start again from the paper's seeding (this read is lost).
+            let counters = self.counters;
+            self.reset();
+            self.counters = counters;
+            self.t_prev = Some(read.t_s);
+            return Err(ReadError::NoHypothesis);
+        }
+        // Bounded log-weights: leader at 0, floor at W_FLOOR; prune the hopeless if asked.
+        let prune = self.params.prune.then_some(-self.params.prune_nats);
+        for s in self.slots.iter_mut().filter(|s| s.alive) {
+            s.w = (s.w - wmax).max(W_FLOOR);
+            if let Some(p) = prune {
+                if s.w < p {
+                    s.alive = false;
+                    self.counters.pruned += 1;
+                }
+            }
+        }
+        self.selected = self.select();
+        self.merge_duplicates();
+
+        // Windowed normalised-innovation test on the selected hypothesis.
+        let window_ok = self.window_ok(self.selected);
+        let was_lost = self.lost;
+        self.lost = match window_ok {
+            Some(ok) => !ok,
+            None => self.lost,
+        };
+        if self.lost && !was_lost {
+            self.counters.lost += 1;
+        }
+        if (self.lost && !was_lost) || (dropped && self.live() < self.slots.len() / 4) {
+            self.reseed();
+        }
+        if !self.lost && self.slots[self.selected].age >= PROBATION_READS {
+            let due = self.t_spawn.map_or(true, |t| read.t_s - t >= SPAWN_EVERY_S);
+            if due {
+                self.spawn();
+                self.t_spawn = Some(read.t_s);
+            }
+        }
+        Ok(self.estimate(read.t_s))
+    }
+
+    fn live(&self) -> usize {
+        self.slots.iter().filter(|s| s.alive).count()
+    }
+
+    /// `Some(passes)` once the slot has a full window of reads.
+    fn window_ok(&self, i: usize) -> Option<bool> {
+        let s = &self.slots[i];
+        let w = self.params.lost_window;
+        if (s.age as usize) < w {
+            return None;
+        }
+        let (mut sum, mut k) = (0.0, 0usize);
+        for j in 0..w {
+            let idx = (s.age as usize - 1 - j) % MAX_WINDOW;
+            sum += s.nis[idx];
+            k += s.dims[idx] as usize;
+        }
+        Some(sum <= self.chi2_bound[k])
+    }
+
+    /// Merge live hypotheses that have collapsed onto the selected one into it.
+    fn merge_duplicates(&mut self) {
+        let sel = self.selected;
+        let [d0, v0] = self.slots[sel].filter.mean();
+        let p = self.slots[sel].filter.cov();
+        let (tol_d, tol_v) = (MERGE_SDS * p.dd.sqrt(), MERGE_SDS * p.vv.sqrt());
+        let mut mass = 1.0; // exp(w_sel) with w_sel = 0 (the leader)
+        for (i, s) in self.slots.iter_mut().enumerate() {
+            if i == sel || !s.alive {
+                continue;
+            }
+            let [d, v] = s.filter.mean();
+            if (d - d0).abs() <= tol_d && (v - v0).abs() <= tol_v {
+                mass += s.w.exp();
+                s.alive = false;
+                self.counters.merged += 1;
+            }
+        }
+        if mass > 1.0 {
+            // The leader absorbs the merged weight, then everything is re-referenced to it.
+            let lm = mass.ln();
+            for s in self.slots.iter_mut().filter(|s| s.alive) {
+                s.w = (s.w - lm).max(W_FLOOR);
+            }
+            self.slots[sel].w = 0.0;
+        }
+    }
+
+    fn push_recent(&mut self, read: &Read) {
+        self.recent[self.recent_next] = *read;
+        self.recent_next = (self.recent_next + 1) % MAX_WINDOW;
+        self.recent_len = (self.recent_len + 1).min(MAX_WINDOW);
+    }
+
+    /// Re-seed free slots (and, when there are too few, the weakest ones, never the selected
+    /// hypothesis) at the distances that best explain the recent reads.
+    fn reseed(&mut self) {
+        self.counters.reseeds += 1;
+        let p = &self.params;
+        let (lo, hi) = (p.d_floor_m, p.d_ceiling_m);
+        let step = (hi - lo) / (GRID as f64 - 1.0);
+        // Cost of each grid distance (held still over the recent reads).
+        let newest = (self.recent_next + MAX_WINDOW - 1) % MAX_WINDOW;
+        let t_new = self.recent[newest].t_s;
+        for c in self.grid_cost.iter_mut() {
+            *c = 0.0;
+        }
+        for j in 0..self.recent_len {
+            let r = self.recent[(newest + MAX_WINDOW - j) % MAX_WINDOW];
+            if t_new - r.t_s > RESEED_SPAN_S && j > 0 {
+                break;
+            }
+            let ch = self.model.channel(r.freq_khz);
+            let ph = wrap_mod_pi(r.phase_deg.to_radians());
+            for (g, c) in self.grid_cost.iter_mut().enumerate() {
+                let d = lo + step * g as f64;
+                let (zr, zp) = ch.predict_unwrapped(d);
+                let er = r.rssi_dbm - zr;
+                *c += er * er / self.noise.var_rssi;
+                if self.phase_on {
+                    let ep = wrap_phase_residual(ph - zp);
+                    *c += ep * ep / self.noise.var_phase;
+                }
+            }
+        }
+        // Local minima, best first.
+        self.cands.clear();
+        for _ in 0..RESEED_CANDIDATES {
+            let mut best = None;
+            let mut bc = f64::INFINITY;
+            for g in 0..GRID {
+                let c = self.grid_cost[g];
+                let left = if g > 0 {
+                    self.grid_cost[g - 1]
+                } else {
+                    f64::INFINITY
+                };
+                let right = if g + 1 < GRID {
+                    self.grid_cost[g + 1]
+                } else {
+                    f64::INFINITY
+                };
+                let d = lo + step * g as f64;
+                if c <= left
+                    && c <= right
+                    && c < bc
+                    && !self.cands.iter().any(|&x| (x - d).abs() < 2.0 * step)
+                {
+                    bc = c;
+                    best = Some(d);
+                }
+            }
+            match best {
+                Some(d) => self.cands.push(d),
+                None => break,
+            }
+        }
+        // Slots to use: free ones first, then the weakest (never the selected one).
+        let sd = step;
+        let cov = Cov2::diag(sd * sd, p.sigma_v0_mps * p.sigma_v0_mps);
+        let sel = self.selected;
+        for ci in 0..self.cands.len() {
+            let d = self.cands[ci];
+            // Already covered by a live hypothesis?
+            if self.slots.iter().any(|s| {
+                s.alive
+                    && (s.filter.mean()[0] - d).abs() <= 2.0 * s.filter.cov().dd.sqrt().max(step)
+            }) {
+                continue;
+            }
+            let slot = match self.slots.iter().position(|s| !s.alive) {
+                Some(i) => i,
+                None => {
+                    let mut wi = None;
+                    let mut ww = f64::INFINITY;
+                    for (i, s) in self.slots.iter().enumerate() {
+                        if i != sel && s.w < ww {
+                            ww = s.w;
+                            wi = Some(i);
+                        }
+                    }
+                    match wi {
+                        Some(i) if ww < -RESEED_PENALTY_NATS => i,
+                        _ => break,
+                    }
+                }
+            };
+            let s = &mut self.slots[slot];
+            s.filter = F::init(d, 0.0, cov);
+            s.w = -RESEED_PENALTY_NATS;
+            s.alive = true;
+            s.age = 0;
+            s.fresh = true;
+            self.counters.reseeded += 1;
+        }
+    }
+
+    /// Spawn a "the motion changed" hypothesis: the selected one's distance, v = 0, the initial
+    /// velocity uncertainty, in a free or hopeless slot. It takes over if the target stops or
+    /// turns, instead of the selection overshooting.
+    fn spawn(&mut self) {
+        let sel = self.selected;
+        let slot = match self.slots.iter().position(|s| !s.alive) {
+            Some(i) => i,
+            None => {
+                let mut wi = None;
+                let mut ww = -SPAWN_RECYCLE_NATS;
+                for (i, s) in self.slots.iter().enumerate() {
+                    if i != sel && s.w < ww {
+                        ww = s.w;
+                        wi = Some(i);
+                    }
+                }
+                match wi {
+                    Some(i) => i,
+                    None => return,
+                }
+            }
+        };
+        let [d, _] = self.slots[sel].filter.mean();
+        let p = self.slots[sel].filter.cov();
+        let sv0 = self.params.sigma_v0_mps;
+        let s = &mut self.slots[slot];
+        s.filter = F::init(d, 0.0, Cov2::diag(p.dd, sv0 * sv0));
+        s.w = -SPAWN_PENALTY_NATS;
+        s.alive = true;
+        s.age = 0;
+        s.fresh = true;
+        self.counters.spawned += 1;
+    }
+
+    fn estimate(&mut self, t_s: f64) -> Estimate {
+        let sel = self.selected;
+        let s = &self.slots[sel];
+        let [d, v] = s.filter.mean();
+        let p = s.filter.cov();
+        let mut total = 0.0;
+        let mut hyps = 0u32;
+        for s in self.slots.iter().filter(|s| s.alive) {
+            total += s.w.exp();
+            hyps += 1;
+        }
+        let conf = (s.w.exp() / total).clamp(0.0, 1.0);
+        let state = if self.lost {
+            BankState::Lost
+        } else if conf >= CONF_TRACKING && self.window_ok(sel) == Some(true) {
+            BankState::Tracking
+        } else {
+            BankState::Converging
+        };
+        let e = Estimate {
+            t_s,
+            d_m: d,
+            d_sd_m: p.dd.max(0.0).sqrt(),
+            v_mps: v,
+            v_sd_mps: p.vv.max(0.0).sqrt(),
+            state,
+            hyp: sel as u32,
+            hyps,
+            conf,
+            phase_used: self.phase_on,
+        };
+        self.last = Some(e);
+        e
+    }
+}
