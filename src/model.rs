@@ -357,12 +357,10 @@ impl Model {
     /// loops (the same numbers as [`Model::predict`]).
     pub fn channel(&self, freq_khz: u32) -> Channel<'_> {
         let beta = Self::beta(freq_khz);
-        let offset_rad = self.phase_offset(beta, freq_khz);
         Channel {
             model: self,
             beta,
-            offset_rad,
-            dir_offset: (2.0 * offset_rad).sin_cos(),
+            offset_rad: self.phase_offset(beta, freq_khz),
         }
     }
 }
@@ -373,8 +371,6 @@ pub struct Channel<'a> {
     model: &'a Model,
     beta: f64,
     offset_rad: f64,
-    /// (sin, cos) of twice the phase offset.
-    dir_offset: (f64, f64),
 }
 
 impl Channel<'_> {
@@ -392,35 +388,54 @@ impl Channel<'_> {
         )
     }
 
-    /// RSSI (dBm), phase (rad, not reduced) and the unit vector (cos 2φ, sin 2φ) at `d_m`: the
-    /// doubled phase as a direction, for circular means modulo π without more trigonometry
-    /// (e^{j2φ} = e^{j2·offset}·(CH/|CH|)⁴).
+    /// RSSI (dBm) and phase (rad, not reduced) at `d_c` and at `d_c ± δ` for each δ in
+    /// `deltas`: `(centre, [(plus, minus); N])`. The same numbers as
+    /// [`Channel::predict_unwrapped`] (to rounding), with less trigonometry: θ(d_c ± δ) =
+    /// θ(d_c) ∓ 2βδ, so sin and cos follow from the angle-addition formulas. This is what the
+    /// UKF's symmetric sigma points need.
     #[inline]
-    pub fn predict_with_direction(&self, d_m: f64) -> (f64, f64, (f64, f64)) {
+    pub fn predict_around<const N: usize>(
+        &self,
+        d_c: f64,
+        deltas: [f64; N],
+    ) -> ((f64, f64), [((f64, f64), (f64, f64)); N]) {
+        let floor = self.model.params.d_floor_m;
+        let theta_c = self.model.params.phi_gamma0_rad - 2.0 * self.beta * d_c;
+        let (sc, cc) = theta_c.sin_cos();
+        let centre = if d_c >= floor {
+            self.from_trig(d_c, sc, cc)
+        } else {
+            self.predict_unwrapped(d_c)
+        };
+        let mut out = [((0.0, 0.0), (0.0, 0.0)); N];
+        for (o, &delta) in out.iter_mut().zip(deltas.iter()) {
+            let (dp, dm) = (d_c + delta, d_c - delta);
+            if dp >= floor && dm >= floor {
+                let (sd, cd) = (2.0 * self.beta * delta).sin_cos();
+                // θ+ = θc − 2βδ, θ− = θc + 2βδ.
+                let plus = self.from_trig(dp, sc * cd - cc * sd, cc * cd + sc * sd);
+                let minus = self.from_trig(dm, sc * cd + cc * sd, cc * cd - sc * sd);
+                *o = (plus, minus);
+            } else {
+                *o = (self.predict_unwrapped(dp), self.predict_unwrapped(dm));
+            }
+        }
+        (centre, out)
+    }
+
+    /// RSSI and phase at `d` (≥ the floor) given sin and cos of θ(d).
+    #[inline]
+    fn from_trig(&self, d: f64, s: f64, c: f64) -> (f64, f64) {
         let m = self.model;
         let p = &m.params;
-        let d = d_m.max(p.d_floor_m);
-        let u = d + d * d / p.d0_m;
-        let g = p.gamma0 / u;
-        let theta = p.phi_gamma0_rad - 2.0 * self.beta * d;
-        let (s, c) = theta.sin_cos();
+        let g = p.gamma0 / (d + d * d / p.d0_m);
         let x = 1.0 + g * c;
         let y = g * s;
-        let mag2 = x * x + y * y;
         let (nr, np, _, _) = m.near(d);
-        let phase = 2.0 * y.atan2(x) + self.offset_rad + np;
-        let rssi = p.rssi0_dbm + K_DB * mag2.ln() + nr;
-        // (x + jy)⁴ / |CH|⁴ = e^{j4 arg CH}; times e^{j2(offset + near-field offset)}.
-        let (x2, y2) = (x * x - y * y, 2.0 * x * y);
-        let (x4, y4) = (x2 * x2 - y2 * y2, 2.0 * x2 * y2);
-        let k = 1.0 / (mag2 * mag2);
-        let (so, co) = if np == 0.0 {
-            self.dir_offset
-        } else {
-            (2.0 * (self.offset_rad + np)).sin_cos()
-        };
-        let (cd, sd) = (x4 * k, y4 * k);
-        (rssi, phase, (cd * co - sd * so, sd * co + cd * so))
+        (
+            p.rssi0_dbm + K_DB * (x * x + y * y).ln() + nr,
+            2.0 * y.atan2(x) + self.offset_rad + np,
+        )
     }
 
     /// Prediction (phase not reduced) and Jacobian at `d_m`, as [`Model::predict_with_jacobian`].
@@ -627,12 +642,17 @@ mod tests {
         let (r, p) = m.channel(867_500).predict_unwrapped(0.1);
         assert_eq!(r, m.predict(0.1, 867_500).rssi_dbm);
         assert!(wrap_phase_residual(p - a).abs() < 1e-12);
-        // ... and its doubled-phase direction is (cos 2φ, sin 2φ).
+        // ... and so does the shared-trigonometry evaluation around a centre.
         for &d in &[0.004, 0.01, 0.05, 0.3] {
-            let (r2, p2, (c, s)) = m.channel(867_500).predict_with_direction(d);
-            let (r1, p1) = m.channel(867_500).predict_unwrapped(d);
-            assert_eq!((r1, p1), (r2, p2));
-            assert!((c - (2.0 * p2).cos()).abs() < 1e-12 && (s - (2.0 * p2).sin()).abs() < 1e-12);
+            let ch = m.channel(867_500);
+            let (c, pm) = ch.predict_around(d, [1e-3, 0.02]);
+            let close =
+                |a: (f64, f64), b: (f64, f64)| (a.0 - b.0).abs() < 1e-9 && (a.1 - b.1).abs() < 1e-9;
+            assert!(close(c, ch.predict_unwrapped(d)));
+            for (k, &delta) in [1e-3, 0.02].iter().enumerate() {
+                assert!(close(pm[k].0, ch.predict_unwrapped(d + delta)), "d={d}");
+                assert!(close(pm[k].1, ch.predict_unwrapped(d - delta)), "d={d}");
+            }
         }
     }
 

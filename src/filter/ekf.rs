@@ -110,9 +110,10 @@ impl Filter for Ekf {
         if !(x_new[0].is_finite() && x_new[1].is_finite() && nis.is_finite()) {
             return Err(FilterError::NonFinite);
         }
-        let p_new = match p_new.cholesky() {
-            Some(_) => p_new,
-            None => p_new.repaired()?,
+        let p_new = if p_new.is_positive_definite() {
+            p_new
+        } else {
+            p_new.repaired()?
         };
         self.x = x_new;
         self.p = p_new;

@@ -26,6 +26,12 @@ impl Cov2 {
         self.dd.is_finite() && self.dv.is_finite() && self.vv.is_finite()
     }
 
+    /// Positive definite (both leading minors > 0), without a square root.
+    #[inline]
+    pub fn is_positive_definite(&self) -> bool {
+        self.dd > 0.0 && self.dd * self.vv - self.dv * self.dv > 0.0 && self.vv.is_finite()
+    }
+
     /// Lower Cholesky factor (l11, l21, l22) when the matrix is positive definite.
     #[inline]
     pub fn cholesky(&self) -> Option<(f64, f64, f64)> {

@@ -10,7 +10,7 @@
 
 use super::linalg::{inv_sym2, Cov2};
 use super::{Filter, FilterError, Innovation, MeasNoise, Observation};
-use crate::model::{mean_mod_pi_from_directions, wrap_phase_residual, Channel};
+use crate::model::{wrap_phase_residual, Channel};
 
 /// Dimension of the augmented state [d, v, n_Δv].
 pub const N_A: usize = 3;
@@ -60,20 +60,25 @@ impl Filter for Ukf {
         ch: &Channel<'_>,
         noise: &MeasNoise,
     ) -> Result<Innovation, FilterError> {
-        // Eq. 13: sigma points of the augmented Gaussian. Columns of the augmented Cholesky
-        // factor blockdiag(L, σ_n): (l11, l21, 0), (0, l22, 0), (0, 0, σ_n).
+        // Eq. 13: sigma points of the augmented Gaussian, m_a ± √(n_a + κ)·(columns of the
+        // augmented Cholesky factor blockdiag(L, σ_n)): (l11, l21, 0), (0, l22, 0), (0, 0, σ_n).
         let ((l11, l21, l22), _) = self.p.cholesky_or_repair()?;
         let sn = q_vv.max(0.0).sqrt();
         let c = (N_A as f64 + KAPPA).sqrt();
         let cols = [[l11, l21, 0.0], [0.0, l22, 0.0], [0.0, 0.0, sn]];
+        // Eq. 14: the dynamics A_a = [A, B] (d' = d + Δt·v, v' = v + n) on each point. They
+        // are linear, so point i is the propagated mean ± the propagated column.
         let [d, v] = self.x;
+        let centre = [d + dt_s * v, v];
+        let mut offs = [[0.0f64; 2]; N_A];
+        for (o, col) in offs.iter_mut().zip(cols.iter()) {
+            *o = [c * (col[0] + dt_s * col[1]), c * (col[1] + col[2])];
+        }
         let mut xi = [[0.0f64; 2]; N_SIGMA];
-        // Eq. 14: the dynamics A_a = [A, B] on each point: d' = d + Δt·v, v' = v + n.
-        let f = |a: [f64; 3]| [a[0] + dt_s * a[1], a[1] + a[2]];
-        xi[0] = f([d, v, 0.0]);
-        for (k, col) in cols.iter().enumerate() {
-            xi[1 + k] = f([d + c * col[0], v + c * col[1], c * col[2]]);
-            xi[1 + N_A + k] = f([d - c * col[0], v - c * col[1], -c * col[2]]);
+        xi[0] = centre;
+        for k in 0..N_A {
+            xi[1 + k] = [centre[0] + offs[k][0], centre[1] + offs[k][1]];
+            xi[1 + N_A + k] = [centre[0] - offs[k][0], centre[1] - offs[k][1]];
         }
         // Eqs. 15-16: predicted mean and covariance.
         let mut xm = [0.0; 2];
@@ -89,29 +94,28 @@ impl Filter for Ukf {
             pp.vv += weight(i) * b * b;
         }
 
-        // Expected measurement at each point. The noise points leave d' at the centre's value
-        // (n enters v only), so h is evaluated once there and reused.
-        let mut zr = [0.0; N_SIGMA];
-        let mut zp = [0.0; N_SIGMA];
-        let mut zdir = [(0.0, 0.0); N_SIGMA];
-        let centre = ch.predict_with_direction(xi[0][0]);
-        for i in 0..N_SIGMA {
-            let (r, p, dir) = if xi[i][0] == xi[0][0] {
-                centre
-            } else {
-                ch.predict_with_direction(xi[i][0])
-            };
-            zr[i] = r;
-            zp[i] = p;
-            zdir[i] = dir;
+        // Expected measurement at each point. The noise column leaves d' at the centre (n
+        // enters v only), so h is needed at the centre and at centre ± the first two offsets.
+        let (zc, zpm) = ch.predict_around(centre[0], [offs[0][0], offs[1][0]]);
+        let mut z = [zc; N_SIGMA];
+        for k in 0..2 {
+            z[1 + k] = zpm[k].0;
+            z[1 + N_A + k] = zpm[k].1;
         }
         let mut zr_mean = 0.0;
-        let (mut sc, mut ss, mut wn) = (0.0, 0.0, 0.0);
-        for i in 0..N_SIGMA {
-            zr_mean += weight(i) * zr[i];
-            sc += weight(i) * zdir[i].0;
-            ss += weight(i) * zdir[i].1;
-            wn += weight(i).abs();
+        // The phase mean is circular modulo π: each point's phase is unwrapped around the
+        // centre's (residual in (−π/2, π/2]) before averaging.
+        let mut zp_dev = 0.0;
+        for (i, zi) in z.iter().enumerate() {
+            zr_mean += weight(i) * zi.0;
+            zp_dev += weight(i) * wrap_phase_residual(zi.1 - zc.1);
+        }
+        let zp_mean = zc.1 + zp_dev;
+        let mut zr = [0.0; N_SIGMA];
+        let mut ep = [0.0; N_SIGMA];
+        for (i, zi) in z.iter().enumerate() {
+            zr[i] = zi.0;
+            ep[i] = wrap_phase_residual(zi.1 - zp_mean);
         }
 
         let x_new;
@@ -120,15 +124,12 @@ impl Filter for Ukf {
         let dim;
         match obs.phase_rad {
             Some(phase) => {
-                // Circular mean modulo π of the predicted phases.
-                let zp_mean = mean_mod_pi_from_directions(sc, ss, wn)
-                    .ok_or(FilterError::SingularInnovation)?;
                 let (mut srr, mut srp, mut spp) = (noise.var_rssi, 0.0, noise.var_phase);
                 let (mut xd_r, mut xd_p, mut xv_r, mut xv_p) = (0.0, 0.0, 0.0, 0.0);
                 for i in 0..N_SIGMA {
                     let w = weight(i);
                     let er = zr[i] - zr_mean;
-                    let ep = wrap_phase_residual(zp[i] - zp_mean);
+                    let ep = ep[i];
                     let (ed, ev) = (xi[i][0] - xm[0], xi[i][1] - xm[1]);
                     srr += w * er * er;
                     srp += w * er * ep;
@@ -191,9 +192,10 @@ impl Filter for Ukf {
             return Err(FilterError::NonFinite);
         }
         // Keep P positive definite: repair now rather than fail at the next step.
-        let p_new = match p_new.cholesky() {
-            Some(_) => p_new,
-            None => p_new.repaired()?,
+        let p_new = if p_new.is_positive_definite() {
+            p_new
+        } else {
+            p_new.repaired()?
         };
         self.x = x_new;
         self.p = p_new;
