@@ -7,7 +7,6 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 /// Exit codes (DESIGN.md): 0 done, 1 runtime failure, 2 bad usage or configuration.
 const EXIT_RUNTIME: u8 = 1;
-#[allow(dead_code)]
 const EXIT_USAGE: u8 = 2;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -80,6 +79,34 @@ fn main() -> ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .init();
+    if cli.check_config {
+        return check_config(&cli);
+    }
     eprintln!("m6e-track: not implemented yet: {cli:?}");
     ExitCode::from(EXIT_RUNTIME)
+}
+
+/// `--check-config`: load the configuration as a run would, validate it, and exit 0 (valid) or 2 (invalid, the error with file:line).
+fn check_config(cli: &Cli) -> ExitCode {
+    // With --replay and no --config, the capture header's [config] is the configuration: pass
+    // `Some((capture name, header text))` here once the capture reader is wired.
+    let capture: Option<(&str, &str)> = None;
+    let loaded = match m6e_track::config::load(cli.config.as_deref(), capture) {
+        Ok(l) => l,
+        Err(e) => {
+            eprintln!("{e}");
+            return ExitCode::from(EXIT_USAGE);
+        }
+    };
+    if let Some(w) = &loaded.warning {
+        eprintln!("m6e-track: {w}");
+    }
+    if cli.replay.is_none() {
+        if let Err(e) = loaded.config.validate_for_live(&loaded.source.to_string()) {
+            eprintln!("{e}");
+            return ExitCode::from(EXIT_USAGE);
+        }
+    }
+    println!("{}: configuration is valid", loaded.source);
+    ExitCode::SUCCESS
 }

@@ -1,0 +1,428 @@
+//! The TOML configuration (DESIGN.md "Configuration"), validated, with errors that name the file,
+//! the line and what was expected.
+//!
+//! The structs are plain data: the daemon maps them onto the model's and the filter's parameters.
+//! Every key is documented in `config/m6e-track.toml`, which a test parses and validates.
+//!
+//! - [`Config::from_toml_str`] / [`Config::from_file`]: parse, reject unknown keys and bad values,
+//!   then check ranges and cross-field rules ([`validate`]).
+//! - [`Config::validate_for_live`]: the extra rules for talking to a real reader (a region).
+//! - [`load`]: the loading order of DESIGN.md (`--config`, capture header, system file, defaults).
+
+mod error;
+mod load;
+mod locate;
+pub mod regions;
+mod validate;
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+use crate::reads::Epc;
+
+pub use error::{ConfigError, Problem};
+pub use load::{load, load_from, Loaded, Source, SYSTEM_PATH};
+pub use regions::{region_code, region_name};
+
+/// The whole configuration. Every section may be left out (built-in defaults).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    pub serial: SerialConfig,
+    pub reader: ReaderConfig,
+    pub output: OutputConfig,
+    pub log: LogConfig,
+    /// `[[pair]]`: one probe/target pair each, with its own model and filter parameters.
+    #[serde(rename = "pair", skip_serializing_if = "Vec::is_empty")]
+    pub pairs: Vec<PairConfig>,
+}
+
+/// `[serial]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SerialConfig {
+    /// The reader's serial device.
+    pub port: PathBuf,
+    /// The host baud rate to run at (the driver probes the module's current one first).
+    pub baud: u32,
+}
+
+impl Default for SerialConfig {
+    fn default() -> Self {
+        SerialConfig {
+            port: PathBuf::from("/dev/m6e"),
+            baud: 115_200,
+        }
+    }
+}
+
+/// Baud rates an M6e-family module accepts (mercury.md 1, the Mercury API's probe list).
+pub const BAUD_RATES: &[u32] = &[
+    9600, 19200, 38400, 57600, 115_200, 230_400, 460_800, 921_600,
+];
+
+/// `[reader]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReaderConfig {
+    /// Mercury region name (mercury.md 4.4, see [`regions::REGIONS`]); required when running live.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub region: Option<String>,
+    /// Read TX power, dBm (sent as centi-dBm, mercury.md 4.8); checked against the module's limits.
+    pub power_dbm: f64,
+    /// Logical antennas (TX ports, 1-based) to read on, in search order.
+    pub antennas: Vec<u8>,
+    /// Hop table, kHz. One entry = fixed frequency; empty = the region's own hop table.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub frequencies_khz: Vec<u32>,
+    /// Gen2 session (mercury.md 4.10 key 0x00).
+    pub session: Session,
+    /// Gen2 inventory target (mercury.md 4.10 key 0x01).
+    pub target: Target,
+}
+
+impl Default for ReaderConfig {
+    fn default() -> Self {
+        ReaderConfig {
+            region: None,
+            power_dbm: 27.0,
+            antennas: vec![1],
+            frequencies_khz: Vec::new(),
+            session: Session::S0,
+            target: Target::A,
+        }
+    }
+}
+
+impl ReaderConfig {
+    /// The region code of the configured region (mercury.md 4.4), if one is configured.
+    pub fn region_code(&self) -> Option<u8> {
+        self.region.as_deref().and_then(region_code)
+    }
+}
+
+/// Most entries a hop table may have (mercury.md 4.5).
+pub const MAX_HOP_TABLE: usize = 62;
+/// Highest read power any M6e-family module allows, dBm (mercury.md 9: M6e-A 31.5 dBm).
+pub const MAX_POWER_DBM: f64 = 31.5;
+/// UHF RFID band accepted in `frequencies_khz` (the regions of mercury.md 4.4 all lie inside).
+pub const FREQ_MIN_KHZ: u32 = 840_000;
+pub const FREQ_MAX_KHZ: u32 = 960_000;
+
+/// Gen2 session S0..S3. S0 (the default) lets a tag answer every round: many reads per second,
+/// which is what the estimator wants.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Session {
+    S0,
+    S1,
+    S2,
+    S3,
+}
+
+impl Session {
+    /// The wire value of Gen2 key 0x00 (mercury.md 4.10).
+    pub fn code(self) -> u8 {
+        self as u8
+    }
+}
+
+/// Gen2 inventory target: A, B, or alternating AB / BA.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Target {
+    A,
+    B,
+    AB,
+    BA,
+}
+
+impl Target {
+    /// The two wire bytes of Gen2 key 0x01 (mercury.md 4.10).
+    pub fn code(self) -> [u8; 2] {
+        match self {
+            Target::A => [0x01, 0x00],
+            Target::B => [0x01, 0x01],
+            Target::AB => [0x00, 0x00],
+            Target::BA => [0x00, 0x01],
+        }
+    }
+}
+
+/// `format` of `[output]` (and `--format`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Format {
+    /// One compact JSON object per line.
+    #[default]
+    Json,
+    /// One human-readable line per object.
+    Text,
+}
+
+/// `[output]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OutputConfig {
+    /// Path of the UNIX socket served when running live (`--socket` overrides, `--no-socket` off).
+    pub socket: PathBuf,
+    /// Stdout format.
+    pub format: Format,
+    /// Also emit `READ` objects on stdout (as `--reads`).
+    pub reads: bool,
+    /// Objects queued per socket client before it starts missing objects (then it gets `LAG`).
+    pub client_queue: usize,
+    /// A client that has missed more than this many objects without catching up is dropped.
+    pub client_max_dropped: u64,
+}
+
+impl Default for OutputConfig {
+    fn default() -> Self {
+        OutputConfig {
+            socket: PathBuf::from("/run/m6e-track.sock"),
+            format: Format::Json,
+            reads: false,
+            client_queue: 1024,
+            client_max_dropped: 10_000,
+        }
+    }
+}
+
+/// `[log]`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LogConfig {
+    /// Lowest level logged to stderr (`M6E_TRACK_LOG` overrides it with a full filter).
+    pub level: LogLevel,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LogLevel {
+    Off,
+    Error,
+    Warn,
+    #[default]
+    Info,
+    Debug,
+    Trace,
+}
+
+impl LogLevel {
+    /// As a `tracing_subscriber::EnvFilter` directive.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            LogLevel::Off => "off",
+            LogLevel::Error => "error",
+            LogLevel::Warn => "warn",
+            LogLevel::Info => "info",
+            LogLevel::Debug => "debug",
+            LogLevel::Trace => "trace",
+        }
+    }
+}
+
+/// `[[pair]]`: a probe tag, optionally its target tag, and the estimator's parameters.
+///
+/// The model assumes the probe sits at a fixed distance `d0_m` from one antenna; `d` is the
+/// probe-target distance (paper eqs. 1-3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PairConfig {
+    /// Unique name, as in the `pair` field of `DIST` and `PAIR`.
+    pub name: String,
+    /// EPC of the probe tag (hex, case-insensitive).
+    #[serde(deserialize_with = "de_epc", serialize_with = "ser_epc")]
+    pub probe_epc: Epc,
+    /// EPC of the target tag (informational; the estimate uses the probe's reads).
+    #[serde(
+        default,
+        deserialize_with = "de_opt_epc",
+        serialize_with = "ser_opt_epc",
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub target_epc: Option<Epc>,
+    /// Only reads of the probe on this logical antenna (the model assumes one antenna).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub antenna: Option<u8>,
+    /// No probe read for this long, seconds: `PAIR` state `stale`; re-initialised when it returns.
+    #[serde(default = "default_stale_after_s")]
+    pub stale_after_s: f64,
+    #[serde(default)]
+    pub model: ModelConfig,
+    #[serde(default)]
+    pub filter: FilterConfig,
+}
+
+fn default_stale_after_s() -> f64 {
+    2.0
+}
+
+/// `[pair.model]`: the measurement model, paper eqs. 1-3. Defaults are the paper's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    /// D0: fixed distance antenna-probe, metres.
+    pub d0_m: f64,
+    /// RSSI0: RSSI of the probe alone at D0, dBm.
+    pub rssi0_dbm: f64,
+    /// Γ0: magnitude of the target's reflection coefficient.
+    pub gamma0: f64,
+    /// ΦΓ0: phase of the target's reflection coefficient, radians.
+    pub phi_gamma0_rad: f64,
+    /// φ0: constant phase offset of the reader chain, radians.
+    pub phi0_rad: f64,
+    /// Per-channel phase offsets `[freq_khz, offset_rad]`, replacing `phi0_rad` on that channel.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub channel_phi0_rad: Vec<(u32, f64)>,
+    /// Near-field calibration `[d_m, rssi_offset_db, phase_offset_rad]`, by increasing `d_m`.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub near_field: Vec<(f64, f64, f64)>,
+    /// Below this distance, metres, the near-field table applies.
+    pub near_field_below_m: f64,
+}
+
+impl Default for ModelConfig {
+    /// The paper's parameters (Bianchi et al. 2024, Sec. IV).
+    fn default() -> Self {
+        ModelConfig {
+            d0_m: 1.0,
+            rssi0_dbm: -59.68,
+            gamma0: 0.02,
+            phi_gamma0_rad: 0.8416,
+            phi0_rad: 0.0,
+            channel_phi0_rad: Vec::new(),
+            near_field: Vec::new(),
+            near_field_below_m: 0.05,
+        }
+    }
+}
+
+/// `kind` of `[pair.filter]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FilterKind {
+    /// Multi-hypothesis unscented Kalman filter.
+    #[default]
+    Mhukf,
+    /// Multi-hypothesis extended Kalman filter.
+    Mhekf,
+}
+
+/// `[pair.filter]`: the multi-hypothesis bank.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FilterConfig {
+    pub kind: FilterKind,
+    /// n_f: hypotheses in the bank.
+    pub hypotheses: u32,
+    /// Hypotheses start (and are re-seeded) evenly over [d_min_m, d_max_m], metres.
+    pub d_min_m: f64,
+    pub d_max_m: f64,
+    /// Physical range, metres: no hypothesis is trusted outside [d_floor_m, d_ceiling_m].
+    pub d_floor_m: f64,
+    pub d_ceiling_m: f64,
+    /// Measurement noise assumed by the filter: RSSI, dB.
+    pub sigma_rssi_db: f64,
+    /// Measurement noise assumed by the filter: phase, degrees.
+    pub sigma_phase_deg: f64,
+    /// Initial velocity uncertainty, m/s.
+    pub sigma_v0_mps: f64,
+    /// Velocity random walk, m/s per √s: over Δt the change has sd sigma_dv_mps·√(Δt/1 s).
+    pub sigma_dv_mps: f64,
+}
+
+impl Default for FilterConfig {
+    /// The ONE place the filter defaults live. Until the estimator's own defaults are connected
+    /// (`filter::BankParams::default()`), these are DESIGN.md's example values.
+    fn default() -> Self {
+        FilterConfig {
+            kind: FilterKind::Mhukf,
+            hypotheses: 50,
+            d_min_m: 0.01,
+            d_max_m: 0.2,
+            d_floor_m: 0.005,
+            d_ceiling_m: 1.0,
+            sigma_rssi_db: 0.5,
+            sigma_phase_deg: 10.0,
+            sigma_v0_mps: 1e-3,
+            sigma_dv_mps: 1e-3,
+        }
+    }
+}
+
+fn de_epc<'de, D: Deserializer<'de>>(d: D) -> Result<Epc, D::Error> {
+    let s = String::deserialize(d)?;
+    s.parse::<Epc>()
+        .map_err(|e| serde::de::Error::custom(format!("invalid EPC \"{s}\": {e}")))
+}
+
+fn de_opt_epc<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Epc>, D::Error> {
+    de_epc(d).map(Some)
+}
+
+fn ser_epc<S: Serializer>(epc: &Epc, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(&epc.to_hex())
+}
+
+fn ser_opt_epc<S: Serializer>(epc: &Option<Epc>, s: S) -> Result<S::Ok, S::Error> {
+    match epc {
+        Some(e) => ser_epc(e, s),
+        None => s.serialize_none(),
+    }
+}
+
+impl Config {
+    /// Parses and validates `text`; `origin` names it in errors (a file name, or e.g.
+    /// `"run1.bin (capture header)"`).
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Config, ConfigError> {
+        load::parse_text(text, origin, &[])
+    }
+
+    /// Reads, parses and validates a configuration file.
+    pub fn from_file(path: &std::path::Path) -> Result<Config, ConfigError> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ConfigError::single(&origin, None, format!("cannot read: {e}")))?;
+        Config::from_toml_str(&text, &origin)
+    }
+
+    /// The configuration as TOML text (e.g. for a capture header's `[config]`); it reads back to
+    /// an equal `Config`.
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string(self).expect("a Config always serialises")
+    }
+
+    /// The range and cross-field rules, on a configuration built in code. Errors carry no line.
+    pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
+        let problems = validate::validate(self);
+        if problems.is_empty() {
+            Ok(())
+        } else {
+            Err(ConfigError::from_problems(origin, problems, None, &[]))
+        }
+    }
+
+    /// The extra rules for running against a real reader: a region must be configured (the
+    /// module refuses to transmit without one, mercury.md 4.4).
+    pub fn validate_for_live(&self, origin: &str) -> Result<(), ConfigError> {
+        if self.reader.region.is_none() {
+            return Err(ConfigError::single(
+                origin,
+                None,
+                format!(
+                    "reader.region: a region is required to run against a reader (one of {})",
+                    regions::region_names()
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The pair a probe EPC belongs to.
+    pub fn pair_by_probe(&self, epc: &Epc) -> Option<&PairConfig> {
+        self.pairs.iter().find(|p| &p.probe_epc == epc)
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,303 @@
+//! Range and cross-field rules, after the types have parsed. Each problem names its key path;
+//! `error.rs` turns paths into lines.
+
+use std::collections::HashMap;
+
+use super::locate::Seg::{self, Index, Key};
+use super::*;
+
+type Problems = Vec<(Vec<Seg>, String)>;
+
+struct Check {
+    problems: Problems,
+}
+
+impl Check {
+    fn push(&mut self, path: &[Seg], message: String) {
+        self.problems.push((path.to_vec(), message));
+    }
+
+    fn finite(&mut self, path: &[Seg], x: f64) -> bool {
+        if x.is_finite() {
+            true
+        } else {
+            self.push(path, format!("expected a finite number, got {x}"));
+            false
+        }
+    }
+
+    fn positive(&mut self, path: &[Seg], x: f64, unit: &str) {
+        if self.finite(path, x) && x <= 0.0 {
+            self.push(path, format!("expected a value > 0 {unit}, got {x}"));
+        }
+    }
+
+    fn in_range(&mut self, path: &[Seg], x: f64, lo: f64, hi: f64, unit: &str) {
+        if self.finite(path, x) && !(lo..=hi).contains(&x) {
+            self.push(path, format!("expected {lo}..={hi} {unit}, got {x}"));
+        }
+    }
+}
+
+fn p(segs: &[Seg]) -> Vec<Seg> {
+    segs.to_vec()
+}
+
+/// Every problem of `config`, in no particular order.
+pub fn validate(config: &Config) -> Problems {
+    let mut c = Check {
+        problems: Vec::new(),
+    };
+    serial(&mut c, &config.serial);
+    reader(&mut c, &config.reader);
+    output(&mut c, &config.output);
+    pairs(&mut c, &config.pairs);
+    c.problems
+}
+
+fn serial(c: &mut Check, s: &SerialConfig) {
+    if s.port.as_os_str().is_empty() {
+        c.push(
+            &[Key("serial"), Key("port")],
+            "expected a device path".into(),
+        );
+    }
+    if !BAUD_RATES.contains(&s.baud) {
+        c.push(
+            &[Key("serial"), Key("baud")],
+            format!(
+                "expected one of {BAUD_RATES:?} (mercury.md 1), got {}",
+                s.baud
+            ),
+        );
+    }
+}
+
+fn reader(c: &mut Check, r: &ReaderConfig) {
+    if let Some(region) = &r.region {
+        if region_code(region).is_none() {
+            c.push(
+                &[Key("reader"), Key("region")],
+                format!(
+                    "unknown region \"{region}\", expected one of {}",
+                    regions::region_names()
+                ),
+            );
+        }
+    }
+    c.in_range(
+        &[Key("reader"), Key("power_dbm")],
+        r.power_dbm,
+        0.0,
+        MAX_POWER_DBM,
+        "dBm",
+    );
+    if r.antennas.is_empty() {
+        c.push(
+            &[Key("reader"), Key("antennas")],
+            "expected at least one antenna".into(),
+        );
+    }
+    for (i, &a) in r.antennas.iter().enumerate() {
+        let path = p(&[Key("reader"), Key("antennas"), Index(i)]);
+        if !(1..=16).contains(&a) {
+            c.push(&path, format!("expected an antenna port 1..=16, got {a}"));
+        } else if r.antennas[..i].contains(&a) {
+            c.push(&path, format!("antenna {a} is listed twice"));
+        }
+    }
+    if r.frequencies_khz.len() > MAX_HOP_TABLE {
+        c.push(
+            &[Key("reader"), Key("frequencies_khz")],
+            format!(
+                "a hop table has at most {MAX_HOP_TABLE} entries (mercury.md 4.5), got {}",
+                r.frequencies_khz.len()
+            ),
+        );
+    }
+    for (i, &f) in r.frequencies_khz.iter().enumerate() {
+        if !(FREQ_MIN_KHZ..=FREQ_MAX_KHZ).contains(&f) {
+            c.push(
+                &[Key("reader"), Key("frequencies_khz"), Index(i)],
+                format!(
+                    "expected a frequency in kHz within {FREQ_MIN_KHZ}..={FREQ_MAX_KHZ}, got {f}"
+                ),
+            );
+        }
+    }
+}
+
+fn output(c: &mut Check, o: &OutputConfig) {
+    if o.socket.as_os_str().is_empty() {
+        c.push(
+            &[Key("output"), Key("socket")],
+            "expected a socket path (use --no-socket to serve none)".into(),
+        );
+    }
+    if o.client_queue == 0 {
+        c.push(
+            &[Key("output"), Key("client_queue")],
+            "expected at least 1 object".into(),
+        );
+    }
+}
+
+fn pairs(c: &mut Check, pairs: &[PairConfig]) {
+    let mut names: HashMap<&str, usize> = HashMap::new();
+    let mut probes: HashMap<Epc, usize> = HashMap::new();
+    for (i, pair) in pairs.iter().enumerate() {
+        let at = |k: &'static str| vec![Key("pair"), Index(i), Key(k)];
+        let name = pair.name.as_str();
+        if name.trim().is_empty() {
+            c.push(&at("name"), "expected a non-empty name".into());
+        } else if name.chars().any(|ch| ch.is_control()) {
+            c.push(&at("name"), "a name cannot hold control characters".into());
+        } else if let Some(first) = names.insert(name, i) {
+            c.push(
+                &at("name"),
+                format!("pair name \"{name}\" is already used by pair[{first}]"),
+            );
+        }
+        if let Some(first) = probes.insert(pair.probe_epc, i) {
+            c.push(
+                &at("probe_epc"),
+                format!(
+                    "probe EPC {} is already the probe of pair[{first}] (a read goes to one pair)",
+                    pair.probe_epc
+                ),
+            );
+        }
+        if pair.target_epc == Some(pair.probe_epc) {
+            c.push(
+                &at("target_epc"),
+                "the target cannot be the probe itself".into(),
+            );
+        }
+        if let Some(a) = pair.antenna {
+            if !(1..=16).contains(&a) {
+                c.push(
+                    &at("antenna"),
+                    format!("expected an antenna port 1..=16, got {a}"),
+                );
+            }
+        }
+        c.positive(&at("stale_after_s"), pair.stale_after_s, "s");
+        model(c, i, &pair.model);
+        filter(c, i, &pair.filter);
+    }
+}
+
+fn model(c: &mut Check, i: usize, m: &ModelConfig) {
+    let at = |k: &'static str| vec![Key("pair"), Index(i), Key("model"), Key(k)];
+    c.positive(&at("d0_m"), m.d0_m, "m");
+    c.in_range(&at("rssi0_dbm"), m.rssi0_dbm, -150.0, 30.0, "dBm");
+    if c.finite(&at("gamma0"), m.gamma0) && !(0.0..1.0).contains(&m.gamma0) {
+        c.push(
+            &at("gamma0"),
+            format!(
+                "expected a reflection magnitude 0 <= gamma0 < 1, got {}",
+                m.gamma0
+            ),
+        );
+    }
+    c.finite(&at("phi_gamma0_rad"), m.phi_gamma0_rad);
+    c.finite(&at("phi0_rad"), m.phi0_rad);
+    for (j, &(f, off)) in m.channel_phi0_rad.iter().enumerate() {
+        let mut path = at("channel_phi0_rad");
+        path.push(Index(j));
+        if !(FREQ_MIN_KHZ..=FREQ_MAX_KHZ).contains(&f) {
+            c.push(
+                &path,
+                format!("expected [freq_khz, offset_rad] with freq_khz within {FREQ_MIN_KHZ}..={FREQ_MAX_KHZ}, got {f}"),
+            );
+        } else if m.channel_phi0_rad[..j].iter().any(|&(g, _)| g == f) {
+            c.push(&path, format!("channel {f} kHz is listed twice"));
+        }
+        c.finite(&path, off);
+    }
+    let mut prev: Option<f64> = None;
+    for (j, &(d, rssi_off, phase_off)) in m.near_field.iter().enumerate() {
+        let mut path = at("near_field");
+        path.push(Index(j));
+        if c.finite(&path, d) && c.finite(&path, rssi_off) && c.finite(&path, phase_off) {
+            if d <= 0.0 {
+                c.push(&path, format!("expected d_m > 0, got {d}"));
+            } else if prev.is_some_and(|q| d <= q) {
+                c.push(
+                    &path,
+                    format!(
+                        "near-field rows must have strictly increasing d_m, got {d} after {}",
+                        prev.unwrap_or(0.0)
+                    ),
+                );
+            }
+            prev = Some(d);
+        }
+    }
+    if m.near_field.len() == 1 {
+        c.push(
+            &at("near_field"),
+            "a near-field table needs at least 2 rows (it is interpolated)".into(),
+        );
+    }
+    c.positive(&at("near_field_below_m"), m.near_field_below_m, "m");
+}
+
+fn filter(c: &mut Check, i: usize, f: &FilterConfig) {
+    let at = |k: &'static str| vec![Key("pair"), Index(i), Key("filter"), Key(k)];
+    if f.hypotheses == 0 {
+        c.push(&at("hypotheses"), "expected at least 1 hypothesis".into());
+    } else if f.hypotheses > 10_000 {
+        c.push(
+            &at("hypotheses"),
+            format!("expected at most 10000 hypotheses, got {}", f.hypotheses),
+        );
+    }
+    c.positive(&at("d_floor_m"), f.d_floor_m, "m");
+    let all_finite = [f.d_min_m, f.d_max_m, f.d_floor_m, f.d_ceiling_m]
+        .iter()
+        .zip(["d_min_m", "d_max_m", "d_floor_m", "d_ceiling_m"])
+        .fold(true, |ok, (&x, k)| c.finite(&at(k), x) && ok);
+    if all_finite {
+        if f.d_ceiling_m <= f.d_floor_m {
+            c.push(
+                &at("d_ceiling_m"),
+                format!(
+                    "expected d_ceiling_m > d_floor_m ({}), got {}",
+                    f.d_floor_m, f.d_ceiling_m
+                ),
+            );
+        }
+        if f.d_min_m >= f.d_max_m {
+            c.push(
+                &at("d_max_m"),
+                format!(
+                    "expected d_max_m > d_min_m ({}), got {}",
+                    f.d_min_m, f.d_max_m
+                ),
+            );
+        }
+        if f.d_min_m < f.d_floor_m {
+            c.push(
+                &at("d_min_m"),
+                format!(
+                    "expected d_min_m >= d_floor_m ({}), got {}",
+                    f.d_floor_m, f.d_min_m
+                ),
+            );
+        }
+        if f.d_max_m > f.d_ceiling_m {
+            c.push(
+                &at("d_max_m"),
+                format!(
+                    "expected d_max_m <= d_ceiling_m ({}), got {}",
+                    f.d_ceiling_m, f.d_max_m
+                ),
+            );
+        }
+    }
+    c.positive(&at("sigma_rssi_db"), f.sigma_rssi_db, "dB");
+    c.positive(&at("sigma_phase_deg"), f.sigma_phase_deg, "degrees");
+    c.positive(&at("sigma_v0_mps"), f.sigma_v0_mps, "m/s");
+    c.positive(&at("sigma_dv_mps"), f.sigma_dv_mps, "m/s");
+}
