@@ -21,3 +21,4 @@ pub mod model;
 pub mod output;
 pub mod reads;
 pub mod sim;
+pub mod systemd;

@@ -1,5 +1,11 @@
 //! The outputs stage: the JSON objects of DESIGN.md ("Output objects"), stdout, the UNIX socket.
 
 pub mod objects;
+pub mod request;
+pub mod socket;
+pub mod stdout;
+pub mod text;
 
 pub use objects::Object;
+pub use socket::{Server, ServerOptions, SocketError};
+pub use stdout::StdoutWriter;

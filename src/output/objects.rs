@@ -182,6 +182,8 @@ pub struct ErrorObj {
 /// `WATCH`: a client's current policy.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Watch {
+    /// Whether the client receives the data objects at all (`"enable":false` to only poll).
+    pub enable: bool,
     pub reads: bool,
     /// Only these pairs' `DIST`/`PAIR` objects; omitted = all pairs.
     #[serde(skip_serializing_if = "Option::is_none")]

@@ -1,0 +1,574 @@
+//! The UNIX socket server: NDJSON objects to any number of clients, one-line requests back
+//! (DESIGN.md "Output objects"; requests in [`super::request`]).
+//!
+//! - Every client first gets `VERSION`, then by default `DIST`, `PAIR`, `DEVICE` and `STATUS`;
+//!   `READ` and a pair filter on request (`?WATCH=`); `?POLL;` answers with the last `DIST` of
+//!   each pair, `?DEVICES;` with the known readers.
+//! - [`Server::publish`] never waits: it serialises the object once and hands it to a
+//!   `tokio::sync::broadcast` channel. Each client task copies what its client wants into its
+//!   own queue of at most `queue` objects. A client that does not read fills its queue (and the
+//!   kernel's socket buffer); from then on it misses objects, counted exactly, until its queue
+//!   has drained to half; then it gets `LAG {"dropped":n}` and the stream resumes. A client that
+//!   misses more than `max_dropped` objects in a row is disconnected. Nobody else is slowed.
+//! - Requests: lines of at most [`MAX_LINE`] bytes. A longer line gets `ERROR` and is skipped up
+//!   to its newline (never buffered); a bad request gets `ERROR`; the client stays. While a
+//!   client's queue is full its requests are not read (so requests cannot grow the queue either).
+//! - The socket file gets mode 0660. [`Server::bind`] removes a stale socket file (nobody answers
+//!   a connect), refuses one a live daemon serves, and refuses symlinks and non-sockets.
+//!   [`Server::from_systemd`] takes a socket-activated listener by its `FileDescriptorName=`.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::io;
+use std::os::fd::{FromRawFd, RawFd};
+use std::os::unix::fs::{FileTypeExt, MetadataExt, PermissionsExt};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use tokio::net::{UnixListener, UnixStream};
+use tokio::sync::{broadcast, watch};
+use tokio::task::{JoinHandle, JoinSet};
+
+use super::objects::{Device, Devices, Dist, ErrorObj, Lag, Object, Poll, Version};
+use super::request::{self, Policy, Request, MAX_LINE};
+use crate::config::OutputConfig;
+
+/// Mode of the socket file: the daemon's user and group read and write.
+pub const SOCKET_MODE: u32 = 0o660;
+
+/// The `FileDescriptorName=` of `systemd/m6e-track.socket`.
+pub const FD_NAME: &str = "m6e-track";
+
+/// Per-client bounds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ServerOptions {
+    /// Objects queued per client before it starts missing objects.
+    pub queue: usize,
+    /// A client that misses more than this many objects in a row is disconnected.
+    pub max_dropped: u64,
+}
+
+impl Default for ServerOptions {
+    fn default() -> Self {
+        ServerOptions::from(&OutputConfig::default())
+    }
+}
+
+impl From<&OutputConfig> for ServerOptions {
+    fn from(o: &OutputConfig) -> Self {
+        ServerOptions {
+            queue: o.client_queue.max(1),
+            max_dropped: o.client_max_dropped,
+        }
+    }
+}
+
+/// Why the socket could not be served.
+#[derive(Debug, thiserror::Error)]
+pub enum SocketError {
+    #[error("{0}: is a symbolic link; refusing to serve a socket there")]
+    Symlink(PathBuf),
+    #[error("{0}: exists and is not a socket; refusing to replace it")]
+    NotSocket(PathBuf),
+    #[error("{0}: a live daemon already serves this socket")]
+    InUse(PathBuf),
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: io::Error },
+    #[error("socket activation: {0}")]
+    Activation(String),
+}
+
+fn io_err(path: &Path) -> impl FnOnce(io::Error) -> SocketError + '_ {
+    move |source| SocketError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// What the client filter needs to know about a published object.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Dist,
+    Pair,
+    Device,
+    Status,
+    Read,
+}
+
+/// A published object, serialised once for all clients.
+#[derive(Debug)]
+struct Line {
+    kind: Kind,
+    pair: Option<String>,
+    /// Compact JSON and `\n`.
+    bytes: Box<[u8]>,
+}
+
+#[derive(Default)]
+struct State {
+    last_dist: BTreeMap<String, Dist>,
+    devices: BTreeMap<String, Device>,
+}
+
+struct Shared {
+    state: Mutex<State>,
+    clients: AtomicUsize,
+    opts: ServerOptions,
+    tx: broadcast::Sender<Arc<Line>>,
+}
+
+/// The running server. Dropping it stops it too; [`Server::shutdown`] also waits for the tasks.
+pub struct Server {
+    shared: Arc<Shared>,
+    shutdown: watch::Sender<bool>,
+    accept: Option<JoinHandle<()>>,
+    /// The socket file we created, with its inode, to remove at shutdown if it is still ours.
+    bound: Option<(PathBuf, u64, u64)>,
+}
+
+impl Server {
+    /// Serves a socket at `path` (mode 0660). Must be called inside a tokio runtime.
+    pub fn bind(path: &Path, opts: ServerOptions) -> Result<Server, SocketError> {
+        prepare_path(path)?;
+        let listener = UnixListener::bind(path).map_err(io_err(path))?;
+        std::fs::set_permissions(path, std::fs::Permissions::from_mode(SOCKET_MODE))
+            .map_err(io_err(path))?;
+        let meta = std::fs::symlink_metadata(path).map_err(io_err(path))?;
+        let mut server = Server::start(listener, opts);
+        server.bound = Some((path.to_path_buf(), meta.dev(), meta.ino()));
+        Ok(server)
+    }
+
+    /// The listener systemd passed under `name` ([`FD_NAME`] for our socket unit); `Ok(None)`
+    /// when the process was not socket-activated. A single unnamed descriptor is accepted too.
+    pub fn from_systemd(name: &str, opts: ServerOptions) -> Result<Option<Server>, SocketError> {
+        let fds = crate::systemd::listen_fds_from_env().map_err(SocketError::Activation)?;
+        if fds.is_empty() {
+            return Ok(None);
+        }
+        let fd = match fds.iter().find(|f| f.name.as_deref() == Some(name)) {
+            Some(f) => f.fd,
+            None if fds.len() == 1 && fds[0].name.is_none() => fds[0].fd,
+            None => {
+                let names: Vec<_> = fds.iter().filter_map(|f| f.name.clone()).collect();
+                return Err(SocketError::Activation(format!(
+                    "no descriptor named {name:?} (passed: {names:?}); set FileDescriptorName={name}"
+                )));
+            }
+        };
+        let listener = listener_from_fd(fd)?;
+        Server::from_listener(listener, opts).map(Some)
+    }
+
+    /// Serves an already bound and listening socket (e.g. passed in by a supervisor).
+    pub fn from_listener(
+        listener: std::os::unix::net::UnixListener,
+        opts: ServerOptions,
+    ) -> Result<Server, SocketError> {
+        let path = PathBuf::from("<listener>");
+        listener.set_nonblocking(true).map_err(io_err(&path))?;
+        let listener = UnixListener::from_std(listener).map_err(io_err(&path))?;
+        Ok(Server::start(listener, opts))
+    }
+
+    fn start(listener: UnixListener, opts: ServerOptions) -> Server {
+        let (tx, _) = broadcast::channel(opts.queue.max(1024));
+        let shared = Arc::new(Shared {
+            state: Mutex::new(State::default()),
+            clients: AtomicUsize::new(0),
+            opts,
+            tx,
+        });
+        let (shutdown, shutdown_rx) = watch::channel(false);
+        let accept = tokio::spawn(accept_loop(listener, shared.clone(), shutdown_rx));
+        Server {
+            shared,
+            shutdown,
+            accept: Some(accept),
+            bound: None,
+        }
+    }
+
+    /// Hands `obj` to every client that wants it, without waiting for any. Only the data classes
+    /// are published (`DIST`, `PAIR`, `DEVICE`, `STATUS`, `READ`); others are ignored. The last
+    /// `DIST` of each pair and every `DEVICE` are kept for `?POLL;` and `?DEVICES;`.
+    pub fn publish(&self, obj: &Object) {
+        let (kind, pair) = {
+            let mut state = self.shared.state.lock().expect("state lock");
+            match obj {
+                Object::Dist(d) => {
+                    state.last_dist.insert(d.pair.clone(), d.clone());
+                    (Kind::Dist, Some(d.pair.clone()))
+                }
+                Object::Pair(p) => (Kind::Pair, Some(p.pair.clone())),
+                Object::Device(d) => {
+                    state.devices.insert(d.path.clone(), d.clone());
+                    (Kind::Device, None)
+                }
+                Object::Status(_) => (Kind::Status, None),
+                Object::Read(_) => (Kind::Read, None),
+                _ => return,
+            }
+        };
+        if self.shared.tx.receiver_count() == 0 {
+            return;
+        }
+        let mut bytes = obj.to_json().into_bytes();
+        bytes.push(b'\n');
+        // Err only when no client is subscribed: nothing to do.
+        let _ = self.shared.tx.send(Arc::new(Line {
+            kind,
+            pair,
+            bytes: bytes.into_boxed_slice(),
+        }));
+    }
+
+    /// Clients connected now.
+    pub fn clients(&self) -> usize {
+        self.shared.clients.load(Ordering::SeqCst)
+    }
+
+    /// The socket file this server created, if it bound one.
+    pub fn path(&self) -> Option<&Path> {
+        self.bound.as_ref().map(|(p, _, _)| p.as_path())
+    }
+
+    /// Stops accepting, disconnects the clients, waits (at most about 1 s) for the tasks, and
+    /// removes the socket file if it created it and it is still the same file.
+    pub async fn shutdown(mut self) {
+        let _ = self.shutdown.send(true);
+        if let Some(accept) = self.accept.take() {
+            let _ = accept.await;
+        }
+        self.remove_socket_file();
+    }
+
+    fn remove_socket_file(&mut self) {
+        if let Some((path, dev, ino)) = self.bound.take() {
+            if let Ok(m) = std::fs::symlink_metadata(&path) {
+                if m.dev() == dev && m.ino() == ino {
+                    let _ = std::fs::remove_file(&path);
+                }
+            }
+        }
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.shutdown.send(true);
+        self.remove_socket_file();
+    }
+}
+
+/// Refuses symlinks, non-sockets and live sockets at `path`; removes a stale socket file.
+fn prepare_path(path: &Path) -> Result<(), SocketError> {
+    let meta = match std::fs::symlink_metadata(path) {
+        Ok(m) => m,
+        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(io_err(path)(e)),
+    };
+    let ft = meta.file_type();
+    if ft.is_symlink() {
+        return Err(SocketError::Symlink(path.to_path_buf()));
+    }
+    if !ft.is_socket() {
+        return Err(SocketError::NotSocket(path.to_path_buf()));
+    }
+    match std::os::unix::net::UnixStream::connect(path) {
+        Ok(_) => Err(SocketError::InUse(path.to_path_buf())),
+        Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => {
+            tracing::info!("{}: removing a stale socket file", path.display());
+            match std::fs::remove_file(path) {
+                Err(e) if e.kind() != io::ErrorKind::NotFound => Err(io_err(path)(e)),
+                _ => Ok(()),
+            }
+        }
+        Err(e) => Err(io_err(path)(e)),
+    }
+}
+
+/// A passed descriptor as a listener, after checking it is a socket.
+fn listener_from_fd(fd: RawFd) -> Result<std::os::unix::net::UnixListener, SocketError> {
+    // SAFETY: fstat and fcntl on a descriptor number only read/modify its flags; a closed or
+    // invalid one makes them fail, which is checked.
+    let is_socket = unsafe {
+        let mut st: libc::stat = std::mem::zeroed();
+        libc::fstat(fd, &mut st) == 0 && (st.st_mode & libc::S_IFMT) == libc::S_IFSOCK
+    };
+    if !is_socket {
+        return Err(SocketError::Activation(format!(
+            "descriptor {fd} is not a socket"
+        )));
+    }
+    unsafe {
+        libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC);
+    }
+    // SAFETY: the service manager passed us this descriptor to own (sd_listen_fds(3)), and it
+    // is taken once: the environment names it only for this process.
+    Ok(unsafe { std::os::unix::net::UnixListener::from_raw_fd(fd) })
+}
+
+async fn accept_loop(
+    listener: UnixListener,
+    shared: Arc<Shared>,
+    mut shutdown: watch::Receiver<bool>,
+) {
+    let mut clients = JoinSet::new();
+    loop {
+        tokio::select! {
+            _ = shutdown.changed() => break,
+            r = listener.accept() => match r {
+                Ok((stream, _)) => {
+                    // Subscribe before the banner is queued: the client sees everything published
+                    // after it has read its VERSION line.
+                    let rx = shared.tx.subscribe();
+                    clients.spawn(client(stream, rx, shared.clone(), shutdown.clone()));
+                }
+                Err(e) => {
+                    // E.g. out of descriptors: keep serving the others, try again shortly.
+                    tracing::warn!("socket accept failed: {e}");
+                    tokio::time::sleep(Duration::from_millis(100)).await;
+                }
+            },
+            Some(_) = clients.join_next(), if !clients.is_empty() => {}
+        }
+    }
+    let _ = tokio::time::timeout(Duration::from_secs(1), async {
+        while clients.join_next().await.is_some() {}
+    })
+    .await;
+    clients.abort_all();
+}
+
+/// One queued line: a published object shared by all clients, or this client's own reply.
+enum Out {
+    Shared(Arc<Line>),
+    Own(Box<[u8]>),
+}
+
+impl Out {
+    fn bytes(&self) -> &[u8] {
+        match self {
+            Out::Shared(l) => &l.bytes,
+            Out::Own(b) => b,
+        }
+    }
+}
+
+struct Conn {
+    out: VecDeque<Out>,
+    /// Bytes of `out.front()` already written.
+    off: usize,
+    policy: Policy,
+    /// Objects missed since the client last caught up.
+    missed: u64,
+    /// Missing objects until the queue has drained to half.
+    lagging: bool,
+    inbuf: Vec<u8>,
+    /// Skipping the rest of an over-long request line.
+    discarding: bool,
+    /// False after the client shut down its sending side.
+    reading: bool,
+    cap: usize,
+}
+
+struct ClientCount<'a>(&'a AtomicUsize);
+
+impl Drop for ClientCount<'_> {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
+async fn client(
+    stream: UnixStream,
+    mut rx: broadcast::Receiver<Arc<Line>>,
+    shared: Arc<Shared>,
+    mut shutdown: watch::Receiver<bool>,
+) {
+    shared.clients.fetch_add(1, Ordering::SeqCst);
+    let _count = ClientCount(&shared.clients);
+    let mut c = Conn {
+        out: VecDeque::with_capacity(shared.opts.queue.min(4096)),
+        off: 0,
+        policy: Policy::default(),
+        missed: 0,
+        lagging: false,
+        inbuf: Vec::new(),
+        discarding: false,
+        reading: true,
+        cap: shared.opts.queue,
+    };
+    c.push_own(&Object::Version(Version::current()));
+    let mut buf = vec![0u8; MAX_LINE];
+    loop {
+        if c.missed > shared.opts.max_dropped {
+            tracing::info!(
+                "socket client missed {} objects in a row: disconnected",
+                c.missed
+            );
+            break;
+        }
+        tokio::select! {
+            biased;
+            _ = shutdown.changed() => break,
+            r = stream.writable(), if !c.out.is_empty() => {
+                if r.is_err() || c.flush(&stream).is_err() {
+                    break;
+                }
+                c.resume_if_caught_up();
+            }
+            r = stream.readable(), if c.reading && c.out.len() < c.cap => {
+                if r.is_err() {
+                    break;
+                }
+                match stream.try_read(&mut buf) {
+                    Ok(0) => c.reading = false,
+                    Ok(n) => c.on_bytes(&buf[..n], &shared),
+                    Err(e) if e.kind() == io::ErrorKind::WouldBlock => {}
+                    Err(_) => break,
+                }
+            }
+            r = rx.recv() => match r {
+                Ok(line) => c.offer(line),
+                Err(broadcast::error::RecvError::Lagged(n)) => {
+                    c.missed += n;
+                    c.lagging = true;
+                    c.resume_if_caught_up();
+                }
+                Err(broadcast::error::RecvError::Closed) => break,
+            },
+        }
+    }
+}
+
+impl Conn {
+    fn push_own(&mut self, obj: &Object) {
+        let mut bytes = obj.to_json().into_bytes();
+        bytes.push(b'\n');
+        self.out.push_back(Out::Own(bytes.into_boxed_slice()));
+    }
+
+    fn wants(&self, line: &Line) -> bool {
+        let p = &self.policy;
+        p.enable
+            && match line.kind {
+                Kind::Dist | Kind::Pair => line.pair.as_deref().map_or(true, |n| p.watches_pair(n)),
+                Kind::Device | Kind::Status => true,
+                Kind::Read => p.reads,
+            }
+    }
+
+    fn offer(&mut self, line: Arc<Line>) {
+        if !self.wants(&line) {
+            return;
+        }
+        if self.lagging || self.out.len() >= self.cap {
+            self.lagging = true;
+            self.missed += 1;
+            return;
+        }
+        self.out.push_back(Out::Shared(line));
+    }
+
+    /// Once a lagging client's queue has drained to half: tell it what it missed, resume.
+    fn resume_if_caught_up(&mut self) {
+        if self.lagging && self.out.len() <= self.cap / 2 {
+            let dropped = self.missed;
+            self.push_own(&Object::Lag(Lag { dropped }));
+            self.missed = 0;
+            self.lagging = false;
+        }
+    }
+
+    /// Writes queued lines until the socket would block or the queue is empty.
+    fn flush(&mut self, stream: &UnixStream) -> io::Result<()> {
+        while let Some(front) = self.out.front() {
+            let bytes = front.bytes();
+            match stream.try_write(&bytes[self.off..]) {
+                Ok(n) => {
+                    self.off += n;
+                    if self.off == bytes.len() {
+                        self.out.pop_front();
+                        self.off = 0;
+                    }
+                }
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => return Ok(()),
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(())
+    }
+
+    /// Splits received bytes into request lines of at most [`MAX_LINE`] bytes.
+    fn on_bytes(&mut self, mut data: &[u8], shared: &Shared) {
+        while !data.is_empty() {
+            match data.iter().position(|&b| b == b'\n') {
+                Some(i) => {
+                    let part = &data[..i];
+                    data = &data[i + 1..];
+                    if self.discarding {
+                        self.discarding = false;
+                        continue;
+                    }
+                    if self.inbuf.len() + part.len() > MAX_LINE {
+                        self.inbuf.clear();
+                        self.too_long();
+                        continue;
+                    }
+                    self.inbuf.extend_from_slice(part);
+                    let line = std::mem::take(&mut self.inbuf);
+                    self.handle(&line, shared);
+                }
+                None => {
+                    if !self.discarding {
+                        if self.inbuf.len() + data.len() > MAX_LINE {
+                            self.inbuf.clear();
+                            self.too_long();
+                            self.discarding = true;
+                        } else {
+                            self.inbuf.extend_from_slice(data);
+                        }
+                    }
+                    return;
+                }
+            }
+        }
+    }
+
+    fn too_long(&mut self) {
+        self.push_own(&Object::Error(ErrorObj {
+            message: format!("request longer than {MAX_LINE} bytes: ignored up to its newline"),
+        }));
+    }
+
+    fn handle(&mut self, line: &[u8], shared: &Shared) {
+        let reply = match request::parse(line) {
+            Ok(None) => return,
+            Ok(Some(Request::Watch(change))) => {
+                self.policy.apply(&change);
+                Object::Watch(self.policy.to_watch())
+            }
+            Ok(Some(Request::Poll)) => {
+                let state = shared.state.lock().expect("state lock");
+                let dists = state
+                    .last_dist
+                    .values()
+                    .filter(|d| self.policy.watches_pair(&d.pair))
+                    .cloned()
+                    .collect();
+                Object::Poll(Poll { dists })
+            }
+            Ok(Some(Request::Devices)) => {
+                let state = shared.state.lock().expect("state lock");
+                Object::Devices(Devices {
+                    devices: state.devices.values().cloned().collect(),
+                })
+            }
+            Err(message) => Object::Error(ErrorObj { message }),
+        };
+        self.push_own(&reply);
+    }
+}
