@@ -200,6 +200,13 @@ async fn watch_selects_reads_and_pairs_and_merges() {
         (w["reads"].clone(), w["pairs"].clone()),
         (false.into(), serde_json::json!(["gripper"]))
     );
+    server.publish(&read(3.5));
+    server.publish(&dist("gripper", 3.6));
+    assert_eq!(
+        c.next().await.unwrap()["class"],
+        "DIST",
+        "no READ after reads:false"
+    );
     // enable:false stops the data; POLL still answers.
     c.request(r#"?WATCH={"enable":false}"#).await;
     server.publish(&dist("gripper", 4.0));

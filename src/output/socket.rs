@@ -114,6 +114,8 @@ struct State {
 struct Shared {
     state: Mutex<State>,
     clients: AtomicUsize,
+    /// Clients whose policy asks for `READ`: with none, reads are not even serialised.
+    readers: AtomicUsize,
     opts: ServerOptions,
     tx: broadcast::Sender<Arc<Line>>,
 }
@@ -177,6 +179,7 @@ impl Server {
         let shared = Arc::new(Shared {
             state: Mutex::new(State::default()),
             clients: AtomicUsize::new(0),
+            readers: AtomicUsize::new(0),
             opts,
             tx,
         });
@@ -211,7 +214,9 @@ impl Server {
                 _ => return,
             }
         };
-        if self.shared.tx.receiver_count() == 0 {
+        if self.shared.tx.receiver_count() == 0
+            || (kind == Kind::Read && self.shared.readers.load(Ordering::SeqCst) == 0)
+        {
             return;
         }
         let mut bytes = obj.to_json().into_bytes();
@@ -374,11 +379,18 @@ struct Conn {
     cap: usize,
 }
 
-struct ClientCount<'a>(&'a AtomicUsize);
+/// Keeps `clients` and `readers` right however the client task ends.
+struct ClientCount<'a> {
+    shared: &'a Shared,
+    reads: bool,
+}
 
 impl Drop for ClientCount<'_> {
     fn drop(&mut self) {
-        self.0.fetch_sub(1, Ordering::SeqCst);
+        self.shared.clients.fetch_sub(1, Ordering::SeqCst);
+        if self.reads {
+            self.shared.readers.fetch_sub(1, Ordering::SeqCst);
+        }
     }
 }
 
@@ -389,18 +401,11 @@ async fn client(
     mut shutdown: watch::Receiver<bool>,
 ) {
     shared.clients.fetch_add(1, Ordering::SeqCst);
-    let _count = ClientCount(&shared.clients);
-    let mut c = Conn {
-        out: VecDeque::with_capacity(shared.opts.queue.min(4096)),
-        off: 0,
-        policy: Policy::default(),
-        missed: 0,
-        lagging: false,
-        inbuf: Vec::new(),
-        discarding: false,
-        reading: true,
-        cap: shared.opts.queue,
+    let mut count = ClientCount {
+        shared: &shared,
+        reads: false,
     };
+    let mut c = Conn::new(shared.opts.queue);
     c.push_own(&Object::Version(Version::current()));
     let mut buf = vec![0u8; MAX_LINE];
     loop {
@@ -426,7 +431,10 @@ async fn client(
                 }
                 match stream.try_read(&mut buf) {
                     Ok(0) => c.reading = false,
-                    Ok(n) => c.on_bytes(&buf[..n], &shared),
+                    Ok(n) => {
+                        c.on_bytes(&buf[..n], &shared);
+                        count.reads = c.policy.reads;
+                    }
                     Err(e) if e.kind() == io::ErrorKind::WouldBlock => {}
                     Err(_) => break,
                 }
@@ -445,6 +453,20 @@ async fn client(
 }
 
 impl Conn {
+    fn new(cap: usize) -> Conn {
+        Conn {
+            out: VecDeque::with_capacity(cap.min(4096)),
+            off: 0,
+            policy: Policy::default(),
+            missed: 0,
+            lagging: false,
+            inbuf: Vec::new(),
+            discarding: false,
+            reading: true,
+            cap,
+        }
+    }
+
     fn push_own(&mut self, obj: &Object) {
         let mut bytes = obj.to_json().into_bytes();
         bytes.push(b'\n');
@@ -548,7 +570,13 @@ impl Conn {
         let reply = match request::parse(line) {
             Ok(None) => return,
             Ok(Some(Request::Watch(change))) => {
+                let was = self.policy.reads;
                 self.policy.apply(&change);
+                match (was, self.policy.reads) {
+                    (false, true) => shared.readers.fetch_add(1, Ordering::SeqCst),
+                    (true, false) => shared.readers.fetch_sub(1, Ordering::SeqCst),
+                    _ => 0,
+                };
                 Object::Watch(self.policy.to_watch())
             }
             Ok(Some(Request::Poll)) => {
@@ -570,5 +598,125 @@ impl Conn {
             Err(message) => Object::Error(ErrorObj { message }),
         };
         self.push_own(&reply);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn shared(queue: usize) -> Shared {
+        Shared {
+            state: Mutex::new(State::default()),
+            clients: AtomicUsize::new(0),
+            readers: AtomicUsize::new(0),
+            opts: ServerOptions {
+                queue,
+                max_dropped: u64::MAX,
+            },
+            tx: broadcast::channel(16).0,
+        }
+    }
+
+    /// The replies queued for `input` fed in pieces cut at `cuts`.
+    fn replies(input: &[u8], cuts: &[usize]) -> Vec<String> {
+        let sh = shared(1 << 20);
+        let mut c = Conn::new(1 << 20);
+        let mut at = 0;
+        let mut cuts: Vec<usize> = cuts.iter().map(|&k| k % (input.len() + 1)).collect();
+        cuts.sort_unstable();
+        for k in cuts.into_iter().chain([input.len()]) {
+            c.on_bytes(&input[at..k], &sh);
+            at = k;
+        }
+        c.out
+            .iter()
+            .map(|o| String::from_utf8(o.bytes().to_vec()).unwrap())
+            .collect()
+    }
+
+    fn line() -> impl Strategy<Value = Vec<u8>> {
+        prop_oneof![
+            Just(b"?POLL;".to_vec()),
+            Just(b"?WATCH={\"reads\":true}".to_vec()),
+            Just(b"?DEVICES".to_vec()),
+            Just(b"".to_vec()),
+            proptest::collection::vec(
+                any::<u8>().prop_filter("no newline", |b| *b != b'\n'),
+                0..50
+            ),
+            (4000usize..9000).prop_map(|n| vec![b'x'; n]),
+        ]
+    }
+
+    proptest! {
+        /// However the bytes arrive, the same requests are seen, and an over-long line costs
+        /// exactly one ERROR and never more than MAX_LINE bytes of buffer.
+        #[test]
+        fn chunking_does_not_change_the_replies(
+            lines in proptest::collection::vec(line(), 1..12),
+            cuts in proptest::collection::vec(any::<usize>(), 0..20),
+        ) {
+            let mut input = Vec::new();
+            for l in &lines {
+                input.extend_from_slice(l);
+                input.push(b'\n');
+            }
+            let whole = replies(&input, &[]);
+            prop_assert_eq!(&replies(&input, &cuts), &whole);
+            // One reply per non-blank line after the banner-free start.
+            let expected = lines
+                .iter()
+                .filter(|l| l.len() > MAX_LINE || request::parse(l).map_or(true, |r| r.is_some()))
+                .count();
+            prop_assert_eq!(whole.len(), expected);
+            let too_long = lines.iter().filter(|l| l.len() > MAX_LINE).count();
+            prop_assert_eq!(whole.iter().filter(|r| r.contains("longer than 4096")).count(), too_long);
+        }
+    }
+
+    #[test]
+    fn inbuf_never_grows_past_a_line() {
+        let sh = shared(16);
+        let mut c = Conn::new(16);
+        for _ in 0..100 {
+            c.on_bytes(&[b'y'; 1000], &sh);
+            assert!(c.inbuf.len() <= MAX_LINE);
+        }
+        assert_eq!(c.out.len(), 1, "one ERROR for the one long line");
+        c.on_bytes(b"tail\n?POLL;\n", &sh);
+        assert_eq!(c.out.len(), 2);
+        assert!(String::from_utf8_lossy(c.out[1].bytes()).starts_with("{\"class\":\"POLL\""));
+    }
+
+    #[test]
+    fn lag_accounting() {
+        let mut c = Conn::new(4);
+        let line = |t: u32| {
+            Arc::new(Line {
+                kind: Kind::Dist,
+                pair: Some("g".into()),
+                bytes: format!("{t}\n").into_bytes().into_boxed_slice(),
+            })
+        };
+        for t in 0..10 {
+            c.offer(line(t));
+        }
+        assert_eq!((c.out.len(), c.missed, c.lagging), (4, 6, true));
+        // Draining to half resumes with a LAG for the 6 missed objects.
+        c.out.pop_front();
+        c.resume_if_caught_up();
+        assert!(c.lagging, "3 queued > 4/2: still lagging");
+        c.out.pop_front();
+        c.resume_if_caught_up();
+        assert!(!c.lagging);
+        assert_eq!(c.missed, 0);
+        assert_eq!(
+            c.out.back().unwrap().bytes(),
+            b"{\"class\":\"LAG\",\"dropped\":6}\n"
+        );
+        c.offer(line(10));
+        assert_eq!(c.out.back().unwrap().bytes(), b"10\n");
     }
 }
