@@ -22,3 +22,4 @@ pub mod output;
 pub mod reads;
 pub mod replay;
 pub mod sim;
+pub mod systemd;
