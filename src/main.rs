@@ -74,6 +74,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_env("M6E_TRACK_LOG")
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
@@ -89,13 +90,14 @@ fn main() -> ExitCode {
     ExitCode::from(EXIT_RUNTIME)
 }
 
-/// `--replay FILE`: decode the capture, print `READ` objects with `--reads`, summary on stderr.
+/// `--replay FILE`: the capture through the decoder, the tracker and the outputs; a summary on
+/// stderr at the end.
 fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
-    use std::io::Write;
-
-    use m6e_track::output::objects::{Object, Read};
-    use m6e_track::reads::ReadEvent;
+    use m6e_track::config::{self, Format as ConfigFormat};
+    use m6e_track::output::stdout::StdoutWriter;
+    use m6e_track::pipeline::Pipeline;
     use m6e_track::replay;
+    use m6e_track::track::Tracker;
 
     let mut reader = match replay::open(path) {
         Ok(r) => r,
@@ -104,48 +106,56 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
             return ExitCode::from(EXIT_RUNTIME);
         }
     };
-    if let Some(p) = &reader.header().problem {
+    let header = reader.header().clone();
+    if let Some(p) = &header.problem {
         tracing::warn!("{}: {p}", path.display());
     }
-    let started = reader.header().started_unix_us;
-    let text = cli.format == Some(Format::Text);
-    let stdout = std::io::stdout();
-    let mut out = std::io::BufWriter::new(stdout.lock());
-    let mut write_failed: Option<std::io::Error> = None;
-    let mut sink = |ev: ReadEvent| {
-        if write_failed.is_some() {
-            return;
-        }
-        let line = match ev {
-            ReadEvent::Read(r) if cli.reads => {
-                let o = Read::from_tag_read(&r, started);
-                if text {
-                    format!(
-                        "READ t={:.6} epc={} rssi={} phase={} freq={} ant={}",
-                        o.t, o.epc, o.rssi, o.phase, o.freq, o.ant
-                    )
-                } else {
-                    Object::Read(o).to_json()
-                }
-            }
-            ReadEvent::BadRecord { t_us, error } => {
-                tracing::warn!("t={:.6}s: bad tag record: {error}", t_us as f64 * 1e-6);
-                return;
-            }
-            _ => return,
-        };
-        if let Err(e) = writeln!(out, "{line}") {
-            write_failed = Some(e);
+    // The configuration is validated before any input is read (DESIGN.md).
+    let name = path.display().to_string();
+    let loaded = match config::load(cli.config.as_deref(), Some((&name, &header.text))) {
+        Ok(l) => l,
+        Err(e) => {
+            eprintln!("{e}");
+            return ExitCode::from(EXIT_USAGE);
         }
     };
+    if let Some(w) = &loaded.warning {
+        tracing::warn!("{w}");
+    }
+    tracing::info!("configuration: {}", loaded.source);
+    let cfg = loaded.config;
+    let tracker = match Tracker::from_config(&cfg) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("m6e-track: {}: {e}", loaded.source);
+            return ExitCode::from(EXIT_USAGE);
+        }
+    };
+    let format = match cli.format {
+        Some(Format::Json) => ConfigFormat::Json,
+        Some(Format::Text) => ConfigFormat::Text,
+        None => cfg.output.format,
+    };
+    let reads = cli.reads || cfg.output.reads;
+    let mut pipeline = Pipeline::new(tracker, reads, header.started_unix_us);
+    let stdout = std::io::stdout();
+    let mut out = StdoutWriter::new(std::io::BufWriter::new(stdout.lock()), format, reads);
+    let mut write_failed: Option<std::io::Error> = None;
     let result = replay::replay(
         &mut reader,
         replay::ReplayOptions {
             realtime: cli.realtime,
         },
-        &mut sink,
+        &mut |ev| {
+            pipeline.on_event(&ev, &mut |obj| {
+                if write_failed.is_none() {
+                    if let Err(e) = out.write(&obj) {
+                        write_failed = Some(e);
+                    }
+                }
+            })
+        },
     );
-    let flushed = out.flush();
     let summary = match result {
         Ok(s) => s,
         Err(e) => {
@@ -154,7 +164,48 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
         }
     };
     eprintln!("{}", summary.line());
-    if let Some(e) = write_failed.or(flushed.err()) {
+    let tc = pipeline.track_counters();
+    eprintln!(
+        "tracker: {} reads: {} probe ({} accepted, {} refused, {} on another antenna), {} target, \
+         {} other tags; {} DIST, {} PAIR, {} STATUS",
+        tc.reads,
+        tc.probe,
+        tc.accepted,
+        tc.rejected,
+        tc.wrong_antenna,
+        tc.target,
+        tc.other,
+        pipeline.counters().dists,
+        pipeline.counters().pair_objects,
+        pipeline.counters().status_objects,
+    );
+    for p in pipeline.tracker().summaries() {
+        let last = p.last.map_or_else(
+            || "no estimate".to_string(),
+            |e| {
+                format!(
+                    "last d = {:.4} m ± {:.4} ({}, conf {:.2})",
+                    e.d_m,
+                    e.d_sd_m,
+                    e.state.as_str(),
+                    e.conf
+                )
+            },
+        );
+        eprintln!(
+            "pair {}: {} estimates, {} refused, {} re-initialisations, phase {}; {last}",
+            p.name,
+            p.accepted,
+            p.rejected,
+            p.resets,
+            if p.phase_used {
+                "used"
+            } else {
+                "not used (RSSI alone)"
+            },
+        );
+    }
+    if let Some(e) = write_failed {
         if e.kind() != std::io::ErrorKind::BrokenPipe {
             eprintln!("m6e-track: writing stdout: {e}");
             return ExitCode::from(EXIT_RUNTIME);

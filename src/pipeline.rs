@@ -1,0 +1,155 @@
+//! From reads to output objects: the part of the data flow that replay and the live daemon
+//! share. Each [`ReadEvent`] of the reads stage goes to the tracker and becomes the objects of
+//! DESIGN.md (`READ`, `DIST`, `PAIR`, `STATUS`).
+//!
+//! Pure: no I/O, no clocks. The caller says where objects go.
+
+use crate::mercury::status::Status as StatusWord;
+use crate::output::objects::{self, Object, Read};
+use crate::reads::{ReadEvent, TagRead};
+use crate::track::{TrackCounters, TrackEvent, Tracker};
+
+/// What the pipeline counted, beside the tracker's own counters.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct PipelineCounters {
+    pub dists: u64,
+    pub pair_objects: u64,
+    pub status_objects: u64,
+    pub bad_records: u64,
+}
+
+pub struct Pipeline {
+    tracker: Tracker,
+    /// Emit a `READ` per tag read (`--reads`, or a socket client asked for them).
+    pub reads: bool,
+    /// Wall clock at `t = 0`, microseconds since the epoch, if known (the `time` field).
+    pub started_unix_us: Option<i64>,
+    counters: PipelineCounters,
+    /// Reused buffer for the tracker's events.
+    scratch: Vec<TrackEvent>,
+}
+
+impl Pipeline {
+    pub fn new(tracker: Tracker, reads: bool, started_unix_us: Option<i64>) -> Pipeline {
+        Pipeline {
+            tracker,
+            reads,
+            started_unix_us,
+            counters: PipelineCounters::default(),
+            scratch: Vec::with_capacity(4),
+        }
+    }
+
+    pub fn tracker(&self) -> &Tracker {
+        &self.tracker
+    }
+
+    pub fn counters(&self) -> PipelineCounters {
+        self.counters
+    }
+
+    pub fn track_counters(&self) -> TrackCounters {
+        self.tracker.counters()
+    }
+
+    /// One event of the reads stage; every object it yields goes to `out`, in order.
+    pub fn on_event(&mut self, event: &ReadEvent, out: &mut impl FnMut(Object)) {
+        match event {
+            ReadEvent::Read(read) => self.on_read(read, out),
+            ReadEvent::Status { t_us, status } => {
+                self.counters.status_objects += 1;
+                out(Object::Status(status_object(*t_us, *status)));
+            }
+            ReadEvent::BadRecord { t_us, error } => {
+                self.counters.bad_records += 1;
+                tracing::warn!(
+                    "t={:.6} s: tag record skipped: {error}",
+                    *t_us as f64 * 1e-6
+                );
+            }
+            ReadEvent::Boot { t_us, version } => {
+                tracing::info!(
+                    "t={:.6} s: the module booted: {} firmware {}",
+                    *t_us as f64 * 1e-6,
+                    version.model().name(),
+                    version.firmware_string()
+                );
+                if !version.model().reports_phase() {
+                    self.phase_less(
+                        *t_us,
+                        &format!("{} reports no phase", version.model().name()),
+                        out,
+                    );
+                }
+            }
+            ReadEvent::StreamStarted { .. }
+            | ReadEvent::StreamStopped { .. }
+            | ReadEvent::Temperature { .. } => {}
+        }
+    }
+
+    /// The reader reports no phase (e.g. an M6e Nano): run every pair on RSSI alone.
+    pub fn phase_less(&mut self, t_us: u64, reason: &str, out: &mut impl FnMut(Object)) {
+        let mut events = std::mem::take(&mut self.scratch);
+        self.tracker
+            .set_phase_less(t_us, reason, &mut |e| events.push(e));
+        self.emit_all(&mut events, out);
+    }
+
+    /// Time passes without reads (the live daemon's timer): staleness.
+    pub fn tick(&mut self, now_us: u64, out: &mut impl FnMut(Object)) {
+        let mut events = std::mem::take(&mut self.scratch);
+        self.tracker.tick(now_us, &mut |e| events.push(e));
+        self.emit_all(&mut events, out);
+    }
+
+    fn on_read(&mut self, read: &TagRead, out: &mut impl FnMut(Object)) {
+        if self.reads {
+            out(Object::Read(Read::from_tag_read(
+                read,
+                self.started_unix_us,
+            )));
+        }
+        let mut events = std::mem::take(&mut self.scratch);
+        self.tracker.on_read(read, &mut |e| events.push(e));
+        self.emit_all(&mut events, out);
+    }
+
+    /// Emits and drains `events`, then keeps the buffer for the next call (no allocation per
+    /// read once it has grown).
+    fn emit_all(&mut self, events: &mut Vec<TrackEvent>, out: &mut impl FnMut(Object)) {
+        for e in events.drain(..) {
+            match e {
+                TrackEvent::Dist { .. } => self.counters.dists += 1,
+                TrackEvent::Pair { .. } => self.counters.pair_objects += 1,
+            }
+            out(self.tracker.to_object(&e, self.started_unix_us));
+        }
+        self.scratch = std::mem::take(events);
+    }
+}
+
+/// The `STATUS` object of a status word the reader reported in the stream.
+pub fn status_object(t_us: u64, status: StatusWord) -> objects::Status {
+    let name = status
+        .name()
+        .map(str::to_string)
+        .unwrap_or_else(|| format!("status 0x{:04X}", status.0));
+    let message = match status.0 {
+        0x0504 => "the module is over its temperature limit and throttles reading: cool it or \
+                   lower the read power or duty cycle"
+            .to_string(),
+        0x0505 => "high return loss: check the antenna cable and connector".to_string(),
+        0x0503 => "antenna not connected: check the configured antenna ports".to_string(),
+        _ => format!(
+            "the reader reported 0x{:04X} ({name}) at the end of a search cycle",
+            status.0
+        ),
+    };
+    objects::Status {
+        t: objects::seconds(t_us),
+        code: u32::from(status.0),
+        name,
+        message,
+    }
+}

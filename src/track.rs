@@ -1,0 +1,586 @@
+//! The pairs stage: each tag read is routed by EPC to its probe/target pair; one estimator bank
+//! per pair (DESIGN.md "Data flow").
+//!
+//! Pure: time comes in with the reads (`TagRead::t_us`) and with [`Tracker::tick`]; nothing here
+//! reads a clock. A pair whose probe is not seen for `stale_after_s` goes `stale` (a `PAIR`
+//! object) and is re-initialised when the probe comes back: after a gap the old hypotheses say
+//! nothing about where the target is now.
+
+use std::collections::HashMap;
+
+use crate::config::{self, PairConfig};
+use crate::filter::bank::{self, Bank, BankError, BankParams, BankState, Estimate, PhaseMode};
+use crate::model::{Model, ModelError, ModelParams};
+use crate::output::objects::{self, Dist, Object, TrackState};
+use crate::reads::{Epc, TagRead};
+
+/// Everything one pair needs: who it is, and its model and filter parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PairSpec {
+    pub name: String,
+    pub probe_epc: Epc,
+    pub target_epc: Option<Epc>,
+    /// Only probe reads on this logical antenna count (the model assumes one antenna).
+    pub antenna: Option<u8>,
+    /// No probe read for this long, microseconds: the pair goes stale.
+    pub stale_after_us: u64,
+    pub model: ModelParams,
+    pub filter: BankParams,
+}
+
+impl PairSpec {
+    /// The pair as the configuration describes it (`[[pair]]`, `[pair.model]`, `[pair.filter]`).
+    pub fn from_config(p: &PairConfig) -> PairSpec {
+        let m = &p.model;
+        let model = ModelParams {
+            d0_m: m.d0_m,
+            rssi0_dbm: m.rssi0_dbm,
+            gamma0: m.gamma0,
+            phi_gamma0_rad: m.phi_gamma0_rad,
+            phi0_rad: m.phi0_rad,
+            channel_phi0_rad: m.channel_phi0_rad.clone(),
+            near_field: m.near_field.clone(),
+            near_field_below_m: m.near_field_below_m,
+            d_floor_m: p.filter.d_floor_m,
+        };
+        let f = &p.filter;
+        let filter = BankParams {
+            kind: match f.kind {
+                config::FilterKind::Mhukf => bank::FilterKind::Mhukf,
+                config::FilterKind::Mhekf => bank::FilterKind::Mhekf,
+            },
+            hypotheses: f.hypotheses as usize,
+            d_min_m: f.d_min_m,
+            d_max_m: f.d_max_m,
+            d_floor_m: f.d_floor_m,
+            d_ceiling_m: f.d_ceiling_m,
+            sigma_rssi_db: f.sigma_rssi_db,
+            sigma_phase_deg: f.sigma_phase_deg,
+            sigma_v0_mps: f.sigma_v0_mps,
+            sigma_dv_mps: f.sigma_dv_mps,
+            ..BankParams::default()
+        };
+        PairSpec {
+            name: p.name.clone(),
+            probe_epc: p.probe_epc,
+            target_epc: p.target_epc,
+            antenna: p.antenna,
+            stale_after_us: (p.stale_after_s * 1e6).round() as u64,
+            model,
+            filter,
+        }
+    }
+}
+
+/// Why a pair could not be set up.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TrackError {
+    #[error("pair '{pair}': model: {error}")]
+    Model { pair: String, error: ModelError },
+    #[error("pair '{pair}': filter: {error}")]
+    Filter { pair: String, error: BankError },
+    #[error("pairs '{0}' and '{1}' have the same probe EPC")]
+    SharedProbe(String, String),
+}
+
+/// What became of the reads, for the summary: `reads = probe + target + other`, and
+/// `probe = accepted + rejected + wrong_antenna`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct TrackCounters {
+    pub reads: u64,
+    /// Reads of a pair's probe tag.
+    pub probe: u64,
+    /// Probe reads the estimator accepted (one `DIST` each).
+    pub accepted: u64,
+    /// Probe reads the estimator refused (out of range, non-finite, no hypothesis left).
+    pub rejected: u64,
+    /// Probe reads on another antenna than the pair's.
+    pub wrong_antenna: u64,
+    /// Reads of a pair's target tag (not used by the estimate).
+    pub target: u64,
+    /// Reads of tags no pair knows.
+    pub other: u64,
+}
+
+/// Per-pair figures for the summary.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PairSummary {
+    pub name: String,
+    pub accepted: u64,
+    pub rejected: u64,
+    pub wrong_antenna: u64,
+    pub resets: u64,
+    pub last: Option<Estimate>,
+    pub phase_used: bool,
+}
+
+/// What the tracker tells the outputs.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TrackEvent {
+    /// A probe read the estimator accepted, and the estimate after it. `t_us` is the read's time
+    /// clamped so that it never goes backwards within the pair.
+    Dist {
+        pair: usize,
+        t_us: u64,
+        read: TagRead,
+        estimate: Estimate,
+    },
+    /// The pair changed state.
+    Pair {
+        pair: usize,
+        t_us: u64,
+        state: TrackState,
+        reason: String,
+    },
+}
+
+struct PairTrack {
+    spec: PairSpec,
+    bank: Bank,
+    /// Time of the last accepted read (DIST times never go backwards).
+    last_t_us: Option<u64>,
+    /// Time of the last probe read, accepted or not (staleness).
+    last_seen_us: Option<u64>,
+    stale: bool,
+    /// The state last announced in a `PAIR` object.
+    announced: Option<TrackState>,
+    phase_announced: bool,
+    accepted: u64,
+    rejected: u64,
+    wrong_antenna: u64,
+    resets: u64,
+}
+
+/// Routes reads to pairs and runs one bank per pair.
+pub struct Tracker {
+    pairs: Vec<PairTrack>,
+    probes: HashMap<Epc, usize>,
+    targets: HashMap<Epc, usize>,
+    counters: TrackCounters,
+}
+
+impl Tracker {
+    pub fn new(specs: Vec<PairSpec>) -> Result<Tracker, TrackError> {
+        let mut pairs = Vec::with_capacity(specs.len());
+        let mut probes = HashMap::new();
+        let mut targets = HashMap::new();
+        for (i, spec) in specs.into_iter().enumerate() {
+            let model = Model::new(spec.model.clone()).map_err(|error| TrackError::Model {
+                pair: spec.name.clone(),
+                error,
+            })?;
+            let bank =
+                Bank::new(model, spec.filter.clone()).map_err(|error| TrackError::Filter {
+                    pair: spec.name.clone(),
+                    error,
+                })?;
+            if let Some(&j) = probes.get(&spec.probe_epc) {
+                let other: &PairTrack = &pairs[j];
+                return Err(TrackError::SharedProbe(other.spec.name.clone(), spec.name));
+            }
+            probes.insert(spec.probe_epc, i);
+            if let Some(t) = spec.target_epc {
+                targets.insert(t, i);
+            }
+            pairs.push(PairTrack {
+                spec,
+                bank,
+                last_t_us: None,
+                last_seen_us: None,
+                stale: false,
+                announced: None,
+                phase_announced: false,
+                accepted: 0,
+                rejected: 0,
+                wrong_antenna: 0,
+                resets: 0,
+            });
+        }
+        Ok(Tracker {
+            pairs,
+            probes,
+            targets,
+            counters: TrackCounters::default(),
+        })
+    }
+
+    /// The pairs of a configuration.
+    pub fn from_config(config: &config::Config) -> Result<Tracker, TrackError> {
+        Tracker::new(config.pairs.iter().map(PairSpec::from_config).collect())
+    }
+
+    pub fn pair_name(&self, pair: usize) -> &str {
+        &self.pairs[pair].spec.name
+    }
+
+    pub fn pair_count(&self) -> usize {
+        self.pairs.len()
+    }
+
+    pub fn counters(&self) -> TrackCounters {
+        self.counters
+    }
+
+    pub fn summaries(&self) -> Vec<PairSummary> {
+        self.pairs
+            .iter()
+            .map(|p| PairSummary {
+                name: p.spec.name.clone(),
+                accepted: p.accepted,
+                rejected: p.rejected,
+                wrong_antenna: p.wrong_antenna,
+                resets: p.resets,
+                last: p.bank.last_estimate(),
+                phase_used: p.bank.phase_used(),
+            })
+            .collect()
+    }
+
+    /// Runs every pair on RSSI alone from now on (the reader reports no phase: an M6e Nano).
+    /// Banks restart, since what they learnt from the phase was junk.
+    pub fn set_phase_less(&mut self, t_us: u64, reason: &str, sink: &mut impl FnMut(TrackEvent)) {
+        for (i, p) in self.pairs.iter_mut().enumerate() {
+            if p.spec.filter.phase == PhaseMode::Off {
+                continue;
+            }
+            p.spec.filter.phase = PhaseMode::Off;
+            let model = Model::new(p.spec.model.clone()).expect("validated in Tracker::new");
+            p.bank = Bank::new(model, p.spec.filter.clone())
+                .expect("the same parameters with the phase off are valid");
+            p.phase_announced = true;
+            p.announced = Some(TrackState::Converging);
+            sink(TrackEvent::Pair {
+                pair: i,
+                t_us,
+                state: TrackState::Converging,
+                reason: format!("estimating from RSSI alone: {reason}"),
+            });
+        }
+    }
+
+    /// Time passes without reads: pairs whose probe has not been seen for `stale_after_s` go
+    /// stale. Called before every read, and by the live daemon on a timer.
+    pub fn tick(&mut self, now_us: u64, sink: &mut impl FnMut(TrackEvent)) {
+        for (i, p) in self.pairs.iter_mut().enumerate() {
+            let Some(seen) = p.last_seen_us else { continue };
+            if !p.stale && now_us.saturating_sub(seen) >= p.spec.stale_after_us {
+                p.stale = true;
+                p.announced = Some(TrackState::Stale);
+                sink(TrackEvent::Pair {
+                    pair: i,
+                    t_us: now_us,
+                    state: TrackState::Stale,
+                    reason: format!(
+                        "no probe read for {:.1} s",
+                        p.spec.stale_after_us as f64 * 1e-6
+                    ),
+                });
+            }
+        }
+    }
+
+    /// One decoded tag read (any tag).
+    pub fn on_read(&mut self, read: &TagRead, sink: &mut impl FnMut(TrackEvent)) {
+        self.counters.reads += 1;
+        self.tick(read.t_us, sink);
+        let Some(&i) = self.probes.get(&read.epc) else {
+            if self.targets.contains_key(&read.epc) {
+                self.counters.target += 1;
+            } else {
+                self.counters.other += 1;
+            }
+            return;
+        };
+        self.counters.probe += 1;
+        let p = &mut self.pairs[i];
+        if p.spec.antenna.is_some_and(|a| a != read.antenna) {
+            p.wrong_antenna += 1;
+            self.counters.wrong_antenna += 1;
+            return;
+        }
+        p.last_seen_us = Some(read.t_us);
+        if p.stale {
+            p.stale = false;
+            p.bank.reset();
+            p.resets += 1;
+            p.last_t_us = None;
+            p.announced = Some(TrackState::Converging);
+            sink(TrackEvent::Pair {
+                pair: i,
+                t_us: read.t_us,
+                state: TrackState::Converging,
+                reason: "probe seen again: re-initialised".to_string(),
+            });
+        }
+        // DIST times never go backwards within a pair (DESIGN.md `t`).
+        let t_us = p.last_t_us.map_or(read.t_us, |last| read.t_us.max(last));
+        let bank_read = bank::Read {
+            t_s: t_us as f64 * 1e-6,
+            rssi_dbm: f64::from(read.rssi_dbm),
+            phase_deg: f64::from(read.phase_deg),
+            freq_khz: read.freq_khz,
+        };
+        match p.bank.step(&bank_read) {
+            Ok(estimate) => {
+                p.accepted += 1;
+                self.counters.accepted += 1;
+                p.last_t_us = Some(t_us);
+                if !estimate.phase_used && !p.phase_announced {
+                    p.phase_announced = true;
+                    sink(TrackEvent::Pair {
+                        pair: i,
+                        t_us,
+                        state: track_state(estimate.state),
+                        reason: "the probe's phase never changes (a reader without phase, \
+                                 e.g. an M6e Nano): estimating from RSSI alone"
+                            .to_string(),
+                    });
+                }
+                let state = track_state(estimate.state);
+                if p.announced != Some(state) {
+                    let reason = match (p.announced, state) {
+                        (None, _) => "first probe read",
+                        (_, TrackState::Tracking) => "one hypothesis explains the reads",
+                        (_, TrackState::Lost) => {
+                            "the selected hypothesis no longer explains the reads: re-seeding"
+                        }
+                        _ => "no hypothesis clearly best",
+                    };
+                    p.announced = Some(state);
+                    sink(TrackEvent::Pair {
+                        pair: i,
+                        t_us,
+                        state,
+                        reason: reason.to_string(),
+                    });
+                }
+                sink(TrackEvent::Dist {
+                    pair: i,
+                    t_us,
+                    read: *read,
+                    estimate,
+                });
+            }
+            Err(e) => {
+                p.rejected += 1;
+                self.counters.rejected += 1;
+                tracing::debug!(pair = %p.spec.name, "read refused: {e}");
+            }
+        }
+    }
+
+    /// The output object of an event; `started_unix_us` is the wall clock at `t = 0`, if known.
+    pub fn to_object(&self, event: &TrackEvent, started_unix_us: Option<i64>) -> Object {
+        match event {
+            TrackEvent::Dist {
+                pair,
+                t_us,
+                read,
+                estimate: e,
+            } => Object::Dist(Dist {
+                pair: self.pairs[*pair].spec.name.clone(),
+                t: objects::seconds(*t_us),
+                time: started_unix_us.map(|s| objects::rfc3339_micros(s, *t_us)),
+                d: round6(e.d_m),
+                d_sd: round6(e.d_sd_m),
+                v: round6(e.v_mps),
+                v_sd: round6(e.v_sd_mps),
+                state: track_state(e.state),
+                hyp: e.hyp,
+                hyps: e.hyps,
+                conf: round6(e.conf),
+                rssi: i32::from(read.rssi_dbm),
+                phase: i32::from(read.phase_deg),
+                freq: read.freq_khz,
+                ant: read.antenna,
+            }),
+            TrackEvent::Pair {
+                pair,
+                t_us,
+                state,
+                reason,
+            } => Object::Pair(objects::Pair {
+                pair: self.pairs[*pair].spec.name.clone(),
+                t: objects::seconds(*t_us),
+                state: *state,
+                reason: reason.clone(),
+            }),
+        }
+    }
+}
+
+fn track_state(s: BankState) -> TrackState {
+    match s {
+        BankState::Converging => TrackState::Converging,
+        BankState::Tracking => TrackState::Tracking,
+        BankState::Lost => TrackState::Lost,
+    }
+}
+
+/// Micrometres and micro-units are far below what the estimate knows; keep the JSON short.
+fn round6(x: f64) -> f64 {
+    (x * 1e6).round() / 1e6
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::reads::ReadSource;
+
+    const PROBE: &str = "E28011700000020A0B0C0D01";
+    const TARGET: &str = "E28011700000020A0B0C0D02";
+
+    fn spec() -> PairSpec {
+        PairSpec {
+            name: "gripper".into(),
+            probe_epc: PROBE.parse().unwrap(),
+            target_epc: Some(TARGET.parse().unwrap()),
+            antenna: Some(1),
+            stale_after_us: 2_000_000,
+            model: ModelParams::default(),
+            filter: BankParams::default(),
+        }
+    }
+
+    fn read(epc: &str, t_us: u64, d_m: f64, ant: u8) -> TagRead {
+        let model = Model::new(ModelParams::default()).unwrap();
+        let p = model.predict(d_m, 867_500);
+        TagRead {
+            t_us,
+            epc: epc.parse().unwrap(),
+            antenna: ant,
+            antenna_byte: ant << 4 | ant,
+            rssi_dbm: p.rssi_dbm.round() as i8,
+            phase_deg: (p.phase_rad.to_degrees().round() as u16) % 180,
+            freq_khz: 867_500,
+            timestamp_ms: 0,
+            source: ReadSource::Stream,
+        }
+    }
+
+    fn collect(tracker: &mut Tracker, reads: &[TagRead]) -> Vec<TrackEvent> {
+        let mut events = Vec::new();
+        for r in reads {
+            tracker.on_read(r, &mut |e| events.push(e));
+        }
+        events
+    }
+
+    #[test]
+    fn routes_by_epc_and_antenna_and_counts_everything() {
+        let mut t = Tracker::new(vec![spec()]).unwrap();
+        let reads = [
+            read(PROBE, 0, 0.1, 1),
+            read(TARGET, 10_000, 0.1, 1),
+            read("AABB", 20_000, 0.1, 1),
+            read(PROBE, 30_000, 0.1, 2),
+            read(PROBE, 40_000, 0.1, 1),
+        ];
+        let events = collect(&mut t, &reads);
+        let dists = events
+            .iter()
+            .filter(|e| matches!(e, TrackEvent::Dist { .. }))
+            .count();
+        assert_eq!(dists, 2);
+        let c = t.counters();
+        assert_eq!((c.reads, c.probe, c.target, c.other), (5, 3, 1, 1));
+        assert_eq!((c.accepted, c.wrong_antenna, c.rejected), (2, 1, 0));
+        assert_eq!(c.reads, c.probe + c.target + c.other);
+        assert_eq!(c.probe, c.accepted + c.rejected + c.wrong_antenna);
+    }
+
+    #[test]
+    fn dist_times_never_go_backwards() {
+        let mut t = Tracker::new(vec![spec()]).unwrap();
+        let events = collect(
+            &mut t,
+            &[
+                read(PROBE, 1_000_000, 0.1, 1),
+                read(PROBE, 900_000, 0.1, 1),
+                read(PROBE, 1_100_000, 0.1, 1),
+            ],
+        );
+        let times: Vec<u64> = events
+            .iter()
+            .filter_map(|e| match e {
+                TrackEvent::Dist { t_us, .. } => Some(*t_us),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(times, vec![1_000_000, 1_000_000, 1_100_000]);
+    }
+
+    #[test]
+    fn stale_after_silence_then_reinitialised() {
+        let mut t = Tracker::new(vec![spec()]).unwrap();
+        let mut events = collect(&mut t, &[read(PROBE, 0, 0.1, 1)]);
+        t.tick(1_999_999, &mut |e| events.push(e));
+        assert!(!events.iter().any(|e| matches!(
+            e,
+            TrackEvent::Pair {
+                state: TrackState::Stale,
+                ..
+            }
+        )));
+        t.tick(2_000_000, &mut |e| events.push(e));
+        t.tick(3_000_000, &mut |e| events.push(e));
+        let stale = events
+            .iter()
+            .filter(|e| {
+                matches!(
+                    e,
+                    TrackEvent::Pair {
+                        state: TrackState::Stale,
+                        ..
+                    }
+                )
+            })
+            .count();
+        assert_eq!(stale, 1, "stale is announced once");
+        events.extend(collect(&mut t, &[read(PROBE, 3_500_000, 0.1, 1)]));
+        assert!(events.iter().any(|e| matches!(
+            e,
+            TrackEvent::Pair { state: TrackState::Converging, reason, .. } if reason.contains("re-initialised")
+        )));
+        assert_eq!(t.summaries()[0].resets, 1);
+    }
+
+    #[test]
+    fn two_pairs_cannot_share_a_probe() {
+        let mut b = spec();
+        b.name = "other".into();
+        assert!(matches!(
+            Tracker::new(vec![spec(), b]),
+            Err(TrackError::SharedProbe(..))
+        ));
+    }
+
+    #[test]
+    fn dist_object_carries_the_read_and_the_estimate() {
+        let mut t = Tracker::new(vec![spec()]).unwrap();
+        let events = collect(&mut t, &[read(PROBE, 1_500_000, 0.1, 1)]);
+        let dist = events
+            .iter()
+            .find(|e| matches!(e, TrackEvent::Dist { .. }))
+            .unwrap();
+        let json = t.to_object(dist, Some(0)).to_json();
+        assert!(json.starts_with(
+            r#"{"class":"DIST","pair":"gripper","t":1.5,"time":"1970-01-01T00:00:01.500000Z","d":"#
+        ));
+        for key in [
+            "\"d_sd\":",
+            "\"v\":",
+            "\"v_sd\":",
+            "\"state\":",
+            "\"hyp\":",
+            "\"hyps\":",
+            "\"conf\":",
+            "\"rssi\":",
+            "\"phase\":",
+            "\"freq\":867500",
+            "\"ant\":1",
+        ] {
+            assert!(json.contains(key), "{key} missing in {json}");
+        }
+    }
+}
