@@ -69,7 +69,11 @@ struct Cli {
 }
 
 #[derive(Debug, Subcommand)]
-enum Command {}
+enum Command {
+    /// Write a simulated capture (and its truth sidecar) of probe/target pairs on the paper's
+    /// trajectories.
+    Simulate(m6e_track::sim::options::SimulateArgs),
+}
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -80,6 +84,22 @@ fn main() -> ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .init();
+    if let Some(Command::Simulate(args)) = &cli.command {
+        return match args.run() {
+            Ok(summary) => {
+                eprintln!("{summary}");
+                ExitCode::SUCCESS
+            }
+            Err(e @ m6e_track::sim::options::SimulateError::Usage(_)) => {
+                eprintln!("m6e-track simulate: {e}");
+                ExitCode::from(EXIT_USAGE)
+            }
+            Err(e) => {
+                eprintln!("m6e-track simulate: {e}");
+                ExitCode::from(EXIT_RUNTIME)
+            }
+        };
+    }
     eprintln!("m6e-track: not implemented yet: {cli:?}");
     ExitCode::from(EXIT_RUNTIME)
 }

@@ -18,11 +18,69 @@
 //! | [`truth`]      | the `NAME.truth.csv` sidecar                                          |
 
 pub mod corrupt;
+pub mod fixtures;
 pub mod header;
 pub mod link;
 pub mod measure;
 pub mod rng;
 pub mod scenario;
 pub mod schedule;
+pub mod stream;
 pub mod trajectory;
 pub mod truth;
+pub mod options;
+
+use std::io;
+use std::path::{Path, PathBuf};
+
+use crate::capture::{CaptureWriter, Dir};
+
+pub use scenario::{Scenario, ScenarioError, SCENARIOS};
+pub use stream::{EmittedRead, Session, SimError, WireCounts};
+
+/// A finished simulation: the capture file's bytes, the truth sidecar's text, and what went in.
+#[derive(Debug, Clone)]
+pub struct Simulation {
+    /// The complete capture file (magic, header, records).
+    pub capture: Vec<u8>,
+    /// The header text inside it.
+    pub header: String,
+    /// `NAME.truth.csv`.
+    pub truth_csv: String,
+    pub session: Session,
+}
+
+/// Simulates `scenario` with `seed`: the same inputs give the same bytes on every build.
+pub fn simulate(scenario: &Scenario, seed: u64) -> Result<Simulation, SimError> {
+    let session = stream::simulate_session(scenario, seed)?;
+    let header = header::header_toml(scenario, seed);
+    let mut w = CaptureWriter::new(Vec::new(), &header).expect("writing to memory");
+    for r in &session.records {
+        let dir = if r.dir == link::DIR_HOST_TO_MODULE {
+            Dir::HostToReader
+        } else {
+            Dir::ReaderToHost
+        };
+        w.record(r.t_us, dir, &r.bytes).expect("writing to memory");
+    }
+    Ok(Simulation {
+        capture: w.into_inner(),
+        header,
+        truth_csv: truth::truth_csv(scenario),
+        session,
+    })
+}
+
+/// The truth sidecar's path for a capture path: `NAME.bin` -> `NAME.truth.csv` (any other
+/// extension is replaced the same way; none gets one appended).
+pub fn truth_path(capture: &Path) -> PathBuf {
+    capture.with_extension("truth.csv")
+}
+
+/// Writes the capture to `out` and the truth sidecar beside it ([`truth_path`]).
+pub fn write_files(sim: &Simulation, out: &Path) -> io::Result<PathBuf> {
+    std::fs::write(out, &sim.capture)?;
+    let truth = truth_path(out);
+    std::fs::write(&truth, &sim.truth_csv)?;
+    Ok(truth)
+}

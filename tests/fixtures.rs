@@ -1,0 +1,210 @@
+//! The committed fixtures are exactly what the simulator makes, and they decode to exactly what
+//! the simulator says it put on the wire.
+//!
+//! `M6E_REGENERATE_FIXTURES=1 cargo test --test fixtures` rewrites them (then review the diff).
+
+use std::path::PathBuf;
+
+use clap::Parser;
+use m6e_track::capture::{CaptureReader, Dir};
+use m6e_track::mercury::stream::StreamMessage;
+use m6e_track::mercury::{Decoder, Direction, Frame};
+use m6e_track::sim::fixtures::{Fixture, FIXTURES};
+use m6e_track::sim::options::SimulateArgs;
+use m6e_track::sim::schedule::TagRef;
+use m6e_track::sim::{simulate, truth_path, Simulation};
+
+#[derive(Parser)]
+struct Cmd {
+    #[command(flatten)]
+    args: SimulateArgs,
+}
+
+fn fixtures_dir() -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures"))
+}
+
+/// Simulates a fixture through the same option parsing as `m6e-track simulate`.
+fn regenerate(f: &Fixture) -> (SimulateArgs, Simulation) {
+    let out = fixtures_dir().join(f.file);
+    let mut argv = vec!["simulate".to_string()];
+    argv.extend(f.args.iter().map(|s| s.to_string()));
+    argv.extend(["--out".to_string(), out.display().to_string()]);
+    let args = Cmd::try_parse_from(argv).expect("fixture options parse").args;
+    let scenario = args.scenario().expect("fixture scenario valid");
+    let sim = simulate(&scenario, args.seed).expect("fixture simulates");
+    (args, sim)
+}
+
+#[test]
+fn fixtures_are_byte_identical_to_a_fresh_simulation() {
+    let rewrite = std::env::var_os("M6E_REGENERATE_FIXTURES").is_some();
+    let mut stale = Vec::new();
+    for f in FIXTURES {
+        let (args, sim) = regenerate(f);
+        if rewrite {
+            m6e_track::sim::write_files(&sim, &args.out).unwrap();
+            continue;
+        }
+        let capture = std::fs::read(&args.out)
+            .unwrap_or_else(|e| panic!("{}: {e}; regenerate with: {}", f.file, f.command()));
+        let truth = std::fs::read_to_string(truth_path(&args.out)).unwrap_or_default();
+        if capture != sim.capture || truth != sim.truth_csv {
+            stale.push(format!(
+                "{} differs from a fresh simulation ({} vs {} bytes); if the change is intended: {}",
+                f.file,
+                capture.len(),
+                sim.capture.len(),
+                f.command()
+            ));
+        }
+    }
+    assert!(stale.is_empty(), "{}", stale.join("\n"));
+}
+
+#[test]
+fn fixtures_readme_gives_every_command() {
+    let readme = std::fs::read_to_string(fixtures_dir().join("README.md")).unwrap();
+    for f in FIXTURES {
+        assert!(
+            readme.contains(&f.command()),
+            "fixtures/README.md lacks: {}",
+            f.command()
+        );
+    }
+}
+
+/// A decoded tag read, in the fields the simulator controls.
+#[derive(Debug, Clone, PartialEq)]
+struct Decoded {
+    epc: String,
+    rssi: i8,
+    phase: u16,
+    freq: u32,
+    antenna: u8,
+    timestamp_ms: u32,
+}
+
+/// Reads a fixture file with the library's capture reader and decodes the module's bytes.
+struct Decode {
+    reads: Vec<Decoded>,
+    frames: u64,
+    crc_errors: u64,
+    end_of_cycles: u64,
+    start_acks: u64,
+    stop_acks: u64,
+    bad_records: u64,
+    host_records: u64,
+}
+
+fn decode_file(path: &std::path::Path) -> Decode {
+    let file = std::fs::File::open(path).unwrap();
+    let mut reader = CaptureReader::new(std::io::BufReader::new(file)).unwrap();
+    let mut dec = Decoder::new(Direction::ModuleToHost);
+    let mut d = Decode {
+        reads: Vec::new(),
+        frames: 0,
+        crc_errors: 0,
+        end_of_cycles: 0,
+        start_acks: 0,
+        stop_acks: 0,
+        bad_records: 0,
+        host_records: 0,
+    };
+    let mut handle = |f: Frame<'_>, d: &mut Decode| match StreamMessage::parse(&f) {
+        Ok(StreamMessage::Tag(t)) => {
+            let r = t.record;
+            d.reads.push(Decoded {
+                epc: r.epc.to_hex(),
+                rssi: r.rssi_dbm.unwrap(),
+                phase: r.phase_deg.unwrap(),
+                freq: r.freq_khz.unwrap(),
+                antenna: r.antenna.unwrap(),
+                timestamp_ms: r.timestamp_ms.unwrap(),
+            });
+        }
+        Ok(StreamMessage::EndOfCycle(_)) => d.end_of_cycles += 1,
+        Ok(StreamMessage::StartAck { .. }) => d.start_acks += 1,
+        Ok(StreamMessage::StopAck { .. }) => d.stop_acks += 1,
+        Ok(_) => {}
+        Err(_) => d.bad_records += 1,
+    };
+    while let Some(rec) = reader.next_record().unwrap() {
+        if rec.dir == Dir::HostToReader {
+            d.host_records += 1;
+            continue;
+        }
+        dec.feed(&rec.bytes);
+        while let Some(f) = dec.next_frame() {
+            handle(f, &mut d);
+        }
+    }
+    assert!(reader.damage().is_none(), "{}: {:?}", path.display(), reader.damage());
+    dec.finish();
+    let s = dec.stats();
+    d.frames = s.frames;
+    d.crc_errors = s.crc_errors;
+    d
+}
+
+#[test]
+fn fixtures_decode_to_what_the_simulator_sent() {
+    for f in FIXTURES {
+        let (args, sim) = regenerate(f);
+        let d = decode_file(&args.out);
+        let c = sim.session.counts;
+        let emitted: Vec<Decoded> = sim
+            .session
+            .reads
+            .iter()
+            .map(|r| Decoded {
+                epc: r.epc.to_hex(),
+                rssi: r.rssi_dbm,
+                phase: r.phase_deg,
+                freq: r.freq_khz,
+                antenna: r.antenna_byte,
+                timestamp_ms: r.timestamp_ms,
+            })
+            .collect();
+        assert_eq!(d.start_acks, 1, "{}", f.file);
+        assert_eq!(d.stop_acks, 1, "{}", f.file);
+        assert_eq!(d.host_records, c.host_frames, "{}", f.file);
+        if c.corruption.total() == 0 {
+            assert_eq!(d.crc_errors, 0, "{}", f.file);
+            assert_eq!(d.bad_records, 0, "{}", f.file);
+            assert_eq!(d.frames, c.module_frames, "{}", f.file);
+            assert_eq!(d.end_of_cycles, c.end_of_cycle_frames, "{}", f.file);
+            assert_eq!(d.reads.len(), emitted.len(), "{}", f.file);
+            assert_eq!(d.reads, emitted, "{}", f.file);
+        } else {
+            // Every decoded read is one the simulator sent, in order (a bad frame is dropped,
+            // never turned into a read), and every frame corruption did not touch survives.
+            assert!(d.crc_errors > 0, "{}", f.file);
+            let mut it = emitted.iter();
+            for r in &d.reads {
+                assert!(it.any(|e| e == r), "{}: decoded read not sent: {r:?}", f.file);
+            }
+            let intact = sim.session.reads.iter().filter(|r| !r.corrupted).count();
+            assert!(
+                d.reads.len() >= intact,
+                "{}: {} reads decoded, {intact} frames were intact",
+                f.file,
+                d.reads.len()
+            );
+            assert!(d.reads.len() < emitted.len(), "{}", f.file);
+        }
+        // The probe's reads: its EPC, its pair's antenna, RSSI within rounding plus 5 sd of the
+        // noise-free model.
+        let sigma = args.sigma_rssi.unwrap_or(0.5);
+        for (i, p) in sim.session.reads.iter().enumerate() {
+            if let TagRef::Probe(k) = p.tag {
+                let pair = &args.scenario().unwrap().pairs[k];
+                assert_eq!(emitted[i].epc, pair.probe_epc.to_hex());
+                assert_eq!(p.antenna_byte, pair.antenna * 0x11);
+                let err = (p.rssi_dbm as f64 - p.model_rssi_dbm).abs();
+                assert!(err <= 0.5 + 5.0 * sigma, "{}: RSSI off by {err} dB", f.file);
+                assert!(p.phase_deg < 180);
+            }
+        }
+    }
+}
