@@ -30,7 +30,9 @@ fn regenerate(f: &Fixture) -> (SimulateArgs, Simulation) {
     let mut argv = vec!["simulate".to_string()];
     argv.extend(f.args.iter().map(|s| s.to_string()));
     argv.extend(["--out".to_string(), out.display().to_string()]);
-    let args = Cmd::try_parse_from(argv).expect("fixture options parse").args;
+    let args = Cmd::try_parse_from(argv)
+        .expect("fixture options parse")
+        .args;
     let scenario = args.scenario().expect("fixture scenario valid");
     let sim = simulate(&scenario, args.seed).expect("fixture simulates");
     (args, sim)
@@ -111,7 +113,7 @@ fn decode_file(path: &std::path::Path) -> Decode {
         bad_records: 0,
         host_records: 0,
     };
-    let mut handle = |f: Frame<'_>, d: &mut Decode| match StreamMessage::parse(&f) {
+    let handle = |f: Frame<'_>, d: &mut Decode| match StreamMessage::parse(&f) {
         Ok(StreamMessage::Tag(t)) => {
             let r = t.record;
             d.reads.push(Decoded {
@@ -139,7 +141,12 @@ fn decode_file(path: &std::path::Path) -> Decode {
             handle(f, &mut d);
         }
     }
-    assert!(reader.damage().is_none(), "{}: {:?}", path.display(), reader.damage());
+    assert!(
+        reader.damage().is_none(),
+        "{}: {:?}",
+        path.display(),
+        reader.damage()
+    );
     dec.finish();
     let s = dec.stats();
     d.frames = s.frames;
@@ -182,7 +189,11 @@ fn fixtures_decode_to_what_the_simulator_sent() {
             assert!(d.crc_errors > 0, "{}", f.file);
             let mut it = emitted.iter();
             for r in &d.reads {
-                assert!(it.any(|e| e == r), "{}: decoded read not sent: {r:?}", f.file);
+                assert!(
+                    it.any(|e| e == r),
+                    "{}: decoded read not sent: {r:?}",
+                    f.file
+                );
             }
             let intact = sim.session.reads.iter().filter(|r| !r.corrupted).count();
             assert!(
@@ -206,5 +217,60 @@ fn fixtures_decode_to_what_the_simulator_sent() {
                 assert!(p.phase_deg < 180);
             }
         }
+    }
+}
+
+/// Through the daemon's own replay path (`--replay`): the reads come out in order with the
+/// values sent, and their reconstructed times (cycle start on the host clock + the record's ms
+/// offset) sit within the link's latency of the true read times.
+#[test]
+fn fixtures_replay_with_times_near_the_truth() {
+    use m6e_track::reads::ReadEvent;
+    use m6e_track::replay::{replay_file, ReplayOptions};
+    for f in FIXTURES {
+        let (args, sim) = regenerate(f);
+        let mut reads = Vec::new();
+        let (header, summary) = replay_file(&args.out, ReplayOptions::default(), &mut |ev| {
+            if let ReadEvent::Read(r) = ev {
+                reads.push(r)
+            }
+        })
+        .unwrap();
+        assert_eq!(header.source.as_deref(), Some("simulator"), "{}", f.file);
+        assert!(header.problem.is_none(), "{}: {:?}", f.file, header.problem);
+        let c = sim.session.counts;
+        assert_eq!(summary.reads.stop_acks, 1, "{}", f.file);
+        if c.corruption.total() > 0 {
+            assert!(summary.rx.crc_errors > 0 && summary.rx.skipped_bytes > 0);
+            continue;
+        }
+        assert_eq!(summary.rx.frames, c.module_frames, "{}", f.file);
+        assert_eq!(summary.tx.frames, c.host_frames, "{}", f.file);
+        assert_eq!(summary.rx.crc_errors, 0, "{}", f.file);
+        assert_eq!(
+            summary.reads.end_of_cycles, c.end_of_cycle_frames,
+            "{}",
+            f.file
+        );
+        assert_eq!(reads.len(), sim.session.reads.len(), "{}", f.file);
+        let mut worst_us: f64 = 0.0;
+        for (got, sent) in reads.iter().zip(&sim.session.reads) {
+            assert_eq!(got.epc, sent.epc);
+            assert_eq!(got.rssi_dbm, sent.rssi_dbm);
+            assert_eq!(got.phase_deg, sent.phase_deg);
+            assert_eq!(got.freq_khz, sent.freq_khz);
+            assert_eq!(got.antenna_byte, sent.antenna_byte);
+            // Reconstructed minus true: the end-of-cycle frame's trip to the host (UART, queue
+            // and read() latency up to 8 ms) minus the module's 1-3 ms cycle restart and the
+            // timestamp's truncation to whole ms.
+            let dt = got.t_us as f64 - sent.t_us;
+            assert!(
+                (-4_500.0..20_000.0).contains(&dt),
+                "{}: read time off by {dt} µs",
+                f.file
+            );
+            worst_us = worst_us.max(dt.abs());
+        }
+        assert!(worst_us > 0.0);
     }
 }

@@ -39,7 +39,14 @@ pub const FIXTURES: &[Fixture] = &[
     },
     Fixture {
         file: "corrupted.bin",
-        args: &["--scenario", "forward", "--seed", "6", "--corrupt-rate", "0.002"],
+        args: &[
+            "--scenario",
+            "forward",
+            "--seed",
+            "6",
+            "--corrupt-rate",
+            "0.002",
+        ],
         what: "the forward sweep with 0.2 % of streamed bytes flipped, inserted or deleted",
     },
     Fixture {

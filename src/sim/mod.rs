@@ -22,13 +22,13 @@ pub mod fixtures;
 pub mod header;
 pub mod link;
 pub mod measure;
+pub mod options;
 pub mod rng;
 pub mod scenario;
 pub mod schedule;
 pub mod stream;
 pub mod trajectory;
 pub mod truth;
-pub mod options;
 
 use std::io;
 use std::path::{Path, PathBuf};
@@ -83,4 +83,47 @@ pub fn write_files(sim: &Simulation, out: &Path) -> io::Result<PathBuf> {
     let truth = truth_path(out);
     std::fs::write(&truth, &sim.truth_csv)?;
     Ok(truth)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn same_seed_same_bytes_other_seed_other_bytes() {
+        let s = Scenario::named("stationary").unwrap();
+        let a = simulate(&s, 11).unwrap();
+        let b = simulate(&s, 11).unwrap();
+        let c = simulate(&s, 12).unwrap();
+        assert_eq!(a.capture, b.capture);
+        assert_ne!(a.capture, c.capture);
+        // The header (and the truth) do not depend on the random draws, only on the inputs.
+        assert_eq!(a.truth_csv, c.truth_csv);
+        assert_eq!(a.header.replace("seed = 11", "seed = 12"), c.header);
+    }
+
+    #[test]
+    fn corruption_changes_only_the_streamed_bytes() {
+        let mut s = Scenario::named("stationary").unwrap();
+        let clean = simulate(&s, 3).unwrap();
+        s.corruption = Some(scenario::CorruptionSpec {
+            rate_per_byte: 0.01,
+        });
+        let bad = simulate(&s, 3).unwrap();
+        // Same reads planned and measured (separate random streams), only their bytes differ.
+        assert_eq!(clean.session.reads.len(), bad.session.reads.len());
+        for (a, b) in clean.session.reads.iter().zip(&bad.session.reads) {
+            assert_eq!((a.t_us, a.epc, a.rssi_dbm), (b.t_us, b.epc, b.rssi_dbm));
+        }
+        assert!(bad.session.counts.corrupted_frames > 100);
+        assert_ne!(clean.capture, bad.capture);
+    }
+
+    #[test]
+    fn truth_goes_beside_the_capture() {
+        assert_eq!(
+            truth_path(Path::new("fixtures/run2.bin")),
+            PathBuf::from("fixtures/run2.truth.csv")
+        );
+    }
 }

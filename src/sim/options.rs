@@ -16,7 +16,7 @@ Scenarios (paper: Bianchi et al., IEEE J-RFID 2024):
   stationary      10 cm for 10 s; 150 probe reads/s
   two-pairs       'gripper' (antenna 1) 5 -> 20 cm at 1.5 cm/s; 'drawer' (antenna 2) 8 cm for
                   4 s then 8 -> 16 cm at 1 cm/s (12 s); 70 probe reads/s each
-  steps           Sec. V-A as measured: 4 -> 28 cm in 1 cm steps held 1 s each (26 s); 60 reads/s
+  steps           Sec. V-A as measured: 4 -> 28 cm in 1 cm steps held 1 s each (25 s); 60 reads/s
 Unless overridden: an M6e in EU3 at 27 dBm, channels 865700,866300,866900,867500 kHz (200 ms
 each), 1000 ms search cycles, 115200 baud, target 25 reads/s (15 in two-pairs), two stray tags
 at 10 reads/s each (one in two-pairs), noise 0.5 dB / 5 deg, jitter 0.5, read() latency
@@ -108,8 +108,8 @@ pub struct SimulateArgs {
 
     /// Chunking: a host read() returns this long after its first byte arrived, uniform in
     /// MIN..=MAX microseconds, with every byte that arrived by then.
-    #[arg(long, value_name = "MIN,MAX", value_delimiter = ',', num_args = 2)]
-    pub latency_us: Option<Vec<u32>>,
+    #[arg(long, value_name = "MIN,MAX", value_parser = parse_range_us)]
+    pub latency_us: Option<(u32, u32)>,
 
     /// Chunking: the most bytes one read() returns.
     #[arg(long, value_name = "BYTES")]
@@ -119,6 +119,19 @@ pub struct SimulateArgs {
     /// without it the header has none, so READ/DIST objects carry no `time`.
     #[arg(long, value_name = "US")]
     pub started_unix_us: Option<u64>,
+}
+
+/// `MIN,MAX` in microseconds.
+fn parse_range_us(s: &str) -> Result<(u32, u32), String> {
+    let (a, b) = s
+        .split_once(',')
+        .ok_or_else(|| format!("'{s}': expected MIN,MAX (microseconds)"))?;
+    let n = |x: &str| {
+        x.trim()
+            .parse::<u32>()
+            .map_err(|e| format!("'{x}': {e} (expected microseconds)"))
+    };
+    Ok((n(a)?, n(b)?))
 }
 
 /// Why `simulate` failed: bad options (exit 2) or the files (exit 1).
@@ -206,8 +219,8 @@ impl SimulateArgs {
                 return Err(ScenarioError::BadCorruption(v).into());
             }
         }
-        if let Some(v) = &self.latency_us {
-            s.host.read_latency_us = (v[0], v[1]);
+        if let Some(v) = self.latency_us {
+            s.host.read_latency_us = v;
         }
         if let Some(v) = self.read_max {
             if v > 65535 {

@@ -292,7 +292,7 @@ pub const SCENARIOS: &[(&str, &str)] = &[
     ),
     (
         "steps",
-        "paper Sec. V-A as measured: 4 -> 28 cm in 1 cm steps held 1 s each, 26 s",
+        "paper Sec. V-A as measured: 4 -> 28 cm in 1 cm steps held 1 s each, 25 s",
     ),
 ];
 

@@ -9,7 +9,7 @@
 
 use crc::{Crc, CRC_16_GENIBUS};
 
-use crate::mercury::commands::{region, ContinuousRead, Command};
+use crate::mercury::commands::{region, Command, ContinuousRead};
 use crate::mercury::frame::encode_response;
 use crate::mercury::responses::{ResponseData, VersionInfo};
 use crate::mercury::stream::{StreamMessage, StreamedTag};
@@ -129,7 +129,8 @@ pub enum SimError {
 /// table, ending with the start of continuous reading.
 pub fn boot_commands(scenario: &Scenario) -> Result<Vec<Command>, SimError> {
     let r = &scenario.reader;
-    let code = region::from_name(&r.region).ok_or_else(|| SimError::UnknownRegion(r.region.clone()))?;
+    let code =
+        region::from_name(&r.region).ok_or_else(|| SimError::UnknownRegion(r.region.clone()))?;
     let cdbm = (r.power_dbm * 100.0).round();
     if !(i16::MIN as f64..=i16::MAX as f64).contains(&cdbm) {
         return Err(SimError::BadPower(r.power_dbm));
@@ -203,7 +204,11 @@ pub fn simulate_session(scenario: &Scenario, seed: u64) -> Result<Session, SimEr
         counts.host_frames += 1;
         let received = t_write + bytes.len() as f64 * link.byte_us();
         let (reply, slow) = reply_to(cmd)?;
-        let (lo, hi) = if slow { SLOW_REPLY_DELAY_US } else { REPLY_DELAY_US };
+        let (lo, hi) = if slow {
+            SLOW_REPLY_DELAY_US
+        } else {
+            REPLY_DELAY_US
+        };
         let ready = received + module_rng.uniform_in(lo, hi);
         link.module_send(&reply, ready);
         counts.module_frames += 1;
@@ -216,7 +221,9 @@ pub fn simulate_session(scenario: &Scenario, seed: u64) -> Result<Session, SimEr
     }
 
     // Streaming until the host stops at the end of the trajectories.
-    let stop = Command::StopContinuousRead.to_frame_bytes().map_err(frame_err)?;
+    let stop = Command::StopContinuousRead
+        .to_frame_bytes()
+        .map_err(frame_err)?;
     let t_stop = (scenario.end_s() * 1e6).max(t);
     let stop_received = t_stop + stop.len() as f64 * link.byte_us();
     let mut measurer = Measurer::new(scenario, seed)?;
@@ -232,7 +239,9 @@ pub fn simulate_session(scenario: &Scenario, seed: u64) -> Result<Session, SimEr
                 let (epc, antenna) = match r.tag {
                     TagRef::Probe(i) => (scenario.pairs[i].probe_epc, r.antenna),
                     TagRef::Target(i) => (
-                        scenario.pairs[i].target_epc.expect("planned only with a target"),
+                        scenario.pairs[i]
+                            .target_epc
+                            .expect("planned only with a target"),
                         r.antenna,
                     ),
                     TagRef::Stray(i) => (scenario.strays[i].epc, r.antenna),
@@ -284,7 +293,12 @@ pub fn simulate_session(scenario: &Scenario, seed: u64) -> Result<Session, SimEr
         let frame = match scenario.corruption {
             Some(c) if c.rate_per_byte > 0.0 => {
                 let before = counts.corruption.total();
-                let f = corrupt(&frame, c.rate_per_byte, &mut corrupt_rng, &mut counts.corruption);
+                let f = corrupt(
+                    &frame,
+                    c.rate_per_byte,
+                    &mut corrupt_rng,
+                    &mut counts.corruption,
+                );
                 touched = counts.corruption.total() > before;
                 f
             }
@@ -308,7 +322,9 @@ pub fn simulate_session(scenario: &Scenario, seed: u64) -> Result<Session, SimEr
     let flush_at = stop_received + module_rng.uniform_in(REPLY_DELAY_US.0, REPLY_DELAY_US.1);
     link.module_send(&eoc, flush_at);
     let mut ack = Vec::new();
-    StreamMessage::stop_ack().encode(&mut ack).map_err(frame_err)?;
+    StreamMessage::stop_ack()
+        .encode(&mut ack)
+        .map_err(frame_err)?;
     link.module_send(&ack, flush_at);
     counts.module_frames += 2;
     counts.end_of_cycle_frames += 1;
@@ -390,10 +406,16 @@ mod tests {
         let v = VersionInfo::parse(f.data()).unwrap();
         assert_eq!(v.hardware[0], 0x18);
         // The start ack, then tag frames and end of cycles, then flush + stop ack.
-        assert_eq!(frames[8], [0xFF, 0x04, 0x2F, 0x00, 0x00, 0x01, 0x22, 0x00, 0x00, 0x6D, 0xC3]);
+        assert_eq!(
+            frames[8],
+            [0xFF, 0x04, 0x2F, 0x00, 0x00, 0x01, 0x22, 0x00, 0x00, 0x6D, 0xC3]
+        );
         let n = frames.len();
         assert_eq!(frames[n - 2], [0xFF, 0x00, 0x22, 0x04, 0x00, 0x84, 0xE0]);
-        assert_eq!(frames[n - 1], [0xFF, 0x01, 0x2F, 0x00, 0x00, 0x02, 0x30, 0xE6]);
+        assert_eq!(
+            frames[n - 1],
+            [0xFF, 0x01, 0x2F, 0x00, 0x00, 0x02, 0x30, 0xE6]
+        );
         let eoc = frames
             .iter()
             .filter(|f| f[..] == [0xFF, 0x00, 0x22, 0x04, 0x00, 0x84, 0xE0])
@@ -401,15 +423,24 @@ mod tests {
         assert_eq!(eoc, session.counts.end_of_cycle_frames);
         // 10 s of 1 s cycles: 9 ends of cycle plus the stop's flush.
         assert_eq!(eoc, 10);
-        let tags = frames.iter().filter(|f| f[2] == 0x22 && f[1] == 0x28).count() as u64;
+        let tags = frames
+            .iter()
+            .filter(|f| f[2] == 0x22 && f[1] == 0x28)
+            .count() as u64;
         assert_eq!(tags, session.counts.tag_frames);
         assert_eq!(tags, session.reads.len() as u64);
         // Host frames: 9 boot commands and the stop.
         assert_eq!(session.records.iter().filter(|r| r.dir == 0).count(), 10);
         // Records in time order, each at most 255 bytes and non-empty.
         assert!(session.records.windows(2).all(|w| w[0].t_us <= w[1].t_us));
-        assert!(session.records.iter().all(|r| (1..=255).contains(&r.bytes.len())));
+        assert!(session
+            .records
+            .iter()
+            .all(|r| (1..=255).contains(&r.bytes.len())));
         // Some frames span records.
-        assert!(session.records.iter().any(|r| r.dir == 1 && r.bytes[0] != 0xFF));
+        assert!(session
+            .records
+            .iter()
+            .any(|r| r.dir == 1 && r.bytes[0] != 0xFF));
     }
 }
