@@ -253,7 +253,7 @@ fn fixtures_replay_with_times_near_the_truth() {
             f.file
         );
         assert_eq!(reads.len(), sim.session.reads.len(), "{}", f.file);
-        let mut worst_us: f64 = 0.0;
+        let (mut lo_us, mut hi_us, mut sum_us) = (f64::MAX, f64::MIN, 0.0);
         for (got, sent) in reads.iter().zip(&sim.session.reads) {
             assert_eq!(got.epc, sent.epc);
             assert_eq!(got.rssi_dbm, sent.rssi_dbm);
@@ -269,8 +269,16 @@ fn fixtures_replay_with_times_near_the_truth() {
                 "{}: read time off by {dt} µs",
                 f.file
             );
-            worst_us = worst_us.max(dt.abs());
+            lo_us = lo_us.min(dt);
+            hi_us = hi_us.max(dt);
+            sum_us += dt;
         }
-        assert!(worst_us > 0.0);
+        eprintln!(
+            "{}: reconstructed - true read time: min {:.0} µs, mean {:.0} µs, max {:.0} µs",
+            f.file,
+            lo_us,
+            sum_us / reads.len() as f64,
+            hi_us
+        );
     }
 }

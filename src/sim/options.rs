@@ -66,7 +66,8 @@ pub struct SimulateArgs {
     pub jitter: Option<f64>,
 
     /// Hop table, kHz, comma-separated, hopped in this order (one entry = fixed frequency).
-    /// The probe's phase follows each read's own frequency (beta = 2 pi f / c).
+    /// The probe's phase follows each read's own frequency (beta = 2 pi f / c). Channels must
+    /// lie in the region's band (checked for EU3, IN, NA2, NA3, JP, PRC, KR2, AU, NZ, OPEN).
     #[arg(long, value_name = "KHZ,...", value_delimiter = ',')]
     pub channels: Option<Vec<u32>>,
 

@@ -136,11 +136,33 @@ pub enum ScenarioError {
         load_pct: f64,
         baud: u32,
     },
+    #[error("channel {freq_khz} kHz is outside region {region} ({bands})")]
+    ChannelOutsideRegion {
+        freq_khz: u32,
+        region: String,
+        bands: String,
+    },
     #[error("two tags share the EPC {0}")]
     DuplicateEpc(String),
     #[error("two pairs share the name '{0}'")]
     DuplicatePair(String),
 }
+
+/// Channel plans of the regions mercury.md 4.4 gives (kHz, inclusive): a channel outside its
+/// region's bands is refused, as the firmware would (0x0104 / 0x0105). Regions not listed are
+/// not checked.
+pub const REGION_BANDS_KHZ: &[(&str, &[(u32, u32)])] = &[
+    ("EU3", &[(865_600, 867_600)]),
+    ("IN", &[(865_000, 867_000)]),
+    ("NA2", &[(917_400, 927_200)]),
+    ("NA3", &[(917_500, 922_500)]),
+    ("JP", &[(916_800, 923_400)]),
+    ("PRC", &[(920_125, 924_875)]),
+    ("KR2", &[(917_000, 923_500)]),
+    ("AU", &[(920_000, 926_000)]),
+    ("NZ", &[(922_000, 927_500)]),
+    ("OPEN", &[(859_000, 873_000), (915_000, 930_000)]),
+];
 
 /// Bytes of one streamed tag frame with metadata 0x01FF and a 96-bit EPC (mercury.md 5.2).
 pub const TAG_FRAME_BYTES_96: usize = 47;
@@ -214,6 +236,24 @@ impl Scenario {
         }
         if r.frequencies_khz.is_empty() || r.frequencies_khz.len() > 62 {
             return Err(ScenarioError::BadChannels(r.frequencies_khz.len()));
+        }
+        if let Some((_, bands)) = REGION_BANDS_KHZ
+            .iter()
+            .find(|(n, _)| n.eq_ignore_ascii_case(&r.region))
+        {
+            for &f in &r.frequencies_khz {
+                if !bands.iter().any(|&(lo, hi)| (lo..=hi).contains(&f)) {
+                    let bands: Vec<String> = bands
+                        .iter()
+                        .map(|(lo, hi)| format!("{lo}..{hi} kHz"))
+                        .collect();
+                    return Err(ScenarioError::ChannelOutsideRegion {
+                        freq_khz: f,
+                        region: r.region.clone(),
+                        bands: bands.join(", "),
+                    });
+                }
+            }
         }
         if r.hop_dwell_ms == 0 {
             return Err(ScenarioError::Zero("the hop dwell time"));
@@ -513,6 +553,16 @@ mod tests {
             Err(ScenarioError::LineOverloaded { .. })
         ));
         s.reader.baud = 921_600;
+        s.validate().unwrap();
+        s.reader.frequencies_khz = vec![915_250];
+        assert!(matches!(
+            s.validate(),
+            Err(ScenarioError::ChannelOutsideRegion {
+                freq_khz: 915_250,
+                ..
+            })
+        ));
+        s.reader.region = "OPEN".into();
         s.validate().unwrap();
         s.reader.frequencies_khz.clear();
         assert_eq!(s.validate(), Err(ScenarioError::BadChannels(0)));
