@@ -20,6 +20,7 @@ pub mod mercury;
 pub mod model;
 pub mod output;
 pub mod pipeline;
+pub mod reader;
 pub mod reads;
 pub mod replay;
 pub mod sim;

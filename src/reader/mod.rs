@@ -1,0 +1,402 @@
+//! The async reader driver (DESIGN.md "Data flow"; mercury.md 1, 2.4, 4, 5, 8, 10): open the
+//! port, probe the baud rate, boot, configure, stream, stop; on loss, reconnect and start again.
+//!
+//! Generic over any [`Port`] (tokio-serial's `SerialStream`, a pseudo-terminal, an in-memory
+//! `tokio::io::DuplexStream`) through [`Connect`], which (re)opens the line.
+//!
+//! | module      | what                                                                     |
+//! |-------------|--------------------------------------------------------------------------|
+//! | [`link`]    | [`Port`] (baud, input flush), the run's [`Clock`], the [`Tap`]: recording + reads stage |
+//! | [`session`] | command/response with timeouts, reset and streaming detection, stop + drain |
+//! | [`boot`]    | probe, bootloader, power limits, configuration checks, configure, start   |
+//! | [`stream`]  | streaming until reset, silence, EOF/EIO or shutdown                      |
+//! | [`error`]   | transport / device / protocol / refused errors, kept apart               |
+//!
+//! The [`Driver`] sends [`ReaderEvent`]s to the daemon: every reads-stage event in order (the
+//! same events a replay of the recording produces), plus attach/loss and "no phase".
+
+pub mod boot;
+pub mod error;
+pub mod link;
+pub mod session;
+pub mod stream;
+
+use std::future::Future;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use tokio::sync::{mpsc, watch};
+
+pub use boot::{StartPlan, Started};
+pub use error::{ReaderError, TransportError};
+pub use link::{Clock, Port, Recorder, Tap};
+pub use session::Session;
+
+use crate::mercury::commands::ContinuousRead;
+use crate::mercury::responses::{PowerLimits, VersionInfo};
+use crate::output::objects::Device;
+use crate::reads::ReadEvent;
+
+/// Timeouts and intervals of the driver. The defaults follow the Mercury API where it has one.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DriverOptions {
+    /// Per Get Version try while probing the baud rate (the API: 100 ms).
+    pub probe_timeout: Duration,
+    /// Per command otherwise.
+    pub command_timeout: Duration,
+    /// Boot Firmware: the application may take 1.5 s on its first boot after an update.
+    pub boot_timeout: Duration,
+    /// Waiting for the stop acknowledgement (DESIGN: about 2 s).
+    pub stop_timeout: Duration,
+    /// Between reconnection attempts.
+    pub retry_interval: Duration,
+    /// Search cycle length asked for in the start command, ms (one end-of-cycle frame each).
+    pub cycle_ms: u16,
+    /// Silence = no frame for this many search cycles (plus `silence_margin`).
+    pub silence_cycles: u32,
+    pub silence_margin: Duration,
+    /// Rates tried after the configured one (the API's list).
+    pub probe_bauds: Vec<u32>,
+    /// Metadata asked for in each record (0x01FF: what URA requests and modules send).
+    pub metadata_flags: u16,
+}
+
+impl Default for DriverOptions {
+    fn default() -> Self {
+        DriverOptions {
+            probe_timeout: Duration::from_millis(100),
+            command_timeout: Duration::from_millis(1000),
+            boot_timeout: Duration::from_millis(3000),
+            stop_timeout: Duration::from_millis(2000),
+            retry_interval: Duration::from_millis(2000),
+            cycle_ms: ContinuousRead::default().cycle_ms,
+            silence_cycles: 3,
+            silence_margin: Duration::from_millis(500),
+            probe_bauds: boot::PROBE_BAUDS.to_vec(),
+            metadata_flags: ContinuousRead::default().metadata_flags,
+        }
+    }
+}
+
+impl DriverOptions {
+    /// No frame for this long while streaming: the module or the line is gone.
+    pub fn silence(&self) -> Duration {
+        Duration::from_millis(u64::from(self.cycle_ms) * u64::from(self.silence_cycles))
+            + self.silence_margin
+    }
+}
+
+/// The module the driver is streaming from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DeviceInfo {
+    pub path: String,
+    pub version: VersionInfo,
+    pub limits: PowerLimits,
+    pub baud: u32,
+}
+
+impl DeviceInfo {
+    /// The `DEVICE` object (DESIGN.md "Output objects").
+    pub fn device_object(&self, activated: bool) -> Device {
+        Device {
+            path: self.path.clone(),
+            activated,
+            model: Some(self.version.model().name().to_string()),
+            firmware: Some(self.version.firmware_string()),
+        }
+    }
+}
+
+/// What the driver tells the daemon, in order.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ReaderEvent {
+    /// A reads-stage event (tag read, cycle status, boot, start/stop...).
+    Read(ReadEvent),
+    /// Streaming started on a module.
+    Attached(DeviceInfo),
+    /// The module the daemon streamed from is gone (or was stopped at shutdown).
+    Lost {
+        device: DeviceInfo,
+        t_us: u64,
+        reason: String,
+    },
+    /// The module reports no phase (e.g. an M6e Nano): the pairs must run on RSSI alone.
+    PhaseLess { t_us: u64, reason: String },
+    /// Opening or starting failed; the driver retries.
+    Waiting { path: String, reason: String },
+}
+
+/// (Re)opens the line to the module.
+pub trait Connect {
+    type Port: Port;
+    /// The path for `DEVICE` objects and messages.
+    fn path(&self) -> String;
+    fn connect(&mut self) -> impl Future<Output = Result<Self::Port, TransportError>>;
+}
+
+/// The real serial port: 8N1, no flow control, at `baud` first (mercury.md 1).
+#[derive(Debug, Clone)]
+pub struct SerialConnector {
+    pub path: PathBuf,
+    pub baud: u32,
+}
+
+impl Connect for SerialConnector {
+    type Port = tokio_serial::SerialStream;
+
+    fn path(&self) -> String {
+        self.path.display().to_string()
+    }
+
+    async fn connect(&mut self) -> Result<tokio_serial::SerialStream, TransportError> {
+        use tokio_serial::SerialPortBuilderExt;
+        tokio_serial::new(self.path.to_string_lossy(), self.baud)
+            .data_bits(tokio_serial::DataBits::Eight)
+            .parity(tokio_serial::Parity::None)
+            .stop_bits(tokio_serial::StopBits::One)
+            .flow_control(tokio_serial::FlowControl::None)
+            .open_native_async()
+            .map_err(|e| TransportError::Open {
+                path: self.path(),
+                source: std::io::Error::from(e),
+            })
+    }
+}
+
+/// What a driver run did.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct DriverSummary {
+    /// Ports opened.
+    pub connections: u32,
+    /// Successful starts (streaming began).
+    pub starts: u32,
+    /// Streams lost (reset, silence, EOF, EIO...).
+    pub losses: u32,
+    /// At shutdown while streaming: whether the stop was acknowledged.
+    pub stop_acked: Option<bool>,
+    pub bytes_read: u64,
+    pub bytes_written: u64,
+}
+
+/// The driver: one [`Tap`] (clock, recording, reads stage) for the whole run, connections come
+/// and go.
+pub struct Driver<C: Connect> {
+    connector: C,
+    plan: StartPlan,
+    opts: DriverOptions,
+    tap: Tap,
+    out: mpsc::Sender<ReaderEvent>,
+    shutdown: watch::Receiver<bool>,
+}
+
+impl<C: Connect> Driver<C> {
+    pub fn new(
+        connector: C,
+        plan: StartPlan,
+        opts: DriverOptions,
+        tap: Tap,
+        out: mpsc::Sender<ReaderEvent>,
+        shutdown: watch::Receiver<bool>,
+    ) -> Self {
+        Driver {
+            connector,
+            plan,
+            opts,
+            tap,
+            out,
+            shutdown,
+        }
+    }
+
+    /// Waits `d`, or less if a shutdown comes; `true` if it did.
+    async fn pause(shutdown: &mut watch::Receiver<bool>, d: Duration) -> bool {
+        tokio::select! {
+            () = stream::wait_shutdown(shutdown) => true,
+            () = tokio::time::sleep(d) => false,
+        }
+    }
+
+    /// Runs until shutdown (`Ok`) or a configuration the module refuses (`Err`, fatal).
+    /// Every other failure closes the port, reports it, and starts over after the retry
+    /// interval, keeping the tap (and so the reads stage and the recording).
+    pub async fn run(mut self) -> Result<DriverSummary, ReaderError> {
+        let mut summary = DriverSummary::default();
+        let mut phase_less_sent = false;
+        let mut failures_in_a_row = 0u32;
+        let path = self.connector.path();
+        let result = loop {
+            if *self.shutdown.borrow() {
+                break Ok(());
+            }
+            let port = tokio::select! {
+                biased;
+                () = stream::wait_shutdown(&mut self.shutdown) => break Ok(()),
+                p = self.connector.connect() => p,
+            };
+            let port = match port {
+                Ok(p) => p,
+                Err(e) => {
+                    if failures_in_a_row == 0 {
+                        tracing::warn!("{e}; retrying every {:?}", self.opts.retry_interval);
+                    } else {
+                        tracing::debug!("{e}");
+                    }
+                    failures_in_a_row += 1;
+                    let _ = self
+                        .out
+                        .send(ReaderEvent::Waiting {
+                            path: path.clone(),
+                            reason: e.to_string(),
+                        })
+                        .await;
+                    if Self::pause(&mut self.shutdown, self.opts.retry_interval).await {
+                        break Ok(());
+                    }
+                    continue;
+                }
+            };
+            summary.connections += 1;
+            let mut s = Session::new(port, &mut self.tap, &self.out);
+            let started = tokio::select! {
+                biased;
+                () = stream::wait_shutdown(&mut self.shutdown) => Err(ReaderError::Shutdown),
+                r = boot::start(&mut s, &self.plan, &self.opts) => r,
+            };
+            let started = match started {
+                Ok(st) => st,
+                Err(ReaderError::Shutdown) => {
+                    if s.start_sent {
+                        let _ = s.stop_and_drain(self.opts.stop_timeout).await;
+                    }
+                    s.forward_events().await;
+                    break Ok(());
+                }
+                Err(e) if e.is_fatal() => {
+                    s.forward_events().await;
+                    break Err(e);
+                }
+                Err(e) => {
+                    s.forward_events().await;
+                    drop(s);
+                    if failures_in_a_row == 0 {
+                        tracing::warn!("{path}: could not start the reader: {e}");
+                    } else {
+                        tracing::debug!("{path}: could not start the reader: {e}");
+                    }
+                    failures_in_a_row += 1;
+                    let _ = self
+                        .out
+                        .send(ReaderEvent::Waiting {
+                            path: path.clone(),
+                            reason: e.to_string(),
+                        })
+                        .await;
+                    self.tap.flush_recording();
+                    if Self::pause(&mut self.shutdown, self.opts.retry_interval).await {
+                        break Ok(());
+                    }
+                    continue;
+                }
+            };
+            failures_in_a_row = 0;
+            summary.starts += 1;
+            let device = DeviceInfo {
+                path: path.clone(),
+                version: started.version,
+                limits: started.limits,
+                baud: started.baud,
+            };
+            tracing::info!(
+                "{path}: streaming from {} firmware {} at {} baud{}{}",
+                device.version.model().name(),
+                device.version.firmware_string(),
+                started.baud,
+                if started.booted_firmware {
+                    " (booted from its bootloader)"
+                } else {
+                    ""
+                },
+                if started.was_streaming {
+                    " (it was already streaming: stopped first)"
+                } else {
+                    ""
+                },
+            );
+            s.forward_events().await;
+            let _ = self.out.send(ReaderEvent::Attached(device.clone())).await;
+            let model = device.version.model();
+            if !model.reports_phase() && !phase_less_sent {
+                phase_less_sent = true;
+                let _ = self
+                    .out
+                    .send(ReaderEvent::PhaseLess {
+                        t_us: s.tap().clock().now_us(),
+                        reason: format!(
+                            "the {} (model 0x{:02X}) reports no phase",
+                            model.name(),
+                            device.version.hardware[0]
+                        ),
+                    })
+                    .await;
+            }
+            let ended = stream::run(
+                &mut s,
+                self.opts.silence(),
+                self.opts.stop_timeout,
+                &mut self.shutdown,
+            )
+            .await;
+            s.forward_events().await;
+            let t_us = s.tap().clock().now_us();
+            drop(s);
+            self.tap.flush_recording();
+            match ended {
+                Ok(stopped) => {
+                    summary.stop_acked = Some(stopped.acked);
+                    if stopped.acked {
+                        tracing::info!("{path}: reader stopped");
+                    } else {
+                        tracing::warn!(
+                            "{path}: no stop acknowledgement within {:?}",
+                            self.opts.stop_timeout
+                        );
+                    }
+                    let _ = self
+                        .out
+                        .send(ReaderEvent::Lost {
+                            device,
+                            t_us,
+                            reason: "stopped at shutdown".into(),
+                        })
+                        .await;
+                    break Ok(());
+                }
+                Err(e) => {
+                    summary.losses += 1;
+                    tracing::warn!(
+                        "{path}: lost the reader: {e}; reconnecting in {:?}",
+                        self.opts.retry_interval
+                    );
+                    let _ = self
+                        .out
+                        .send(ReaderEvent::Lost {
+                            device,
+                            t_us,
+                            reason: e.to_string(),
+                        })
+                        .await;
+                    if Self::pause(&mut self.shutdown, self.opts.retry_interval).await {
+                        break Ok(());
+                    }
+                }
+            }
+        };
+        self.tap.finish();
+        while let Some(e) = self.tap.next_event() {
+            let _ = self.out.send(ReaderEvent::Read(e)).await;
+        }
+        summary.bytes_read = self.tap.bytes_read();
+        summary.bytes_written = self.tap.bytes_written();
+        result.map(|()| summary)
+    }
+}
