@@ -15,6 +15,7 @@
 
 pub mod capture;
 pub mod config;
+pub mod daemon;
 pub mod filter;
 pub mod mercury;
 pub mod model;

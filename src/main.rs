@@ -106,8 +106,17 @@ fn main() -> ExitCode {
     if let Some(path) = &cli.replay {
         return run_replay(&cli, path);
     }
-    eprintln!("m6e-track: not implemented yet: {cli:?}");
-    ExitCode::from(EXIT_RUNTIME)
+    ExitCode::from(m6e_track::daemon::main(m6e_track::daemon::DaemonArgs {
+        config: cli.config.clone(),
+        reads: cli.reads,
+        socket: cli.socket.clone(),
+        no_socket: cli.no_socket,
+        format: cli.format.map(|f| match f {
+            Format::Json => m6e_track::config::Format::Json,
+            Format::Text => m6e_track::config::Format::Text,
+        }),
+        record: cli.record.clone(),
+    }))
 }
 
 /// `--replay FILE`: the capture through the decoder, the tracker and the outputs; a summary on

@@ -1,0 +1,386 @@
+//! The live daemon: the reader driver ([`crate::reader`]) feeding the same pipeline a replay
+//! uses ([`crate::pipeline`]), objects to stdout and the UNIX socket, `DEVICE` objects on attach
+//! and loss, staleness on a 100 ms timer, and the service manager told how it goes
+//! (`READY=1`, `STATUS=`, `WATCHDOG=1`, `STOPPING=1`).
+//!
+//! [`run_live`] is the loop, generic over the line ([`Connect`]) so tests drive it against the
+//! fake module; [`main`] is what `m6e-track` without `--replay` runs.
+
+use std::future::Future;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use tokio::sync::{mpsc, watch};
+
+use crate::config::{self, Config, ConfigError, Format};
+use crate::output::objects::{self, Object};
+use crate::output::socket::{Server, ServerOptions, SocketError, FD_NAME};
+use crate::output::stdout::StdoutWriter;
+use crate::pipeline::{Pipeline, PipelineCounters};
+use crate::reader::{
+    Clock, Connect, Driver, DriverOptions, DriverSummary, ReaderError, ReaderEvent, Recorder,
+    SerialConnector, StartPlan, Tap,
+};
+use crate::systemd::Notifier;
+use crate::track::{PairSummary, TrackCounters, Tracker};
+
+/// Exit codes (DESIGN.md).
+pub const EXIT_RUNTIME: u8 = 1;
+pub const EXIT_USAGE: u8 = 2;
+
+/// How often the pipeline is ticked (staleness) without reads.
+pub const TICK_INTERVAL: Duration = Duration::from_millis(100);
+/// How often `STATUS=` is sent to the service manager.
+const STATUS_INTERVAL: Duration = Duration::from_secs(5);
+
+/// Why the daemon could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum DaemonError {
+    #[error("{0}")]
+    Config(#[from] ConfigError),
+    /// The configuration asks what the module or region does not allow.
+    #[error("{0}")]
+    Refused(String),
+    #[error("{0}")]
+    Socket(#[from] SocketError),
+    #[error("--record {path}: {source}")]
+    Record {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{0}")]
+    Runtime(String),
+}
+
+impl DaemonError {
+    /// 2 for what the user must fix in the configuration, 1 otherwise.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            DaemonError::Config(_) | DaemonError::Refused(_) => EXIT_USAGE,
+            _ => EXIT_RUNTIME,
+        }
+    }
+}
+
+/// Options of one live run beside the configuration.
+#[derive(Debug, Clone, Default)]
+pub struct LiveOptions {
+    /// Make `READ` objects (stdout with `--reads`, or socket clients that ask for them).
+    pub emit_reads: bool,
+    /// `--record FILE`.
+    pub record: Option<PathBuf>,
+    pub driver: DriverOptions,
+}
+
+/// What a live run did.
+#[derive(Debug, Clone)]
+pub struct LiveSummary {
+    pub driver: DriverSummary,
+    pub pipeline: PipelineCounters,
+    pub track: TrackCounters,
+    pub pairs: Vec<PairSummary>,
+    /// `READY=1` was sent.
+    pub ready: bool,
+}
+
+/// The `STATUS` object saying the pairs run on RSSI alone. A host-side condition, not a
+/// status word: `code` 0.
+pub fn phase_less_status(t_us: u64, reason: &str) -> objects::Status {
+    objects::Status {
+        t: objects::seconds(t_us),
+        code: 0,
+        name: "no phase".into(),
+        message: format!("{reason}: every pair is estimated from RSSI alone"),
+    }
+}
+
+/// Runs live until `shutdown` resolves (then the reader is stopped, its acknowledgement
+/// awaited at most the stop timeout) or the module refuses the configuration. Every object
+/// goes to `emit`. The pipeline and its filters live across reconnects.
+pub async fn run_live<C: Connect>(
+    config: &Config,
+    connector: C,
+    clock: Clock,
+    opts: LiveOptions,
+    notifier: &Notifier,
+    shutdown: impl Future<Output = ()>,
+    emit: &mut dyn FnMut(&Object),
+) -> Result<LiveSummary, DaemonError> {
+    let plan = StartPlan::from_config(config, &opts.driver).map_err(|e| match e {
+        ReaderError::Refused(m) => DaemonError::Refused(m),
+        other => DaemonError::Runtime(other.to_string()),
+    })?;
+    let tracker = Tracker::from_config(config).map_err(|e| DaemonError::Runtime(e.to_string()))?;
+    let recorder = match &opts.record {
+        Some(path) => Some(
+            Recorder::create(path, &clock, &connector.path(), config.serial.baud, config).map_err(
+                |source| DaemonError::Record {
+                    path: path.clone(),
+                    source,
+                },
+            )?,
+        ),
+        None => None,
+    };
+    let mut pipeline = Pipeline::new(tracker, opts.emit_reads, Some(clock.started_unix_us()));
+    let (tx, mut rx) = mpsc::channel::<ReaderEvent>(1024);
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let driver = Driver::new(
+        connector,
+        plan,
+        opts.driver.clone(),
+        Tap::new(clock, recorder),
+        tx,
+        stop_rx,
+    );
+
+    let mut ready = false;
+    let watchdog = crate::systemd::watchdog_interval().map(|w| w / 2);
+    let consumer = async {
+        let mut tick = tokio::time::interval(TICK_INTERVAL);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let mut shutdown = std::pin::pin!(shutdown);
+        let mut stopping = false;
+        let mut last_watchdog = Instant::now();
+        let mut last_status = Instant::now();
+        let mut reads_at_status = 0u64;
+        let mut state = String::from("connecting to the reader");
+        loop {
+            tokio::select! {
+                ev = rx.recv() => {
+                    let Some(ev) = ev else { break };
+                    match ev {
+                        ReaderEvent::Read(e) => pipeline.on_event(&e, &mut |o| emit(&o)),
+                        ReaderEvent::Attached(d) => {
+                            emit(&Object::Device(d.device_object(true)));
+                            state = format!(
+                                "streaming from {} ({} {})",
+                                d.path,
+                                d.version.model().name(),
+                                d.version.firmware_string()
+                            );
+                            if !ready {
+                                ready = true;
+                                let _ = notifier.ready();
+                            }
+                            let _ = notifier.status(&state);
+                        }
+                        ReaderEvent::Lost { device, reason, .. } => {
+                            emit(&Object::Device(device.device_object(false)));
+                            state = format!("reader lost: {reason}; reconnecting");
+                            let _ = notifier.status(&state);
+                        }
+                        ReaderEvent::PhaseLess { t_us, reason } => {
+                            emit(&Object::Status(phase_less_status(t_us, &reason)));
+                            pipeline.phase_less(t_us, &reason, &mut |o| emit(&o));
+                        }
+                        ReaderEvent::Waiting { path, reason } => {
+                            state = format!("waiting for the reader at {path}: {reason}");
+                            // Waiting for an unplugged reader is a healthy state: the daemon
+                            // is up and serves its socket.
+                            if !ready {
+                                ready = true;
+                                let _ = notifier.ready();
+                            }
+                            let _ = notifier.status(&state);
+                        }
+                    }
+                }
+                _ = tick.tick() => {
+                    pipeline.tick(clock.now_us(), &mut |o| emit(&o));
+                    if let Some(w) = watchdog {
+                        if last_watchdog.elapsed() >= w {
+                            last_watchdog = Instant::now();
+                            let _ = notifier.watchdog();
+                        }
+                    }
+                    if last_status.elapsed() >= STATUS_INTERVAL {
+                        let reads = pipeline.track_counters().reads;
+                        let rate = (reads - reads_at_status) as f64
+                            / last_status.elapsed().as_secs_f64();
+                        reads_at_status = reads;
+                        last_status = Instant::now();
+                        let _ = notifier.status(&format!("{state}; {rate:.0} reads/s"));
+                    }
+                }
+                () = &mut shutdown, if !stopping => {
+                    stopping = true;
+                    tracing::info!("shutting down: stopping the reader");
+                    let _ = notifier.stopping();
+                    let _ = stop_tx.send(true);
+                }
+            }
+        }
+    };
+    let (driven, ()) = tokio::join!(driver.run(), consumer);
+    let driver = driven.map_err(|e| match e {
+        ReaderError::Refused(m) => DaemonError::Refused(m),
+        other => DaemonError::Runtime(other.to_string()),
+    })?;
+    Ok(LiveSummary {
+        driver,
+        pipeline: pipeline.counters(),
+        track: pipeline.track_counters(),
+        pairs: pipeline.tracker().summaries(),
+        ready,
+    })
+}
+
+/// The command-line flags the live run takes (DESIGN.md "Command line").
+#[derive(Debug, Clone, Default)]
+pub struct DaemonArgs {
+    pub config: Option<PathBuf>,
+    pub reads: bool,
+    pub socket: Option<PathBuf>,
+    pub no_socket: bool,
+    pub format: Option<Format>,
+    pub record: Option<PathBuf>,
+}
+
+/// Resolves on SIGINT or SIGTERM.
+async fn signals() {
+    use tokio::signal::unix::{signal, SignalKind};
+    let mut term = match signal(SignalKind::terminate()) {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::warn!("cannot watch SIGTERM: {e}");
+            let _ = tokio::signal::ctrl_c().await;
+            return;
+        }
+    };
+    tokio::select! {
+        _ = term.recv() => {}
+        _ = tokio::signal::ctrl_c() => {}
+    }
+}
+
+/// `m6e-track` without `--replay`: returns the exit code.
+pub fn main(args: DaemonArgs) -> u8 {
+    // The configuration is validated before any input is opened (DESIGN.md).
+    let loaded = match config::load(args.config.as_deref(), None) {
+        Ok(l) => l,
+        Err(e) => {
+            eprintln!("{e}");
+            return EXIT_USAGE;
+        }
+    };
+    if let Some(w) = &loaded.warning {
+        tracing::warn!("{w}");
+    }
+    let source = loaded.source.to_string();
+    let cfg = loaded.config;
+    if let Err(e) = cfg.validate_for_live(&source) {
+        eprintln!("{e}");
+        return EXIT_USAGE;
+    }
+    if let Err(e) = StartPlan::from_config(&cfg, &DriverOptions::default()) {
+        eprintln!("m6e-track: {source}: {e}");
+        return EXIT_USAGE;
+    }
+    if let Err(e) = Tracker::from_config(&cfg) {
+        eprintln!("m6e-track: {source}: {e}");
+        return EXIT_USAGE;
+    }
+    tracing::info!("configuration: {source}");
+    let runtime = match tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("m6e-track: cannot start the runtime: {e}");
+            return EXIT_RUNTIME;
+        }
+    };
+    match runtime.block_on(live(args, cfg)) {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("m6e-track: {e}");
+            e.exit_code()
+        }
+    }
+}
+
+async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
+    let server_opts = ServerOptions::from(&cfg.output);
+    // Socket activation first; else the configured path (or --socket); --no-socket: none.
+    let server = if args.no_socket {
+        None
+    } else if let Some(s) = Server::from_systemd(FD_NAME, server_opts)? {
+        tracing::info!("serving the socket passed by the service manager");
+        Some(s)
+    } else {
+        let path = args
+            .socket
+            .clone()
+            .unwrap_or_else(|| cfg.output.socket.clone());
+        let s = Server::bind(&path, server_opts)?;
+        tracing::info!("serving {}", path.display());
+        Some(s)
+    };
+    let format = args.format.unwrap_or(cfg.output.format);
+    let stdout_reads = args.reads || cfg.output.reads;
+    let mut out = StdoutWriter::stdout(format, stdout_reads);
+    let mut stdout_failed = false;
+    let notifier = Notifier::from_env().unwrap_or_else(|e| {
+        tracing::warn!("NOTIFY_SOCKET: {e}");
+        Notifier::none()
+    });
+    let connector = SerialConnector {
+        path: cfg.serial.port.clone(),
+        baud: cfg.serial.baud,
+    };
+    let opts = LiveOptions {
+        // Socket clients may ask for READ objects at any time.
+        emit_reads: stdout_reads || server.is_some(),
+        record: args.record.clone(),
+        driver: DriverOptions::default(),
+    };
+    let clock = Clock::start();
+    let mut emit = |obj: &Object| {
+        if let Some(s) = &server {
+            s.publish(obj);
+        }
+        if !stdout_failed {
+            if let Err(e) = out.write(obj) {
+                stdout_failed = true;
+                if e.kind() != std::io::ErrorKind::BrokenPipe {
+                    tracing::error!("writing stdout: {e}; going on with the socket only");
+                }
+            }
+        }
+    };
+    let result = run_live(
+        &cfg,
+        connector,
+        clock,
+        opts,
+        &notifier,
+        signals(),
+        &mut emit,
+    )
+    .await;
+    if let Some(s) = server {
+        s.shutdown().await;
+    }
+    let summary = result?;
+    eprintln!(
+        "live: {} connections, {} starts, {} losses, stop {}; {} bytes read, {} written; \
+         {} reads, {} DIST, {} PAIR, {} STATUS",
+        summary.driver.connections,
+        summary.driver.starts,
+        summary.driver.losses,
+        match summary.driver.stop_acked {
+            Some(true) => "acknowledged",
+            Some(false) => "NOT acknowledged",
+            None => "not needed",
+        },
+        summary.driver.bytes_read,
+        summary.driver.bytes_written,
+        summary.track.reads,
+        summary.pipeline.dists,
+        summary.pipeline.pair_objects,
+        summary.pipeline.status_objects,
+    );
+    Ok(())
+}

@@ -1,0 +1,723 @@
+//! A fake M6e-family module for end-to-end tests of the driver: a real counterpart, not a canned
+//! byte stream. It frames every command with the protocol's decoder (a bad CRC is counted and
+//! not answered), answers per mercury.md 4 (refusing what a module refuses: power outside its
+//! limits, channels outside the region, start without a region, set commands in the
+//! bootloader), streams tag frames and end-of-cycle frames in real time only after a start
+//! command, and sends the stop acknowledgement only after a stop (after flushing an end of
+//! cycle, 5.6). Probe reads follow a trajectory through the paper's model plus noise, quantized
+//! as the reader does.
+//!
+//! It can misbehave ([`FakeOptions`]): start in the bootloader or already streaming, reset mid
+//! stream (unsolicited 0x04), go silent, close the line, end cycles with 0x0504/0x0505/0x0503,
+//! be a Nano (no phase), run at another baud rate than the host's.
+//!
+//! The module's state outlives a connection, as a real module outlives its cable: [`serve`]
+//! runs one connection; [`FakeConnector`] hands the driver a new in-memory line per connect
+//! and serves it with the same module.
+//!
+//! [`serve`]: FakeReader::serve
+
+use std::io;
+use std::pin::Pin;
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::{Arc, Mutex};
+use std::task::{Context, Poll};
+use std::time::Duration;
+
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt, DuplexStream, ReadBuf};
+use tokio::time::Instant;
+
+use crate::mercury::commands::{region, Command, ContinuousRead, PROTOCOL_GEN2};
+use crate::mercury::decoder::Decoder;
+use crate::mercury::frame::encode_response;
+use crate::mercury::responses::{PowerLimits, ResponseData, VersionInfo};
+use crate::mercury::status::Status;
+use crate::mercury::stream::{EndOfCycle, StreamMessage, StreamedTag};
+use crate::mercury::tag::TagRecord;
+use crate::model::{Model, ModelParams};
+use crate::reader::{Connect, Port, TransportError};
+use crate::reads::Epc;
+use crate::sim::measure::{quantize_phase_deg, quantize_rssi_dbm};
+use crate::sim::rng::{SimRng, Stream};
+use crate::sim::scenario::REGION_BANDS_KHZ;
+use crate::sim::trajectory::Trajectory;
+
+/// The module family the fake claims to be.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FakeModel {
+    /// An M6e (model 0x18), 4 ports, 31.5 dBm, reports phase.
+    M6e,
+    /// An M6e Nano (model 0x30), 1 port, 27 dBm, phase always 0 (mercury.md 6.4).
+    Nano,
+}
+
+impl FakeModel {
+    pub fn version(self) -> VersionInfo {
+        let mut v = crate::sim::stream::SIM_VERSION;
+        if self == FakeModel::Nano {
+            // Nano fw 01.07.01.02 (mercury.md 4.1), Gen2 only.
+            v.hardware = [0x30, 0x00, 0x00, 0x02];
+            v.firmware = [0x01, 0x07, 0x01, 0x02];
+            v.firmware_date = [0x20, 0x16, 0x12, 0x13];
+            v.protocols = 0x10;
+        }
+        v
+    }
+
+    pub fn ports(self) -> u8 {
+        match self {
+            FakeModel::M6e => 4,
+            FakeModel::Nano => 1,
+        }
+    }
+
+    pub fn max_cdbm(self) -> i16 {
+        match self {
+            FakeModel::M6e => 3150,
+            FakeModel::Nano => 2700,
+        }
+    }
+}
+
+/// How the module starts out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FakeStart {
+    /// Application running, nothing configured (region none).
+    Idle,
+    /// In the bootloader: only Get Version, Get Current Program and Boot Firmware work.
+    Bootloader,
+    /// Left streaming by a previous host (region EU3, 1000 ms cycles).
+    Streaming,
+}
+
+/// What the fake module is and does.
+#[derive(Debug, Clone)]
+pub struct FakeOptions {
+    pub model: FakeModel,
+    /// The module's baud rate at power-up.
+    pub baud: u32,
+    pub start: FakeStart,
+    pub probe_epc: Epc,
+    /// Probe-target distance over time; t = 0 when the fake was made.
+    pub trajectory: Trajectory,
+    pub model_params: ModelParams,
+    /// Probe reads per second while streaming.
+    pub reads_per_s: f64,
+    pub sigma_rssi_db: f64,
+    pub sigma_phase_deg: f64,
+    pub seed: u64,
+    /// After this many tag frames (counted over all connections): an unsolicited 0x04 boot
+    /// frame, and the module is back to [`FakeStart::Idle`].
+    pub reset_after_frames: Option<u64>,
+    /// After this many tag frames: nothing more on this connection, no reply to anything.
+    pub silent_after_frames: Option<u64>,
+    /// After this many tag frames: the module closes the line (the host reads EOF); it keeps
+    /// streaming, as a module does when its cable goes.
+    pub close_after_frames: Option<u64>,
+    /// Statuses of the end-of-cycle frames of the first cycles (e.g. 0x0504, 0x0505, 0x0503);
+    /// later cycles end with 0x0400.
+    pub cycle_statuses: Vec<u16>,
+}
+
+impl FakeOptions {
+    /// An M6e at 115200 baud, idle; the probe holds at `d_m` with 60 reads/s.
+    pub fn stationary(probe_epc: Epc, d_m: f64) -> FakeOptions {
+        FakeOptions {
+            model: FakeModel::M6e,
+            baud: 115_200,
+            start: FakeStart::Idle,
+            probe_epc,
+            trajectory: Trajectory::from_knots(vec![(0.0, d_m), (3600.0, d_m)])
+                .expect("a valid trajectory"),
+            model_params: ModelParams::default(),
+            reads_per_s: 60.0,
+            sigma_rssi_db: 0.5,
+            sigma_phase_deg: 3.0,
+            seed: 1,
+            reset_after_frames: None,
+            silent_after_frames: None,
+            close_after_frames: None,
+            cycle_statuses: Vec::new(),
+        }
+    }
+}
+
+/// What the fake saw and did, shared with the test.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct FakeLog {
+    /// Every command it received intact, in order.
+    pub commands: Vec<Command>,
+    /// Command frames with a bad CRC (not answered).
+    pub crc_errors: u64,
+    /// Connections served.
+    pub serves: u32,
+    pub tag_frames: u64,
+    pub end_of_cycles: u64,
+    pub start_acks: u64,
+    /// Stop acknowledgements sent after a stop while streaming.
+    pub stop_acks: u64,
+    /// Unsolicited boot frames sent.
+    pub resets: u64,
+    /// Times the host wrote at the wrong baud rate (bytes the module could not read).
+    pub garbled_writes: u64,
+}
+
+impl FakeLog {
+    pub fn count(&self, f: impl Fn(&Command) -> bool) -> usize {
+        self.commands.iter().filter(|c| f(c)).count()
+    }
+}
+
+#[derive(Debug, Clone)]
+struct Streaming {
+    read: ContinuousRead,
+    cycle_start: Instant,
+    next_read: u32,
+    reads_in_cycle: u32,
+}
+
+#[derive(Debug, Clone)]
+struct ModuleState {
+    bootloader: bool,
+    region: u8,
+    power_cdbm: i16,
+    hop_khz: Vec<u32>,
+    antennas: Vec<(u8, u8)>,
+    streaming: Option<Streaming>,
+}
+
+/// Why [`FakeReader::serve`] returned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ServeEnd {
+    /// The host closed the line.
+    HostClosed,
+    /// The module closed it (`close_after_frames`).
+    ModuleClosed,
+    /// Writing failed (the host went away).
+    WriteFailed,
+}
+
+/// The fake module.
+pub struct FakeReader {
+    opts: FakeOptions,
+    state: ModuleState,
+    baud: u32,
+    origin: Instant,
+    model: Model,
+    rng: SimRng,
+    log: Arc<Mutex<FakeLog>>,
+    cycle_index: usize,
+    channel: usize,
+    /// A baud rate to switch to once the current reply is out.
+    pending_baud: Option<u32>,
+}
+
+fn idle_state() -> ModuleState {
+    ModuleState {
+        bootloader: false,
+        region: region::NONE,
+        power_cdbm: 2300,
+        hop_khz: Vec::new(),
+        antennas: vec![(1, 1)],
+        streaming: None,
+    }
+}
+
+/// Search cycles of a module left streaming.
+const LEFT_STREAMING_CYCLE_MS: u16 = 1000;
+
+impl FakeReader {
+    pub fn new(opts: FakeOptions) -> FakeReader {
+        let now = Instant::now();
+        let mut state = idle_state();
+        match opts.start {
+            FakeStart::Idle => {}
+            FakeStart::Bootloader => state.bootloader = true,
+            FakeStart::Streaming => {
+                state.region = region::EU3;
+                state.streaming = Some(Streaming {
+                    read: ContinuousRead {
+                        cycle_ms: LEFT_STREAMING_CYCLE_MS,
+                        ..ContinuousRead::default()
+                    },
+                    cycle_start: now,
+                    next_read: 0,
+                    reads_in_cycle: 0,
+                });
+            }
+        }
+        let model = Model::new(opts.model_params.clone()).expect("valid model parameters");
+        let rng = SimRng::new(opts.seed, Stream::ProbeNoise);
+        let mut f = FakeReader {
+            baud: opts.baud,
+            opts,
+            state,
+            origin: now,
+            model,
+            rng,
+            log: Arc::new(Mutex::new(FakeLog::default())),
+            cycle_index: 0,
+            channel: 0,
+            pending_baud: None,
+        };
+        if let Some(s) = &mut f.state.streaming {
+            s.reads_in_cycle = reads_per_cycle(f.opts.reads_per_s, s.read.cycle_ms);
+        }
+        f
+    }
+
+    /// The shared log (clone the `Arc` before moving the reader into a task).
+    pub fn log(&self) -> Arc<Mutex<FakeLog>> {
+        self.log.clone()
+    }
+
+    /// Whether it is streaming now.
+    pub fn is_streaming(&self) -> bool {
+        self.state.streaming.is_some()
+    }
+
+    /// The module's current baud rate.
+    pub fn baud(&self) -> u32 {
+        self.baud
+    }
+
+    fn log_mut(&self) -> std::sync::MutexGuard<'_, FakeLog> {
+        self.log.lock().expect("fake log")
+    }
+
+    /// Serves one connection until it ends. `host_baud`: the host side's baud rate, if the
+    /// line models one; while it differs from the module's, neither side understands the other.
+    pub async fn serve<S: AsyncRead + AsyncWrite + Unpin>(
+        &mut self,
+        mut io: S,
+        host_baud: Option<Arc<AtomicU32>>,
+    ) -> ServeEnd {
+        self.log_mut().serves += 1;
+        let mut decoder = Decoder::host_to_module();
+        let mut buf = vec![0u8; 1024];
+        let mut out = Vec::new();
+        let mut silent = false;
+        let matched = |b: &Option<Arc<AtomicU32>>, mine: u32| {
+            b.as_ref()
+                .map_or(true, |h| h.load(Ordering::SeqCst) == mine)
+        };
+        let end = loop {
+            let due = if silent { None } else { self.next_due() };
+            tokio::select! {
+                r = io.read(&mut buf) => {
+                    let n = match r {
+                        Ok(0) | Err(_) => break ServeEnd::HostClosed,
+                        Ok(n) => n,
+                    };
+                    if silent {
+                        continue;
+                    }
+                    if !matched(&host_baud, self.baud) {
+                        self.log_mut().garbled_writes += 1;
+                        continue;
+                    }
+                    decoder.feed(&buf[..n]);
+                    while let Some(f) = decoder.next_frame() {
+                        let cmd = Command::parse(&f);
+                        self.log_mut().commands.push(cmd.clone());
+                        self.answer(&cmd, &mut out);
+                    }
+                    self.log_mut().crc_errors = decoder.stats().crc_errors;
+                }
+                () = sleep_until_opt(due), if due.is_some() => {
+                    self.stream_event(&mut out);
+                }
+            }
+            // The reply to Set Baud Rate goes out at the old rate (mercury.md 4.3).
+            let old_baud = self.baud;
+            let pending_baud = self.pending_baud.take();
+            let write = !out.is_empty() && matched(&host_baud, old_baud) && !silent;
+            if write && (io.write_all(&out).await.is_err() || io.flush().await.is_err()) {
+                break ServeEnd::WriteFailed;
+            }
+            out.clear();
+            if let Some(b) = pending_baud {
+                self.baud = b;
+            }
+            let frames = self.log_mut().tag_frames;
+            if self.opts.silent_after_frames.is_some_and(|n| frames >= n) && !silent {
+                self.opts.silent_after_frames = None;
+                silent = true;
+            }
+            if self.opts.close_after_frames.is_some_and(|n| frames >= n) {
+                self.opts.close_after_frames = None;
+                break ServeEnd::ModuleClosed;
+            }
+        };
+        if silent {
+            // A hung module comes back after its own watchdog reset.
+            self.state = idle_state();
+        }
+        end
+    }
+
+    fn next_due(&self) -> Option<Instant> {
+        let s = self.state.streaming.as_ref()?;
+        let cycle = Duration::from_millis(u64::from(s.read.cycle_ms));
+        Some(if s.next_read < s.reads_in_cycle {
+            s.cycle_start + read_offset(s.next_read, s.reads_in_cycle, cycle)
+        } else {
+            s.cycle_start + cycle
+        })
+    }
+
+    fn freq_khz(&mut self) -> u32 {
+        if !self.state.hop_khz.is_empty() {
+            self.channel = (self.channel + 1) % self.state.hop_khz.len();
+            return self.state.hop_khz[self.channel];
+        }
+        let name = region::name(self.state.region).unwrap_or("OPEN");
+        REGION_BANDS_KHZ
+            .iter()
+            .find(|(n, _)| n.eq_ignore_ascii_case(name))
+            .map_or(915_000, |(_, b)| (b[0].0 + b[0].1) / 2)
+    }
+
+    /// The next tag frame or end-of-cycle frame of the stream.
+    fn stream_event(&mut self, out: &mut Vec<u8>) {
+        let Some(s) = self.state.streaming.clone() else {
+            return;
+        };
+        let cycle = Duration::from_millis(u64::from(s.read.cycle_ms));
+        if s.next_read < s.reads_in_cycle {
+            let offset = read_offset(s.next_read, s.reads_in_cycle, cycle);
+            let t_s = (s.cycle_start + offset - self.origin).as_secs_f64();
+            let d_m = self.opts.trajectory.distance_at(t_s);
+            let freq_khz = self.freq_khz();
+            let p = self.model.predict(d_m, freq_khz);
+            let rssi = quantize_rssi_dbm(self.rng.gaussian(p.rssi_dbm, self.opts.sigma_rssi_db));
+            let phase = quantize_phase_deg(
+                self.rng
+                    .gaussian(p.phase_rad, self.opts.sigma_phase_deg.to_radians()),
+            );
+            let phase = if self.opts.model == FakeModel::Nano {
+                0
+            } else {
+                phase
+            };
+            let (tx, rx) = self.state.antennas.first().copied().unwrap_or((1, 1));
+            let record = TagRecord::streamed(
+                self.opts.probe_epc,
+                rssi,
+                (tx << 4) | (rx & 0x0F),
+                freq_khz,
+                offset.as_millis() as u32,
+                phase,
+                0,
+            );
+            let mut record = record;
+            record.tag_crc = crate::sim::stream::gen2_tag_crc(record.pc, &record.epc);
+            let tag = StreamedTag {
+                option: 0x10,
+                search_flags: s.read.search_flags,
+                record,
+            };
+            tag.encode(out).expect("a tag frame fits");
+            if let Some(st) = &mut self.state.streaming {
+                st.next_read += 1;
+            }
+            let frames = {
+                let mut log = self.log_mut();
+                log.tag_frames += 1;
+                log.tag_frames
+            };
+            if self.opts.reset_after_frames.is_some_and(|n| frames >= n) {
+                self.opts.reset_after_frames = None;
+                self.reset(out);
+            }
+        } else {
+            let status = self
+                .opts
+                .cycle_statuses
+                .get(self.cycle_index)
+                .copied()
+                .unwrap_or(Status::NO_TAGS_FOUND.0);
+            self.cycle_index += 1;
+            EndOfCycle {
+                status: Status(status),
+                data: Vec::new(),
+            }
+            .encode(out)
+            .expect("an end-of-cycle frame fits");
+            self.log_mut().end_of_cycles += 1;
+            let n = reads_per_cycle(self.opts.reads_per_s, s.read.cycle_ms);
+            if let Some(st) = &mut self.state.streaming {
+                st.cycle_start += cycle;
+                st.next_read = 0;
+                st.reads_in_cycle = n;
+            }
+        }
+    }
+
+    /// A reset: the unsolicited boot frame, then an unconfigured application.
+    fn reset(&mut self, out: &mut Vec<u8>) {
+        self.state = idle_state();
+        StreamMessage::Boot(self.opts.model.version())
+            .encode(out)
+            .expect("a boot frame fits");
+        self.log_mut().resets += 1;
+    }
+
+    fn answer(&mut self, cmd: &Command, out: &mut Vec<u8>) {
+        let opcode = cmd.opcode();
+        let reply = |out: &mut Vec<u8>, status: u16, data: &[u8]| {
+            encode_response(opcode, status, data, out).expect("a reply fits");
+        };
+        let version = self.opts.model.version();
+        let mut vdata = Vec::new();
+        version.encode_data(&mut vdata);
+        if self.state.streaming.is_some() {
+            // Old firmware answers nothing but the stop while streaming (mercury.md 5.5).
+            if let Command::StopContinuousRead = cmd {
+                // Flush: an end of cycle, then the acknowledgement (mercury.md 5.6).
+                StreamMessage::end_of_cycle()
+                    .encode(out)
+                    .expect("end of cycle fits");
+                StreamMessage::stop_ack()
+                    .encode(out)
+                    .expect("stop ack fits");
+                self.state.streaming = None;
+                let mut log = self.log_mut();
+                log.end_of_cycles += 1;
+                log.stop_acks += 1;
+            }
+            return;
+        }
+        let bootloader_ok = matches!(
+            cmd,
+            Command::GetVersion | Command::GetCurrentProgram | Command::BootFirmware
+        );
+        if self.state.bootloader && !bootloader_ok {
+            reply(out, Status::INVALID_OPCODE.0, &[]);
+            return;
+        }
+        match cmd {
+            Command::GetVersion => reply(out, 0, &vdata),
+            Command::GetCurrentProgram => {
+                reply(out, 0, &[if self.state.bootloader { 0x51 } else { 0x52 }])
+            }
+            Command::BootFirmware => {
+                self.state.bootloader = false;
+                reply(out, 0, &vdata);
+            }
+            Command::SetBaudRate { baud } => {
+                if crate::config::BAUD_RATES.contains(baud) {
+                    reply(out, 0, &[]);
+                    self.pending_baud = Some(*baud);
+                } else {
+                    reply(out, 0x010A, &[]);
+                }
+            }
+            Command::SetRegion { region: r } => {
+                if *r != region::NONE && region::name(*r).is_some() {
+                    self.state.region = *r;
+                    self.state.hop_khz.clear();
+                    reply(out, 0, &[]);
+                } else {
+                    reply(out, 0x010B, &[]);
+                }
+            }
+            Command::SetProtocol { protocol } => reply(
+                out,
+                if *protocol == PROTOCOL_GEN2 {
+                    0
+                } else {
+                    0x0402
+                },
+                &[],
+            ),
+            Command::SetAntennaSearchList { ports } => {
+                let n = self.opts.model.ports();
+                if ports
+                    .iter()
+                    .all(|&(t, r)| (1..=n).contains(&t) && (1..=n).contains(&r))
+                {
+                    self.state.antennas = ports.clone();
+                    reply(out, 0, &[]);
+                } else {
+                    reply(out, 0x0507, &[]);
+                }
+            }
+            Command::SetReadPower { cdbm } => {
+                if *cdbm > self.opts.model.max_cdbm() {
+                    reply(out, 0x0103, &[]);
+                } else if *cdbm < 0 {
+                    reply(out, 0x0106, &[]);
+                } else {
+                    self.state.power_cdbm = *cdbm;
+                    reply(out, 0, &[]);
+                }
+            }
+            Command::GetReadPowerLimits => {
+                let mut d = Vec::new();
+                PowerLimits {
+                    set_cdbm: self.state.power_cdbm,
+                    max_cdbm: self.opts.model.max_cdbm(),
+                    min_cdbm: 0,
+                }
+                .encode_data(&mut d);
+                reply(out, 0, &d);
+            }
+            Command::SetFrequencyHopTable { freqs_khz } => {
+                let name = region::name(self.state.region).unwrap_or("NONE");
+                let bands = REGION_BANDS_KHZ
+                    .iter()
+                    .find(|(n, _)| n.eq_ignore_ascii_case(name));
+                let inside = |f: u32| {
+                    bands.map_or(true, |(_, b)| {
+                        b.iter().any(|&(lo, hi)| (lo..=hi).contains(&f))
+                    })
+                };
+                if self.state.region == region::NONE {
+                    reply(out, 0x0105, &[]);
+                } else if freqs_khz.iter().all(|&f| inside(f)) {
+                    self.state.hop_khz = freqs_khz.clone();
+                    reply(out, 0, &[]);
+                } else {
+                    reply(out, 0x0104, &[]);
+                }
+            }
+            Command::SetReaderConfig { .. } | Command::SetProtocolParam { .. } => {
+                reply(out, 0, &[])
+            }
+            Command::StartContinuousRead(read) => {
+                if self.state.region == region::NONE {
+                    reply(out, Status::AFE_NOT_ON.0, &[]);
+                    return;
+                }
+                StreamMessage::start_ack()
+                    .encode(out)
+                    .expect("start ack fits");
+                self.state.streaming = Some(Streaming {
+                    read: *read,
+                    cycle_start: Instant::now(),
+                    next_read: 0,
+                    reads_in_cycle: reads_per_cycle(self.opts.reads_per_s, read.cycle_ms),
+                });
+                self.log_mut().start_acks += 1;
+            }
+            Command::StopContinuousRead => {
+                // Not streaming: nothing to stop; the module echoes the option.
+                StreamMessage::stop_ack()
+                    .encode(out)
+                    .expect("stop ack fits");
+            }
+            _ => reply(out, Status::INVALID_OPCODE.0, &[]),
+        }
+    }
+}
+
+fn reads_per_cycle(reads_per_s: f64, cycle_ms: u16) -> u32 {
+    (reads_per_s * f64::from(cycle_ms) / 1000.0)
+        .round()
+        .max(0.0) as u32
+}
+
+/// Reads spread evenly over the first 95 % of the cycle.
+fn read_offset(i: u32, n: u32, cycle: Duration) -> Duration {
+    cycle.mul_f64(0.95 * (f64::from(i) + 0.5) / f64::from(n.max(1)))
+}
+
+async fn sleep_until_opt(due: Option<Instant>) {
+    match due {
+        Some(t) => tokio::time::sleep_until(t).await,
+        None => std::future::pending().await,
+    }
+}
+
+/// The host's end of an in-memory line with a baud rate the fake module can compare with its
+/// own (what a UART at the wrong rate does: nothing understood either way).
+#[derive(Debug)]
+pub struct SimPort {
+    io: DuplexStream,
+    baud: Arc<AtomicU32>,
+}
+
+impl AsyncRead for SimPort {
+    fn poll_read(
+        mut self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        buf: &mut ReadBuf<'_>,
+    ) -> Poll<io::Result<()>> {
+        Pin::new(&mut self.io).poll_read(cx, buf)
+    }
+}
+
+impl AsyncWrite for SimPort {
+    fn poll_write(
+        mut self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        buf: &[u8],
+    ) -> Poll<io::Result<usize>> {
+        Pin::new(&mut self.io).poll_write(cx, buf)
+    }
+
+    fn poll_flush(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
+        Pin::new(&mut self.io).poll_flush(cx)
+    }
+
+    fn poll_shutdown(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
+        Pin::new(&mut self.io).poll_shutdown(cx)
+    }
+}
+
+impl Port for SimPort {
+    fn set_baud(&mut self, baud: u32) -> io::Result<()> {
+        self.baud.store(baud, Ordering::SeqCst);
+        Ok(())
+    }
+}
+
+/// Connects the driver to one fake module over a fresh in-memory line per connect; the module
+/// serves each line in a task of its own. Must be used inside a tokio runtime.
+pub struct FakeConnector {
+    reader: Arc<tokio::sync::Mutex<FakeReader>>,
+    log: Arc<Mutex<FakeLog>>,
+    /// The baud rate the host opens the port at.
+    pub open_baud: u32,
+    pub path: String,
+}
+
+impl FakeConnector {
+    pub fn new(reader: FakeReader, open_baud: u32) -> FakeConnector {
+        FakeConnector {
+            log: reader.log(),
+            reader: Arc::new(tokio::sync::Mutex::new(reader)),
+            open_baud,
+            path: "fake:m6e".into(),
+        }
+    }
+
+    pub fn log(&self) -> Arc<Mutex<FakeLog>> {
+        self.log.clone()
+    }
+
+    pub fn reader(&self) -> Arc<tokio::sync::Mutex<FakeReader>> {
+        self.reader.clone()
+    }
+}
+
+impl Connect for FakeConnector {
+    type Port = SimPort;
+
+    fn path(&self) -> String {
+        self.path.clone()
+    }
+
+    async fn connect(&mut self) -> Result<SimPort, TransportError> {
+        let (host, module) = tokio::io::duplex(64 * 1024);
+        let baud = Arc::new(AtomicU32::new(self.open_baud));
+        let reader = self.reader.clone();
+        let line_baud = baud.clone();
+        tokio::spawn(async move {
+            let mut r = reader.lock().await;
+            r.serve(module, Some(line_baud)).await
+        });
+        Ok(SimPort { io: host, baud })
+    }
+}
