@@ -445,3 +445,39 @@ async fn no_region_is_refused_before_any_port_is_opened() {
     assert!(e.to_string().contains("reader.region is not set"), "{e}");
     assert_eq!(r.log.serves, 0);
 }
+
+#[tokio::test]
+async fn end_of_file_reconnects_and_stops_the_module_still_streaming() {
+    let mut f = fake(0.1);
+    f.close_after_frames = Some(60);
+    let r = run(
+        f,
+        config(30.0),
+        fast_driver(),
+        Duration::from_secs(30),
+        |s, _| devices(s).iter().filter(|(_, d)| d.activated).count() >= 2 && count_dists(s) >= 100,
+    )
+    .await;
+    let summary = r.result.unwrap();
+    assert_eq!((summary.driver.starts, summary.driver.losses), (2, 1));
+    assert_eq!(r.log.serves, 2);
+    // The module kept streaming without its line: the second connection stopped it first
+    // (one stop at the reconnect, one at shutdown).
+    assert_eq!(r.log.stop_acks, 2);
+    let dev = devices(&r.seen);
+    let lost_after = dev[1].0
+        - dists(&r.seen)
+            .iter()
+            .rev()
+            .find(|(t, _)| *t < dev[1].0)
+            .unwrap()
+            .0;
+    println!(
+        "EOF: DEVICE false {lost_after:?} after the last DIST; reconnected {:?} later",
+        dev[2].0 - dev[1].0
+    );
+    assert!(
+        lost_after < Duration::from_millis(500),
+        "EOF is noticed at once, not by silence"
+    );
+}
