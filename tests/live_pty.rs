@@ -1,11 +1,13 @@
 //! The real binary against the fake M6e on a pseudo-terminal (tokio-serial's `pair()`, no
 //! socat): the daemon opens the port by path (a symlink, as udev's `/dev/m6e`), boots and
-//! streams with `--record`; the pty is closed (unplug) and a new one put behind the symlink
-//! (replug) while the module keeps streaming; SIGTERM stops the reader with its
+//! streams with `--record`; the pty is closed (unplug: EOF at once) and, after a failed
+//! retry, a new one put behind the symlink (replug) with the module power-cycled, as a USB
+//! reader is (it announces its boot with a 0x04 frame); SIGTERM stops the reader with its
 //! acknowledgement and exits 0. Then `--replay` of the recording must print exactly the same
 //! READ and DIST lines as the live run: live and replay share the decoder and the clock.
 
 use std::io::BufRead;
+use std::os::fd::AsRawFd;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::sync::{mpsc, Arc};
@@ -24,6 +26,13 @@ type Fake = Arc<tokio::sync::Mutex<FakeReader>>;
 /// A new pty with the fake module on its master side; the symlink points at its slave.
 fn plug(fake: &Fake, link: &Path) -> (tokio::task::JoinHandle<()>, SerialStream) {
     let (master, slave) = SerialStream::pair().expect("a pseudo-terminal");
+    // Not inherited by the daemon: it must see the line go away when the master closes.
+    for fd in [master.as_raw_fd(), slave.as_raw_fd()] {
+        assert_eq!(
+            unsafe { libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC) },
+            0
+        );
+    }
     let name = slave.name().expect("the slave's path");
     let _ = std::fs::remove_file(link);
     std::os::unix::fs::symlink(&name, link).unwrap();
@@ -112,6 +121,7 @@ frequencies_khz = [865700, 866900]
 [[pair]]
 name = "gripper"
 probe_epc = "{PROBE}"
+stale_after_s = 30.0
 "#,
             link.display()
         ),
@@ -171,8 +181,10 @@ probe_epc = "{PROBE}"
         lost - unplugged
     );
 
-    // Replug behind the same path.
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    // Replug behind the same path, after the daemon's first retry failed to open it. A USB
+    // reader loses power with its cable: it boots afresh and announces it (0x04 frame).
+    tokio::time::sleep(Duration::from_millis(2500)).await;
+    fake.lock().await.power_cycle();
     let (task, slave) = plug(&fake, &link);
     let replugged = Instant::now();
     out.until(
@@ -228,8 +240,9 @@ probe_epc = "{PROBE}"
             stops_before + 1,
             "the shutdown stop was acknowledged"
         );
-        // The replug found the module still streaming and stopped it before configuring.
-        assert!(stops_before >= 1);
+        // The power-up boot frame, and the whole sequence run again.
+        assert_eq!(log.resets, 1);
+        assert_eq!(log.count(|c| matches!(c, Cmd::SetRegion { .. })), 2);
         assert_eq!(log.crc_errors, 0);
     }
     assert!(out.seen.last().unwrap().1.contains(r#""activated":false"#));
@@ -267,32 +280,7 @@ probe_epc = "{PROBE}"
     }
     assert!(live.len() > 200);
     assert_eq!(live.len(), replayed.len());
-    // Every READ is identical. A DIST may differ only for the reads drained from the module
-    // right after the replug: it was still streaming, and the reads stage still holds the
-    // previous connection's cycle start, so those reads get times from before the unplug
-    // (time goes backwards). Live, the pair went stale during the gap (100 ms tick) and was
-    // re-initialised; the replay sees no gap there. The fix belongs in the reads stage
-    // (forget the cycle start when the host sends Get Version: a new connection), after
-    // which this window is empty.
-    let t_of = |l: &str| -> f64 {
-        let v: serde_json::Value = serde_json::from_str(l).unwrap();
-        v["t"].as_f64().unwrap()
-    };
-    let mut max_read_t = f64::MIN;
-    let mut in_window = false;
-    let mut window = 0;
     for (i, (a, b)) in live.iter().zip(&replayed).enumerate() {
-        if a.starts_with(r#"{"class":"READ""#) {
-            assert_eq!(a, b, "READ line {i} differs");
-            let t = t_of(a);
-            in_window = t < max_read_t;
-            max_read_t = max_read_t.max(t);
-        } else if in_window {
-            window += 1;
-        } else {
-            assert_eq!(a, b, "DIST line {i} differs");
-        }
+        assert_eq!(a, b, "line {i} differs");
     }
-    println!("DIST lines in the stale-cycle-start window after the replug: {window}");
-    assert!(window < 100);
 }

@@ -210,6 +210,8 @@ pub struct FakeReader {
     channel: usize,
     /// A baud rate to switch to once the current reply is out.
     pending_baud: Option<u32>,
+    /// Powered up since the last connection: announce it with the boot frame.
+    boot_pending: bool,
 }
 
 fn idle_state() -> ModuleState {
@@ -259,6 +261,7 @@ impl FakeReader {
             cycle_index: 0,
             channel: 0,
             pending_baud: None,
+            boot_pending: false,
         };
         if let Some(s) = &mut f.state.streaming {
             s.reads_in_cycle = reads_per_cycle(f.opts.reads_per_s, s.read.cycle_ms);
@@ -269,6 +272,15 @@ impl FakeReader {
     /// The shared log (clone the `Arc` before moving the reader into a task).
     pub fn log(&self) -> Arc<Mutex<FakeLog>> {
         self.log.clone()
+    }
+
+    /// Power off and on (a USB reader unplugged and plugged back): back to [`FakeStart::Idle`]
+    /// at its power-up baud rate; the next connection first gets the unsolicited boot frame
+    /// (mercury.md 2.4).
+    pub fn power_cycle(&mut self) {
+        self.state = idle_state();
+        self.baud = self.opts.baud;
+        self.boot_pending = true;
     }
 
     /// Whether it is streaming now.
@@ -301,6 +313,19 @@ impl FakeReader {
             b.as_ref()
                 .map_or(true, |h| h.load(Ordering::SeqCst) == mine)
         };
+        if std::mem::take(&mut self.boot_pending) {
+            // ~200 ms after power-up at 115200 (mercury.md 2.4); the host may already be
+            // probing.
+            tokio::time::sleep(Duration::from_millis(20)).await;
+            let mut boot = Vec::new();
+            StreamMessage::Boot(self.opts.model.version())
+                .encode(&mut boot)
+                .expect("a boot frame fits");
+            if matched(&host_baud, self.baud) && io.write_all(&boot).await.is_err() {
+                return ServeEnd::WriteFailed;
+            }
+            self.log_mut().resets += 1;
+        }
         let end = loop {
             let due = if silent { None } else { self.next_due() };
             tokio::select! {
