@@ -133,12 +133,21 @@ stale_after_s = 30.0
     let log = fake.lock().await.log();
     let (task, slave) = plug(&fake, &link);
 
+    let sock = dir.path().join("m6e.sock");
+    let notify_path = dir.path().join("notify");
+    let notify = std::os::unix::net::UnixDatagram::bind(&notify_path).unwrap();
+    notify
+        .set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
     let mut child = Command::new(BIN)
         .arg("--config")
         .arg(&cfg)
-        .args(["--no-socket", "--reads", "--record"])
+        .arg("--socket")
+        .arg(&sock)
+        .args(["--reads", "--record"])
         .arg(&rec)
         .env("M6E_TRACK_LOG", "info")
+        .env("NOTIFY_SOCKET", &notify_path)
         .stdout(Stdio::piped())
         .spawn()
         .unwrap();
@@ -160,6 +169,33 @@ stale_after_s = 30.0
         "{first}"
     );
     assert!(first.contains(r#""model":"M6e""#), "{first}");
+
+    // The service manager heard READY=1 and the reader state.
+    let mut buf = [0u8; 512];
+    let n = notify.recv(&mut buf).unwrap();
+    assert_eq!(&buf[..n], b"READY=1");
+    let n = notify.recv(&mut buf).unwrap();
+    let status = String::from_utf8_lossy(&buf[..n]).to_string();
+    assert!(status.starts_with("STATUS=streaming from "), "{status}");
+
+    // A socket client: the banner, then ?DEVICES; lists the reader as activated.
+    {
+        use std::io::Write;
+        let client = std::os::unix::net::UnixStream::connect(&sock).unwrap();
+        client
+            .set_read_timeout(Some(Duration::from_secs(5)))
+            .unwrap();
+        let mut lines = std::io::BufReader::new(client.try_clone().unwrap()).lines();
+        let banner = lines.next().unwrap().unwrap();
+        assert!(banner.starts_with(r#"{"class":"VERSION""#), "{banner}");
+        (&client).write_all(b"?DEVICES;\n").unwrap();
+        let devices = lines
+            .map(|l| l.unwrap())
+            .find(|l| l.starts_with(r#"{"class":"DEVICES""#))
+            .unwrap();
+        assert!(devices.contains(r#""activated":true"#), "{devices}");
+        assert!(devices.contains(&link.display().to_string()), "{devices}");
+    }
 
     // Unplug: the pty goes away with the module still streaming.
     task.abort();
@@ -232,6 +268,13 @@ stale_after_s = 30.0
     println!("SIGTERM: exited in {:?}", term.elapsed());
     assert!(status.success(), "{status:?}");
     out.rest();
+    let mut heard = Vec::new();
+    notify.set_nonblocking(true).unwrap();
+    while let Ok(n) = notify.recv(&mut buf) {
+        heard.push(String::from_utf8_lossy(&buf[..n]).to_string());
+    }
+    assert!(heard.iter().any(|m| m == "STOPPING=1"), "{heard:?}");
+    assert!(!sock.exists(), "the socket file is removed at exit");
     {
         let log = log.lock().unwrap();
         assert_eq!(log.commands.last(), Some(&Cmd::StopContinuousRead));
