@@ -746,3 +746,135 @@ impl Connect for FakeConnector {
         Ok(SimPort { io: host, baud })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mercury::frame::{Direction, Frame};
+
+    /// Module -> host frames in `bytes`.
+    fn frames(bytes: &[u8]) -> Vec<(u8, u16, Vec<u8>)> {
+        let mut d = Decoder::module_to_host();
+        d.feed(bytes);
+        let mut v = Vec::new();
+        while let Some(f) = d.next_frame() {
+            v.push((f.opcode(), f.status().unwrap().0, f.data().to_vec()));
+        }
+        v
+    }
+
+    async fn exchange(host: &mut DuplexStream, cmd: &[u8], wait_ms: u64) -> Vec<u8> {
+        host.write_all(cmd).await.unwrap();
+        let mut got = Vec::new();
+        let mut buf = [0u8; 4096];
+        let deadline = Instant::now() + Duration::from_millis(wait_ms);
+        while let Ok(Ok(n)) = tokio::time::timeout_at(deadline, host.read(&mut buf)).await {
+            if n == 0 {
+                break;
+            }
+            got.extend_from_slice(&buf[..n]);
+        }
+        got
+    }
+
+    fn frame_of(cmd: &Command) -> Vec<u8> {
+        cmd.to_frame_bytes().unwrap()
+    }
+
+    #[tokio::test]
+    async fn checks_crc_streams_only_after_start_and_acks_only_a_stop() {
+        let epc: Epc = "E28011700000020A0B0C0D01".parse().unwrap();
+        let mut fake = FakeReader::new(FakeOptions::stationary(epc, 0.1));
+        let log = fake.log();
+        let (mut host, module) = tokio::io::duplex(64 * 1024);
+        let task = tokio::spawn(async move { fake.serve(module, None).await });
+
+        // A flipped CRC bit: counted, not answered.
+        let mut bad = frame_of(&Command::GetVersion);
+        bad[4] ^= 0x01;
+        assert!(exchange(&mut host, &bad, 100).await.is_empty());
+        assert_eq!(log.lock().unwrap().crc_errors, 1);
+        let got = frames(&exchange(&mut host, &frame_of(&Command::GetVersion), 100).await);
+        assert_eq!(got.len(), 1);
+        assert_eq!((got[0].0, got[0].1), (0x03, 0));
+        assert_eq!(
+            VersionInfo::parse(&got[0].2).unwrap(),
+            FakeModel::M6e.version()
+        );
+
+        // Idle: nothing streams; a start without a region is refused (AFE not on).
+        let start = frame_of(&Command::StartContinuousRead(ContinuousRead {
+            cycle_ms: 100,
+            ..ContinuousRead::default()
+        }));
+        let got = frames(&exchange(&mut host, &start, 300).await);
+        assert_eq!(got, vec![(0x2F, 0x0405, vec![])]);
+        let region = Command::SetRegion {
+            region: region::EU3,
+        };
+        assert_eq!(
+            frames(&exchange(&mut host, &frame_of(&region), 50).await),
+            vec![(0x97, 0, vec![])]
+        );
+        // A channel outside EU3 and a power beyond the M6e's 31.5 dBm are refused.
+        let hop = Command::SetFrequencyHopTable {
+            freqs_khz: vec![915_000],
+        };
+        assert_eq!(
+            frames(&exchange(&mut host, &frame_of(&hop), 50).await)[0].1,
+            0x0104
+        );
+        let power = Command::SetReadPower { cdbm: 3200 };
+        assert_eq!(
+            frames(&exchange(&mut host, &frame_of(&power), 50).await)[0].1,
+            0x0103
+        );
+
+        // Started: the ack, then tag frames and one end of cycle per 100 ms.
+        let got = frames(&exchange(&mut host, &start, 350).await);
+        assert_eq!(got[0], (0x2F, 0, vec![0x01, 0x22, 0x00, 0x00]));
+        let tags = got.iter().filter(|f| f.0 == 0x22 && f.1 == 0).count();
+        let cycles = got.iter().filter(|f| f.0 == 0x22 && f.1 == 0x0400).count();
+        assert!(
+            tags >= 12 && (2..=4).contains(&cycles),
+            "{tags} tags, {cycles} cycles"
+        );
+        assert_eq!(log.lock().unwrap().stop_acks, 0);
+        // Stop: a flushed end of cycle, then the acknowledgement, then silence.
+        let got = frames(&exchange(&mut host, &frame_of(&Command::StopContinuousRead), 250).await);
+        let n = got.len();
+        assert_eq!(got[n - 1], (0x2F, 0, vec![0x02]));
+        assert_eq!(got[n - 2], (0x22, 0x0400, vec![]));
+        assert_eq!(log.lock().unwrap().stop_acks, 1);
+        drop(host);
+        assert_eq!(task.await.unwrap(), ServeEnd::HostClosed);
+        let f = Frame::parse(Direction::HostToModule, &start).unwrap();
+        assert_eq!(log.lock().unwrap().count(|c| *c == Command::parse(&f)), 2);
+    }
+
+    #[tokio::test]
+    async fn the_bootloader_refuses_set_commands_until_booted() {
+        let epc: Epc = "E28011700000020A0B0C0D01".parse().unwrap();
+        let mut o = FakeOptions::stationary(epc, 0.1);
+        o.start = FakeStart::Bootloader;
+        let mut fake = FakeReader::new(o);
+        let (mut host, module) = tokio::io::duplex(64 * 1024);
+        tokio::spawn(async move { fake.serve(module, None).await });
+        let region = frame_of(&Command::SetRegion {
+            region: region::EU3,
+        });
+        let program = frame_of(&Command::GetCurrentProgram);
+        assert_eq!(
+            frames(&exchange(&mut host, &program, 50).await)[0].2,
+            [0x51]
+        );
+        assert_eq!(frames(&exchange(&mut host, &region, 50).await)[0].1, 0x0101);
+        let booted = frames(&exchange(&mut host, &frame_of(&Command::BootFirmware), 50).await);
+        assert_eq!((booted[0].0, booted[0].1), (0x04, 0));
+        assert_eq!(
+            frames(&exchange(&mut host, &program, 50).await)[0].2,
+            [0x52]
+        );
+        assert_eq!(frames(&exchange(&mut host, &region, 50).await)[0].1, 0);
+    }
+}
