@@ -61,6 +61,7 @@ fn fake(d_m: f64) -> FakeOptions {
 type Seen = Rc<RefCell<Vec<(Instant, Object)>>>;
 
 struct Run {
+    started: Instant,
     seen: Vec<(Instant, Object)>,
     result: Result<LiveSummary, DaemonError>,
     log: FakeLog,
@@ -75,7 +76,17 @@ async fn run(
     limit: Duration,
     done: impl Fn(&[(Instant, Object)], &FakeLog) -> bool,
 ) -> Run {
-    let connector = FakeConnector::new(FakeReader::new(fake), cfg.serial.baud);
+    run_reader(FakeReader::new(fake), cfg, driver, limit, done).await
+}
+
+async fn run_reader(
+    reader: FakeReader,
+    cfg: Config,
+    driver: DriverOptions,
+    limit: Duration,
+    done: impl Fn(&[(Instant, Object)], &FakeLog) -> bool,
+) -> Run {
+    let connector = FakeConnector::new(reader, cfg.serial.baud);
     let log: Arc<Mutex<FakeLog>> = connector.log();
     let seen: Seen = Rc::new(RefCell::new(Vec::new()));
     let started = Instant::now();
@@ -109,7 +120,12 @@ async fn run(
     .await;
     let seen = seen.borrow().clone();
     let log = log.lock().unwrap().clone();
-    Run { seen, result, log }
+    Run {
+        started,
+        seen,
+        result,
+        log,
+    }
 }
 
 fn dists(seen: &[(Instant, Object)]) -> Vec<(Instant, m6e_track::output::objects::Dist)> {
@@ -480,4 +496,28 @@ async fn end_of_file_reconnects_and_stops_the_module_still_streaming() {
         lost_after < Duration::from_millis(500),
         "EOF is noticed at once, not by silence"
     );
+}
+
+#[tokio::test]
+async fn the_boot_frame_of_a_power_up_during_the_probe_is_retried() {
+    let mut reader = FakeReader::new(fake(0.1));
+    reader.power_cycle();
+    let r = run_reader(
+        reader,
+        config(2.0),
+        fast_driver(),
+        Duration::from_secs(20),
+        |s, _| count_dists(s) >= 20,
+    )
+    .await;
+    let summary = r.result.unwrap();
+    assert_eq!(r.log.resets, 1, "the fake announced its boot");
+    // The 0x04 frame came instead of the first Get Version reply: asked again at that rate
+    // (not after a probe timeout of 300 ms).
+    assert_eq!(r.log.count(|c| *c == Command::GetVersion), 2);
+    let attached = devices(&r.seen)[0].0 - r.started;
+    println!("boot frame during the probe: attached after {attached:?}");
+    assert!(attached < Duration::from_millis(280));
+    assert_eq!((summary.driver.starts, summary.driver.losses), (1, 0));
+    assert!(count_dists(&r.seen) >= 20);
 }
