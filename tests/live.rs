@@ -15,8 +15,8 @@ use m6e_track::mercury::commands::Command;
 use m6e_track::output::objects::Object;
 use m6e_track::reader::DriverOptions;
 use m6e_track::reads::Epc;
-use m6e_track::sim::fake_reader::{
-    FakeConnector, FakeLog, FakeModel, FakeOptions, FakeReader, FakeStart,
+use m6e_track::sim::fake_module::{
+    FakeConnector, FakeLog, FakeModel, FakeModule, FakeOptions, FakeStart,
 };
 use m6e_track::systemd::Notifier;
 
@@ -76,11 +76,11 @@ async fn run(
     limit: Duration,
     done: impl Fn(&[(Instant, Object)], &FakeLog) -> bool,
 ) -> Run {
-    run_reader(FakeReader::new(fake), cfg, driver, limit, done).await
+    run_reader(FakeModule::new(fake), cfg, driver, limit, done).await
 }
 
 async fn run_reader(
-    reader: FakeReader,
+    reader: FakeModule,
     cfg: Config,
     driver: DriverOptions,
     limit: Duration,
@@ -500,7 +500,7 @@ async fn end_of_file_reconnects_and_stops_the_module_still_streaming() {
 
 #[tokio::test]
 async fn the_boot_frame_of_a_power_up_during_the_probe_is_retried() {
-    let mut reader = FakeReader::new(fake(0.1));
+    let mut reader = FakeModule::new(fake(0.1));
     reader.power_cycle();
     let r = run_reader(
         reader,

@@ -15,13 +15,13 @@ use std::time::{Duration, Instant};
 
 use m6e_track::mercury::commands::Command as Cmd;
 use m6e_track::reads::Epc;
-use m6e_track::sim::fake_reader::{FakeOptions, FakeReader};
+use m6e_track::sim::fake_module::{FakeModule, FakeOptions};
 use tokio_serial::{SerialPort, SerialStream};
 
 const PROBE: &str = "E28011700000020A0B0C0D01";
 const BIN: &str = env!("CARGO_BIN_EXE_m6e-track");
 
-type Fake = Arc<tokio::sync::Mutex<FakeReader>>;
+type Fake = Arc<tokio::sync::Mutex<FakeModule>>;
 
 /// A new pty with the fake module on its master side; the symlink points at its slave.
 fn plug(fake: &Fake, link: &Path) -> (tokio::task::JoinHandle<()>, SerialStream) {
@@ -129,7 +129,7 @@ stale_after_s = 30.0
     .unwrap();
     let mut opts = FakeOptions::stationary(PROBE.parse::<Epc>().unwrap(), 0.08);
     opts.reads_per_s = 80.0;
-    let fake: Fake = Arc::new(tokio::sync::Mutex::new(FakeReader::new(opts)));
+    let fake: Fake = Arc::new(tokio::sync::Mutex::new(FakeModule::new(opts)));
     let log = fake.lock().await.log();
     let (task, slave) = plug(&fake, &link);
 

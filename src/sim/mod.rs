@@ -18,7 +18,7 @@
 //! | [`truth`]      | the `NAME.truth.csv` sidecar                                          |
 
 pub mod corrupt;
-pub mod fake_reader;
+pub mod fake_module;
 pub mod fixtures;
 pub mod header;
 pub mod link;

@@ -1,5 +1,6 @@
-//! A fake M6e-family module for end-to-end tests of the driver: a real counterpart, not a canned
-//! byte stream. It frames every command with the protocol's decoder (a bad CRC is counted and
+//! A fake M6e-family module in real time (tokio) for end-to-end tests of the live driver: a
+//! real counterpart, not a canned byte stream. (`fake_reader` is the simulator's pure,
+//! clock-free fake; this one adds the misbehaviours and the async lines the driver tests need.) It frames every command with the protocol's decoder (a bad CRC is counted and
 //! not answered), answers per mercury.md 4 (refusing what a module refuses: power outside its
 //! limits, channels outside the region, start without a region, set commands in the
 //! bootloader), streams tag frames and end-of-cycle frames in real time only after a start
@@ -15,7 +16,7 @@
 //! runs one connection; [`FakeConnector`] hands the driver a new in-memory line per connect
 //! and serves it with the same module.
 //!
-//! [`serve`]: FakeReader::serve
+//! [`serve`]: FakeModule::serve
 
 use std::io;
 use std::pin::Pin;
@@ -186,7 +187,7 @@ struct ModuleState {
     streaming: Option<Streaming>,
 }
 
-/// Why [`FakeReader::serve`] returned.
+/// Why [`FakeModule::serve`] returned.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ServeEnd {
     /// The host closed the line.
@@ -198,7 +199,7 @@ pub enum ServeEnd {
 }
 
 /// The fake module.
-pub struct FakeReader {
+pub struct FakeModule {
     opts: FakeOptions,
     state: ModuleState,
     baud: u32,
@@ -228,8 +229,8 @@ fn idle_state() -> ModuleState {
 /// Search cycles of a module left streaming.
 const LEFT_STREAMING_CYCLE_MS: u16 = 1000;
 
-impl FakeReader {
-    pub fn new(opts: FakeOptions) -> FakeReader {
+impl FakeModule {
+    pub fn new(opts: FakeOptions) -> FakeModule {
         let now = Instant::now();
         let mut state = idle_state();
         match opts.start {
@@ -250,7 +251,7 @@ impl FakeReader {
         }
         let model = Model::new(opts.model_params.clone()).expect("valid model parameters");
         let rng = SimRng::new(opts.seed, Stream::ProbeNoise);
-        let mut f = FakeReader {
+        let mut f = FakeModule {
             baud: opts.baud,
             opts,
             state,
@@ -701,7 +702,7 @@ impl Port for SimPort {
 /// Connects the driver to one fake module over a fresh in-memory line per connect; the module
 /// serves each line in a task of its own. Must be used inside a tokio runtime.
 pub struct FakeConnector {
-    reader: Arc<tokio::sync::Mutex<FakeReader>>,
+    reader: Arc<tokio::sync::Mutex<FakeModule>>,
     log: Arc<Mutex<FakeLog>>,
     /// The baud rate the host opens the port at.
     pub open_baud: u32,
@@ -709,7 +710,7 @@ pub struct FakeConnector {
 }
 
 impl FakeConnector {
-    pub fn new(reader: FakeReader, open_baud: u32) -> FakeConnector {
+    pub fn new(reader: FakeModule, open_baud: u32) -> FakeConnector {
         FakeConnector {
             log: reader.log(),
             reader: Arc::new(tokio::sync::Mutex::new(reader)),
@@ -722,7 +723,7 @@ impl FakeConnector {
         self.log.clone()
     }
 
-    pub fn reader(&self) -> Arc<tokio::sync::Mutex<FakeReader>> {
+    pub fn reader(&self) -> Arc<tokio::sync::Mutex<FakeModule>> {
         self.reader.clone()
     }
 }
@@ -784,7 +785,7 @@ mod tests {
     #[tokio::test]
     async fn checks_crc_streams_only_after_start_and_acks_only_a_stop() {
         let epc: Epc = "E28011700000020A0B0C0D01".parse().unwrap();
-        let mut fake = FakeReader::new(FakeOptions::stationary(epc, 0.1));
+        let mut fake = FakeModule::new(FakeOptions::stationary(epc, 0.1));
         let log = fake.log();
         let (mut host, module) = tokio::io::duplex(64 * 1024);
         let task = tokio::spawn(async move { fake.serve(module, None).await });
@@ -857,7 +858,7 @@ mod tests {
         let epc: Epc = "E28011700000020A0B0C0D01".parse().unwrap();
         let mut o = FakeOptions::stationary(epc, 0.1);
         o.start = FakeStart::Bootloader;
-        let mut fake = FakeReader::new(o);
+        let mut fake = FakeModule::new(o);
         let (mut host, module) = tokio::io::duplex(64 * 1024);
         tokio::spawn(async move { fake.serve(module, None).await });
         let region = frame_of(&Command::SetRegion {
