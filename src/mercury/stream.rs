@@ -291,11 +291,11 @@ fn parse_stats(option: u8, search_flags: u16, b: &[u8]) -> Result<StatsReport, S
 /// Decodes an extensible bit vector: 7 bits per byte, top bit = another byte follows, most
 /// significant group first (`82 00` = 0x100). Returns the value and the bytes used.
 pub fn decode_ebv(b: &[u8]) -> Option<(u32, usize)> {
-    let mut v: u32 = 0;
+    let mut v: u64 = 0;
     for (i, &byte) in b.iter().enumerate().take(5) {
-        v = v.checked_mul(128)? | u32::from(byte & 0x7F);
+        v = v << 7 | u64::from(byte & 0x7F);
         if byte & 0x80 == 0 {
-            return Some((v, i + 1));
+            return u32::try_from(v).ok().map(|v| (v, i + 1));
         }
     }
     None
@@ -328,6 +328,15 @@ mod tests {
         assert_eq!(decode_ebv(&[0x82, 0x00]), Some((0x100, 2)));
         assert_eq!(decode_ebv(&[0x9F, 0x41]), Some((0x0FC1, 2)));
         assert_eq!(decode_ebv(&[0x80, 0x80, 0x80, 0x80, 0x80]), None);
+        assert_eq!(
+            decode_ebv(&[0x8F, 0xFF, 0xFF, 0xFF, 0x7F]),
+            Some((u32::MAX, 5))
+        );
+        assert_eq!(
+            decode_ebv(&[0x90, 0x80, 0x80, 0x80, 0x00]),
+            None,
+            "over 32 bits"
+        );
         let mut v = Vec::new();
         encode_ebv(0x0FC1, &mut v);
         assert_eq!(v, [0x9F, 0x41]);
