@@ -51,6 +51,16 @@ impl Epc {
     }
 }
 
+impl Default for Epc {
+    /// The empty EPC.
+    fn default() -> Epc {
+        Epc {
+            len: 0,
+            bytes: [0; EPC_MAX_BYTES],
+        }
+    }
+}
+
 impl fmt::Display for Epc {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         for b in self.as_bytes() {

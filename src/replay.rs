@@ -43,7 +43,7 @@ impl ReplaySummary {
     pub fn line(&self) -> String {
         let mut s = format!(
             "replay: {} records, frames {} (rx {} / tx {}), CRC errors {}, skipped bytes {}, \
-             reads {} (stream {}, buffer {}), bad tag records {}, end-of-cycle {}, \
+             reads {} (stream {}, buffer {}), bad records {}, end-of-cycle {}, \
              start/stop acks {}/{}",
             self.records,
             self.rx.frames + self.tx.frames,

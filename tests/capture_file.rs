@@ -213,3 +213,25 @@ fn cli_damaged_capture_keeps_the_reads_before_the_damage_and_exits_0() {
         assert!(stderr.contains("reads 2"), "{stderr}");
     }
 }
+
+#[test]
+fn cli_realtime_paces_records_by_their_time_stamps() {
+    let mut w = CaptureWriter::new(Vec::new(), &header()).unwrap();
+    w.record(0, Dir::ReaderToHost, &tag_frame(1)).unwrap();
+    w.record(400_000, Dir::ReaderToHost, &tag_frame(2)).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("paced.bin");
+    std::fs::write(&p, w.into_inner()).unwrap();
+    let t0 = std::time::Instant::now();
+    let out = bin()
+        .arg("--replay")
+        .arg(&p)
+        .arg("--reads")
+        .arg("--realtime")
+        .output()
+        .unwrap();
+    // A lower bound only: the second record is not fed before 0.4 s have passed.
+    assert!(t0.elapsed() >= std::time::Duration::from_millis(400));
+    assert!(out.status.success());
+    assert_eq!(String::from_utf8(out.stdout).unwrap().lines().count(), 2);
+}

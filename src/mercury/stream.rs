@@ -228,6 +228,10 @@ fn parse_22(status: Status, d: &[u8]) -> Result<StreamMessage, StreamError> {
         }));
     }
     let malformed = |why| StreamError::Malformed { what: "0x22", why };
+    if d.is_empty() {
+        // `FF 00 22 00 00`: how ISO protocols end a cycle (mercury.md 5.3); nothing to read.
+        return Ok(StreamMessage::Other);
+    }
     if d.len() < 4 {
         return Err(malformed("shorter than option, search flags and type"));
     }
@@ -343,6 +347,21 @@ mod tests {
         v.clear();
         encode_ebv(5, &mut v);
         assert_eq!(v, [5]);
+    }
+
+    #[test]
+    fn short_0x22_frames_with_success_status() {
+        let parse = |data: &[u8]| {
+            let mut v = Vec::new();
+            encode_response(0x22, 0, data, &mut v).unwrap();
+            let f = Frame::parse(super::super::frame::Direction::ModuleToHost, &v).unwrap();
+            StreamMessage::parse(&f)
+        };
+        assert_eq!(parse(&[]), Ok(StreamMessage::Other), "ISO end of cycle");
+        assert!(matches!(
+            parse(&[0x10, 0x00]),
+            Err(StreamError::Malformed { .. })
+        ));
     }
 
     #[test]

@@ -120,12 +120,6 @@ pub struct TagRecord {
     pub tag_crc: u16,
 }
 
-impl Default for Epc {
-    fn default() -> Epc {
-        Epc::from_slice(&[]).expect("empty EPC fits")
-    }
-}
-
 struct Cursor<'a> {
     bytes: &'a [u8],
     pos: usize,
