@@ -358,6 +358,12 @@ impl<W: Write> CaptureWriter<W> {
         Ok(CaptureWriter { w })
     }
 
+    /// Continues a capture whose magic and header are already in `w` (a file reopened in
+    /// append mode): only records are written.
+    pub fn resume(w: W) -> CaptureWriter<W> {
+        CaptureWriter { w }
+    }
+
     /// Writes the bytes of one read() or write() call; more than 65535 bytes become several
     /// records with the same `t_us`; an empty chunk writes nothing.
     pub fn record(&mut self, t_us: u64, dir: Dir, bytes: &[u8]) -> io::Result<()> {
@@ -418,6 +424,13 @@ mod tests {
         let rec = r.next_record().unwrap().unwrap();
         assert_eq!(rec.t_us, 5);
         assert!(r.next_record().unwrap().is_none());
+        // Appending later continues the same file.
+        let mut w = CaptureWriter::resume(bytes.clone());
+        w.record(9, Dir::ReaderToHost, &[1, 2]).unwrap();
+        let more = w.into_inner();
+        let mut r = CaptureReader::new(&more[..]).unwrap();
+        assert_eq!(r.next_record().unwrap().unwrap().t_us, 5);
+        assert_eq!(r.next_record().unwrap().unwrap().bytes, vec![1, 2]);
         assert_eq!(r.damage(), None);
     }
 

@@ -18,6 +18,37 @@
 //! does not parse is [`responses::ResponseError`] / [`tag::TagRecordError`] /
 //! [`stream::StreamError`].
 
+//! Encoding what a module streams, and decoding it back:
+//!
+//! ```
+//! use m6e_track::mercury::{Decoder, StreamMessage, TagRecord};
+//! use m6e_track::mercury::stream::StreamedTag;
+//!
+//! let epc = "E200206490090045180059A4".parse().unwrap();
+//! let mut wire = Vec::new();
+//! StreamMessage::start_ack().encode(&mut wire).unwrap();
+//! // One read: RSSI -58 dBm, antenna TX1/RX1, 920.2 MHz, 629 ms into the cycle, phase 0.
+//! let record = TagRecord::streamed(epc, -58, 0x11, 920_200, 629, 0, 0x0F);
+//! StreamMessage::Tag(StreamedTag { option: 0x10, search_flags: 0x001B, record })
+//!     .encode(&mut wire)
+//!     .unwrap();
+//! StreamMessage::end_of_cycle().encode(&mut wire).unwrap();
+//!
+//! let mut decoder = Decoder::module_to_host();
+//! decoder.feed(&wire);
+//! let mut kinds = Vec::new();
+//! while let Some(frame) = decoder.next_frame() {
+//!     kinds.push(match StreamMessage::parse(&frame).unwrap() {
+//!         StreamMessage::StartAck { .. } => "start",
+//!         StreamMessage::Tag(t) => { assert_eq!(t.record.rssi_dbm, Some(-58)); "tag" }
+//!         StreamMessage::EndOfCycle(_) => "end of cycle",
+//!         _ => "other",
+//!     });
+//! }
+//! assert_eq!(kinds, ["start", "tag", "end of cycle"]);
+//! assert_eq!(decoder.stats().frames, 3);
+//! ```
+
 pub mod commands;
 pub mod crc;
 pub mod decoder;
