@@ -14,7 +14,6 @@ use m6e_track::mercury::Decoder;
 use m6e_track::reads::Epc;
 use proptest::collection::vec;
 use proptest::prelude::*;
-use proptest::test_runner::RngSeed;
 
 const CASES: u32 = 512;
 
@@ -478,13 +477,36 @@ proptest! {
     }
 }
 
-proptest! {
-    // Fixed seed: garbage may hold 0xFF, and a false start passes the 16-bit CRC with
-    // probability 2^-16 (the protocol's own limit); a fixed seed keeps CI deterministic.
-    #![proptest_config(ProptestConfig { rng_seed: RngSeed::Fixed(0x6d36_6500), ..config() })]
+/// Decodes `chunks`; each frame with its offset in the concatenated input.
+fn decode_with_offsets(dir: Direction, chunks: &[&[u8]]) -> Vec<(u64, Vec<u8>)> {
+    let mut d = Decoder::new(dir);
+    let mut out = Vec::new();
+    let mut in_frames = 0u64;
+    let mut take = |d: &mut Decoder, out: &mut Vec<(u64, Vec<u8>)>| {
+        while let Some(f) = d.next_frame() {
+            let b = f.as_bytes().to_vec();
+            // Every byte before this frame was either in an earlier frame or skipped.
+            let at = d.stats().skipped_bytes + in_frames;
+            in_frames += b.len() as u64;
+            out.push((at, b));
+        }
+    };
+    for c in chunks {
+        d.feed(c);
+        take(&mut d, &mut out);
+    }
+    d.finish();
+    take(&mut d, &mut out);
+    out
+}
 
-    /// Arbitrary garbage (0xFF included: false starts, impossible lengths, bad CRCs) between
-    /// frames loses no intact frame: all appear, in order.
+proptest! {
+    #![proptest_config(config())]
+
+    /// Arbitrary garbage (0xFF-heavy: false starts, impossible lengths, bad CRCs) between
+    /// frames loses no intact frame, except where the garbage itself forms a frame that passes
+    /// the 16-bit CRC (chance 2^-16 per false start; no decoder can tell it from a real one)
+    /// and overlaps the intact frame. Everything else comes out at its own offset, in order.
     #[test]
     fn garbage_between_frames_loses_no_intact_frame(
         frames in arb_frames(),
@@ -492,8 +514,10 @@ proptest! {
         sizes in vec(1usize..100, 1..50),
     ) {
         let mut stream = Vec::new();
+        let mut intact = Vec::new();
         for (i, f) in frames.iter().enumerate() {
             stream.extend_from_slice(&garbage[i]);
+            intact.push((stream.len() as u64, f.clone()));
             stream.extend_from_slice(f);
         }
         stream.extend_from_slice(&garbage[30]);
@@ -507,10 +531,22 @@ proptest! {
             rest = b;
             i += 1;
         }
-        let (got, _) = decode_chunks(Direction::ModuleToHost, &chunks);
-        let mut it = got.iter();
-        for f in &frames {
-            prop_assert!(it.any(|g| g == f), "frame {:02X?} lost", f);
+        let got = decode_with_offsets(Direction::ModuleToHost, &chunks);
+        let false_frames: Vec<&(u64, Vec<u8>)> =
+            got.iter().filter(|g| !intact.contains(g)).collect();
+        for (at, f) in &intact {
+            if got.iter().any(|(g_at, g)| g_at == at && g == f) {
+                continue;
+            }
+            let end = at + f.len() as u64;
+            let swallowed = false_frames
+                .iter()
+                .any(|(g_at, g)| *g_at < end && g_at + g.len() as u64 > *at);
+            prop_assert!(swallowed, "intact frame at {} lost without a false frame over it", at);
+        }
+        // Offsets strictly increase: frames come out in stream order, never overlapping.
+        for w in got.windows(2) {
+            prop_assert!(w[0].0 + w[0].1.len() as u64 <= w[1].0);
         }
     }
 
