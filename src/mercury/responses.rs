@@ -5,7 +5,6 @@
 //! keeps the device's refusal ([`DeviceError`]) apart from a malformed reply ([`ResponseError`]).
 
 use super::frame::{encode_response, Frame, FrameError};
-use super::opcode as op;
 use super::status::{DeviceError, Status};
 use super::tag::{TagRecord, TagRecordError};
 
@@ -583,15 +582,11 @@ impl ResponseData for TagBuffer {
     }
 }
 
-/// The reply type of a command's opcode that carries a version payload.
-pub fn is_version_opcode(opcode: u8) -> bool {
-    opcode == op::GET_VERSION || opcode == op::BOOT_FIRMWARE
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::mercury::frame::Direction;
+    use crate::mercury::opcode as op;
 
     fn hex(s: &str) -> Vec<u8> {
         s.split_whitespace()
@@ -656,6 +651,120 @@ mod tests {
                 .unwrap()
                 .tag_count,
             16
+        );
+    }
+}
+
+/// The typed reply to a [`Command`](super::commands::Command), see [`Reply::parse_for`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Reply {
+    /// 0x03 / 0x04.
+    Version(VersionInfo),
+    CurrentProgram(CurrentProgram),
+    Region(RegionReply),
+    Protocol(ProtocolReply),
+    AntennaPorts(AntennaPorts),
+    AntennaDetection(AntennaDetection),
+    ReadPower(ReadPower),
+    PowerLimits(PowerLimits),
+    HopTable(HopTable),
+    ReaderConfig(ReaderConfigValue),
+    ProtocolParam(ProtocolParamValue),
+    ReadTagMultiple(ReadTagMultipleReply),
+    TagBuffer(TagBuffer),
+    /// A set command or clear buffer: success, no payload expected (any data kept).
+    Ack(Vec<u8>),
+    /// A reply this module does not type (e.g. to `Command::Other`): the data, verbatim.
+    Raw(Vec<u8>),
+}
+
+impl Reply {
+    /// Checks that `frame` answers `cmd` (opcode, status) and parses its data by the command.
+    /// A non-zero status is [`ReplyError::Device`]; for a synchronous read, "no tags found"
+    /// (0x0400) is a device status too, which callers usually treat as zero tags.
+    pub fn parse_for(
+        cmd: &super::commands::Command,
+        frame: &Frame<'_>,
+    ) -> Result<Reply, ReplyError> {
+        use super::commands::Command as C;
+        let d = expect_reply(frame, cmd.opcode())?;
+        Ok(match cmd {
+            C::GetVersion | C::BootFirmware => Reply::Version(VersionInfo::parse(d)?),
+            C::GetCurrentProgram => Reply::CurrentProgram(CurrentProgram::parse(d)?),
+            C::GetRegion => Reply::Region(RegionReply::parse(d)?),
+            C::GetProtocol => Reply::Protocol(ProtocolReply::parse(d)?),
+            C::GetAntennaPort { option: 0x00 } => Reply::AntennaPorts(AntennaPorts::parse(d)?),
+            C::GetAntennaPort { option: 0x05 } => {
+                Reply::AntennaDetection(AntennaDetection::parse(d)?)
+            }
+            C::GetReadPower => Reply::ReadPower(ReadPower::parse(d)?),
+            C::GetReadPowerLimits => Reply::PowerLimits(PowerLimits::parse(d)?),
+            C::GetFrequencyHopTable => Reply::HopTable(HopTable::parse(d)?),
+            C::GetReaderConfig { .. } => Reply::ReaderConfig(ReaderConfigValue::parse(d)?),
+            C::GetProtocolParam { .. } => Reply::ProtocolParam(ProtocolParamValue::parse(d)?),
+            C::ReadTagMultiple { .. } => Reply::ReadTagMultiple(ReadTagMultipleReply::parse(d)?),
+            C::GetTagBuffer { .. } => Reply::TagBuffer(TagBuffer::parse(d)?),
+            C::SetBaudRate { .. }
+            | C::SetRegion { .. }
+            | C::SetProtocol { .. }
+            | C::SetAntennaPort { .. }
+            | C::SetAntennaSearchList { .. }
+            | C::SetReadPower { .. }
+            | C::SetFrequencyHopTable { .. }
+            | C::SetReaderConfig { .. }
+            | C::SetProtocolParam { .. }
+            | C::StartContinuousRead(_)
+            | C::ClearTagBuffer => Reply::Ack(d.to_vec()),
+            C::GetAntennaPort { .. } | C::StopContinuousRead | C::Other { .. } => {
+                Reply::Raw(d.to_vec())
+            }
+        })
+    }
+}
+
+#[cfg(test)]
+mod reply_tests {
+    use super::*;
+    use crate::mercury::commands::Command;
+    use crate::mercury::frame::Direction;
+
+    fn frame_of(opcode: u8, status: u16, data: &[u8]) -> Vec<u8> {
+        let mut v = Vec::new();
+        encode_response(opcode, status, data, &mut v).unwrap();
+        v
+    }
+
+    #[test]
+    fn replies_are_typed_by_their_command() {
+        let b = frame_of(0x62, 0, &[0x01, 0x0A, 0x8C, 0x0A, 0x8C, 0x00, 0x00]);
+        let f = Frame::parse(Direction::ModuleToHost, &b).unwrap();
+        assert_eq!(
+            Reply::parse_for(&Command::GetReadPowerLimits, &f),
+            Ok(Reply::PowerLimits(PowerLimits {
+                set_cdbm: 2700,
+                max_cdbm: 2700,
+                min_cdbm: 0
+            }))
+        );
+        assert!(matches!(
+            Reply::parse_for(&Command::GetReadPower, &f),
+            Err(ReplyError::Response(ResponseError::WrongLength { .. }))
+        ));
+        let b = frame_of(0x61, 0, &[0x05, 0x01, 0x01]);
+        let f = Frame::parse(Direction::ModuleToHost, &b).unwrap();
+        let Ok(Reply::AntennaDetection(a)) = Reply::parse_for(&Command::antenna_detect(), &f)
+        else {
+            panic!()
+        };
+        assert_eq!(a.connected_ports().collect::<Vec<_>>(), vec![1]);
+        let b = frame_of(0x97, 0x010B, &[]);
+        let f = Frame::parse(Direction::ModuleToHost, &b).unwrap();
+        assert_eq!(
+            Reply::parse_for(&Command::SetRegion { region: 0x08 }, &f),
+            Err(ReplyError::Device(DeviceError {
+                opcode: 0x97,
+                status: Status(0x010B)
+            }))
         );
     }
 }
