@@ -134,6 +134,18 @@ fn replay_totals_and_sources_match_expected_json() {
                 u64::from(g.timestamp_ms),
                 w["timestamp_ms"].as_u64().unwrap()
             );
+            // Reconstructed times against the time the frame arrived (expected `t_us`): a
+            // streamed read lies within host-stamp jitter of its frame (wrong cycle starts
+            // would put it up to a cycle, 1 s, off); a buffer read precedes its 0x29 reply by
+            // less than the 0x22 command's time-out plus the exchange.
+            let frame_us = w["t_us"].as_i64().unwrap();
+            let dt_ms = (g.t_us as i64 - frame_us) as f64 / 1e3;
+            match g.source {
+                ReadSource::Stream => assert!(dt_ms.abs() < 100.0, "{name} #{i}: {dt_ms} ms"),
+                ReadSource::Buffer => {
+                    assert!((-1500.0..0.0).contains(&dt_ms), "{name} #{i}: {dt_ms} ms")
+                }
+            }
         }
         eprintln!(
             "{name}: frames {} (rx {} / tx {}), crc errors {}, reads {} (stream {}, buffer {})",
