@@ -126,6 +126,20 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
                     Object::Read(o).to_json()
                 }
             }
+            // DESIGN.md: stdout carries STATUS objects for reader-side conditions.
+            ReadEvent::Status { t_us, status } => {
+                let o = m6e_track::output::objects::Status {
+                    t: m6e_track::output::objects::seconds(t_us),
+                    code: u32::from(status.0),
+                    name: status.name().unwrap_or("unknown status").to_string(),
+                    message: format!("reader reported {status} at the end of a search cycle"),
+                };
+                if text {
+                    format!("STATUS t={:.6} code={} {}", o.t, o.code, o.message)
+                } else {
+                    Object::Status(o).to_json()
+                }
+            }
             ReadEvent::BadRecord { t_us, error } => {
                 tracing::warn!("t={:.6}s: bad tag record: {error}", t_us as f64 * 1e-6);
                 return;

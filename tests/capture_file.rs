@@ -235,3 +235,32 @@ fn cli_realtime_paces_records_by_their_time_stamps() {
     assert!(out.status.success());
     assert_eq!(String::from_utf8(out.stdout).unwrap().lines().count(), 2);
 }
+
+#[test]
+fn cli_prints_status_objects_for_conditions_in_the_stream() {
+    use m6e_track::mercury::status::Status;
+    use m6e_track::mercury::stream::EndOfCycle;
+    let mut hot = Vec::new();
+    StreamMessage::EndOfCycle(EndOfCycle {
+        status: Status(0x0504),
+        data: vec![],
+    })
+    .encode(&mut hot)
+    .unwrap();
+    let mut normal = Vec::new();
+    StreamMessage::end_of_cycle().encode(&mut normal).unwrap();
+    let mut w = CaptureWriter::new(Vec::new(), "").unwrap();
+    w.record(1_000, Dir::ReaderToHost, &normal).unwrap();
+    w.record(2_500_000, Dir::ReaderToHost, &hot).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("hot.bin");
+    std::fs::write(&p, w.into_inner()).unwrap();
+    let out = bin().arg("--replay").arg(&p).output().unwrap();
+    assert!(out.status.success());
+    assert_eq!(
+        String::from_utf8(out.stdout).unwrap(),
+        "{\"class\":\"STATUS\",\"t\":2.5,\"code\":1284,\"name\":\"temperature exceeds limits\",\
+         \"message\":\"reader reported 0x0504 temperature exceeds limits at the end of a search \
+         cycle\"}\n"
+    );
+}

@@ -463,3 +463,20 @@ fn every_complete_frame_in_the_shared_documents_passes_its_crc() {
     assert!(checked >= 40, "only {checked} frames found");
     eprintln!("{checked} complete frames in the shared documents pass their CRC");
 }
+
+/// Long form of a 0x22 frame with status 0x0400 (embedded operation in use), from the real
+/// hs-mercury-api kill log (captures/logs/hsmercury_kill.txt frame 50): no tag record, the
+/// option/flags/counters kept as data; for the reads stage it is an end of cycle.
+#[test]
+fn long_form_no_tags_frame_from_a_real_log() {
+    let b = rx("ff 0d 22 04 00 01 00 17 00 00 00 00 01 28 00 00 00 00 d8 88");
+    let StreamMessage::EndOfCycle(e) = msg(&b).unwrap() else {
+        panic!("not an end of cycle")
+    };
+    assert_eq!(e.status, Status::NO_TAGS_FOUND);
+    assert_eq!(e.data.len(), 13);
+    assert_eq!(&e.data[..3], &[0x01, 0x00, 0x17]);
+    let mut back = Vec::new();
+    e.encode(&mut back).unwrap();
+    assert_eq!(back, b);
+}
