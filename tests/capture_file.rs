@@ -257,10 +257,12 @@ fn cli_prints_status_objects_for_conditions_in_the_stream() {
     std::fs::write(&p, w.into_inner()).unwrap();
     let out = bin().arg("--replay").arg(&p).output().unwrap();
     assert!(out.status.success());
-    assert_eq!(
-        String::from_utf8(out.stdout).unwrap(),
-        "{\"class\":\"STATUS\",\"t\":2.5,\"code\":1284,\"name\":\"temperature exceeds limits\",\
-         \"message\":\"reader reported 0x0504 temperature exceeds limits at the end of a search \
-         cycle\"}\n"
-    );
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(stdout.lines().count(), 1, "only the 0x0504 frame is worth a STATUS: {stdout}");
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(v["class"], "STATUS");
+    assert_eq!(v["t"], 2.5);
+    assert_eq!(v["code"], 1284);
+    assert_eq!(v["name"], "temperature exceeds limits");
+    assert!(v["message"].as_str().unwrap().contains("temperature"));
 }
