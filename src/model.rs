@@ -365,6 +365,9 @@ impl Model {
     }
 }
 
+/// An (RSSI dBm, phase rad) pair, the phase not reduced modulo π.
+pub type RssiPhase = (f64, f64);
+
 /// The model on one carrier frequency: see [`Model::channel`].
 #[derive(Debug, Clone, Copy)]
 pub struct Channel<'a> {
@@ -398,12 +401,12 @@ impl Channel<'_> {
         &self,
         d_c: f64,
         deltas: [f64; N],
-    ) -> ((f64, f64), [((f64, f64), (f64, f64)); N]) {
+    ) -> (RssiPhase, [(RssiPhase, RssiPhase); N]) {
         let floor = self.model.params.d_floor_m;
         let theta_c = self.model.params.phi_gamma0_rad - 2.0 * self.beta * d_c;
         let (sc, cc) = theta_c.sin_cos();
         let centre = if d_c >= floor {
-            self.from_trig(d_c, sc, cc)
+            self.at_trig(d_c, sc, cc)
         } else {
             self.predict_unwrapped(d_c)
         };
@@ -413,8 +416,8 @@ impl Channel<'_> {
             if dp >= floor && dm >= floor {
                 let (sd, cd) = (2.0 * self.beta * delta).sin_cos();
                 // θ+ = θc − 2βδ, θ− = θc + 2βδ.
-                let plus = self.from_trig(dp, sc * cd - cc * sd, cc * cd + sc * sd);
-                let minus = self.from_trig(dm, sc * cd + cc * sd, cc * cd - sc * sd);
+                let plus = self.at_trig(dp, sc * cd - cc * sd, cc * cd + sc * sd);
+                let minus = self.at_trig(dm, sc * cd + cc * sd, cc * cd - sc * sd);
                 *o = (plus, minus);
             } else {
                 *o = (self.predict_unwrapped(dp), self.predict_unwrapped(dm));
@@ -425,7 +428,7 @@ impl Channel<'_> {
 
     /// RSSI and phase at `d` (≥ the floor) given sin and cos of θ(d).
     #[inline]
-    fn from_trig(&self, d: f64, s: f64, c: f64) -> (f64, f64) {
+    fn at_trig(&self, d: f64, s: f64, c: f64) -> (f64, f64) {
         let m = self.model;
         let p = &m.params;
         let g = p.gamma0 / (d + d * d / p.d0_m);
