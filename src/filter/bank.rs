@@ -257,6 +257,18 @@ pub struct Estimate {
     pub phase_used: bool,
 }
 
+/// One live hypothesis, as [`HypothesisBank::hypothesis`] shows it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HypothesisView {
+    pub d_m: f64,
+    pub v_mps: f64,
+    pub cov: Cov2,
+    /// Log-space weight relative to the leader (≤ 0), eqs. 12/20.
+    pub log_weight: f64,
+    /// Reads since the slot was (re)seeded.
+    pub age: u32,
+}
+
 /// Counts of what the bank refused or repaired (for the daemon's summary).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct BankCounters {
@@ -399,6 +411,21 @@ impl Bank {
         match self {
             Bank::Ukf(b) => b.last,
             Bank::Ekf(b) => b.last,
+        }
+    }
+
+    /// Slot `i`, when live (see [`HypothesisBank::hypothesis`]).
+    pub fn hypothesis(&self, i: usize) -> Option<HypothesisView> {
+        match self {
+            Bank::Ukf(b) => b.hypothesis(i),
+            Bank::Ekf(b) => b.hypothesis(i),
+        }
+    }
+
+    pub fn params(&self) -> &BankParams {
+        match self {
+            Bank::Ukf(b) => b.params(),
+            Bank::Ekf(b) => b.params(),
         }
     }
 
@@ -592,10 +619,29 @@ impl<F: Filter> HypothesisBank<F> {
         best
     }
 
-    /// Slot `i`'s mean [d, v] and log-weight, when live (e.g. for offline trajectories).
-    pub fn hypothesis(&self, i: usize) -> Option<([f64; 2], f64)> {
+    /// Slot `i`, when live (e.g. to record per-hypothesis trajectories for offline selection:
+    /// a slot whose `age` restarted was re-seeded and begins a new trajectory).
+    pub fn hypothesis(&self, i: usize) -> Option<HypothesisView> {
         let s = self.slots.get(i)?;
-        s.alive.then(|| (s.filter.mean(), s.w))
+        s.alive.then(|| {
+            let [d_m, v_mps] = s.filter.mean();
+            HypothesisView {
+                d_m,
+                v_mps,
+                cov: s.filter.cov(),
+                log_weight: s.w,
+                age: s.age,
+            }
+        })
+    }
+
+    /// Number of slots (n_f).
+    pub fn len(&self) -> usize {
+        self.slots.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.slots.is_empty()
     }
 
     fn validate_read(read: &Read) -> Result<(), ReadError> {
@@ -968,5 +1014,390 @@ impl<F: Filter> HypothesisBank<F> {
         };
         self.last = Some(e);
         e
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::ModelParams;
+    use rand_chacha::rand_core::{RngCore, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Reads of a target at `d(t)`, 10 per second over four channels, RSSI noise 0.5 dB and
+    /// phase noise 2° before quantization (the accuracy tests' generator, in small).
+    fn reads(model: &Model, seconds: f64, seed: u64, d: impl Fn(f64) -> f64) -> Vec<Read> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut normal = move || {
+            let u = |r: &mut ChaCha8Rng| (r.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+            let (u1, u2) = (1.0 - u(&mut rng), u(&mut rng));
+            (-2.0 * u1.ln()).sqrt() * (2.0 * PI_F * u2).cos()
+        };
+        let chans = [865_700, 866_300, 866_900, 867_500];
+        let n = (seconds * 10.0) as usize;
+        (0..n)
+            .map(|i| {
+                let t = i as f64 * 0.1;
+                let f = chans[i % 4];
+                let p = model.predict(d(t), f);
+                Read {
+                    t_s: t,
+                    rssi_dbm: (p.rssi_dbm + 0.5 * normal()).round(),
+                    phase_deg: (p.phase_rad.to_degrees() + 2.0 * normal())
+                        .round()
+                        .rem_euclid(180.0),
+                    freq_khz: f,
+                }
+            })
+            .collect()
+    }
+
+    const PI_F: f64 = std::f64::consts::PI;
+
+    fn model() -> Model {
+        Model::new(ModelParams::default()).unwrap()
+    }
+
+    #[test]
+    fn bad_params_name_their_key() {
+        let bad = |p: BankParams| p.validate().unwrap_err();
+        let d = BankParams::default();
+        assert!(d.validate().is_ok());
+        assert_eq!(
+            bad(BankParams {
+                hypotheses: 0,
+                ..d.clone()
+            }),
+            BankError::Hypotheses(0)
+        );
+        assert!(matches!(
+            bad(BankParams {
+                sigma_phase_deg: -1.0,
+                ..d.clone()
+            }),
+            BankError::NotPositive {
+                name: "sigma_phase_deg",
+                ..
+            }
+        ));
+        assert!(matches!(
+            bad(BankParams {
+                d_min_m: 0.3,
+                ..d.clone()
+            }),
+            BankError::Range { .. }
+        ));
+        assert!(matches!(
+            bad(BankParams {
+                d_floor_m: 0.02,
+                ..d.clone()
+            }),
+            BankError::Range { .. }
+        ));
+        assert_eq!(
+            bad(BankParams {
+                lost_window: 1,
+                ..d.clone()
+            }),
+            BankError::LostWindow(1)
+        );
+        assert!(Bank::new(
+            model(),
+            BankParams {
+                sigma_dv_mps: f64::NAN,
+                ..d
+            }
+        )
+        .is_err());
+        assert_eq!(FilterKind::parse("mhekf"), Some(FilterKind::Mhekf));
+        assert_eq!(PhaseMode::parse("off"), Some(PhaseMode::Off));
+        assert_eq!(FilterKind::parse("kalman"), None);
+    }
+
+    #[test]
+    fn initial_seeding_is_the_papers() {
+        let b = HypothesisBank::<Ukf>::new(model(), BankParams::default()).unwrap();
+        let n = b.len();
+        assert_eq!(n, 50);
+        let sd0 = (0.2 - 0.01) / 50.0 / 6.0;
+        for i in 0..n {
+            let h = b.hypothesis(i).unwrap();
+            let want = 0.01 + 0.19 * (i as f64 + 0.5) / 50.0;
+            assert!((h.d_m - want).abs() < 1e-15);
+            assert_eq!(h.v_mps, 0.0);
+            assert!((h.cov.dd.sqrt() - sd0).abs() < 1e-15);
+            assert!((h.cov.vv.sqrt() - 0.01).abs() < 1e-15);
+            assert_eq!(h.log_weight, 0.0);
+        }
+    }
+
+    /// The bank is a loop over reference instances: every slot never merged, spawned into or
+    /// re-seeded holds exactly what an independent instance fed the same reads holds.
+    fn bank_equals_reference_loop<F: Filter + std::fmt::Debug>() {
+        let m = model();
+        let p = BankParams::default();
+        let rs = reads(&m, 20.0, 3, |t| 0.05 + 0.005 * t);
+        let mut bank = HypothesisBank::<F>::new(m.clone(), p.clone()).unwrap();
+        let mut refs: Vec<F> = (0..bank.len())
+            .map(|i| {
+                let h = bank.hypothesis(i).unwrap();
+                F::init(h.d_m, h.v_mps, h.cov)
+            })
+            .collect();
+        let mut ok = vec![true; refs.len()];
+        let noise = MeasNoise {
+            var_rssi: p.sigma_rssi_db.powi(2),
+            var_phase: p.sigma_phase_deg.to_radians().powi(2),
+        };
+        let mut t_prev = None;
+        for r in &rs {
+            bank.step(r).unwrap();
+            let dt = t_prev.map_or(0.0, |t0| r.t_s - t0);
+            t_prev = Some(r.t_s);
+            let obs = Observation {
+                rssi_dbm: r.rssi_dbm,
+                phase_rad: Some(wrap_mod_pi(r.phase_deg.to_radians())),
+            };
+            let ch = m.channel(r.freq_khz);
+            for (f, ok) in refs.iter_mut().zip(ok.iter_mut()) {
+                if *ok
+                    && f.step(dt, p.sigma_dv_mps.powi(2) * dt, &obs, &ch, &noise)
+                        .is_err()
+                {
+                    *ok = false;
+                }
+            }
+        }
+        let mut compared = 0;
+        for (i, f) in refs.iter().enumerate() {
+            if let Some(h) = bank.hypothesis(i) {
+                if h.age as usize == rs.len() && ok[i] {
+                    assert_eq!([h.d_m, h.v_mps], f.mean(), "slot {i}");
+                    assert_eq!(h.cov, f.cov(), "slot {i}");
+                    compared += 1;
+                }
+            }
+        }
+        eprintln!("compared {compared} original slots");
+        assert!(
+            compared >= 3,
+            "only {compared} original slots left to compare"
+        );
+    }
+
+    #[test]
+    fn ukf_bank_equals_a_loop_over_reference_ukfs() {
+        bank_equals_reference_loop::<Ukf>();
+    }
+
+    #[test]
+    fn ekf_bank_equals_a_loop_over_reference_ekfs() {
+        bank_equals_reference_loop::<Ekf>();
+    }
+
+    #[test]
+    fn bad_reads_are_refused_counted_and_change_nothing() {
+        let m = model();
+        let rs = reads(&m, 10.0, 4, |_| 0.1);
+        let mut a = Bank::new(m.clone(), BankParams::default()).unwrap();
+        let mut b = Bank::new(m, BankParams::default()).unwrap();
+        let bads = [
+            Read {
+                rssi_dbm: f64::NAN,
+                ..rs[0]
+            },
+            Read {
+                rssi_dbm: 200.0,
+                ..rs[0]
+            },
+            Read {
+                phase_deg: 400.0,
+                ..rs[0]
+            },
+            Read {
+                t_s: f64::INFINITY,
+                ..rs[0]
+            },
+            Read {
+                freq_khz: 0,
+                ..rs[0]
+            },
+        ];
+        for (k, r) in rs.iter().enumerate() {
+            let ea = a.step(r).unwrap();
+            if k % 10 == 5 {
+                for bad in &bads {
+                    assert!(b.step(bad).is_err());
+                }
+            }
+            let eb = b.step(r).unwrap();
+            assert_eq!(ea, eb);
+        }
+        assert_eq!(b.counters().rejected, 5 * 10);
+        assert_eq!(b.counters().reads, rs.len() as u64);
+        assert!(matches!(b.step(&bads[2]), Err(ReadError::Phase(_))));
+    }
+
+    #[test]
+    fn estimates_are_physical_and_bounded() {
+        let m = model();
+        for kind in [FilterKind::Mhukf, FilterKind::Mhekf] {
+            let p = BankParams {
+                kind,
+                ..BankParams::default()
+            };
+            let mut bank = Bank::new(m.clone(), p.clone()).unwrap();
+            // Out to 0.6 m: beyond d_max, and back.
+            let rs = reads(&m, 60.0, 5, |t| {
+                0.05 + 0.55 * (1.0 - (t / 30.0 - 1.0).abs())
+            });
+            for r in &rs {
+                let e = bank.step(r).unwrap();
+                assert!(e.d_m >= p.d_floor_m && e.d_m <= p.d_ceiling_m, "{e:?}");
+                assert!(e.d_sd_m.is_finite() && e.d_sd_m > 0.0);
+                assert!(e.v_sd_mps.is_finite() && e.v_sd_mps > 0.0);
+                assert!((0.0..=1.0).contains(&e.conf));
+                assert!(e.hyps >= 1 && e.hyps as usize <= p.hypotheses);
+                assert!((e.hyp as usize) < p.hypotheses);
+                assert!(e.phase_used);
+                for i in 0..p.hypotheses {
+                    if let Some(h) = bank.hypothesis(i) {
+                        assert!(h.log_weight <= 0.0 && h.log_weight >= W_FLOOR);
+                        assert!(h.cov.is_positive_definite());
+                    }
+                }
+            }
+            // The target went beyond d_max (0.2 m) and was followed there.
+            let peak = rs
+                .iter()
+                .map(|r| (r.t_s - 30.0).abs())
+                .enumerate()
+                .min_by(|a, b| a.1.partial_cmp(&b.1).unwrap())
+                .unwrap()
+                .0;
+            let mut bank2 = Bank::new(m.clone(), p).unwrap();
+            let mut at_peak = None;
+            for (k, r) in rs.iter().enumerate() {
+                let e = bank2.step(r).unwrap();
+                if k == peak {
+                    at_peak = Some(e);
+                }
+            }
+            let e = at_peak.unwrap();
+            assert!((e.d_m - 0.6).abs() < 0.1, "{e:?}");
+            assert!(e.d_m > 0.2);
+        }
+    }
+
+    #[test]
+    fn a_jump_is_detected_as_lost_and_recovered() {
+        let m = model();
+        // Still at 6 cm for 20 s, then (a swap of tags, a knock) at 17 cm.
+        let rs = reads(&m, 60.0, 6, |t| if t < 20.0 { 0.06 } else { 0.17 });
+        let mut bank = Bank::new(m, BankParams::default()).unwrap();
+        let mut states = Vec::new();
+        let mut last = None;
+        for r in &rs {
+            let e = bank.step(r).unwrap();
+            states.push((r.t_s, e.state));
+            last = Some(e);
+        }
+        let tracking_before = states
+            .iter()
+            .filter(|(t, _)| (10.0..20.0).contains(t))
+            .all(|(_, s)| *s == BankState::Tracking);
+        assert!(tracking_before, "not tracking before the jump");
+        let lost_after = states
+            .iter()
+            .any(|(t, s)| (20.0..25.0).contains(t) && *s == BankState::Lost);
+        assert!(lost_after, "the jump was not noticed");
+        let e = last.unwrap();
+        assert!((e.d_m - 0.17).abs() < 0.01, "not recovered: {e:?}");
+        assert_eq!(e.state, BankState::Tracking);
+        let c = bank.counters();
+        assert!(c.lost >= 1 && c.reseeds >= 1, "{c:?}");
+    }
+
+    #[test]
+    fn constant_phase_switches_to_rssi_only_and_says_so() {
+        let m = model();
+        let rs: Vec<Read> = reads(&m, 30.0, 7, |t| 0.05 + 0.004 * t)
+            .into_iter()
+            .map(|r| Read {
+                phase_deg: 0.0,
+                ..r
+            })
+            .collect();
+        let mut auto = Bank::new(m.clone(), BankParams::default()).unwrap();
+        let mut off = Bank::new(
+            m.clone(),
+            BankParams {
+                phase: PhaseMode::Off,
+                ..BankParams::default()
+            },
+        )
+        .unwrap();
+        for (k, r) in rs.iter().enumerate() {
+            let ea = auto.step(r).unwrap();
+            let eo = off.step(r).unwrap();
+            assert!(!eo.phase_used);
+            if k + 1 < PHASE_AUTO_READS {
+                assert!(ea.phase_used);
+            } else {
+                // Switched, replayed: from here on exactly the phase-less bank.
+                assert!(!ea.phase_used);
+                assert_eq!(ea, eo, "read {k}");
+            }
+        }
+        // Phase "off" ignores whatever phase is reported.
+        let mut off2 = Bank::new(
+            m.clone(),
+            BankParams {
+                phase: PhaseMode::Off,
+                ..BankParams::default()
+            },
+        )
+        .unwrap();
+        let mut off3 = off2.clone();
+        for r in &rs {
+            let a = off2.step(r).unwrap();
+            let b = off3
+                .step(&Read {
+                    phase_deg: 123.0,
+                    ..*r
+                })
+                .unwrap();
+            assert_eq!(a, b);
+        }
+        // A varying phase keeps it on.
+        let mut auto2 = Bank::new(m.clone(), BankParams::default()).unwrap();
+        for r in reads(&m, 5.0, 8, |_| 0.1) {
+            assert!(auto2.step(&r).unwrap().phase_used);
+        }
+    }
+
+    #[test]
+    fn offline_selection_is_the_largest_final_weight() {
+        let m = model();
+        let mut bank = Bank::new(m.clone(), BankParams::default()).unwrap();
+        for r in reads(&m, 10.0, 9, |t| 0.08 + 0.002 * t) {
+            bank.step(&r).unwrap();
+        }
+        let best = bank.best_slot();
+        let bw = bank.hypothesis(best).unwrap().log_weight;
+        assert_eq!(bw, 0.0);
+        for i in 0..bank.params().hypotheses {
+            if let Some(h) = bank.hypothesis(i) {
+                assert!(h.log_weight <= bw);
+            }
+        }
+        assert!((bank.hypothesis(best).unwrap().d_m - 0.1).abs() < 0.01);
+    }
+
+    #[test]
+    fn chi2_quantiles_are_close() {
+        // χ²(16) at p = 1e-3: 39.25; χ²(2) at p = 0.05: 5.99.
+        assert!((chi2_quantile(16.0, 1e-3) - 39.25).abs() < 0.5);
+        assert!((chi2_quantile(2.0, 0.05) - 5.99).abs() < 0.2);
     }
 }

@@ -19,7 +19,7 @@ pub mod ukf;
 
 pub use bank::{
     Bank, BankCounters, BankError, BankParams, BankState, Estimate, FilterKind, HypothesisBank,
-    PhaseMode, Read, ReadError,
+    HypothesisView, PhaseMode, Read, ReadError,
 };
 pub use ekf::Ekf;
 pub use linalg::Cov2;

@@ -1,0 +1,108 @@
+//! No heap allocation per bank step after construction (issue 3, item 6): a counting global
+//! allocator in its own test binary, one test so nothing else allocates meanwhile.
+
+mod common;
+
+use common::*;
+use m6e_track::filter::{Bank, BankParams, FilterKind, PhaseMode, Read};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+struct Counting;
+
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        System.alloc(layout)
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        System.dealloc(ptr, layout)
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        System.realloc(ptr, layout, new_size)
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Steps `bank` over `reads`; the number of allocations made while stepping.
+fn allocations_while_stepping(bank: &mut Bank, reads: &[Read]) -> (usize, usize) {
+    let before = ALLOCS.load(Ordering::SeqCst);
+    let mut ok = 0;
+    for r in reads {
+        if bank.step(r).is_ok() {
+            ok += 1;
+        }
+    }
+    (ALLOCS.load(Ordering::SeqCst) - before, ok)
+}
+
+#[test]
+fn bank_steps_allocate_nothing() {
+    let model = default_model();
+    // Reads that exercise every path: a smooth trajectory (dense, four channels), then a jump
+    // the selected hypothesis cannot explain (lost, re-seeding), a bad read (refused), and a
+    // reader reporting a constant phase (auto phase-less switch and replay).
+    let mut rs: Vec<Read> = reads(&model, &back_and_forth(), Case::Dense, 11)
+        .into_iter()
+        .map(|(r, _)| r)
+        .collect();
+    let t_end = rs.last().unwrap().t_s;
+    let mut noise = Noise::new(12);
+    for k in 0..100 {
+        let t = t_end + 0.1 * (k + 1) as f64;
+        rs.push(reported(&model, &mut noise, t, 0.15, 866_900));
+    }
+    let mut bad = rs[10];
+    bad.rssi_dbm = f64::NAN;
+    rs.push(bad);
+    let constant_phase: Vec<Read> = rs[..200]
+        .iter()
+        .map(|r| Read {
+            phase_deg: 0.0,
+            ..*r
+        })
+        .collect();
+
+    for kind in [FilterKind::Mhukf, FilterKind::Mhekf] {
+        for prune in [false, true] {
+            for n_f in [50, 200] {
+                let p = BankParams {
+                    kind,
+                    prune,
+                    hypotheses: n_f,
+                    ..BankParams::default()
+                };
+                let mut bank = Bank::new(model.clone(), p.clone()).unwrap();
+                let (n, ok) = allocations_while_stepping(&mut bank, &rs);
+                assert!(ok > 500);
+                let c = bank.counters();
+                assert!(c.rejected == 1, "{c:?}");
+                assert_eq!(
+                    n,
+                    0,
+                    "{kind:?} prune={prune} n_f={n_f}: {n} allocations over {} steps ({c:?})",
+                    rs.len()
+                );
+                // The jump made the bank re-seed at least once, so that path ran too.
+                assert!(c.reseeds >= 1 && c.spawned >= 1, "{c:?}");
+
+                let mut bank = Bank::new(
+                    model.clone(),
+                    BankParams {
+                        phase: PhaseMode::Auto,
+                        ..p
+                    },
+                )
+                .unwrap();
+                let (n, _) = allocations_while_stepping(&mut bank, &constant_phase);
+                assert!(!bank.phase_used());
+                assert_eq!(n, 0, "phase-less switch allocated {n} times");
+            }
+        }
+    }
+}
