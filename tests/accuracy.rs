@@ -1,7 +1,7 @@
 //! Accuracy of the shipped estimator on the paper's four trajectories (issue 3, item 5).
 //!
 //! Shipped default σ settings (`BankParams::default()`, no per-trajectory tuning), the initial
-//! distance unknown to the filter, fixed seeds written here, 20 runs per case. Reads as the
+//! distance unknown to the filter, fixed seeds written here, 100 runs per case. Reads as the
 //! daemon gets them: RSSI noise 0.5 dB and phase noise 2° before quantization to integer dBm and
 //! integer degrees modulo 180; "paper": one read per 1 s step on one channel; "dense": ten reads
 //! per step at jittered times, hopping over four channels, each read with its own frequency.
@@ -15,7 +15,7 @@ mod common;
 use common::*;
 use m6e_track::filter::FilterKind;
 
-const RUNS: u64 = 20;
+const RUNS: u64 = 100;
 /// Seeds: SEED_BASE + run. Written here so every run of the test sees the same reads.
 const SEED_BASE: u64 = 0x5EED_0000;
 

@@ -295,7 +295,7 @@ const W_FLOOR: f64 = -1e4;
 /// reads clearly better than the leader to take over.
 const RESEED_PENALTY_NATS: f64 = 6.0;
 /// A spawned "motion changed" hypothesis starts this many nats behind the leader.
-const SPAWN_PENALTY_NATS: f64 = 2.0;
+const SPAWN_PENALTY_NATS: f64 = 3.0;
 /// Distance grid for re-seeding, over [d_floor, d_ceiling].
 const GRID: usize = 256;
 /// Recent reads considered when re-seeding: those within this many seconds of the newest.
