@@ -13,10 +13,18 @@
 //! - **Lost detection.** The selected instance's normalised innovations over the last
 //!   `lost_window` reads are tested against the χ² bound they would meet if it explained the
 //!   reads; failing it makes the state `lost`.
-//! - **Recovery.** Losing (and dropped slots) triggers re-seeding: the distances that best
+//! - **Recovery.** Losing (or losing most slots) triggers re-seeding: the distances that best
 //!   explain the recent reads are found on a grid over [d_floor, d_ceiling] and free or hopeless
-//!   slots restart there, with a weight just below the leader's, so they take over only if they
-//!   explain the next reads better. A good track is never replaced by this.
+//!   slots restart there, some nats behind the leader, so they take over only if they explain
+//!   the next reads clearly better. A good track is never replaced by this.
+//! - **Motion changes.** The paper's bank collapses onto one track that overshoots when the
+//!   target stops or turns. Once a second (of read time) a "the motion changed" hypothesis is
+//!   spawned at the selected one's distance with v = 0 and the initial velocity uncertainty,
+//!   in a hopeless slot; if the target stopped or turned it explains the next reads better and
+//!   takes over. So σ_dv can describe smooth motion between changes, which keeps the estimate
+//!   quiet, without making it lag at every turn.
+//! - **Probation.** A re-seeded or spawned hypothesis is not selected before it has seen a few
+//!   reads, so one lucky read cannot make the estimate jump.
 //! - **Duplicates merged.** Instances that have collapsed onto the selected one (within a fraction
 //!   of its standard deviation) are merged into it (weights added), which makes `conf` mean
 //!   "how much of the belief is on this track", and frees their slots.
@@ -30,7 +38,7 @@
 
 use super::linalg::Cov2;
 use super::{Ekf, Filter, FilterError, MeasNoise, Observation, Ukf};
-use crate::model::{wrap_mod_pi, wrap_phase_residual, Model};
+use crate::model::{wrap_mod_pi, wrap_phase_residual, Model, ModelParams};
 
 /// Which filter each hypothesis runs (`[pair.filter] kind`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -117,16 +125,22 @@ pub struct BankParams {
     /// `sigma_rssi_db`: RSSI noise assumed. Default 0.6 dB: the paper's 0.5 dB plus the
     /// reader's integer-dBm quantization (uniform, sd 1/√12 ≈ 0.29 dB), root-sum-square.
     pub sigma_rssi_db: f64,
-    /// `sigma_phase_deg`: phase noise assumed. Default 5°: a few degrees of read noise plus
-    /// model mismatch on a real set-up; the paper's 10° throws away most of the phase's
-    /// information, its 0.2° (Sec. V) trusts the model far beyond what it is.
+    /// `sigma_phase_deg`: phase noise assumed. Default 3°: about 2° of read noise plus the
+    /// integer-degree quantization and some model mismatch; the paper's simulations' 10°
+    /// throws away most of the phase's information, its experiments' 0.2° (Sec. V) trusts the
+    /// model far beyond what it is.
     pub sigma_phase_deg: f64,
-    /// `sigma_v0_mps`: initial velocity sd. Default 0.02 m/s: the instances start at v = 0
-    /// while the target may already move at a few cm/s; a tighter prior makes the start lag.
+    /// `sigma_v0_mps`: initial velocity sd, also that of re-seeded and spawned hypotheses.
+    /// Default 0.01 m/s: instances start at v = 0 while the target may already move at a cm/s
+    /// or so; the paper's 1e-4..1e-3 m/s makes the start (and every recovery) lag.
     pub sigma_v0_mps: f64,
-    /// `sigma_dv_mps`: velocity random walk, sd sigma_dv_mps·√(Δt/1 s). Default 0.004 m/s:
-    /// lets the velocity turn round (±1 cm/s) in a few seconds; the paper's 1e-4..1e-3 m/s
-    /// makes the estimate lag by centimetres at every turn.
+    /// `sigma_dv_mps`: velocity random walk, sd sigma_dv_mps·√(Δt/1 s). Default 0.0007 m/s:
+    /// smooth motion between changes. Stops and turns are not left to this random walk (a
+    /// single filter with a tight σ_dv lags by centimetres at every turn, one with a loose σ_dv
+    /// is noisy everywhere): the bank spawns "motion changed" hypotheses (v = 0, σ_v0) once a
+    /// second and switches to one when the target stopped or turned. Measured on the paper's
+    /// trajectories (tests/accuracy.rs): 0.004 m/s costs ~40% more error on constant motion,
+    /// 0.0005 m/s starts to lag.
     pub sigma_dv_mps: f64,
     /// `phase`: use the phase, or not, or detect ("auto", default).
     pub phase: PhaseMode,
@@ -498,6 +512,15 @@ impl<F: Filter> HypothesisBank<F> {
     /// raised to `d_floor_m` if lower, so no hypothesis is ever evaluated nearer the pole.
     pub fn new(model: Model, params: BankParams) -> Result<HypothesisBank<F>, BankError> {
         params.validate()?;
+        let model = if model.d_floor_m() < params.d_floor_m {
+            Model::new(ModelParams {
+                d_floor_m: params.d_floor_m,
+                ..model.params().clone()
+            })
+            .expect("raising a valid model's floor keeps it valid")
+        } else {
+            model
+        };
         let noise = MeasNoise {
             var_rssi: params.sigma_rssi_db.powi(2),
             var_phase: params.sigma_phase_deg.to_radians().powi(2),
@@ -660,7 +683,8 @@ impl<F: Filter> HypothesisBank<F> {
         Ok(())
     }
 
-    /// Feed one read. Refused reads are counted and leave the bank unchanged.
+    /// Feed one read. Refused reads are counted and leave the bank unchanged. Δt is the time
+    /// since the previous accepted read, clamped at 0 (times never go backwards).
     pub fn step(&mut self, read: &Read) -> Result<Estimate, ReadError> {
         if let Err(e) = Self::validate_read(read) {
             self.counters.rejected += 1;

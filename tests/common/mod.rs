@@ -111,6 +111,17 @@ pub fn piecewise() -> Trajectory {
     }
 }
 
+/// Not one of the paper's: smooth back-and-forth motion, d = 15 cm ± 8 cm with a 30 s period
+/// (up to 1.7 cm/s, always accelerating), 90 s.
+pub fn sine() -> Trajectory {
+    Trajectory {
+        name: "sine",
+        d_m: (0..=90)
+            .map(|k| 0.15 + 0.08 * (2.0 * std::f64::consts::PI * k as f64 / 30.0).sin())
+            .collect(),
+    }
+}
+
 pub fn all_trajectories() -> Vec<Trajectory> {
     vec![
         forward_sweep(),
