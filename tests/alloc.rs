@@ -1,27 +1,43 @@
 //! No heap allocation per bank step after construction (issue 3, item 6): a counting global
-//! allocator in its own test binary, one test so nothing else allocates meanwhile.
+//! allocator in its own test binary. Only the stepping thread's allocations are counted (the
+//! test harness's own threads may allocate meanwhile).
 
 mod common;
 
 use common::*;
 use m6e_track::filter::{Bank, BankParams, FilterKind, PhaseMode, Read};
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 struct Counting;
 
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    /// Set while the current thread's allocations are to be counted.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+    /// This thread's counted allocations.
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn count() {
+    if COUNTING.try_with(|c| c.get()).unwrap_or(false) {
+        let _ = ALLOCS.try_with(|n| n.set(n.get() + 1));
+    }
+}
+
+fn allocs() -> usize {
+    ALLOCS.with(|n| n.get())
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        count();
         System.alloc(layout)
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         System.dealloc(ptr, layout)
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        count();
         System.realloc(ptr, layout, new_size)
     }
 }
@@ -31,14 +47,27 @@ static GLOBAL: Counting = Counting;
 
 /// Steps `bank` over `reads`; the number of allocations made while stepping.
 fn allocations_while_stepping(bank: &mut Bank, reads: &[Read]) -> (usize, usize) {
-    let before = ALLOCS.load(Ordering::SeqCst);
+    let before = allocs();
     let mut ok = 0;
+    COUNTING.with(|c| c.set(true));
     for r in reads {
         if bank.step(r).is_ok() {
             ok += 1;
         }
     }
-    (ALLOCS.load(Ordering::SeqCst) - before, ok)
+    COUNTING.with(|c| c.set(false));
+    (allocs() - before, ok)
+}
+
+#[test]
+fn the_counter_sees_an_allocation() {
+    // The counter works: a Vec allocated while counting is seen.
+    let before = allocs();
+    COUNTING.with(|c| c.set(true));
+    let v: Vec<u64> = std::hint::black_box(Vec::with_capacity(16));
+    COUNTING.with(|c| c.set(false));
+    assert!(allocs() > before);
+    drop(v);
 }
 
 #[test]
