@@ -2,9 +2,10 @@
 //! step (one measurement) at n_f = 50 and 200, with and without pruning.
 //!
 //! `cargo bench --bench estimator` (release profile, one thread). Reads are the accuracy tests'
-//! dense back-and-forth case: real read times, four channels, quantized RSSI and phase. Each
-//! figure is the fastest of several trials (the machine is shared: the minimum is the figure
-//! least disturbed by other work), with the median beside it.
+//! dense back-and-forth case: real read times, four channels, quantized RSSI and phase. Times are
+//! the benchmark thread's own CPU time (CLOCK_THREAD_CPUTIME_ID), so time spent descheduled on
+//! a shared machine does not count; each figure is the fastest of several trials, with the
+//! median beside it.
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -15,7 +16,38 @@ use m6e_track::filter::{
 };
 use m6e_track::model::{wrap_mod_pi, Model};
 use std::hint::black_box;
-use std::time::Instant;
+
+/// A point on this thread's CPU-time clock.
+#[derive(Clone, Copy)]
+struct Instant(f64);
+
+impl Instant {
+    fn now() -> Instant {
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: clock_gettime writes one timespec through a valid pointer.
+        let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+        assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID) failed");
+        Instant(ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9)
+    }
+
+    fn elapsed(&self) -> Elapsed {
+        Elapsed(Instant::now().0 - self.0)
+    }
+}
+
+struct Elapsed(f64);
+
+impl Elapsed {
+    fn as_secs_f64(&self) -> f64 {
+        self.0
+    }
+    fn as_nanos(&self) -> f64 {
+        self.0 * 1e9
+    }
+}
 
 fn reads_for_bench(model: &Model) -> Vec<Read> {
     let mut out = Vec::new();
@@ -54,7 +86,7 @@ fn per_hypothesis_step<F: Filter>(model: &Model, rs: &[(Read, f64)], reps: usize
         }
         black_box(f.mean());
     }
-    t0.elapsed().as_nanos() as f64 / steps as f64
+    t0.elapsed().as_nanos() / steps as f64
 }
 
 /// µs per bank step, and the mean number of live hypotheses.
@@ -74,6 +106,23 @@ fn per_bank_step(model: &Model, params: &BankParams, rs: &[Read], reps: usize) -
         elapsed += t0.elapsed().as_secs_f64();
     }
     (elapsed * 1e6 / steps as f64, live as f64 / steps as f64)
+}
+
+/// µs per bank step over the first `first` reads of fresh banks (all n_f hypotheses live: the
+/// worst case, before hopeless hypotheses are dropped).
+fn per_full_bank_step(model: &Model, params: &BankParams, rs: &[Read], first: usize) -> f64 {
+    let mut elapsed = 0.0;
+    let mut steps = 0;
+    for _ in 0..20 {
+        let mut bank = Bank::new(model.clone(), params.clone()).unwrap();
+        let t0 = Instant::now();
+        for r in &rs[..first] {
+            let _ = black_box(bank.step(r));
+            steps += 1;
+        }
+        elapsed += t0.elapsed().as_secs_f64();
+    }
+    elapsed * 1e6 / steps as f64
 }
 
 const TRIALS: usize = 7;
@@ -112,7 +161,7 @@ fn main() {
             acc += r + p;
         }
         black_box(acc);
-        t0.elapsed().as_nanos() as f64 / n as f64
+        t0.elapsed().as_nanos() / n as f64
     });
     println!(
         "model evaluation (RSSI and phase at one distance): {:.1} ns (median {:.1})",
@@ -140,6 +189,13 @@ fn main() {
                     prune,
                     us * 1e3 / live
                 );
+                if !prune {
+                    let (full, full_med) = trials(|| per_full_bank_step(&model, &p, &brs, 5));
+                    println!(
+                        "           first 5 reads, all {n_f} hypotheses live: {full:6.2} µs per measurement (median {full_med:6.2}; {:.0} ns per hypothesis)",
+                        full * 1e3 / n_f as f64
+                    );
+                }
             }
         }
     }

@@ -168,6 +168,8 @@ impl Spline {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Model {
     params: ModelParams,
+    /// 1/D0, 1/m.
+    inv_d0: f64,
     /// Near-field RSSI and phase offset splines, when a table is given.
     near_field: Option<(Spline, Spline)>,
 }
@@ -226,7 +228,11 @@ impl Model {
                 Some((Spline::natural(x.clone(), yr), Spline::natural(x, yp)))
             }
         };
-        Ok(Model { params, near_field })
+        Ok(Model {
+            inv_d0: 1.0 / params.d0_m,
+            params,
+            near_field,
+        })
     }
 
     pub fn params(&self) -> &ModelParams {
@@ -259,9 +265,10 @@ impl Model {
     fn far_field(&self, d: f64, beta: f64) -> (f64, f64, f64, f64) {
         let p = &self.params;
         // CH = 1 + g e^{jθ}, g = Γ0 / ((1 + d/D0) d), θ = ΦΓ0 - 2βd.
-        let u = d + d * d / p.d0_m;
-        let g = p.gamma0 / u;
-        let dg = -g * (1.0 + 2.0 * d / p.d0_m) / u;
+        // Divisions are slow and this is the filters' inner loop: one reciprocal, reused.
+        let inv_u = 1.0 / (d + d * d * self.inv_d0);
+        let g = p.gamma0 * inv_u;
+        let dg = -g * (1.0 + 2.0 * d * self.inv_d0) * inv_u;
         let theta = p.phi_gamma0_rad - 2.0 * beta * d;
         let dtheta = -2.0 * beta;
         let (s, c) = theta.sin_cos();
@@ -431,7 +438,7 @@ impl Channel<'_> {
     fn at_trig(&self, d: f64, s: f64, c: f64) -> (f64, f64) {
         let m = self.model;
         let p = &m.params;
-        let g = p.gamma0 / (d + d * d / p.d0_m);
+        let g = p.gamma0 / (d + d * d * m.inv_d0);
         let x = 1.0 + g * c;
         let y = g * s;
         let (nr, np, _, _) = m.near(d);
@@ -471,12 +478,18 @@ impl Channel<'_> {
 /// `x` reduced into [0, π) (the reader's phase convention).
 #[inline]
 pub fn wrap_mod_pi(x: f64) -> f64 {
-    let r = x.rem_euclid(PI);
-    // rem_euclid can round up to exactly π for tiny negative x.
+    // x − π·⌊x/π⌋ (fmod is a slow software loop on this target), then rounding fixed up.
+    let mut r = x - PI * (x * (1.0 / PI)).floor();
+    if r < 0.0 {
+        r += PI;
+    }
     if r >= PI {
-        0.0
-    } else {
+        r -= PI;
+    }
+    if (0.0..PI).contains(&r) {
         r
+    } else {
+        0.0
     }
 }
 
@@ -487,15 +500,15 @@ pub fn wrap_phase_residual(x: f64) -> f64 {
     if x > -half && x <= half {
         return x;
     }
-    // r in [0, π): map (π/2, π) down by π; keep [0, π/2].
-    let r = x.rem_euclid(PI);
-    if r > half {
-        r - PI
-    } else if r <= -half {
-        r + PI
-    } else {
-        r
+    // x − π·round(x/π) lies in [−π/2, π/2] up to rounding; then the half-open interval.
+    let mut r = x - PI * (x * (1.0 / PI)).round();
+    if r <= -half {
+        r += PI;
     }
+    if r > half {
+        r -= PI;
+    }
+    r
 }
 
 /// The mean phase modulo π, in [0, π), from the weighted sum of doubled-phase directions
@@ -750,6 +763,20 @@ mod tests {
             assert!(w > -h && w <= h);
             let k = (x - w) / PI;
             assert!((k - k.round()).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn mod_pi_reduces_into_half_open_interval() {
+        assert_eq!(wrap_mod_pi(0.0), 0.0);
+        assert_eq!(wrap_mod_pi(PI), 0.0);
+        assert!(wrap_mod_pi(-1e-18) < PI);
+        for i in -5000..5000 {
+            let x = i as f64 * 0.0173 + 1e-3;
+            let r = wrap_mod_pi(x);
+            assert!((0.0..PI).contains(&r), "{x} -> {r}");
+            let k = (x - r) / PI;
+            assert!((k - k.round()).abs() < 1e-9, "{x} -> {r}");
         }
     }
 

@@ -147,6 +147,9 @@ mod tests {
         assert_eq!("abc".parse::<Epc>(), Err(EpcParseError::OddLength(3)));
         assert_eq!("zz".parse::<Epc>(), Err(EpcParseError::NotHex('z')));
         assert_eq!("".parse::<Epc>(), Err(EpcParseError::Empty));
-        assert_eq!("00".repeat(63).parse::<Epc>(), Err(EpcParseError::TooLong(63)));
+        assert_eq!(
+            "00".repeat(63).parse::<Epc>(),
+            Err(EpcParseError::TooLong(63))
+        );
     }
 }

@@ -288,11 +288,13 @@ pub struct HypothesisView {
 pub struct BankCounters {
     pub reads: u64,
     pub rejected: u64,
-    /// Hypotheses dropped for leaving [d_floor, d_ceiling].
+    /// Hypotheses dropped for leaving [d_floor, d_ceiling] (or for a d sd wider than it).
     pub out_of_range: u64,
     /// Hypotheses dropped because their filter failed (typed [`FilterError`]).
     pub filter_errors: u64,
     pub merged: u64,
+    /// Hypotheses dropped for being hopeless: `prune_nats` behind with `prune`, else
+    /// 1000 nats behind.
     pub pruned: u64,
     /// Re-seeding events, and hypotheses re-seeded.
     pub reseeds: u64,
@@ -303,8 +305,10 @@ pub struct BankCounters {
     pub lost: u64,
 }
 
-/// Lowest log-weight kept, relative to the leader (bounded weights).
-const W_FLOOR: f64 = -1e4;
+/// Lowest log-weight, relative to the leader (bounded weights). A hypothesis this far behind
+/// has lost by e^-1000: it is dropped and its slot reused (spawning, re-seeding), which keeps
+/// the time per read down without touching any hypothesis that could still win.
+const W_FLOOR: f64 = -1e3;
 /// A re-seeded hypothesis starts this many nats behind the leader: it must explain the next
 /// reads clearly better than the leader to take over.
 const RESEED_PENALTY_NATS: f64 = 6.0;
@@ -733,6 +737,7 @@ impl<F: Filter> HypothesisBank<F> {
         };
         let ch = self.model.channel(read.freq_khz);
         let (floor, ceiling) = (self.params.d_floor_m, self.params.d_ceiling_m);
+        let span2 = (ceiling - floor).powi(2);
         let mut any = false;
         let mut wmax = f64::NEG_INFINITY;
         let mut dropped = false;
@@ -743,7 +748,8 @@ impl<F: Filter> HypothesisBank<F> {
             match s.filter.step(dt, q_vv, &obs, &ch, &self.noise) {
                 Ok(inn) => {
                     let d = s.filter.mean()[0];
-                    if d < floor || d > ceiling {
+                    // Outside the physical range, or knowing nothing any more.
+                    if d < floor || d > ceiling || s.filter.cov().dd > span2 {
                         s.alive = false;
                         self.counters.out_of_range += 1;
                         dropped = true;
@@ -780,12 +786,10 @@ impl<F: Filter> HypothesisBank<F> {
         // Bounded log-weights: leader at 0, floor at W_FLOOR; prune the hopeless if asked.
         let prune = self.params.prune.then_some(-self.params.prune_nats);
         for s in self.slots.iter_mut().filter(|s| s.alive) {
-            s.w = (s.w - wmax).max(W_FLOOR);
-            if let Some(p) = prune {
-                if s.w < p {
-                    s.alive = false;
-                    self.counters.pruned += 1;
-                }
+            s.w -= wmax;
+            if s.w <= W_FLOOR || prune.is_some_and(|p| s.w < p) {
+                s.alive = false;
+                self.counters.pruned += 1;
             }
         }
         self.selected = self.select();
@@ -1174,7 +1178,8 @@ mod tests {
             var_phase: p.sigma_phase_deg.to_radians().powi(2),
         };
         let mut t_prev = None;
-        for r in &rs {
+        let mut compared = 0;
+        for (k, r) in rs.iter().enumerate() {
             bank.step(r).unwrap();
             let dt = t_prev.map_or(0.0, |t0| r.t_s - t0);
             t_prev = Some(r.t_s);
@@ -1191,22 +1196,18 @@ mod tests {
                     *ok = false;
                 }
             }
-        }
-        let mut compared = 0;
-        for (i, f) in refs.iter().enumerate() {
-            if let Some(h) = bank.hypothesis(i) {
-                if h.age as usize == rs.len() && ok[i] {
-                    assert_eq!([h.d_m, h.v_mps], f.mean(), "slot {i}");
-                    assert_eq!(h.cov, f.cov(), "slot {i}");
-                    compared += 1;
+            // Every slot still holding its original hypothesis matches its reference exactly.
+            for (i, f) in refs.iter().enumerate() {
+                if let Some(h) = bank.hypothesis(i) {
+                    if h.age as usize == k + 1 && ok[i] {
+                        assert_eq!([h.d_m, h.v_mps], f.mean(), "slot {i} read {k}");
+                        assert_eq!(h.cov, f.cov(), "slot {i} read {k}");
+                        compared += 1;
+                    }
                 }
             }
         }
-        eprintln!("compared {compared} original slots");
-        assert!(
-            compared >= 3,
-            "only {compared} original slots left to compare"
-        );
+        assert!(compared >= 500, "only {compared} comparisons");
     }
 
     #[test]
