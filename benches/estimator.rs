@@ -139,7 +139,7 @@ fn main() {
     let traj = back_and_forth();
     let rs = reads(&model, &traj, Case::Dense, 5);
     println!(
-        "estimator benchmark (one thread; reads: dense back-and-forth, {} per run)",
+        "estimator benchmark (one thread, thread CPU time; reads: dense back-and-forth, {} per run)",
         rs.len()
     );
     // Warm up.

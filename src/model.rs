@@ -276,7 +276,7 @@ impl Model {
         let y = g * s;
         let mag2 = x * x + y * y; // |CH|² = 1 + 2g cosθ + g²
         let dmag2 = 2.0 * (dg * c - g * s * dtheta + g * dg);
-        let arg = y.atan2(x);
+        let arg = atan2(y, x);
         // d arg CH / dd = (x y' - y x') / |CH|²
         let darg = (dg * s + dtheta * (g * c + g * g)) / mag2;
         (mag2.ln(), 2.0 * arg, dmag2 / mag2, 2.0 * darg)
@@ -444,7 +444,7 @@ impl Channel<'_> {
         let (nr, np, _, _) = m.near(d);
         (
             p.rssi0_dbm + K_DB * (x * x + y * y).ln() + nr,
-            2.0 * y.atan2(x) + self.offset_rad + np,
+            2.0 * atan2(y, x) + self.offset_rad + np,
         )
     }
 
@@ -472,6 +472,57 @@ impl Channel<'_> {
             }
         };
         (z, jac)
+    }
+}
+
+/// atan2(y, x) to within a few ulp of the library's, about twice as fast (the library's is the
+/// largest single cost of a UKF step). Reduction to |u| ≤ tan(π/16) by
+/// atan t = atan c + atan((t − c)/(1 + tc)) with c = tan(π/8) or 1, then the Taylor series to
+/// u²¹ (remainder below u²³/23 < 4e-18).
+#[inline]
+fn atan2(y: f64, x: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, FRAC_PI_8};
+    const TAN_PI_16: f64 = 0.198_912_367_379_658;
+    const TAN_3PI_16: f64 = 0.668_178_637_919_298_9;
+    const TAN_PI_8: f64 = 0.414_213_562_373_095_03;
+    if !(x.is_finite() && y.is_finite()) || (x == 0.0 && y == 0.0) {
+        return y.atan2(x);
+    }
+    let (ax, ay) = (x.abs(), y.abs());
+    let swap = ay > ax;
+    // t = num/den in [0, 1]; one division whichever the reduction.
+    let (num, den) = if swap { (ax, ay) } else { (ay, ax) };
+    let (base, u) = if num <= TAN_PI_16 * den {
+        (0.0, num / den)
+    } else if num <= TAN_3PI_16 * den {
+        (FRAC_PI_8, (num - TAN_PI_8 * den) / (den + TAN_PI_8 * num))
+    } else {
+        (FRAC_PI_4, (num - den) / (den + num))
+    };
+    let u2 = u * u;
+    // u·(1 − u²/3 + u⁴/5 − ... − u²⁰/21), Horner in u².
+    let mut p = -1.0 / 21.0;
+    p = p * u2 + 1.0 / 19.0;
+    p = p * u2 - 1.0 / 17.0;
+    p = p * u2 + 1.0 / 15.0;
+    p = p * u2 - 1.0 / 13.0;
+    p = p * u2 + 1.0 / 11.0;
+    p = p * u2 - 1.0 / 9.0;
+    p = p * u2 + 1.0 / 7.0;
+    p = p * u2 - 1.0 / 5.0;
+    p = p * u2 + 1.0 / 3.0;
+    p = p * u2 - 1.0;
+    let mut a = base - u * p; // = base + atan(u)
+    if swap {
+        a = FRAC_PI_2 - a;
+    }
+    if x < 0.0 {
+        a = PI - a;
+    }
+    if y < 0.0 {
+        -a
+    } else {
+        a
     }
 }
 
@@ -764,6 +815,25 @@ mod tests {
             let k = (x - w) / PI;
             assert!((k - k.round()).abs() < 1e-9);
         }
+    }
+
+    #[test]
+    fn fast_atan2_matches_the_library() {
+        let mut worst: f64 = 0.0;
+        for i in -400..=400 {
+            for j in -400..=400 {
+                // Include exact axes, diagonals and tiny/huge ratios.
+                let x = i as f64 * 0.0125 * if i % 7 == 0 { 1e-9 } else { 1.0 };
+                let y = j as f64 * 0.0125 * if j % 11 == 0 { 1e6 } else { 1.0 };
+                let e = (atan2(y, x) - y.atan2(x)).abs();
+                worst = worst.max(e);
+            }
+        }
+        // Within 2 ulp of π (the largest magnitude).
+        assert!(worst <= 2.0 * f64::EPSILON * PI, "worst {worst:e}");
+        assert_eq!(atan2(0.0, -1.0), PI);
+        assert_eq!(atan2(0.0, 0.0), 0.0);
+        assert!(atan2(f64::NAN, 1.0).is_nan());
     }
 
     #[test]
