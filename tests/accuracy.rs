@@ -7,13 +7,14 @@
 //! per step at jittered times, hopping over four channels, each read with its own frequency.
 //!
 //! Metric: per run, the mean absolute error over all estimates; then the mean over runs (the
-//! median and the worst run beside it). `cargo test --test accuracy -- --nocapture` prints the
+//! median and the worst run beside it). A smooth sinusoidal motion is printed beside the
+//! paper's trajectories (no requirement: it shows what the defaults do on non-piecewise motion). `cargo test --test accuracy -- --nocapture` prints the
 //! table.
 
 mod common;
 
 use common::*;
-use m6e_track::filter::FilterKind;
+use m6e_track::filter::{BankParams, FilterKind, PhaseMode};
 
 const RUNS: u64 = 100;
 /// Seeds: SEED_BASE + run. Written here so every run of the test sees the same reads.
@@ -38,7 +39,8 @@ impl CaseResult {
 fn evaluate() -> Vec<CaseResult> {
     let model = default_model();
     let mut out = Vec::new();
-    for traj in all_trajectories() {
+    // The paper's four, then a smooth (always accelerating) motion, printed only.
+    for traj in all_trajectories().into_iter().chain([sine()]) {
         for kind in [FilterKind::Mhukf, FilterKind::Mhekf] {
             let p = params(kind);
             for case in [Case::Paper, Case::Dense] {
@@ -91,13 +93,42 @@ fn print_table(results: &[CaseResult]) {
             r.finals.iter().cloned().fold(0.0, f64::max) * 1e3,
         );
     }
-    println!("(mean/median/worst: of the per-run mean error over {RUNS} runs; max err / max fin: largest single error and largest final error over all runs)");
+    println!("(mean/median/worst: of the per-run mean error over {RUNS} runs; max err / max fin: largest single error and largest final error over all runs;");
+    println!(" sine: 15 ± 8 cm, 30 s period, not one of the paper's trajectories: printed, not asserted)");
+}
+
+/// RSSI only (a reader without phase, `phase = "off"`), dense case, MHUKF: printed, not
+/// asserted. The paper notes convergence generally needs the phase too.
+fn print_rssi_only() {
+    let model = default_model();
+    let p = BankParams {
+        phase: PhaseMode::Off,
+        ..BankParams::default()
+    };
+    println!("RSSI only (phase off), mhukf, dense, {RUNS} runs:");
+    for traj in all_trajectories() {
+        let mut means = Vec::new();
+        for run_i in 0..RUNS {
+            let rs = reads(&model, &traj, Case::Dense, SEED_BASE + run_i);
+            means.push(run(&model, &p, &rs).0.mean());
+        }
+        let mean = means.iter().sum::<f64>() / means.len() as f64;
+        let worst = means.iter().cloned().fold(0.0, f64::max);
+        println!(
+            "  {:<11} mean {:7.2} mm  median {:7.2} mm  worst run {:7.2} mm",
+            traj.name,
+            mean * 1e3,
+            median(&mut means) * 1e3,
+            worst * 1e3
+        );
+    }
 }
 
 #[test]
 fn accuracy_on_the_papers_trajectories() {
     let results = evaluate();
     print_table(&results);
+    print_rssi_only();
     let find = |traj: &str, kind: FilterKind, case: Case| {
         results
             .iter()

@@ -226,6 +226,18 @@ pub struct Read {
     pub freq_khz: u32,
 }
 
+impl From<&crate::reads::TagRead> for Read {
+    /// A decoded tag read as the bank takes it (time µs → s; integer dBm and degrees kept).
+    fn from(r: &crate::reads::TagRead) -> Read {
+        Read {
+            t_s: r.t_us as f64 * 1e-6,
+            rssi_dbm: r.rssi_dbm as f64,
+            phase_deg: r.phase_deg as f64,
+            freq_khz: r.freq_khz,
+        }
+    }
+}
+
 /// The bank's state, as DESIGN.md's `DIST` `state`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BankState {

@@ -5,8 +5,10 @@
 //! factor), κ = 3 − n_a = 0 (Julier & Uhlmann's choice for a Gaussian prior, the paper's
 //! ref. [18]), so the centre point has weight κ/(n_a + κ) = 0 and the others 1/(2(n_a + κ)) = 1/6.
 //!
-//! The phase is known only modulo π: the predicted phase is a circular mean modulo π and every
-//! phase residual is wrapped into (−π/2, π/2] (DESIGN.md "The estimator").
+//! The phase is known only modulo π: the predicted phase is a circular mean modulo π (each
+//! point's phase unwrapped around the centre point's before the weighted mean, so points on
+//! both sides of the wrap average to the wrap, not to the far side) and every phase residual is
+//! wrapped into (−π/2, π/2] (DESIGN.md "The estimator").
 
 use super::linalg::{inv_sym2, Cov2};
 use super::{Filter, FilterError, Innovation, MeasNoise, Observation};
@@ -315,6 +317,40 @@ mod tests {
             )
             .unwrap();
         assert_eq!(inn.dim, 1);
+    }
+
+    proptest::proptest! {
+        /// Whatever the state, covariance and read, a step gives a finite state with a
+        /// positive-definite covariance, or a typed error and the state untouched: never a NaN.
+        #[test]
+        fn steps_never_produce_nan(
+            d in 0.0f64..1.2, v in -0.2f64..0.2,
+            sd in 1e-6f64..0.3, sv in 1e-6f64..0.1, rho in -0.99f64..0.99,
+            rssi in -90.0f64..-40.0, phase in 0.0f64..std::f64::consts::PI,
+            dt in 0.0f64..10.0, q in 0.0f64..1e-4, use_phase in proptest::bool::ANY,
+            f in 860_000u32..960_000,
+        ) {
+            let m = Model::new(ModelParams::default()).unwrap();
+            let ch = m.channel(f);
+            let p0 = Cov2 { dd: sd * sd, dv: rho * sd * sv, vv: sv * sv };
+            let obs = Observation { rssi_dbm: rssi, phase_rad: use_phase.then_some(phase) };
+            fn check<F: Filter + std::fmt::Debug>(
+                mut flt: F, dt: f64, q: f64, obs: &Observation, ch: &Channel<'_>,
+            ) {
+                let before = format!("{flt:?}");
+                match flt.step(dt, q, obs, ch, &noise()) {
+                    Ok(inn) => {
+                        let [d, v] = flt.mean();
+                        assert!(d.is_finite() && v.is_finite() && inn.nis.is_finite());
+                        assert!(inn.nis >= 0.0);
+                        assert!(flt.cov().is_positive_definite(), "{:?}", flt.cov());
+                    }
+                    Err(_) => assert_eq!(format!("{flt:?}"), before),
+                }
+            }
+            check(Ukf::init(d, v, p0), dt, q, &obs, &ch);
+            check(Ekf::init(d, v, p0), dt, q, &obs, &ch);
+        }
     }
 
     #[test]
