@@ -198,7 +198,7 @@ pub enum BankError {
     LostP(f64),
 }
 
-/// A read refused by [`Bank::step`]; the bank is unchanged and the refusal counted.
+/// A read refused by [`Bank::step`]: counted, and (but for `NoHypothesis`) the bank unchanged.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ReadError {
     #[error("read time is not finite: {0}")]
@@ -209,7 +209,9 @@ pub enum ReadError {
     Phase(f64),
     #[error("frequency {0} kHz is outside 100 MHz..6 GHz")]
     Frequency(u32),
-    #[error("every hypothesis failed on this read")]
+    /// Every hypothesis failed or left the physical range on this read: the bank has started
+    /// again from its initial hypotheses (the only refusal that changes the bank).
+    #[error("every hypothesis failed on this read; the bank restarted")]
     NoHypothesis,
 }
 
@@ -385,6 +387,8 @@ pub struct HypothesisBank<F: Filter> {
     lost: bool,
     /// Read time of the last spawn.
     t_spawn: Option<f64>,
+    /// Reads since the last re-seeding.
+    reads_since_reseed: u32,
     /// χ² bound for the window test, per measurement dimension sum (index = Σ dims).
     chi2_bound: Vec<f64>,
     counters: BankCounters,
@@ -584,6 +588,7 @@ impl<F: Filter> HypothesisBank<F> {
             selected: 0,
             lost: false,
             t_spawn: None,
+            reads_since_reseed: 0,
             chi2_bound,
             counters: BankCounters::default(),
             last: None,
@@ -620,6 +625,7 @@ impl<F: Filter> HypothesisBank<F> {
         }
         self.t_prev = None;
         self.t_spawn = None;
+        self.reads_since_reseed = 0;
         self.phase_on = p.phase != PhaseMode::Off;
         self.phase_undecided = p.phase == PhaseMode::Auto;
         self.first_reads.clear();
@@ -817,7 +823,11 @@ impl<F: Filter> HypothesisBank<F> {
         if self.lost && !was_lost {
             self.counters.lost += 1;
         }
-        if (self.lost && !was_lost) || (dropped && self.live() < self.slots.len() / 4) {
+        // Re-seed when the selection is lost (and again every window while it stays lost), or
+        // when most slots have been dropped.
+        self.reads_since_reseed = self.reads_since_reseed.saturating_add(1);
+        let retry = self.reads_since_reseed as usize >= self.params.lost_window;
+        if (self.lost && (!was_lost || retry)) || (dropped && self.live() < self.slots.len() / 4) {
             self.reseed();
         }
         if !self.lost && self.slots[self.selected].age >= PROBATION_READS {
@@ -888,6 +898,7 @@ impl<F: Filter> HypothesisBank<F> {
     /// hypothesis) at the distances that best explain the recent reads.
     fn reseed(&mut self) {
         self.counters.reseeds += 1;
+        self.reads_since_reseed = 0;
         let p = &self.params;
         let (lo, hi) = (p.d_floor_m, p.d_ceiling_m);
         let step = (hi - lo) / (GRID as f64 - 1.0);
