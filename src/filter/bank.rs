@@ -70,8 +70,9 @@ impl FilterKind {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PhaseMode {
     /// `"auto"`: use it, unless the first [`PHASE_AUTO_READS`] reads all report the same phase
-    /// (an M6e Nano reports 0 or a constant), in which case the bank restarts on RSSI alone and
-    /// replays those reads.
+    /// while their RSSI or channel changed (an M6e Nano reports 0 or a constant), in which case
+    /// the bank restarts on RSSI alone and replays those reads. (A real phase changes with the
+    /// channel and with the distance.)
     Auto,
     /// `"on"`: always use the phase.
     On,
@@ -723,7 +724,20 @@ impl<F: Filter> HypothesisBank<F> {
                 self.phase_undecided = false;
                 self.first_reads.clear();
             } else if self.first_reads.len() == PHASE_AUTO_READS {
-                // A constant phase: junk. Restart on RSSI alone and replay what we saw.
+                let r0 = self.first_reads[0];
+                let others_vary = self
+                    .first_reads
+                    .iter()
+                    .any(|r| r.rssi_dbm != r0.rssi_dbm || r.freq_khz != r0.freq_khz);
+                if !others_vary {
+                    // Nothing varied at all (a still target, a quiet reader, one channel): no
+                    // evidence against the phase, which is consistent. Keep it.
+                    self.phase_undecided = false;
+                    self.first_reads.clear();
+                    return self.step_inner(read);
+                }
+                // A constant phase while RSSI or channel change: junk. Restart on RSSI alone
+                // and replay what we saw.
                 let mut buf = [*read; PHASE_AUTO_READS];
                 buf.copy_from_slice(&self.first_reads);
                 let counters = self.counters;
@@ -1421,6 +1435,28 @@ mod tests {
         let mut auto2 = Bank::new(m.clone(), BankParams::default()).unwrap();
         for r in reads(&m, 5.0, 8, |_| 0.1) {
             assert!(auto2.step(&r).unwrap().phase_used);
+        }
+    }
+
+    #[test]
+    fn a_perfectly_still_single_channel_reader_keeps_its_phase() {
+        let m = model();
+        let z = m.predict(0.1, 866_500);
+        let r = Read {
+            t_s: 0.0,
+            rssi_dbm: z.rssi_dbm.round(),
+            phase_deg: z.phase_rad.to_degrees().round(),
+            freq_khz: 866_500,
+        };
+        let mut bank = Bank::new(m, BankParams::default()).unwrap();
+        for k in 0..40 {
+            let e = bank
+                .step(&Read {
+                    t_s: 0.1 * k as f64,
+                    ..r
+                })
+                .unwrap();
+            assert!(e.phase_used, "read {k}");
         }
     }
 

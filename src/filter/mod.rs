@@ -11,6 +11,40 @@
 //! n ~ N(0, σ_dv²·Δt/1 s). At Δt = 1 s this is the paper's discrete model with Q(2,2) = σ_Δv².
 //!
 //! Pure: no I/O, no clocks; no allocation per step.
+//!
+//! What the daemon does per pair:
+//!
+//! ```
+//! use m6e_track::filter::{Bank, BankParams, BankState, Read};
+//! use m6e_track::model::{Model, ModelParams};
+//!
+//! // `[pair.model]` and `[pair.filter]`, validated (errors name the key).
+//! let model = Model::new(ModelParams::default()).unwrap();
+//! let mut bank = Bank::new(model.clone(), BankParams::default()).unwrap();
+//! // Each probe read (from a `TagRead`: `Read::from(&tag_read)`); here a still target at
+//! // 8 cm read ten times a second, hopping over four channels.
+//! let channels_khz = [865_700, 866_300, 866_900, 867_500];
+//! for k in 0..50 {
+//!     let freq_khz = channels_khz[k % 4];
+//!     let z = model.predict(0.08, freq_khz);
+//!     let read = Read {
+//!         t_s: 0.1 * k as f64,
+//!         rssi_dbm: z.rssi_dbm.round(),
+//!         phase_deg: z.phase_rad.to_degrees().round() % 180.0,
+//!         freq_khz,
+//!     };
+//!     match bank.step(&read) {
+//!         // One `DIST` object: d, d_sd, v, v_sd, state, hyp, hyps, conf.
+//!         Ok(est) => assert!(est.d_m > 0.0 && est.state.as_str().len() > 0),
+//!         // Refused (counted in `bank.counters()`): nothing else lost.
+//!         Err(e) => eprintln!("read refused: {e}"),
+//!     }
+//! }
+//! let last = bank.last_estimate().unwrap();
+//! assert!((last.d_m - 0.08).abs() < 0.01);
+//! assert_eq!(last.state, BankState::Tracking);
+//! // After `stale_after_s` without reads: `bank.reset()`.
+//! ```
 
 pub mod bank;
 pub mod ekf;
