@@ -421,7 +421,7 @@ impl Channel<'_> {
         for (o, &delta) in out.iter_mut().zip(deltas.iter()) {
             let (dp, dm) = (d_c + delta, d_c - delta);
             if dp >= floor && dm >= floor {
-                let (sd, cd) = (2.0 * self.beta * delta).sin_cos();
+                let (sd, cd) = sin_cos_small(2.0 * self.beta * delta);
                 // θ+ = θc − 2βδ, θ− = θc + 2βδ.
                 let plus = self.at_trig(dp, sc * cd - cc * sd, cc * cd + sc * sd);
                 let minus = self.at_trig(dm, sc * cd + cc * sd, cc * cd - sc * sd);
@@ -473,6 +473,37 @@ impl Channel<'_> {
         };
         (z, jac)
     }
+}
+
+/// (sin a, cos a), by the Taylor series for |a| ≤ 0.8 (remainder below 0.8¹⁹/19! < 1e-18;
+/// the UKF's sigma-point offsets are of this size), else the library's.
+#[inline]
+fn sin_cos_small(a: f64) -> (f64, f64) {
+    if a.abs() > 0.8 || a.is_nan() {
+        return a.sin_cos();
+    }
+    let a2 = a * a;
+    // sin a = a(1 − a²/3! + a⁴/5! − ... + a¹⁶/17!), cos a = 1 − a²/2! + ... + a¹⁸/18!.
+    let mut s = 1.0 / 355_687_428_096_000.0; // 1/17!
+    s = s * a2 - 1.0 / 1_307_674_368_000.0; // 1/15!
+    s = s * a2 + 1.0 / 6_227_020_800.0; // 1/13!
+    s = s * a2 - 1.0 / 39_916_800.0; // 1/11!
+    s = s * a2 + 1.0 / 362_880.0; // 1/9!
+    s = s * a2 - 1.0 / 5_040.0; // 1/7!
+    s = s * a2 + 1.0 / 120.0; // 1/5!
+    s = s * a2 - 1.0 / 6.0; // 1/3!
+    s = s * a2 * a + a;
+    let mut c = 1.0 / 6_402_373_705_728_000.0; // 1/18!
+    c = c * a2 - 1.0 / 20_922_789_888_000.0; // 1/16!
+    c = c * a2 + 1.0 / 87_178_291_200.0; // 1/14!
+    c = c * a2 - 1.0 / 479_001_600.0; // 1/12!
+    c = c * a2 + 1.0 / 3_628_800.0; // 1/10!
+    c = c * a2 - 1.0 / 40_320.0; // 1/8!
+    c = c * a2 + 1.0 / 720.0; // 1/6!
+    c = c * a2 - 1.0 / 24.0; // 1/4!
+    c = c * a2 + 0.5;
+    c = 1.0 - c * a2;
+    (s, c)
 }
 
 /// atan2(y, x) to within a few ulp of the library's, about twice as fast (the library's is the
@@ -834,6 +865,18 @@ mod tests {
         assert_eq!(atan2(0.0, -1.0), PI);
         assert_eq!(atan2(0.0, 0.0), 0.0);
         assert!(atan2(f64::NAN, 1.0).is_nan());
+    }
+
+    #[test]
+    fn small_angle_sin_cos_matches_the_library() {
+        let mut worst: f64 = 0.0;
+        for i in -20000..=20000 {
+            let a = i as f64 * 5e-5; // −1 .. 1, beyond the series' range too
+            let (s, c) = sin_cos_small(a);
+            let (s0, c0) = a.sin_cos();
+            worst = worst.max((s - s0).abs()).max((c - c0).abs());
+        }
+        assert!(worst <= 2.0 * f64::EPSILON, "worst {worst:e}");
     }
 
     #[test]
