@@ -168,6 +168,8 @@ impl Spline {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Model {
     params: ModelParams,
+    /// 1/D0, 1/m.
+    inv_d0: f64,
     /// Near-field RSSI and phase offset splines, when a table is given.
     near_field: Option<(Spline, Spline)>,
 }
@@ -226,7 +228,11 @@ impl Model {
                 Some((Spline::natural(x.clone(), yr), Spline::natural(x, yp)))
             }
         };
-        Ok(Model { params, near_field })
+        Ok(Model {
+            inv_d0: 1.0 / params.d0_m,
+            params,
+            near_field,
+        })
     }
 
     pub fn params(&self) -> &ModelParams {
@@ -259,9 +265,10 @@ impl Model {
     fn far_field(&self, d: f64, beta: f64) -> (f64, f64, f64, f64) {
         let p = &self.params;
         // CH = 1 + g e^{jθ}, g = Γ0 / ((1 + d/D0) d), θ = ΦΓ0 - 2βd.
-        let u = d + d * d / p.d0_m;
-        let g = p.gamma0 / u;
-        let dg = -g * (1.0 + 2.0 * d / p.d0_m) / u;
+        // Divisions are slow and this is the filters' inner loop: one reciprocal, reused.
+        let inv_u = 1.0 / (d + d * d * self.inv_d0);
+        let g = p.gamma0 * inv_u;
+        let dg = -g * (1.0 + 2.0 * d * self.inv_d0) * inv_u;
         let theta = p.phi_gamma0_rad - 2.0 * beta * d;
         let dtheta = -2.0 * beta;
         let (s, c) = theta.sin_cos();
@@ -269,7 +276,7 @@ impl Model {
         let y = g * s;
         let mag2 = x * x + y * y; // |CH|² = 1 + 2g cosθ + g²
         let dmag2 = 2.0 * (dg * c - g * s * dtheta + g * dg);
-        let arg = y.atan2(x);
+        let arg = atan2(y, x);
         // d arg CH / dd = (x y' - y x') / |CH|²
         let darg = (dg * s + dtheta * (g * c + g * g)) / mag2;
         (mag2.ln(), 2.0 * arg, dmag2 / mag2, 2.0 * darg)
@@ -365,6 +372,9 @@ impl Model {
     }
 }
 
+/// An (RSSI dBm, phase rad) pair, the phase not reduced modulo π.
+pub type RssiPhase = (f64, f64);
+
 /// The model on one carrier frequency: see [`Model::channel`].
 #[derive(Debug, Clone, Copy)]
 pub struct Channel<'a> {
@@ -398,12 +408,12 @@ impl Channel<'_> {
         &self,
         d_c: f64,
         deltas: [f64; N],
-    ) -> ((f64, f64), [((f64, f64), (f64, f64)); N]) {
+    ) -> (RssiPhase, [(RssiPhase, RssiPhase); N]) {
         let floor = self.model.params.d_floor_m;
         let theta_c = self.model.params.phi_gamma0_rad - 2.0 * self.beta * d_c;
         let (sc, cc) = theta_c.sin_cos();
         let centre = if d_c >= floor {
-            self.from_trig(d_c, sc, cc)
+            self.at_trig(d_c, sc, cc)
         } else {
             self.predict_unwrapped(d_c)
         };
@@ -411,10 +421,10 @@ impl Channel<'_> {
         for (o, &delta) in out.iter_mut().zip(deltas.iter()) {
             let (dp, dm) = (d_c + delta, d_c - delta);
             if dp >= floor && dm >= floor {
-                let (sd, cd) = (2.0 * self.beta * delta).sin_cos();
+                let (sd, cd) = sin_cos_small(2.0 * self.beta * delta);
                 // θ+ = θc − 2βδ, θ− = θc + 2βδ.
-                let plus = self.from_trig(dp, sc * cd - cc * sd, cc * cd + sc * sd);
-                let minus = self.from_trig(dm, sc * cd + cc * sd, cc * cd - sc * sd);
+                let plus = self.at_trig(dp, sc * cd - cc * sd, cc * cd + sc * sd);
+                let minus = self.at_trig(dm, sc * cd + cc * sd, cc * cd - sc * sd);
                 *o = (plus, minus);
             } else {
                 *o = (self.predict_unwrapped(dp), self.predict_unwrapped(dm));
@@ -425,16 +435,16 @@ impl Channel<'_> {
 
     /// RSSI and phase at `d` (≥ the floor) given sin and cos of θ(d).
     #[inline]
-    fn from_trig(&self, d: f64, s: f64, c: f64) -> (f64, f64) {
+    fn at_trig(&self, d: f64, s: f64, c: f64) -> (f64, f64) {
         let m = self.model;
         let p = &m.params;
-        let g = p.gamma0 / (d + d * d / p.d0_m);
+        let g = p.gamma0 / (d + d * d * m.inv_d0);
         let x = 1.0 + g * c;
         let y = g * s;
         let (nr, np, _, _) = m.near(d);
         (
             p.rssi0_dbm + K_DB * (x * x + y * y).ln() + nr,
-            2.0 * y.atan2(x) + self.offset_rad + np,
+            2.0 * atan2(y, x) + self.offset_rad + np,
         )
     }
 
@@ -465,15 +475,103 @@ impl Channel<'_> {
     }
 }
 
+/// (sin a, cos a), by the Taylor series for |a| ≤ 0.8 (remainder below 0.8¹⁹/19! < 1e-18;
+/// the UKF's sigma-point offsets are of this size), else the library's.
+#[inline]
+fn sin_cos_small(a: f64) -> (f64, f64) {
+    if a.abs() > 0.8 || a.is_nan() {
+        return a.sin_cos();
+    }
+    let a2 = a * a;
+    // sin a = a(1 − a²/3! + a⁴/5! − ... + a¹⁶/17!), cos a = 1 − a²/2! + ... + a¹⁸/18!.
+    let mut s = 1.0 / 355_687_428_096_000.0; // 1/17!
+    s = s * a2 - 1.0 / 1_307_674_368_000.0; // 1/15!
+    s = s * a2 + 1.0 / 6_227_020_800.0; // 1/13!
+    s = s * a2 - 1.0 / 39_916_800.0; // 1/11!
+    s = s * a2 + 1.0 / 362_880.0; // 1/9!
+    s = s * a2 - 1.0 / 5_040.0; // 1/7!
+    s = s * a2 + 1.0 / 120.0; // 1/5!
+    s = s * a2 - 1.0 / 6.0; // 1/3!
+    s = s * a2 * a + a;
+    let mut c = 1.0 / 6_402_373_705_728_000.0; // 1/18!
+    c = c * a2 - 1.0 / 20_922_789_888_000.0; // 1/16!
+    c = c * a2 + 1.0 / 87_178_291_200.0; // 1/14!
+    c = c * a2 - 1.0 / 479_001_600.0; // 1/12!
+    c = c * a2 + 1.0 / 3_628_800.0; // 1/10!
+    c = c * a2 - 1.0 / 40_320.0; // 1/8!
+    c = c * a2 + 1.0 / 720.0; // 1/6!
+    c = c * a2 - 1.0 / 24.0; // 1/4!
+    c = c * a2 + 0.5;
+    c = 1.0 - c * a2;
+    (s, c)
+}
+
+/// atan2(y, x) to within a few ulp of the library's, about twice as fast (the library's is the
+/// largest single cost of a UKF step). Reduction to |u| ≤ tan(π/16) by
+/// atan t = atan c + atan((t − c)/(1 + tc)) with c = tan(π/8) or 1, then the Taylor series to
+/// u²¹ (remainder below u²³/23 < 4e-18).
+#[inline]
+fn atan2(y: f64, x: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, FRAC_PI_8};
+    const TAN_PI_16: f64 = 0.198_912_367_379_658;
+    const TAN_3PI_16: f64 = 0.668_178_637_919_298_9;
+    const TAN_PI_8: f64 = 0.414_213_562_373_095_03;
+    if !(x.is_finite() && y.is_finite()) || (x == 0.0 && y == 0.0) {
+        return y.atan2(x);
+    }
+    let (ax, ay) = (x.abs(), y.abs());
+    let swap = ay > ax;
+    // t = num/den in [0, 1]; one division whichever the reduction.
+    let (num, den) = if swap { (ax, ay) } else { (ay, ax) };
+    let (base, u) = if num <= TAN_PI_16 * den {
+        (0.0, num / den)
+    } else if num <= TAN_3PI_16 * den {
+        (FRAC_PI_8, (num - TAN_PI_8 * den) / (den + TAN_PI_8 * num))
+    } else {
+        (FRAC_PI_4, (num - den) / (den + num))
+    };
+    let u2 = u * u;
+    // u·(1 − u²/3 + u⁴/5 − ... − u²⁰/21), Horner in u².
+    let mut p = -1.0 / 21.0;
+    p = p * u2 + 1.0 / 19.0;
+    p = p * u2 - 1.0 / 17.0;
+    p = p * u2 + 1.0 / 15.0;
+    p = p * u2 - 1.0 / 13.0;
+    p = p * u2 + 1.0 / 11.0;
+    p = p * u2 - 1.0 / 9.0;
+    p = p * u2 + 1.0 / 7.0;
+    p = p * u2 - 1.0 / 5.0;
+    p = p * u2 + 1.0 / 3.0;
+    p = p * u2 - 1.0;
+    let mut a = base - u * p; // = base + atan(u)
+    if swap {
+        a = FRAC_PI_2 - a;
+    }
+    if x < 0.0 {
+        a = PI - a;
+    }
+    if y < 0.0 {
+        -a
+    } else {
+        a
+    }
+}
+
 /// `x` reduced into [0, π) (the reader's phase convention).
 #[inline]
 pub fn wrap_mod_pi(x: f64) -> f64 {
-    let r = x.rem_euclid(PI);
-    // rem_euclid can round up to exactly π for tiny negative x.
+    // x − π·⌊x/π⌋ (fmod is a slow software loop on this target), then rounding fixed up.
+    let mut r = x - PI * (x * (1.0 / PI)).floor();
+    if r < 0.0 {
+        r += PI;
+    }
     if r >= PI {
-        0.0
-    } else {
+        r -= PI;
+    }
+    if (0.0..PI).contains(&r) {
         r
+    } else {
+        0.0
     }
 }
 
@@ -484,15 +582,15 @@ pub fn wrap_phase_residual(x: f64) -> f64 {
     if x > -half && x <= half {
         return x;
     }
-    // r in [0, π): map (π/2, π) down by π; keep [0, π/2].
-    let r = x.rem_euclid(PI);
-    if r > half {
-        r - PI
-    } else if r <= -half {
-        r + PI
-    } else {
-        r
+    // x − π·round(x/π) lies in [−π/2, π/2] up to rounding; then the half-open interval.
+    let mut r = x - PI * (x * (1.0 / PI)).round();
+    if r <= -half {
+        r += PI;
     }
+    if r > half {
+        r -= PI;
+    }
+    r
 }
 
 /// The mean phase modulo π, in [0, π), from the weighted sum of doubled-phase directions
@@ -747,6 +845,51 @@ mod tests {
             assert!(w > -h && w <= h);
             let k = (x - w) / PI;
             assert!((k - k.round()).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn fast_atan2_matches_the_library() {
+        let mut worst: f64 = 0.0;
+        for i in -400..=400 {
+            for j in -400..=400 {
+                // Include exact axes, diagonals and tiny/huge ratios.
+                let x = i as f64 * 0.0125 * if i % 7 == 0 { 1e-9 } else { 1.0 };
+                let y = j as f64 * 0.0125 * if j % 11 == 0 { 1e6 } else { 1.0 };
+                let e = (atan2(y, x) - y.atan2(x)).abs();
+                worst = worst.max(e);
+            }
+        }
+        // Within 2 ulp of π (the largest magnitude).
+        assert!(worst <= 2.0 * f64::EPSILON * PI, "worst {worst:e}");
+        assert_eq!(atan2(0.0, -1.0), PI);
+        assert_eq!(atan2(0.0, 0.0), 0.0);
+        assert!(atan2(f64::NAN, 1.0).is_nan());
+    }
+
+    #[test]
+    fn small_angle_sin_cos_matches_the_library() {
+        let mut worst: f64 = 0.0;
+        for i in -20000..=20000 {
+            let a = i as f64 * 5e-5; // −1 .. 1, beyond the series' range too
+            let (s, c) = sin_cos_small(a);
+            let (s0, c0) = a.sin_cos();
+            worst = worst.max((s - s0).abs()).max((c - c0).abs());
+        }
+        assert!(worst <= 2.0 * f64::EPSILON, "worst {worst:e}");
+    }
+
+    #[test]
+    fn mod_pi_reduces_into_half_open_interval() {
+        assert_eq!(wrap_mod_pi(0.0), 0.0);
+        assert_eq!(wrap_mod_pi(PI), 0.0);
+        assert!(wrap_mod_pi(-1e-18) < PI);
+        for i in -5000..5000 {
+            let x = i as f64 * 0.0173 + 1e-3;
+            let r = wrap_mod_pi(x);
+            assert!((0.0..PI).contains(&r), "{x} -> {r}");
+            let k = (x - r) / PI;
+            assert!((k - k.round()).abs() < 1e-9, "{x} -> {r}");
         }
     }
 
