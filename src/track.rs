@@ -58,7 +58,15 @@ impl PairSpec {
             sigma_phase_deg: f.sigma_phase_deg,
             sigma_v0_mps: f.sigma_v0_mps,
             sigma_dv_mps: f.sigma_dv_mps,
-            ..BankParams::default()
+            phase: match f.phase {
+                config::PhaseSetting::Auto => PhaseMode::Auto,
+                config::PhaseSetting::On => PhaseMode::On,
+                config::PhaseSetting::Off => PhaseMode::Off,
+            },
+            prune: f.prune,
+            prune_nats: f.prune_nats,
+            lost_window: f.lost_window as usize,
+            lost_p: f.lost_p,
         };
         PairSpec {
             name: p.name.clone(),

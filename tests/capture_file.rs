@@ -258,7 +258,11 @@ fn cli_prints_status_objects_for_conditions_in_the_stream() {
     let out = bin().arg("--replay").arg(&p).output().unwrap();
     assert!(out.status.success());
     let stdout = String::from_utf8(out.stdout).unwrap();
-    assert_eq!(stdout.lines().count(), 1, "only the 0x0504 frame is worth a STATUS: {stdout}");
+    assert_eq!(
+        stdout.lines().count(),
+        1,
+        "only the 0x0504 frame is worth a STATUS: {stdout}"
+    );
     let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     assert_eq!(v["class"], "STATUS");
     assert_eq!(v["t"], 2.5);

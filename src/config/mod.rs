@@ -329,23 +329,57 @@ pub struct FilterConfig {
     pub sigma_v0_mps: f64,
     /// Velocity random walk, m/s per √s: over Δt the change has sd sigma_dv_mps·√(Δt/1 s).
     pub sigma_dv_mps: f64,
+    /// Use the phase ("on"), not ("off"), or decide from the first reads ("auto").
+    pub phase: PhaseSetting,
+    /// Drop hypotheses more than `prune_nats` behind the leader (saves time).
+    pub prune: bool,
+    /// How far behind, in log-weight (nats), a hypothesis is hopeless when pruning.
+    pub prune_nats: f64,
+    /// Reads in the windowed normalised-innovation test that detects a lost track.
+    pub lost_window: u32,
+    /// False-alarm probability per read of that test when the selection is right.
+    pub lost_p: f64,
+}
+
+/// `phase` of `[pair.filter]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PhaseSetting {
+    /// Use the phase unless the first reads all report the same value (an M6e Nano).
+    #[default]
+    Auto,
+    On,
+    Off,
 }
 
 impl Default for FilterConfig {
-    /// The ONE place the filter defaults live. Until the estimator's own defaults are connected
-    /// (`filter::BankParams::default()`), these are DESIGN.md's example values.
+    /// The estimator's own defaults ([`crate::filter::bank::BankParams`]), chosen for real
+    /// motion; `config/m6e-track.toml` documents why each is what it is.
     fn default() -> Self {
+        let b = crate::filter::bank::BankParams::default();
         FilterConfig {
-            kind: FilterKind::Mhukf,
-            hypotheses: 50,
-            d_min_m: 0.01,
-            d_max_m: 0.2,
-            d_floor_m: 0.005,
-            d_ceiling_m: 1.0,
-            sigma_rssi_db: 0.5,
-            sigma_phase_deg: 10.0,
-            sigma_v0_mps: 1e-3,
-            sigma_dv_mps: 1e-3,
+            kind: match b.kind {
+                crate::filter::bank::FilterKind::Mhukf => FilterKind::Mhukf,
+                crate::filter::bank::FilterKind::Mhekf => FilterKind::Mhekf,
+            },
+            hypotheses: b.hypotheses as u32,
+            d_min_m: b.d_min_m,
+            d_max_m: b.d_max_m,
+            d_floor_m: b.d_floor_m,
+            d_ceiling_m: b.d_ceiling_m,
+            sigma_rssi_db: b.sigma_rssi_db,
+            sigma_phase_deg: b.sigma_phase_deg,
+            sigma_v0_mps: b.sigma_v0_mps,
+            sigma_dv_mps: b.sigma_dv_mps,
+            phase: match b.phase {
+                crate::filter::bank::PhaseMode::Auto => PhaseSetting::Auto,
+                crate::filter::bank::PhaseMode::On => PhaseSetting::On,
+                crate::filter::bank::PhaseMode::Off => PhaseSetting::Off,
+            },
+            prune: b.prune,
+            prune_nats: b.prune_nats,
+            lost_window: b.lost_window as u32,
+            lost_p: b.lost_p,
         }
     }
 }

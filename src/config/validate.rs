@@ -300,4 +300,18 @@ fn filter(c: &mut Check, i: usize, f: &FilterConfig) {
     c.positive(&at("sigma_phase_deg"), f.sigma_phase_deg, "degrees");
     c.positive(&at("sigma_v0_mps"), f.sigma_v0_mps, "m/s");
     c.positive(&at("sigma_dv_mps"), f.sigma_dv_mps, "m/s");
+    c.positive(&at("prune_nats"), f.prune_nats, "nats");
+    let max_window = crate::filter::bank::MAX_WINDOW as u32;
+    if f.lost_window < 2 || f.lost_window > max_window {
+        c.push(
+            &at("lost_window"),
+            format!("expected 2..={max_window} reads, got {}", f.lost_window),
+        );
+    }
+    if !(f.lost_p > 0.0 && f.lost_p < 0.5) {
+        c.push(
+            &at("lost_p"),
+            format!("expected a probability in (0, 0.5), got {}", f.lost_p),
+        );
+    }
 }
