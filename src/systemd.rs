@@ -4,12 +4,15 @@
 //! - socket activation: `LISTEN_PID`, `LISTEN_FDS`, `LISTEN_FDNAMES` (sd_listen_fds(3)); the
 //!   server takes its listener by name ([`crate::output::socket::Server::from_systemd`]);
 //! - notification: `READY=1`, `STATUS=...`, `WATCHDOG=1`, `STOPPING=1` as datagrams to
-//!   `$NOTIFY_SOCKET` (sd_notify(3)), and the watchdog interval from `WATCHDOG_USEC`.
+//!   `$NOTIFY_SOCKET` (sd_notify(3)), and the watchdog interval from `WATCHDOG_USEC`;
+//! - the watchdog: [`watchdog_task`] pings while the pipeline's [`Heartbeat`] moves.
 
 use std::io;
 use std::os::fd::RawFd;
 use std::os::unix::net::UnixDatagram;
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 
 /// The first passed file descriptor (sd_listen_fds(3)).
@@ -125,8 +128,12 @@ impl Notifier {
             Some(name) => Target::Abstract(name.as_bytes().to_vec()),
             None => Target::Path(PathBuf::from(addr)),
         };
+        let sock = UnixDatagram::unbound()?;
+        // Never block the event loop on a notification: a full receiver queue (10 datagrams by
+        // default on Linux) makes a send fail with WouldBlock instead.
+        sock.set_nonblocking(true)?;
         Ok(Notifier {
-            target: Some((UnixDatagram::unbound()?, target)),
+            target: Some((sock, target)),
         })
     }
 
@@ -184,9 +191,102 @@ impl Notifier {
     }
 }
 
+/// Liveness the pipeline proves by calling [`Heartbeat::beat`] on every turn of its loop,
+/// including the turns that only wait for an unplugged reader (a timer wakes those): waiting is
+/// healthy, a stuck loop is not.
+#[derive(Debug, Clone, Default)]
+pub struct Heartbeat(Arc<AtomicU64>);
+
+impl Heartbeat {
+    pub fn beat(&self) {
+        self.0.fetch_add(1, Ordering::Relaxed);
+    }
+
+    pub fn count(&self) -> u64 {
+        self.0.load(Ordering::Relaxed)
+    }
+}
+
+/// Decides each watchdog tick: ping only if the heartbeat moved since the previous tick.
+#[derive(Debug, Default)]
+pub struct WatchdogGate {
+    last: Option<u64>,
+}
+
+impl WatchdogGate {
+    pub fn should_ping(&mut self, count: u64) -> bool {
+        let moved = self.last != Some(count);
+        self.last = Some(count);
+        moved
+    }
+}
+
+/// Sends `WATCHDOG=1` every `interval / 2` while `heartbeat` keeps moving; when it stops, the
+/// pings stop and systemd (`WatchdogSec=`) restarts the service. Runs until dropped: spawn it
+/// with the interval from [`watchdog_interval`].
+pub async fn watchdog_task(notifier: Arc<Notifier>, interval: Duration, heartbeat: Heartbeat) {
+    let mut gate = WatchdogGate::default();
+    let mut tick = tokio::time::interval((interval / 2).max(Duration::from_millis(1)));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        tick.tick().await;
+        if gate.should_ping(heartbeat.count()) {
+            if let Err(e) = notifier.watchdog() {
+                tracing::warn!("WATCHDOG=1 not sent: {e}");
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn watchdog_pings_only_when_the_pipeline_moved() {
+        let hb = Heartbeat::default();
+        let mut gate = WatchdogGate::default();
+        assert!(gate.should_ping(hb.count()), "the first tick pings");
+        assert!(!gate.should_ping(hb.count()), "no beat since: no ping");
+        hb.beat();
+        hb.beat();
+        assert!(gate.should_ping(hb.count()));
+        assert!(!gate.should_ping(hb.count()));
+    }
+
+    #[tokio::test]
+    async fn watchdog_task_stops_pinging_when_the_heartbeat_stops() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("notify");
+        let sink = UnixDatagram::bind(&path).unwrap();
+        sink.set_nonblocking(true).unwrap();
+        let notifier = Arc::new(Notifier::to(path.to_str().unwrap()).unwrap());
+        let hb = Heartbeat::default();
+        let task = tokio::spawn(watchdog_task(
+            notifier,
+            Duration::from_millis(40),
+            hb.clone(),
+        ));
+        let drain = || {
+            let mut n = 0;
+            let mut buf = [0u8; 32];
+            while let Ok(k) = sink.recv(&mut buf) {
+                assert_eq!(&buf[..k], b"WATCHDOG=1");
+                n += 1;
+            }
+            n
+        };
+        for _ in 0..30 {
+            hb.beat();
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        assert!(drain() >= 1, "pings while the pipeline beats");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        drain(); // at most one tick may still have seen the last beat
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        assert_eq!(drain(), 0, "no pings once the pipeline is stuck");
+        task.abort();
+    }
 
     #[test]
     fn listen_env_by_name_and_pid() {

@@ -22,7 +22,7 @@ use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use crate::reads::Epc;
 
 pub use error::{ConfigError, Problem};
-pub use load::{load, load_from, Loaded, Source, SYSTEM_PATH};
+pub use load::{load, load_from, HeaderConfig, Loaded, Source, SYSTEM_PATH};
 pub use regions::{region_code, region_name};
 
 /// The whole configuration. Every section may be left out (built-in defaults).
@@ -390,6 +390,12 @@ impl Config {
     /// an equal `Config`.
     pub fn to_toml_string(&self) -> String {
         toml::to_string(self).expect("a Config always serialises")
+    }
+
+    /// The configuration as a TOML table, e.g. to put under `config` in a capture header
+    /// (`--record`): `header.insert("config".into(), config.to_toml_table().into())`.
+    pub fn to_toml_table(&self) -> toml::Table {
+        toml::Table::try_from(self).expect("a Config always serialises")
     }
 
     /// The range and cross-field rules, on a configuration built in code. Errors carry no line.

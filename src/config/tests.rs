@@ -320,3 +320,20 @@ fn wire_codes_of_gen2_settings() {
         (Session::S1, Target::AB)
     );
 }
+
+#[test]
+fn recorded_header_config_reads_back() {
+    let config = Config::from_toml_str(SHIPPED, "shipped").unwrap();
+    let mut header = toml::Table::new();
+    header.insert("source".into(), "simulator".into());
+    header.insert("config".into(), config.to_toml_table().into());
+    let text = toml::to_string(&header).unwrap();
+    assert_eq!(
+        Config::from_capture_header(&text, "rec.bin").unwrap(),
+        load::HeaderConfig::Found(config.clone())
+    );
+    assert_eq!(
+        Config::from_capture_table(&header, "rec.bin").unwrap(),
+        load::HeaderConfig::Found(config)
+    );
+}
