@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 /// Exit codes (DESIGN.md): 0 done, 1 runtime failure, 2 bad usage or configuration.
 const EXIT_RUNTIME: u8 = 1;
+#[allow(dead_code)]
 const EXIT_USAGE: u8 = 2;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -86,7 +87,8 @@ fn main() -> ExitCode {
     ExitCode::from(EXIT_RUNTIME)
 }
 
-/// `--check-config`: load the configuration as a run would, validate it, and exit 0 (valid) or 2 (invalid, the error with file:line).
+/// `--check-config`: load the configuration as a run would, validate it, and exit 0 (valid) or
+/// 2 (invalid, the error with file:line on stderr).
 fn check_config(cli: &Cli) -> ExitCode {
     // With --replay and no --config, the capture header's [config] is the configuration: pass
     // `Some((capture name, header text))` here once the capture reader is wired.
