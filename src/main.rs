@@ -238,8 +238,9 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
 /// `--check-config`: load the configuration as a run would, validate it, and exit 0 (valid) or
 /// 2 (invalid, the error with file:line on stderr).
 fn check_config(cli: &Cli) -> ExitCode {
-    // With --replay and no --config, the capture header's [config] is the configuration.
-    let header = match &cli.replay {
+    // With --replay and no --config, the capture header's [config] is the configuration (with
+    // --config the capture is not needed, nor opened).
+    let header = match cli.replay.as_ref().filter(|_| cli.config.is_none()) {
         Some(path) => match m6e_track::replay::open(path) {
             Ok(r) => Some((path.display().to_string(), r.header().text.clone())),
             Err(e) => {
