@@ -158,6 +158,18 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
         None => cfg.output.format,
     };
     let reads = cli.reads || cfg.output.reads;
+    // A replay serves a socket only when --socket is given, so it never collides with a live
+    // daemon (DESIGN.md).
+    let socket = match cli.socket.as_deref().filter(|_| !cli.no_socket) {
+        Some(path) => match SocketForReplay::bind(path, &cfg.output) {
+            Ok(s) => Some(s),
+            Err(e) => {
+                eprintln!("m6e-track: {e}");
+                return ExitCode::from(EXIT_RUNTIME);
+            }
+        },
+        None => None,
+    };
     let mut pipeline = Pipeline::new(tracker, reads, header.started_unix_us);
     let stdout = std::io::stdout();
     let mut out = StdoutWriter::new(std::io::BufWriter::new(stdout.lock()), format, reads);
@@ -169,6 +181,9 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
         },
         &mut |ev| {
             pipeline.on_event(&ev, &mut |obj| {
+                if let Some(s) = &socket {
+                    s.server.publish(&obj);
+                }
                 if write_failed.is_none() {
                     if let Err(e) = out.write(&obj) {
                         write_failed = Some(e);
@@ -177,6 +192,9 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
             })
         },
     );
+    if let Some(s) = socket {
+        s.shutdown();
+    }
     let summary = match result {
         Ok(s) => s,
         Err(e) => {
@@ -233,6 +251,37 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
         }
     }
     ExitCode::SUCCESS
+}
+
+/// The socket server during a (synchronous) replay: its tasks run on a small runtime of their
+/// own while the replay feeds it.
+struct SocketForReplay {
+    runtime: tokio::runtime::Runtime,
+    server: m6e_track::output::socket::Server,
+}
+
+impl SocketForReplay {
+    fn bind(
+        path: &std::path::Path,
+        output: &m6e_track::config::OutputConfig,
+    ) -> Result<SocketForReplay, String> {
+        use m6e_track::output::socket::{Server, ServerOptions};
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .map_err(|e| format!("starting the socket server: {e}"))?;
+        let server = {
+            let _guard = runtime.enter();
+            Server::bind(path, ServerOptions::from(output)).map_err(|e| e.to_string())?
+        };
+        Ok(SocketForReplay { runtime, server })
+    }
+
+    /// Disconnects the clients and removes the socket file.
+    fn shutdown(self) {
+        self.runtime.block_on(self.server.shutdown());
+    }
 }
 
 /// `--check-config`: load the configuration as a run would, validate it, and exit 0 (valid) or
