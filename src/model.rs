@@ -388,6 +388,56 @@ impl Channel<'_> {
         )
     }
 
+    /// RSSI (dBm) and phase (rad, not reduced) at `d_c` and at `d_c ± δ` for each δ in
+    /// `deltas`: `(centre, [(plus, minus); N])`. The same numbers as
+    /// [`Channel::predict_unwrapped`] (to rounding), with less trigonometry: θ(d_c ± δ) =
+    /// θ(d_c) ∓ 2βδ, so sin and cos follow from the angle-addition formulas. This is what the
+    /// UKF's symmetric sigma points need.
+    #[inline]
+    pub fn predict_around<const N: usize>(
+        &self,
+        d_c: f64,
+        deltas: [f64; N],
+    ) -> ((f64, f64), [((f64, f64), (f64, f64)); N]) {
+        let floor = self.model.params.d_floor_m;
+        let theta_c = self.model.params.phi_gamma0_rad - 2.0 * self.beta * d_c;
+        let (sc, cc) = theta_c.sin_cos();
+        let centre = if d_c >= floor {
+            self.from_trig(d_c, sc, cc)
+        } else {
+            self.predict_unwrapped(d_c)
+        };
+        let mut out = [((0.0, 0.0), (0.0, 0.0)); N];
+        for (o, &delta) in out.iter_mut().zip(deltas.iter()) {
+            let (dp, dm) = (d_c + delta, d_c - delta);
+            if dp >= floor && dm >= floor {
+                let (sd, cd) = (2.0 * self.beta * delta).sin_cos();
+                // θ+ = θc − 2βδ, θ− = θc + 2βδ.
+                let plus = self.from_trig(dp, sc * cd - cc * sd, cc * cd + sc * sd);
+                let minus = self.from_trig(dm, sc * cd + cc * sd, cc * cd - sc * sd);
+                *o = (plus, minus);
+            } else {
+                *o = (self.predict_unwrapped(dp), self.predict_unwrapped(dm));
+            }
+        }
+        (centre, out)
+    }
+
+    /// RSSI and phase at `d` (≥ the floor) given sin and cos of θ(d).
+    #[inline]
+    fn from_trig(&self, d: f64, s: f64, c: f64) -> (f64, f64) {
+        let m = self.model;
+        let p = &m.params;
+        let g = p.gamma0 / (d + d * d / p.d0_m);
+        let x = 1.0 + g * c;
+        let y = g * s;
+        let (nr, np, _, _) = m.near(d);
+        (
+            p.rssi0_dbm + K_DB * (x * x + y * y).ln() + nr,
+            2.0 * y.atan2(x) + self.offset_rad + np,
+        )
+    }
+
     /// Prediction (phase not reduced) and Jacobian at `d_m`, as [`Model::predict_with_jacobian`].
     #[inline]
     pub fn predict_with_jacobian(&self, d_m: f64) -> ((f64, f64), Jacobian) {
@@ -445,6 +495,18 @@ pub fn wrap_phase_residual(x: f64) -> f64 {
     }
 }
 
+/// The mean phase modulo π, in [0, π), from the weighted sum of doubled-phase directions
+/// (Σ w cos 2φ, Σ w sin 2φ); `None` when the resultant is too short (no meaningful mean)
+/// relative to `weight_norm` (Σ |w|).
+#[inline]
+pub fn mean_mod_pi_from_directions(sum_cos: f64, sum_sin: f64, weight_norm: f64) -> Option<f64> {
+    let r = sum_sin.hypot(sum_cos);
+    if r.is_nan() || r <= 1e-12 * weight_norm {
+        return None;
+    }
+    Some(wrap_mod_pi(0.5 * sum_sin.atan2(sum_cos)))
+}
+
 /// Weighted circular mean of phases defined modulo π, in [0, π).
 ///
 /// Sums the doubled angles as unit vectors (doubling maps "modulo π" onto the circle), so a
@@ -461,11 +523,7 @@ pub fn circular_mean_mod_pi(weights: &[f64], phases_rad: &[f64]) -> Option<f64> 
         c += w * cp;
     }
     let norm: f64 = weights.iter().map(|w| w.abs()).sum();
-    let r = s.hypot(c);
-    if r.is_nan() || r <= 1e-12 * norm {
-        return None;
-    }
-    Some(wrap_mod_pi(0.5 * s.atan2(c)))
+    mean_mod_pi_from_directions(c, s, norm)
 }
 
 #[cfg(test)]
@@ -584,6 +642,18 @@ mod tests {
         let (r, p) = m.channel(867_500).predict_unwrapped(0.1);
         assert_eq!(r, m.predict(0.1, 867_500).rssi_dbm);
         assert!(wrap_phase_residual(p - a).abs() < 1e-12);
+        // ... and so does the shared-trigonometry evaluation around a centre.
+        for &d in &[0.004, 0.01, 0.05, 0.3] {
+            let ch = m.channel(867_500);
+            let (c, pm) = ch.predict_around(d, [1e-3, 0.02]);
+            let close =
+                |a: (f64, f64), b: (f64, f64)| (a.0 - b.0).abs() < 1e-9 && (a.1 - b.1).abs() < 1e-9;
+            assert!(close(c, ch.predict_unwrapped(d)));
+            for (k, &delta) in [1e-3, 0.02].iter().enumerate() {
+                assert!(close(pm[k].0, ch.predict_unwrapped(d + delta)), "d={d}");
+                assert!(close(pm[k].1, ch.predict_unwrapped(d - delta)), "d={d}");
+            }
+        }
     }
 
     #[test]
