@@ -59,6 +59,21 @@ pub const FIXTURES: &[Fixture] = &[
         args: &["--scenario", "steps", "--seed", "8"],
         what: "4 -> 28 cm in 1 cm steps held 1 s (paper Sec. V-A as measured), 60 probe reads/s",
     },
+    Fixture {
+        file: "mismatch.bin",
+        args: &[
+            "--scenario",
+            "forward",
+            "--seed",
+            "9",
+            "--rssi0-offset",
+            "1.0",
+            "--channel-phase-sd",
+            "10",
+        ],
+        what: "the forward sweep with the probe off the configured model: RSSI0 +1 dB and an \
+               unknown N(0, 10 deg) phase offset per channel",
+    },
 ];
 
 impl Fixture {

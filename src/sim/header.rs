@@ -68,6 +68,16 @@ pub fn header_toml(scenario: &Scenario, seed: u64) -> String {
     let (lo, hi) = scenario.host.read_latency_us;
     let _ = writeln!(h, "read_latency_us = [{lo}, {hi}]");
     let _ = writeln!(h, "read_max_bytes = {}", scenario.host.read_max_bytes);
+    let _ = writeln!(
+        h,
+        "mismatch_rssi0_offset_db = {}",
+        float(scenario.mismatch.rssi0_offset_db)
+    );
+    let _ = writeln!(
+        h,
+        "mismatch_channel_phase_sd_deg = {}",
+        float(scenario.mismatch.channel_phase_sd_deg)
+    );
     let corrupt = scenario.corruption.map_or(0.0, |c| c.rate_per_byte);
     let _ = writeln!(h, "corrupt_rate_per_byte = {}", float(corrupt));
     let strays: Vec<String> = scenario

@@ -28,7 +28,8 @@ pub fn quantize_phase_deg(phase_rad: f64) -> u16 {
 /// The values of one read, as the module will encode them.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Measured {
-    /// The model's noise-free RSSI, dBm (probe reads only; `NaN` for other tags).
+    /// The probe's true noise-free RSSI, dBm: the model plus any mismatch (probe reads only;
+    /// `NaN` for other tags).
     pub model_rssi_dbm: f64,
     /// The model's noise-free phase, rad in [0, π) (probe reads only; `NaN` for other tags).
     pub model_phase_rad: f64,
@@ -62,10 +63,29 @@ pub struct Measurer<'a> {
 
 impl<'a> Measurer<'a> {
     pub fn new(scenario: &'a Scenario, seed: u64) -> Result<Measurer<'a>, ModelError> {
+        // The probe follows the configured model, changed by the scenario's mismatch (drawn
+        // from its own stream, so no mismatch leaves every other number as it was).
+        let mm = scenario.mismatch;
+        let mut mismatch_rng = SimRng::new(seed, Stream::Mismatch);
         let models = scenario
             .pairs
             .iter()
-            .map(|p| Model::new(p.model.clone()))
+            .map(|p| {
+                let mut truth = p.model.clone();
+                truth.rssi0_dbm += mm.rssi0_offset_db;
+                if mm.channel_phase_sd_deg > 0.0 {
+                    for &f in &scenario.reader.frequencies_khz {
+                        let off = mismatch_rng
+                            .gaussian(0.0, mm.channel_phase_sd_deg)
+                            .to_radians();
+                        match truth.channel_phi0_rad.iter_mut().find(|(g, _)| *g == f) {
+                            Some((_, o)) => *o += off,
+                            None => truth.channel_phi0_rad.push((f, off)),
+                        }
+                    }
+                }
+                Model::new(truth)
+            })
             .collect::<Result<Vec<_>, _>>()?;
         let mut other = SimRng::new(seed, Stream::OtherTags);
         let n_channels = scenario.reader.frequencies_khz.len();
@@ -205,5 +225,35 @@ mod tests {
         assert!(n > 1500, "{n} probe reads");
         assert!(mean.abs() < 0.05, "mean error {mean}");
         assert!((sd - 0.58).abs() < 0.05, "sd {sd}");
+    }
+
+    #[test]
+    fn mismatch_moves_the_truth_away_from_the_configured_model() {
+        let mut s = Scenario::named("stationary").unwrap();
+        let configured = Model::new(s.pairs[0].model.clone()).unwrap();
+        s.mismatch.rssi0_offset_db = 1.5;
+        s.mismatch.channel_phase_sd_deg = 20.0;
+        let mut m = Measurer::new(&s, 1).unwrap();
+        let mut offsets = Vec::new();
+        for &f in &s.reader.frequencies_khz {
+            let r = PlannedRead {
+                t_us: 1e6,
+                tag: TagRef::Probe(0),
+                antenna: 1,
+                freq_khz: f,
+                timestamp_ms: 0,
+            };
+            let v = m.measure(&r);
+            let want = configured.predict(0.10, f);
+            assert!((v.model_rssi_dbm - want.rssi_dbm - 1.5).abs() < 1e-9);
+            let dphi = crate::model::wrap_phase_residual(v.model_phase_rad - want.phase_rad);
+            offsets.push(dphi.to_degrees());
+        }
+        // Four independent N(0, 20°) offsets: not all tiny, not all equal.
+        assert!(offsets.iter().any(|o| o.abs() > 3.0), "{offsets:?}");
+        assert!(
+            offsets.windows(2).any(|w| (w[0] - w[1]).abs() > 1.0),
+            "{offsets:?}"
+        );
     }
 }

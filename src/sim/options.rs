@@ -20,7 +20,7 @@ Scenarios (paper: Bianchi et al., IEEE J-RFID 2024):
 Unless overridden: an M6e in EU3 at 27 dBm, channels 865700,866300,866900,867500 kHz (200 ms
 each), 1000 ms search cycles, 115200 baud, target 25 reads/s (15 in two-pairs), two stray tags
 at 10 reads/s each (one in two-pairs), noise 0.5 dB / 5 deg, jitter 0.5, read() latency
-500..8000 us, read() at most 255 bytes, no corruption.
+500..8000 us, read() at most 255 bytes, no model mismatch, no corruption.
 
 Writes FILE (capture format v1, with the replay's [config] in its header) and the truth
 sidecar beside it (FILE with extension .truth.csv: t_s,pair,d_m). The same options and seed
@@ -101,6 +101,16 @@ pub struct SimulateArgs {
     /// degrees modulo 180, degrees.
     #[arg(long, value_name = "DEG")]
     pub sigma_phase: Option<f64>,
+
+    /// Model mismatch: the probe's true RSSI0 is the configured one (the header's [config]) plus
+    /// this, dB.
+    #[arg(long, value_name = "DB", allow_negative_numbers = true)]
+    pub rssi0_offset: Option<f64>,
+
+    /// Model mismatch: each channel gets a phase offset drawn once from N(0, DEG) that the
+    /// header's [config] does not know (a real reader's per-channel phase).
+    #[arg(long, value_name = "DEG")]
+    pub channel_phase_sd: Option<f64>,
 
     /// Injected corruption of the streamed bytes: probability per byte of a flipped, inserted or
     /// deleted byte (a third each); start and stop acknowledgements stay intact.
@@ -213,6 +223,12 @@ impl SimulateArgs {
         }
         if let Some(v) = self.sigma_phase {
             s.noise.sigma_phase_deg = v;
+        }
+        if let Some(v) = self.rssi0_offset {
+            s.mismatch.rssi0_offset_db = v;
+        }
+        if let Some(v) = self.channel_phase_sd {
+            s.mismatch.channel_phase_sd_deg = v;
         }
         if let Some(v) = self.corrupt_rate {
             s.corruption = (v != 0.0).then_some(CorruptionSpec { rate_per_byte: v });

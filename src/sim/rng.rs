@@ -25,6 +25,8 @@ pub enum Stream {
     Corruption = 5,
     /// The module's reply delays.
     ModuleDelay = 6,
+    /// Model mismatch (per-channel phase offsets).
+    Mismatch = 7,
 }
 
 /// A seeded ChaCha8 generator with uniform, Gaussian and integer draws.

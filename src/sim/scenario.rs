@@ -82,6 +82,18 @@ pub struct CorruptionSpec {
     pub rate_per_byte: f64,
 }
 
+/// How the probe's true behaviour differs from the model the capture's `[config]` gives the
+/// daemon (which is the pair's `model`): real set-ups never match the paper's curve exactly
+/// (paper Sec. V-A, Figs. 18-19), and a real reader adds its own phase offset per channel.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MismatchSpec {
+    /// The true RSSI0 is the configured one plus this, dB.
+    pub rssi0_offset_db: f64,
+    /// Each channel gets a phase offset drawn once from N(0, this), degrees, that the
+    /// configuration does not know (no `channel_phi0_rad`).
+    pub channel_phase_sd_deg: f64,
+}
+
 /// Everything one simulation needs.
 #[derive(Debug, Clone)]
 pub struct Scenario {
@@ -92,6 +104,8 @@ pub struct Scenario {
     pub noise: NoiseSpec,
     pub host: HostTiming,
     pub corruption: Option<CorruptionSpec>,
+    /// Model mismatch (none by default: the probe follows the configured model exactly).
+    pub mismatch: MismatchSpec,
     /// Written as the header's `started_unix_us` when given (never the real clock: fixtures
     /// must not change between runs).
     pub started_unix_us: Option<u64>,
@@ -288,6 +302,15 @@ impl Scenario {
                 return Err(ScenarioError::BadNoise(sd));
             }
         }
+        let m = self.mismatch;
+        for x in [m.rssi0_offset_db, m.channel_phase_sd_deg] {
+            if !x.is_finite() {
+                return Err(ScenarioError::BadNoise(x));
+            }
+        }
+        if m.channel_phase_sd_deg < 0.0 {
+            return Err(ScenarioError::BadNoise(m.channel_phase_sd_deg));
+        }
         if let Some(c) = self.corruption {
             if !(0.0..=0.5).contains(&c.rate_per_byte) {
                 return Err(ScenarioError::BadCorruption(c.rate_per_byte));
@@ -402,6 +425,7 @@ fn base(name: &str, pairs: Vec<PairSpec>) -> Scenario {
             read_max_bytes: 255,
         },
         corruption: None,
+        mismatch: MismatchSpec::default(),
         started_unix_us: None,
     }
 }
