@@ -70,8 +70,9 @@ impl FilterKind {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PhaseMode {
     /// `"auto"`: use it, unless the first [`PHASE_AUTO_READS`] reads all report the same phase
-    /// (an M6e Nano reports 0 or a constant), in which case the bank restarts on RSSI alone and
-    /// replays those reads.
+    /// while their RSSI or channel changed (an M6e Nano reports 0 or a constant), in which case
+    /// the bank restarts on RSSI alone and replays those reads. (A real phase changes with the
+    /// channel and with the distance.)
     Auto,
     /// `"on"`: always use the phase.
     On,
@@ -198,7 +199,7 @@ pub enum BankError {
     LostP(f64),
 }
 
-/// A read refused by [`Bank::step`]; the bank is unchanged and the refusal counted.
+/// A read refused by [`Bank::step`]: counted, and (but for `NoHypothesis`) the bank unchanged.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ReadError {
     #[error("read time is not finite: {0}")]
@@ -209,7 +210,9 @@ pub enum ReadError {
     Phase(f64),
     #[error("frequency {0} kHz is outside 100 MHz..6 GHz")]
     Frequency(u32),
-    #[error("every hypothesis failed on this read")]
+    /// Every hypothesis failed or left the physical range on this read: the bank has started
+    /// again from its initial hypotheses (the only refusal that changes the bank).
+    #[error("every hypothesis failed on this read; the bank restarted")]
     NoHypothesis,
 }
 
@@ -224,6 +227,18 @@ pub struct Read {
     pub phase_deg: f64,
     /// Carrier frequency, kHz.
     pub freq_khz: u32,
+}
+
+impl From<&crate::reads::TagRead> for Read {
+    /// A decoded tag read as the bank takes it (time µs → s; integer dBm and degrees kept).
+    fn from(r: &crate::reads::TagRead) -> Read {
+        Read {
+            t_s: r.t_us as f64 * 1e-6,
+            rssi_dbm: r.rssi_dbm as f64,
+            phase_deg: r.phase_deg as f64,
+            freq_khz: r.freq_khz,
+        }
+    }
 }
 
 /// The bank's state, as DESIGN.md's `DIST` `state`.
@@ -288,11 +303,13 @@ pub struct HypothesisView {
 pub struct BankCounters {
     pub reads: u64,
     pub rejected: u64,
-    /// Hypotheses dropped for leaving [d_floor, d_ceiling].
+    /// Hypotheses dropped for leaving [d_floor, d_ceiling] (or for a d sd wider than it).
     pub out_of_range: u64,
     /// Hypotheses dropped because their filter failed (typed [`FilterError`]).
     pub filter_errors: u64,
     pub merged: u64,
+    /// Hypotheses dropped for being hopeless: `prune_nats` behind with `prune`, else
+    /// 1000 nats behind.
     pub pruned: u64,
     /// Re-seeding events, and hypotheses re-seeded.
     pub reseeds: u64,
@@ -303,8 +320,10 @@ pub struct BankCounters {
     pub lost: u64,
 }
 
-/// Lowest log-weight kept, relative to the leader (bounded weights).
-const W_FLOOR: f64 = -1e4;
+/// Lowest log-weight, relative to the leader (bounded weights). A hypothesis this far behind
+/// has lost by e^-1000: it is dropped and its slot reused (spawning, re-seeding), which keeps
+/// the time per read down without touching any hypothesis that could still win.
+const W_FLOOR: f64 = -1e3;
 /// A re-seeded hypothesis starts this many nats behind the leader: it must explain the next
 /// reads clearly better than the leader to take over.
 const RESEED_PENALTY_NATS: f64 = 6.0;
@@ -369,6 +388,8 @@ pub struct HypothesisBank<F: Filter> {
     lost: bool,
     /// Read time of the last spawn.
     t_spawn: Option<f64>,
+    /// Reads since the last re-seeding.
+    reads_since_reseed: u32,
     /// χ² bound for the window test, per measurement dimension sum (index = Σ dims).
     chi2_bound: Vec<f64>,
     counters: BankCounters,
@@ -568,6 +589,7 @@ impl<F: Filter> HypothesisBank<F> {
             selected: 0,
             lost: false,
             t_spawn: None,
+            reads_since_reseed: 0,
             chi2_bound,
             counters: BankCounters::default(),
             last: None,
@@ -604,6 +626,7 @@ impl<F: Filter> HypothesisBank<F> {
         }
         self.t_prev = None;
         self.t_spawn = None;
+        self.reads_since_reseed = 0;
         self.phase_on = p.phase != PhaseMode::Off;
         self.phase_undecided = p.phase == PhaseMode::Auto;
         self.first_reads.clear();
@@ -701,7 +724,20 @@ impl<F: Filter> HypothesisBank<F> {
                 self.phase_undecided = false;
                 self.first_reads.clear();
             } else if self.first_reads.len() == PHASE_AUTO_READS {
-                // A constant phase: junk. Restart on RSSI alone and replay what we saw.
+                let r0 = self.first_reads[0];
+                let others_vary = self
+                    .first_reads
+                    .iter()
+                    .any(|r| r.rssi_dbm != r0.rssi_dbm || r.freq_khz != r0.freq_khz);
+                if !others_vary {
+                    // Nothing varied at all (a still target, a quiet reader, one channel): no
+                    // evidence against the phase, which is consistent. Keep it.
+                    self.phase_undecided = false;
+                    self.first_reads.clear();
+                    return self.step_inner(read);
+                }
+                // A constant phase while RSSI or channel change: junk. Restart on RSSI alone
+                // and replay what we saw.
                 let mut buf = [*read; PHASE_AUTO_READS];
                 buf.copy_from_slice(&self.first_reads);
                 let counters = self.counters;
@@ -733,6 +769,7 @@ impl<F: Filter> HypothesisBank<F> {
         };
         let ch = self.model.channel(read.freq_khz);
         let (floor, ceiling) = (self.params.d_floor_m, self.params.d_ceiling_m);
+        let span2 = (ceiling - floor).powi(2);
         let mut any = false;
         let mut wmax = f64::NEG_INFINITY;
         let mut dropped = false;
@@ -743,7 +780,8 @@ impl<F: Filter> HypothesisBank<F> {
             match s.filter.step(dt, q_vv, &obs, &ch, &self.noise) {
                 Ok(inn) => {
                     let d = s.filter.mean()[0];
-                    if d < floor || d > ceiling {
+                    // Outside the physical range, or knowing nothing any more.
+                    if d < floor || d > ceiling || s.filter.cov().dd > span2 {
                         s.alive = false;
                         self.counters.out_of_range += 1;
                         dropped = true;
@@ -780,12 +818,10 @@ impl<F: Filter> HypothesisBank<F> {
         // Bounded log-weights: leader at 0, floor at W_FLOOR; prune the hopeless if asked.
         let prune = self.params.prune.then_some(-self.params.prune_nats);
         for s in self.slots.iter_mut().filter(|s| s.alive) {
-            s.w = (s.w - wmax).max(W_FLOOR);
-            if let Some(p) = prune {
-                if s.w < p {
-                    s.alive = false;
-                    self.counters.pruned += 1;
-                }
+            s.w -= wmax;
+            if s.w <= W_FLOOR || prune.is_some_and(|p| s.w < p) {
+                s.alive = false;
+                self.counters.pruned += 1;
             }
         }
         self.selected = self.select();
@@ -801,7 +837,11 @@ impl<F: Filter> HypothesisBank<F> {
         if self.lost && !was_lost {
             self.counters.lost += 1;
         }
-        if (self.lost && !was_lost) || (dropped && self.live() < self.slots.len() / 4) {
+        // Re-seed when the selection is lost (and again every window while it stays lost), or
+        // when most slots have been dropped.
+        self.reads_since_reseed = self.reads_since_reseed.saturating_add(1);
+        let retry = self.reads_since_reseed as usize >= self.params.lost_window;
+        if (self.lost && (!was_lost || retry)) || (dropped && self.live() < self.slots.len() / 4) {
             self.reseed();
         }
         if !self.lost && self.slots[self.selected].age >= PROBATION_READS {
@@ -872,6 +912,7 @@ impl<F: Filter> HypothesisBank<F> {
     /// hypothesis) at the distances that best explain the recent reads.
     fn reseed(&mut self) {
         self.counters.reseeds += 1;
+        self.reads_since_reseed = 0;
         let p = &self.params;
         let (lo, hi) = (p.d_floor_m, p.d_ceiling_m);
         let step = (hi - lo) / (GRID as f64 - 1.0);
@@ -1174,7 +1215,8 @@ mod tests {
             var_phase: p.sigma_phase_deg.to_radians().powi(2),
         };
         let mut t_prev = None;
-        for r in &rs {
+        let mut compared = 0;
+        for (k, r) in rs.iter().enumerate() {
             bank.step(r).unwrap();
             let dt = t_prev.map_or(0.0, |t0| r.t_s - t0);
             t_prev = Some(r.t_s);
@@ -1191,22 +1233,18 @@ mod tests {
                     *ok = false;
                 }
             }
-        }
-        let mut compared = 0;
-        for (i, f) in refs.iter().enumerate() {
-            if let Some(h) = bank.hypothesis(i) {
-                if h.age as usize == rs.len() && ok[i] {
-                    assert_eq!([h.d_m, h.v_mps], f.mean(), "slot {i}");
-                    assert_eq!(h.cov, f.cov(), "slot {i}");
-                    compared += 1;
+            // Every slot still holding its original hypothesis matches its reference exactly.
+            for (i, f) in refs.iter().enumerate() {
+                if let Some(h) = bank.hypothesis(i) {
+                    if h.age as usize == k + 1 && ok[i] {
+                        assert_eq!([h.d_m, h.v_mps], f.mean(), "slot {i} read {k}");
+                        assert_eq!(h.cov, f.cov(), "slot {i} read {k}");
+                        compared += 1;
+                    }
                 }
             }
         }
-        eprintln!("compared {compared} original slots");
-        assert!(
-            compared >= 3,
-            "only {compared} original slots left to compare"
-        );
+        assert!(compared >= 500, "only {compared} comparisons");
     }
 
     #[test]
@@ -1397,6 +1435,28 @@ mod tests {
         let mut auto2 = Bank::new(m.clone(), BankParams::default()).unwrap();
         for r in reads(&m, 5.0, 8, |_| 0.1) {
             assert!(auto2.step(&r).unwrap().phase_used);
+        }
+    }
+
+    #[test]
+    fn a_perfectly_still_single_channel_reader_keeps_its_phase() {
+        let m = model();
+        let z = m.predict(0.1, 866_500);
+        let r = Read {
+            t_s: 0.0,
+            rssi_dbm: z.rssi_dbm.round(),
+            phase_deg: z.phase_rad.to_degrees().round(),
+            freq_khz: 866_500,
+        };
+        let mut bank = Bank::new(m, BankParams::default()).unwrap();
+        for k in 0..40 {
+            let e = bank
+                .step(&Read {
+                    t_s: 0.1 * k as f64,
+                    ..r
+                })
+                .unwrap();
+            assert!(e.phase_used, "read {k}");
         }
     }
 
