@@ -9,7 +9,7 @@
 
 use crc::{Crc, CRC_16_GENIBUS};
 
-use crate::mercury::commands::{region, Command, ContinuousRead, Gen2Target};
+use crate::mercury::commands::{region, Command, ContinuousRead};
 use crate::mercury::frame::encode_response;
 use crate::mercury::responses::{ResponseData, VersionInfo};
 use crate::mercury::stream::{StreamMessage, StreamedTag};
@@ -125,9 +125,9 @@ pub enum SimError {
     Frame(String),
 }
 
-/// The host's boot and configuration commands, mercury.md 8's minimum sequence plus the Gen2
-/// session S0 / target A (4.10, the configuration's defaults) and the hop table, ending with
-/// the start of continuous reading.
+/// The host's boot and configuration commands, mercury.md 8's minimum sequence plus the hop
+/// table, ending with the start of continuous reading. (The Gen2 session/target the daemon may
+/// also set, 4.10, are left at the module's defaults S0 / A: the configuration's defaults.)
 pub fn boot_commands(scenario: &Scenario) -> Result<Vec<Command>, SimError> {
     let r = &scenario.reader;
     let code =
@@ -143,8 +143,6 @@ pub fn boot_commands(scenario: &Scenario) -> Result<Vec<Command>, SimError> {
         Command::SetProtocol {
             protocol: crate::mercury::commands::PROTOCOL_GEN2,
         },
-        Command::set_gen2_session(0),
-        Command::set_gen2_target(Gen2Target::A),
         Command::SetAntennaSearchList {
             ports: r.antennas.iter().map(|&a| (a, a)).collect(),
         },
@@ -373,14 +371,12 @@ mod tests {
         assert_eq!(hex[1], "FF 00 0C 1D 03");
         assert_eq!(hex[2], "FF 01 97 08 4B B5");
         assert_eq!(hex[3], "FF 02 93 00 05 51 7D");
-        assert!(hex[4].starts_with("FF 03 9B 05 00 00 "));
-        assert!(hex[5].starts_with("FF 04 9B 05 01 01 00 "));
-        assert_eq!(hex[6], "FF 03 91 02 01 01 42 C5");
-        assert_eq!(hex[7], "FF 02 92 0A 8C 4B D5");
-        assert!(hex[8].starts_with("FF 10 95 00 0D 35 A4 00 0D 37 FC"));
-        assert_eq!(hex[9], "FF 03 9A 01 0C 00 A3 5D");
+        assert_eq!(hex[4], "FF 03 91 02 01 01 42 C5");
+        assert_eq!(hex[5], "FF 02 92 0A 8C 4B D5");
+        assert!(hex[6].starts_with("FF 10 95 00 0D 35 A4 00 0D 37 FC"));
+        assert_eq!(hex[7], "FF 03 9A 01 0C 00 A3 5D");
         assert_eq!(
-            hex[10],
+            hex[8],
             "FF 10 2F 00 00 01 22 00 00 05 07 22 10 00 1B 03 E8 01 FF DD 2B"
         );
     }
@@ -412,7 +408,7 @@ mod tests {
         assert_eq!(v.hardware[0], 0x18);
         // The start ack, then tag frames and end of cycles, then flush + stop ack.
         assert_eq!(
-            frames[10],
+            frames[8],
             [0xFF, 0x04, 0x2F, 0x00, 0x00, 0x01, 0x22, 0x00, 0x00, 0x6D, 0xC3]
         );
         let n = frames.len();
@@ -434,8 +430,8 @@ mod tests {
             .count() as u64;
         assert_eq!(tags, session.counts.tag_frames);
         assert_eq!(tags, session.reads.len() as u64);
-        // Host frames: 11 boot commands and the stop.
-        assert_eq!(session.records.iter().filter(|r| r.dir == 0).count(), 12);
+        // Host frames: 9 boot commands and the stop.
+        assert_eq!(session.records.iter().filter(|r| r.dir == 0).count(), 10);
         // Records in time order, each at most 255 bytes and non-empty.
         assert!(session.records.windows(2).all(|w| w[0].t_us <= w[1].t_us));
         assert!(session
