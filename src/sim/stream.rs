@@ -21,7 +21,7 @@ use crate::sim::link::{Link, Record};
 use crate::sim::measure::Measurer;
 use crate::sim::rng::{SimRng, Stream};
 use crate::sim::scenario::{Scenario, ScenarioError};
-use crate::sim::schedule::{plan, Planned, TagRef};
+use crate::sim::schedule::{plan, Planned, PlannedRead, TagRef};
 
 /// The Gen2 tag CRC (StoredCRC over PC + EPC): CRC-16/GENIBUS. Matches the tag CRCs of the real
 /// records in mercury.md 5.2 and 6.2 (PC 3000, EPC E200206490090045180059A4 -> 492A).
@@ -158,12 +158,12 @@ pub fn boot_commands(scenario: &Scenario) -> Result<Vec<Command>, SimError> {
     ])
 }
 
-fn frame_err(e: impl std::fmt::Display) -> SimError {
+pub(crate) fn frame_err(e: impl std::fmt::Display) -> SimError {
     SimError::Frame(e.to_string())
 }
 
 /// The module's reply to a boot command, and whether it is one of the slow ones.
-fn reply_to(cmd: &Command) -> Result<(Vec<u8>, bool), SimError> {
+pub(crate) fn reply_to(cmd: &Command) -> Result<(Vec<u8>, bool), SimError> {
     let mut out = Vec::new();
     let slow = matches!(
         cmd,
@@ -180,6 +180,57 @@ fn reply_to(cmd: &Command) -> Result<(Vec<u8>, bool), SimError> {
     }
     .map_err(frame_err)?;
     Ok((out, slow))
+}
+
+/// The 0x22 tag frame of a planned read (mercury.md 5.2, metadata 0x01FF), and what went in.
+pub fn encode_read(
+    scenario: &Scenario,
+    measurer: &mut Measurer<'_>,
+    r: &PlannedRead,
+) -> Result<(Vec<u8>, EmittedRead), SimError> {
+    let epc = match r.tag {
+        TagRef::Probe(i) => scenario.pairs[i].probe_epc,
+        TagRef::Target(i) => scenario.pairs[i]
+            .target_epc
+            .expect("planned only with a target"),
+        TagRef::Stray(i) => scenario.strays[i].epc,
+    };
+    let m = measurer.measure(r);
+    // Mono-static: TX port = RX port.
+    let antenna_byte = ((r.antenna & 0x0F) << 4) | (r.antenna & 0x0F);
+    let mut record = TagRecord::streamed(
+        epc,
+        m.rssi_dbm,
+        antenna_byte,
+        r.freq_khz,
+        r.timestamp_ms,
+        m.phase_deg,
+        SIM_GPIO,
+    );
+    record.tag_crc = gen2_tag_crc(record.pc, &epc);
+    let mut frame = Vec::with_capacity(48);
+    StreamedTag {
+        option: crate::mercury::stream::OPTION_METADATA,
+        search_flags: ContinuousRead::default().search_flags,
+        record,
+    }
+    .encode(&mut frame)
+    .map_err(frame_err)?;
+    let read = EmittedRead {
+        t_us: r.t_us,
+        tag: r.tag,
+        epc,
+        antenna_byte,
+        freq_khz: r.freq_khz,
+        timestamp_ms: r.timestamp_ms,
+        rssi_dbm: m.rssi_dbm,
+        phase_deg: m.phase_deg,
+        model_rssi_dbm: m.model_rssi_dbm,
+        model_phase_rad: m.model_phase_rad,
+        d_m: m.d_m,
+        corrupted: false,
+    };
+    Ok((frame, read))
 }
 
 /// Simulates the whole session of `scenario` with `seed`.
@@ -237,52 +288,8 @@ pub fn simulate_session(scenario: &Scenario, seed: u64) -> Result<Session, SimEr
     for item in plan(scenario, seed, start_us, stop_received) {
         let (frame, ready, read) = match item {
             Planned::Read(r) => {
-                let (epc, antenna) = match r.tag {
-                    TagRef::Probe(i) => (scenario.pairs[i].probe_epc, r.antenna),
-                    TagRef::Target(i) => (
-                        scenario.pairs[i]
-                            .target_epc
-                            .expect("planned only with a target"),
-                        r.antenna,
-                    ),
-                    TagRef::Stray(i) => (scenario.strays[i].epc, r.antenna),
-                };
-                let m = measurer.measure(&r);
-                // Mono-static: TX port = RX port.
-                let antenna_byte = ((antenna & 0x0F) << 4) | (antenna & 0x0F);
-                let mut record = TagRecord::streamed(
-                    epc,
-                    m.rssi_dbm,
-                    antenna_byte,
-                    r.freq_khz,
-                    r.timestamp_ms,
-                    m.phase_deg,
-                    SIM_GPIO,
-                );
-                record.tag_crc = gen2_tag_crc(record.pc, &epc);
-                let mut frame = Vec::with_capacity(48);
-                StreamedTag {
-                    option: crate::mercury::stream::OPTION_METADATA,
-                    search_flags: ContinuousRead::default().search_flags,
-                    record,
-                }
-                .encode(&mut frame)
-                .map_err(frame_err)?;
+                let (frame, read) = encode_read(scenario, &mut measurer, &r)?;
                 counts.tag_frames += 1;
-                let read = EmittedRead {
-                    t_us: r.t_us,
-                    tag: r.tag,
-                    epc,
-                    antenna_byte,
-                    freq_khz: r.freq_khz,
-                    timestamp_ms: r.timestamp_ms,
-                    rssi_dbm: m.rssi_dbm,
-                    phase_deg: m.phase_deg,
-                    model_rssi_dbm: m.model_rssi_dbm,
-                    model_phase_rad: m.model_phase_rad,
-                    d_m: m.d_m,
-                    corrupted: false,
-                };
                 (frame, r.t_us + FRAME_PREP_US, Some(read))
             }
             Planned::EndOfCycle { t_us } => {
