@@ -54,13 +54,13 @@ const SIM_GPIO: u8 = 0x00;
 /// When the host writes its first command, µs after the capture was opened.
 const FIRST_COMMAND_US: f64 = 10_000.0;
 /// The module answers a command this long after receiving it (uniform, µs).
-const REPLY_DELAY_US: (f64, f64) = (300.0, 2_000.0);
+pub(crate) const REPLY_DELAY_US: (f64, f64) = (300.0, 2_000.0);
 /// Setting the region or the hop table takes the module longer (its synthesizer), µs.
-const SLOW_REPLY_DELAY_US: (f64, f64) = (5_000.0, 15_000.0);
+pub(crate) const SLOW_REPLY_DELAY_US: (f64, f64) = (5_000.0, 15_000.0);
 /// The host sends its next command this long after the reply's last read() (uniform, µs).
 const HOST_GAP_US: (f64, f64) = (100.0, 600.0);
 /// A tag frame goes on the line this long after its read, µs.
-const FRAME_PREP_US: f64 = 300.0;
+pub(crate) const FRAME_PREP_US: f64 = 300.0;
 
 /// A read the module put on the wire, with what the simulator knows about it.
 #[derive(Debug, Clone, Copy, PartialEq)]
