@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 /// Exit codes (DESIGN.md): 0 done, 1 runtime failure, 2 bad usage or configuration.
 const EXIT_RUNTIME: u8 = 1;
+#[allow(dead_code)]
 const EXIT_USAGE: u8 = 2;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -234,11 +235,22 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
     ExitCode::SUCCESS
 }
 
-/// `--check-config`: load the configuration as a run would, validate it, and exit 0 (valid) or 2 (invalid, the error with file:line).
+/// `--check-config`: load the configuration as a run would, validate it, and exit 0 (valid) or
+/// 2 (invalid, the error with file:line on stderr).
 fn check_config(cli: &Cli) -> ExitCode {
-    // With --replay and no --config, the capture header's [config] is the configuration: pass
-    // `Some((capture name, header text))` here once the capture reader is wired.
-    let capture: Option<(&str, &str)> = None;
+    // With --replay and no --config, the capture header's [config] is the configuration (with
+    // --config the capture is not needed, nor opened).
+    let header = match cli.replay.as_ref().filter(|_| cli.config.is_none()) {
+        Some(path) => match m6e_track::replay::open(path) {
+            Ok(r) => Some((path.display().to_string(), r.header().text.clone())),
+            Err(e) => {
+                eprintln!("m6e-track: {}: {e}", path.display());
+                return ExitCode::from(EXIT_RUNTIME);
+            }
+        },
+        None => None,
+    };
+    let capture = header.as_ref().map(|(n, t)| (n.as_str(), t.as_str()));
     let loaded = match m6e_track::config::load(cli.config.as_deref(), capture) {
         Ok(l) => l,
         Err(e) => {
