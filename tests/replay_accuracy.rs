@@ -18,7 +18,25 @@ use m6e_track::track::Tracker;
 struct PairErrors {
     name: String,
     errors_m: Vec<f64>,
+    /// Each DIST's time, seconds.
+    t_s: Vec<f64>,
     lost: usize,
+}
+
+impl PairErrors {
+    /// Mean error over the last second of estimates: where the track ends up, without betting
+    /// on one read.
+    fn final_m(&self) -> f64 {
+        let end = *self.t_s.last().unwrap();
+        let tail: Vec<f64> = self
+            .t_s
+            .iter()
+            .zip(&self.errors_m)
+            .filter(|(t, _)| **t >= end - 1.0)
+            .map(|(_, e)| *e)
+            .collect();
+        tail.iter().sum::<f64>() / tail.len() as f64
+    }
 }
 
 struct Outcome {
@@ -60,12 +78,14 @@ fn replay_fixture(name: &str) -> Outcome {
                         pairs.push(PairErrors {
                             name: d.pair.clone(),
                             errors_m: Vec::new(),
+                            t_s: Vec::new(),
                             lost: 0,
                         });
                         pairs.len() - 1
                     }
                 };
                 pairs[i].errors_m.push((d.d - truth_m).abs());
+                pairs[i].t_s.push(d.t);
                 if d.state == TrackState::Lost {
                     pairs[i].lost += 1;
                 }
@@ -92,7 +112,8 @@ fn replay_fixture(name: &str) -> Outcome {
     }
 }
 
-/// (fixture, mean error bound, worst error bound, final error bound), metres.
+/// (fixture, mean error bound, worst error bound, final error bound), metres. "Final" is the
+/// mean error over the last second.
 ///
 /// The worst error includes the first reads, before the bank has chosen. `far` ends at 50 cm,
 /// where the model's RSSI is almost flat (the paper's Sec. IV-E limit), hence its looser final
@@ -113,7 +134,7 @@ fn fixtures_replay_within_bounds_of_the_truth() {
     let mut failures = Vec::new();
     println!(
         "{:<16} {:<8} {:>6} {:>9} {:>9} {:>9} {:>9} {:>5}",
-        "fixture", "pair", "dists", "mean mm", "median", "worst", "final", "lost"
+        "fixture", "pair", "dists", "mean mm", "median", "worst", "last 1 s", "lost"
     );
     for &(name, mean_max, worst_max, final_max) in CASES {
         let o = replay_fixture(name);
@@ -131,7 +152,7 @@ fn fixtures_replay_within_bounds_of_the_truth() {
             let n = p.errors_m.len();
             let mean = p.errors_m.iter().sum::<f64>() / n as f64;
             let worst = p.errors_m.iter().cloned().fold(0.0, f64::max);
-            let last = *p.errors_m.last().unwrap();
+            let last = p.final_m();
             let mut sorted = p.errors_m.clone();
             sorted.sort_by(f64::total_cmp);
             println!(
@@ -145,6 +166,13 @@ fn fixtures_replay_within_bounds_of_the_truth() {
                 last * 1e3,
                 p.lost
             );
+            // A right track on clean data is not "lost" but for a moment now and then.
+            if p.lost * 50 > n {
+                failures.push(format!(
+                    "{name}/{}: {} of {n} estimates in state lost (≤ 2 %)",
+                    p.name, p.lost
+                ));
+            }
             if mean > mean_max || worst > worst_max || last > final_max {
                 failures.push(format!(
                     "{name}/{}: mean {:.1} mm (≤ {:.0}), worst {:.1} mm (≤ {:.0}), final {:.1} mm (≤ {:.0})",
