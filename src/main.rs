@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 /// Exit codes (DESIGN.md): 0 done, 1 runtime failure, 2 bad usage or configuration.
 const EXIT_RUNTIME: u8 = 1;
+#[allow(dead_code)]
 const EXIT_USAGE: u8 = 2;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -166,6 +167,18 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
         None => cfg.output.format,
     };
     let reads = cli.reads || cfg.output.reads;
+    // A replay serves a socket only when --socket is given, so it never collides with a live
+    // daemon (DESIGN.md).
+    let socket = match cli.socket.as_deref().filter(|_| !cli.no_socket) {
+        Some(path) => match SocketForReplay::bind(path, &cfg.output) {
+            Ok(s) => Some(s),
+            Err(e) => {
+                eprintln!("m6e-track: {e}");
+                return ExitCode::from(EXIT_RUNTIME);
+            }
+        },
+        None => None,
+    };
     let mut pipeline = Pipeline::new(tracker, reads, header.started_unix_us);
     let stdout = std::io::stdout();
     let mut out = StdoutWriter::new(std::io::BufWriter::new(stdout.lock()), format, reads);
@@ -177,6 +190,9 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
         },
         &mut |ev| {
             pipeline.on_event(&ev, &mut |obj| {
+                if let Some(s) = &socket {
+                    s.server.publish(&obj);
+                }
                 if write_failed.is_none() {
                     if let Err(e) = out.write(&obj) {
                         write_failed = Some(e);
@@ -185,6 +201,9 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
             })
         },
     );
+    if let Some(s) = socket {
+        s.shutdown();
+    }
     let summary = match result {
         Ok(s) => s,
         Err(e) => {
@@ -243,11 +262,53 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
     ExitCode::SUCCESS
 }
 
-/// `--check-config`: load the configuration as a run would, validate it, and exit 0 (valid) or 2 (invalid, the error with file:line).
+/// The socket server during a (synchronous) replay: its tasks run on a small runtime of their
+/// own while the replay feeds it.
+struct SocketForReplay {
+    runtime: tokio::runtime::Runtime,
+    server: m6e_track::output::socket::Server,
+}
+
+impl SocketForReplay {
+    fn bind(
+        path: &std::path::Path,
+        output: &m6e_track::config::OutputConfig,
+    ) -> Result<SocketForReplay, String> {
+        use m6e_track::output::socket::{Server, ServerOptions};
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .map_err(|e| format!("starting the socket server: {e}"))?;
+        let server = {
+            let _guard = runtime.enter();
+            Server::bind(path, ServerOptions::from(output)).map_err(|e| e.to_string())?
+        };
+        Ok(SocketForReplay { runtime, server })
+    }
+
+    /// Disconnects the clients and removes the socket file.
+    fn shutdown(self) {
+        self.runtime.block_on(self.server.shutdown());
+    }
+}
+
+/// `--check-config`: load the configuration as a run would, validate it, and exit 0 (valid) or
+/// 2 (invalid, the error with file:line on stderr).
 fn check_config(cli: &Cli) -> ExitCode {
-    // With --replay and no --config, the capture header's [config] is the configuration: pass
-    // `Some((capture name, header text))` here once the capture reader is wired.
-    let capture: Option<(&str, &str)> = None;
+    // With --replay and no --config, the capture header's [config] is the configuration (with
+    // --config the capture is not needed, nor opened).
+    let header = match cli.replay.as_ref().filter(|_| cli.config.is_none()) {
+        Some(path) => match m6e_track::replay::open(path) {
+            Ok(r) => Some((path.display().to_string(), r.header().text.clone())),
+            Err(e) => {
+                eprintln!("m6e-track: {}: {e}", path.display());
+                return ExitCode::from(EXIT_RUNTIME);
+            }
+        },
+        None => None,
+    };
+    let capture = header.as_ref().map(|(n, t)| (n.as_str(), t.as_str()));
     let loaded = match m6e_track::config::load(cli.config.as_deref(), capture) {
         Ok(l) => l,
         Err(e) => {

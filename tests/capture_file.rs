@@ -213,3 +213,60 @@ fn cli_damaged_capture_keeps_the_reads_before_the_damage_and_exits_0() {
         assert!(stderr.contains("reads 2"), "{stderr}");
     }
 }
+
+#[test]
+fn cli_realtime_paces_records_by_their_time_stamps() {
+    let mut w = CaptureWriter::new(Vec::new(), &header()).unwrap();
+    w.record(0, Dir::ReaderToHost, &tag_frame(1)).unwrap();
+    w.record(400_000, Dir::ReaderToHost, &tag_frame(2)).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("paced.bin");
+    std::fs::write(&p, w.into_inner()).unwrap();
+    let t0 = std::time::Instant::now();
+    let out = bin()
+        .arg("--replay")
+        .arg(&p)
+        .arg("--reads")
+        .arg("--realtime")
+        .output()
+        .unwrap();
+    // A lower bound only: the second record is not fed before 0.4 s have passed.
+    assert!(t0.elapsed() >= std::time::Duration::from_millis(400));
+    assert!(out.status.success());
+    assert_eq!(String::from_utf8(out.stdout).unwrap().lines().count(), 2);
+}
+
+#[test]
+fn cli_prints_status_objects_for_conditions_in_the_stream() {
+    use m6e_track::mercury::status::Status;
+    use m6e_track::mercury::stream::EndOfCycle;
+    let mut hot = Vec::new();
+    StreamMessage::EndOfCycle(EndOfCycle {
+        status: Status(0x0504),
+        data: vec![],
+    })
+    .encode(&mut hot)
+    .unwrap();
+    let mut normal = Vec::new();
+    StreamMessage::end_of_cycle().encode(&mut normal).unwrap();
+    let mut w = CaptureWriter::new(Vec::new(), "").unwrap();
+    w.record(1_000, Dir::ReaderToHost, &normal).unwrap();
+    w.record(2_500_000, Dir::ReaderToHost, &hot).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("hot.bin");
+    std::fs::write(&p, w.into_inner()).unwrap();
+    let out = bin().arg("--replay").arg(&p).output().unwrap();
+    assert!(out.status.success());
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(
+        stdout.lines().count(),
+        1,
+        "only the 0x0504 frame is worth a STATUS: {stdout}"
+    );
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(v["class"], "STATUS");
+    assert_eq!(v["t"], 2.5);
+    assert_eq!(v["code"], 1284);
+    assert_eq!(v["name"], "temperature exceeds limits");
+    assert!(v["message"].as_str().unwrap().contains("temperature"));
+}

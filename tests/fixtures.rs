@@ -282,3 +282,34 @@ fn fixtures_replay_with_times_near_the_truth() {
         );
     }
 }
+
+/// The `[config]` in each fixture's header is a valid configuration (the daemon's own loader)
+/// naming the pairs the simulator played.
+#[test]
+fn fixture_headers_carry_a_valid_config_with_the_pairs() {
+    use m6e_track::config::{load_from, Source};
+    for f in FIXTURES {
+        let (args, sim) = regenerate(f);
+        let scenario = args.scenario().unwrap();
+        // No --config, a system file that does not exist: the header's [config] is used.
+        let loaded = load_from(
+            None,
+            Some((f.file, &sim.header)),
+            std::path::Path::new("/nonexistent"),
+        )
+        .unwrap_or_else(|e| panic!("{}: {e}", f.file));
+        assert_eq!(loaded.source, Source::CaptureHeader(f.file.to_string()));
+        assert!(loaded.warning.is_none(), "{}: {:?}", f.file, loaded.warning);
+        let cfg = loaded.config;
+        assert_eq!(cfg.reader.region.as_deref(), Some("EU3"), "{}", f.file);
+        assert_eq!(cfg.reader.frequencies_khz, scenario.reader.frequencies_khz);
+        assert_eq!(cfg.reader.antennas, scenario.reader.antennas);
+        assert_eq!(cfg.pairs.len(), scenario.pairs.len());
+        for (c, p) in cfg.pairs.iter().zip(&scenario.pairs) {
+            assert_eq!(c.name, p.name);
+            assert_eq!(c.probe_epc, p.probe_epc);
+            assert_eq!(c.target_epc, p.target_epc);
+            assert_eq!(c.antenna, Some(p.antenna));
+        }
+    }
+}

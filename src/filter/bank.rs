@@ -13,10 +13,18 @@
 //! - **Lost detection.** The selected instance's normalised innovations over the last
 //!   `lost_window` reads are tested against the χ² bound they would meet if it explained the
 //!   reads; failing it makes the state `lost`.
-//! - **Recovery.** Losing (and dropped slots) triggers re-seeding: the distances that best
+//! - **Recovery.** Losing (or losing most slots) triggers re-seeding: the distances that best
 //!   explain the recent reads are found on a grid over [d_floor, d_ceiling] and free or hopeless
-//!   slots restart there, with a weight just below the leader's, so they take over only if they
-//!   explain the next reads better. A good track is never replaced by this.
+//!   slots restart there, some nats behind the leader, so they take over only if they explain
+//!   the next reads clearly better. A good track is never replaced by this.
+//! - **Motion changes.** The paper's bank collapses onto one track that overshoots when the
+//!   target stops or turns. Once a second (of read time) a "the motion changed" hypothesis is
+//!   spawned at the selected one's distance with v = 0 and the initial velocity uncertainty,
+//!   in a hopeless slot; if the target stopped or turned it explains the next reads better and
+//!   takes over. So σ_dv can describe smooth motion between changes, which keeps the estimate
+//!   quiet, without making it lag at every turn.
+//! - **Probation.** A re-seeded or spawned hypothesis is not selected before it has seen a few
+//!   reads, so one lucky read cannot make the estimate jump.
 //! - **Duplicates merged.** Instances that have collapsed onto the selected one (within a fraction
 //!   of its standard deviation) are merged into it (weights added), which makes `conf` mean
 //!   "how much of the belief is on this track", and frees their slots.
@@ -30,7 +38,7 @@
 
 use super::linalg::Cov2;
 use super::{Ekf, Filter, FilterError, MeasNoise, Observation, Ukf};
-use crate::model::{wrap_mod_pi, wrap_phase_residual, Model};
+use crate::model::{wrap_mod_pi, wrap_phase_residual, Model, ModelParams};
 
 /// Which filter each hypothesis runs (`[pair.filter] kind`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -62,8 +70,9 @@ impl FilterKind {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PhaseMode {
     /// `"auto"`: use it, unless the first [`PHASE_AUTO_READS`] reads all report the same phase
-    /// (an M6e Nano reports 0 or a constant), in which case the bank restarts on RSSI alone and
-    /// replays those reads.
+    /// while their RSSI or channel changed (an M6e Nano reports 0 or a constant), in which case
+    /// the bank restarts on RSSI alone and replays those reads. (A real phase changes with the
+    /// channel and with the distance.)
     Auto,
     /// `"on"`: always use the phase.
     On,
@@ -117,16 +126,22 @@ pub struct BankParams {
     /// `sigma_rssi_db`: RSSI noise assumed. Default 0.6 dB: the paper's 0.5 dB plus the
     /// reader's integer-dBm quantization (uniform, sd 1/√12 ≈ 0.29 dB), root-sum-square.
     pub sigma_rssi_db: f64,
-    /// `sigma_phase_deg`: phase noise assumed. Default 5°: a few degrees of read noise plus
-    /// model mismatch on a real set-up; the paper's 10° throws away most of the phase's
-    /// information, its 0.2° (Sec. V) trusts the model far beyond what it is.
+    /// `sigma_phase_deg`: phase noise assumed. Default 3°: about 2° of read noise plus the
+    /// integer-degree quantization and some model mismatch; the paper's simulations' 10°
+    /// throws away most of the phase's information, its experiments' 0.2° (Sec. V) trusts the
+    /// model far beyond what it is.
     pub sigma_phase_deg: f64,
-    /// `sigma_v0_mps`: initial velocity sd. Default 0.02 m/s: the instances start at v = 0
-    /// while the target may already move at a few cm/s; a tighter prior makes the start lag.
+    /// `sigma_v0_mps`: initial velocity sd, also that of re-seeded and spawned hypotheses.
+    /// Default 0.01 m/s: instances start at v = 0 while the target may already move at a cm/s
+    /// or so; the paper's 1e-4..1e-3 m/s makes the start (and every recovery) lag.
     pub sigma_v0_mps: f64,
-    /// `sigma_dv_mps`: velocity random walk, sd sigma_dv_mps·√(Δt/1 s). Default 0.004 m/s:
-    /// lets the velocity turn round (±1 cm/s) in a few seconds; the paper's 1e-4..1e-3 m/s
-    /// makes the estimate lag by centimetres at every turn.
+    /// `sigma_dv_mps`: velocity random walk, sd sigma_dv_mps·√(Δt/1 s). Default 0.0007 m/s:
+    /// smooth motion between changes. Stops and turns are not left to this random walk (a
+    /// single filter with a tight σ_dv lags by centimetres at every turn, one with a loose σ_dv
+    /// is noisy everywhere): the bank spawns "motion changed" hypotheses (v = 0, σ_v0) once a
+    /// second and switches to one when the target stopped or turned. Measured on the paper's
+    /// trajectories (tests/accuracy.rs): 0.004 m/s costs ~40% more error on constant motion,
+    /// 0.0005 m/s starts to lag.
     pub sigma_dv_mps: f64,
     /// `phase`: use the phase, or not, or detect ("auto", default).
     pub phase: PhaseMode,
@@ -184,7 +199,7 @@ pub enum BankError {
     LostP(f64),
 }
 
-/// A read refused by [`Bank::step`]; the bank is unchanged and the refusal counted.
+/// A read refused by [`Bank::step`]: counted, and (but for `NoHypothesis`) the bank unchanged.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ReadError {
     #[error("read time is not finite: {0}")]
@@ -195,7 +210,9 @@ pub enum ReadError {
     Phase(f64),
     #[error("frequency {0} kHz is outside 100 MHz..6 GHz")]
     Frequency(u32),
-    #[error("every hypothesis failed on this read")]
+    /// Every hypothesis failed or left the physical range on this read: the bank has started
+    /// again from its initial hypotheses (the only refusal that changes the bank).
+    #[error("every hypothesis failed on this read; the bank restarted")]
     NoHypothesis,
 }
 
@@ -210,6 +227,18 @@ pub struct Read {
     pub phase_deg: f64,
     /// Carrier frequency, kHz.
     pub freq_khz: u32,
+}
+
+impl From<&crate::reads::TagRead> for Read {
+    /// A decoded tag read as the bank takes it (time µs → s; integer dBm and degrees kept).
+    fn from(r: &crate::reads::TagRead) -> Read {
+        Read {
+            t_s: r.t_us as f64 * 1e-6,
+            rssi_dbm: r.rssi_dbm as f64,
+            phase_deg: r.phase_deg as f64,
+            freq_khz: r.freq_khz,
+        }
+    }
 }
 
 /// The bank's state, as DESIGN.md's `DIST` `state`.
@@ -257,16 +286,30 @@ pub struct Estimate {
     pub phase_used: bool,
 }
 
+/// One live hypothesis, as [`HypothesisBank::hypothesis`] shows it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HypothesisView {
+    pub d_m: f64,
+    pub v_mps: f64,
+    pub cov: Cov2,
+    /// Log-space weight relative to the leader (≤ 0), eqs. 12/20.
+    pub log_weight: f64,
+    /// Reads since the slot was (re)seeded.
+    pub age: u32,
+}
+
 /// Counts of what the bank refused or repaired (for the daemon's summary).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct BankCounters {
     pub reads: u64,
     pub rejected: u64,
-    /// Hypotheses dropped for leaving [d_floor, d_ceiling].
+    /// Hypotheses dropped for leaving [d_floor, d_ceiling] (or for a d sd wider than it).
     pub out_of_range: u64,
     /// Hypotheses dropped because their filter failed (typed [`FilterError`]).
     pub filter_errors: u64,
     pub merged: u64,
+    /// Hypotheses dropped for being hopeless: `prune_nats` behind with `prune`, else
+    /// 1000 nats behind.
     pub pruned: u64,
     /// Re-seeding events, and hypotheses re-seeded.
     pub reseeds: u64,
@@ -277,13 +320,15 @@ pub struct BankCounters {
     pub lost: u64,
 }
 
-/// Lowest log-weight kept, relative to the leader (bounded weights).
-const W_FLOOR: f64 = -1e4;
+/// Lowest log-weight, relative to the leader (bounded weights). A hypothesis this far behind
+/// has lost by e^-1000: it is dropped and its slot reused (spawning, re-seeding), which keeps
+/// the time per read down without touching any hypothesis that could still win.
+const W_FLOOR: f64 = -1e3;
 /// A re-seeded hypothesis starts this many nats behind the leader: it must explain the next
 /// reads clearly better than the leader to take over.
 const RESEED_PENALTY_NATS: f64 = 6.0;
 /// A spawned "motion changed" hypothesis starts this many nats behind the leader.
-const SPAWN_PENALTY_NATS: f64 = 2.0;
+const SPAWN_PENALTY_NATS: f64 = 3.0;
 /// Distance grid for re-seeding, over [d_floor, d_ceiling].
 const GRID: usize = 256;
 /// Recent reads considered when re-seeding: those within this many seconds of the newest.
@@ -343,6 +388,8 @@ pub struct HypothesisBank<F: Filter> {
     lost: bool,
     /// Read time of the last spawn.
     t_spawn: Option<f64>,
+    /// Reads since the last re-seeding.
+    reads_since_reseed: u32,
     /// χ² bound for the window test, per measurement dimension sum (index = Σ dims).
     chi2_bound: Vec<f64>,
     counters: BankCounters,
@@ -399,6 +446,21 @@ impl Bank {
         match self {
             Bank::Ukf(b) => b.last,
             Bank::Ekf(b) => b.last,
+        }
+    }
+
+    /// Slot `i`, when live (see [`HypothesisBank::hypothesis`]).
+    pub fn hypothesis(&self, i: usize) -> Option<HypothesisView> {
+        match self {
+            Bank::Ukf(b) => b.hypothesis(i),
+            Bank::Ekf(b) => b.hypothesis(i),
+        }
+    }
+
+    pub fn params(&self) -> &BankParams {
+        match self {
+            Bank::Ukf(b) => b.params(),
+            Bank::Ekf(b) => b.params(),
         }
     }
 
@@ -471,6 +533,15 @@ impl<F: Filter> HypothesisBank<F> {
     /// raised to `d_floor_m` if lower, so no hypothesis is ever evaluated nearer the pole.
     pub fn new(model: Model, params: BankParams) -> Result<HypothesisBank<F>, BankError> {
         params.validate()?;
+        let model = if model.d_floor_m() < params.d_floor_m {
+            Model::new(ModelParams {
+                d_floor_m: params.d_floor_m,
+                ..model.params().clone()
+            })
+            .expect("raising a valid model's floor keeps it valid")
+        } else {
+            model
+        };
         let noise = MeasNoise {
             var_rssi: params.sigma_rssi_db.powi(2),
             var_phase: params.sigma_phase_deg.to_radians().powi(2),
@@ -518,6 +589,7 @@ impl<F: Filter> HypothesisBank<F> {
             selected: 0,
             lost: false,
             t_spawn: None,
+            reads_since_reseed: 0,
             chi2_bound,
             counters: BankCounters::default(),
             last: None,
@@ -554,6 +626,7 @@ impl<F: Filter> HypothesisBank<F> {
         }
         self.t_prev = None;
         self.t_spawn = None;
+        self.reads_since_reseed = 0;
         self.phase_on = p.phase != PhaseMode::Off;
         self.phase_undecided = p.phase == PhaseMode::Auto;
         self.first_reads.clear();
@@ -592,10 +665,29 @@ impl<F: Filter> HypothesisBank<F> {
         best
     }
 
-    /// Slot `i`'s mean [d, v] and log-weight, when live (e.g. for offline trajectories).
-    pub fn hypothesis(&self, i: usize) -> Option<([f64; 2], f64)> {
+    /// Slot `i`, when live (e.g. to record per-hypothesis trajectories for offline selection:
+    /// a slot whose `age` restarted was re-seeded and begins a new trajectory).
+    pub fn hypothesis(&self, i: usize) -> Option<HypothesisView> {
         let s = self.slots.get(i)?;
-        s.alive.then(|| (s.filter.mean(), s.w))
+        s.alive.then(|| {
+            let [d_m, v_mps] = s.filter.mean();
+            HypothesisView {
+                d_m,
+                v_mps,
+                cov: s.filter.cov(),
+                log_weight: s.w,
+                age: s.age,
+            }
+        })
+    }
+
+    /// Number of slots (n_f).
+    pub fn len(&self) -> usize {
+        self.slots.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.slots.is_empty()
     }
 
     fn validate_read(read: &Read) -> Result<(), ReadError> {
@@ -614,7 +706,8 @@ impl<F: Filter> HypothesisBank<F> {
         Ok(())
     }
 
-    /// Feed one read. Refused reads are counted and leave the bank unchanged.
+    /// Feed one read. Refused reads are counted and leave the bank unchanged. Δt is the time
+    /// since the previous accepted read, clamped at 0 (times never go backwards).
     pub fn step(&mut self, read: &Read) -> Result<Estimate, ReadError> {
         if let Err(e) = Self::validate_read(read) {
             self.counters.rejected += 1;
@@ -631,7 +724,20 @@ impl<F: Filter> HypothesisBank<F> {
                 self.phase_undecided = false;
                 self.first_reads.clear();
             } else if self.first_reads.len() == PHASE_AUTO_READS {
-                // A constant phase: junk. Restart on RSSI alone and replay what we saw.
+                let r0 = self.first_reads[0];
+                let others_vary = self
+                    .first_reads
+                    .iter()
+                    .any(|r| r.rssi_dbm != r0.rssi_dbm || r.freq_khz != r0.freq_khz);
+                if !others_vary {
+                    // Nothing varied at all (a still target, a quiet reader, one channel): no
+                    // evidence against the phase, which is consistent. Keep it.
+                    self.phase_undecided = false;
+                    self.first_reads.clear();
+                    return self.step_inner(read);
+                }
+                // A constant phase while RSSI or channel change: junk. Restart on RSSI alone
+                // and replay what we saw.
                 let mut buf = [*read; PHASE_AUTO_READS];
                 buf.copy_from_slice(&self.first_reads);
                 let counters = self.counters;
@@ -663,6 +769,7 @@ impl<F: Filter> HypothesisBank<F> {
         };
         let ch = self.model.channel(read.freq_khz);
         let (floor, ceiling) = (self.params.d_floor_m, self.params.d_ceiling_m);
+        let span2 = (ceiling - floor).powi(2);
         let mut any = false;
         let mut wmax = f64::NEG_INFINITY;
         let mut dropped = false;
@@ -673,7 +780,8 @@ impl<F: Filter> HypothesisBank<F> {
             match s.filter.step(dt, q_vv, &obs, &ch, &self.noise) {
                 Ok(inn) => {
                     let d = s.filter.mean()[0];
-                    if d < floor || d > ceiling {
+                    // Outside the physical range, or knowing nothing any more.
+                    if d < floor || d > ceiling || s.filter.cov().dd > span2 {
                         s.alive = false;
                         self.counters.out_of_range += 1;
                         dropped = true;
@@ -710,12 +818,10 @@ impl<F: Filter> HypothesisBank<F> {
         // Bounded log-weights: leader at 0, floor at W_FLOOR; prune the hopeless if asked.
         let prune = self.params.prune.then_some(-self.params.prune_nats);
         for s in self.slots.iter_mut().filter(|s| s.alive) {
-            s.w = (s.w - wmax).max(W_FLOOR);
-            if let Some(p) = prune {
-                if s.w < p {
-                    s.alive = false;
-                    self.counters.pruned += 1;
-                }
+            s.w -= wmax;
+            if s.w <= W_FLOOR || prune.is_some_and(|p| s.w < p) {
+                s.alive = false;
+                self.counters.pruned += 1;
             }
         }
         self.selected = self.select();
@@ -731,7 +837,11 @@ impl<F: Filter> HypothesisBank<F> {
         if self.lost && !was_lost {
             self.counters.lost += 1;
         }
-        if (self.lost && !was_lost) || (dropped && self.live() < self.slots.len() / 4) {
+        // Re-seed when the selection is lost (and again every window while it stays lost), or
+        // when most slots have been dropped.
+        self.reads_since_reseed = self.reads_since_reseed.saturating_add(1);
+        let retry = self.reads_since_reseed as usize >= self.params.lost_window;
+        if (self.lost && (!was_lost || retry)) || (dropped && self.live() < self.slots.len() / 4) {
             self.reseed();
         }
         if !self.lost && self.slots[self.selected].age >= PROBATION_READS {
@@ -802,6 +912,7 @@ impl<F: Filter> HypothesisBank<F> {
     /// hypothesis) at the distances that best explain the recent reads.
     fn reseed(&mut self) {
         self.counters.reseeds += 1;
+        self.reads_since_reseed = 0;
         let p = &self.params;
         let (lo, hi) = (p.d_floor_m, p.d_ceiling_m);
         let step = (hi - lo) / (GRID as f64 - 1.0);
@@ -968,5 +1079,409 @@ impl<F: Filter> HypothesisBank<F> {
         };
         self.last = Some(e);
         e
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::ModelParams;
+    use rand_chacha::rand_core::{RngCore, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Reads of a target at `d(t)`, 10 per second over four channels, RSSI noise 0.5 dB and
+    /// phase noise 2° before quantization (the accuracy tests' generator, in small).
+    fn reads(model: &Model, seconds: f64, seed: u64, d: impl Fn(f64) -> f64) -> Vec<Read> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut normal = move || {
+            let u = |r: &mut ChaCha8Rng| (r.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+            let (u1, u2) = (1.0 - u(&mut rng), u(&mut rng));
+            (-2.0 * u1.ln()).sqrt() * (2.0 * PI_F * u2).cos()
+        };
+        let chans = [865_700, 866_300, 866_900, 867_500];
+        let n = (seconds * 10.0) as usize;
+        (0..n)
+            .map(|i| {
+                let t = i as f64 * 0.1;
+                let f = chans[i % 4];
+                let p = model.predict(d(t), f);
+                Read {
+                    t_s: t,
+                    rssi_dbm: (p.rssi_dbm + 0.5 * normal()).round(),
+                    phase_deg: (p.phase_rad.to_degrees() + 2.0 * normal())
+                        .round()
+                        .rem_euclid(180.0),
+                    freq_khz: f,
+                }
+            })
+            .collect()
+    }
+
+    const PI_F: f64 = std::f64::consts::PI;
+
+    fn model() -> Model {
+        Model::new(ModelParams::default()).unwrap()
+    }
+
+    #[test]
+    fn bad_params_name_their_key() {
+        let bad = |p: BankParams| p.validate().unwrap_err();
+        let d = BankParams::default();
+        assert!(d.validate().is_ok());
+        assert_eq!(
+            bad(BankParams {
+                hypotheses: 0,
+                ..d.clone()
+            }),
+            BankError::Hypotheses(0)
+        );
+        assert!(matches!(
+            bad(BankParams {
+                sigma_phase_deg: -1.0,
+                ..d.clone()
+            }),
+            BankError::NotPositive {
+                name: "sigma_phase_deg",
+                ..
+            }
+        ));
+        assert!(matches!(
+            bad(BankParams {
+                d_min_m: 0.3,
+                ..d.clone()
+            }),
+            BankError::Range { .. }
+        ));
+        assert!(matches!(
+            bad(BankParams {
+                d_floor_m: 0.02,
+                ..d.clone()
+            }),
+            BankError::Range { .. }
+        ));
+        assert_eq!(
+            bad(BankParams {
+                lost_window: 1,
+                ..d.clone()
+            }),
+            BankError::LostWindow(1)
+        );
+        assert!(Bank::new(
+            model(),
+            BankParams {
+                sigma_dv_mps: f64::NAN,
+                ..d
+            }
+        )
+        .is_err());
+        assert_eq!(FilterKind::parse("mhekf"), Some(FilterKind::Mhekf));
+        assert_eq!(PhaseMode::parse("off"), Some(PhaseMode::Off));
+        assert_eq!(FilterKind::parse("kalman"), None);
+    }
+
+    #[test]
+    fn initial_seeding_is_the_papers() {
+        let b = HypothesisBank::<Ukf>::new(model(), BankParams::default()).unwrap();
+        let n = b.len();
+        assert_eq!(n, 50);
+        let sd0 = (0.2 - 0.01) / 50.0 / 6.0;
+        for i in 0..n {
+            let h = b.hypothesis(i).unwrap();
+            let want = 0.01 + 0.19 * (i as f64 + 0.5) / 50.0;
+            assert!((h.d_m - want).abs() < 1e-15);
+            assert_eq!(h.v_mps, 0.0);
+            assert!((h.cov.dd.sqrt() - sd0).abs() < 1e-15);
+            assert!((h.cov.vv.sqrt() - 0.01).abs() < 1e-15);
+            assert_eq!(h.log_weight, 0.0);
+        }
+    }
+
+    /// The bank is a loop over reference instances: every slot never merged, spawned into or
+    /// re-seeded holds exactly what an independent instance fed the same reads holds.
+    fn bank_equals_reference_loop<F: Filter + std::fmt::Debug>() {
+        let m = model();
+        let p = BankParams::default();
+        let rs = reads(&m, 20.0, 3, |t| 0.05 + 0.005 * t);
+        let mut bank = HypothesisBank::<F>::new(m.clone(), p.clone()).unwrap();
+        let mut refs: Vec<F> = (0..bank.len())
+            .map(|i| {
+                let h = bank.hypothesis(i).unwrap();
+                F::init(h.d_m, h.v_mps, h.cov)
+            })
+            .collect();
+        let mut ok = vec![true; refs.len()];
+        let noise = MeasNoise {
+            var_rssi: p.sigma_rssi_db.powi(2),
+            var_phase: p.sigma_phase_deg.to_radians().powi(2),
+        };
+        let mut t_prev = None;
+        let mut compared = 0;
+        for (k, r) in rs.iter().enumerate() {
+            bank.step(r).unwrap();
+            let dt = t_prev.map_or(0.0, |t0| r.t_s - t0);
+            t_prev = Some(r.t_s);
+            let obs = Observation {
+                rssi_dbm: r.rssi_dbm,
+                phase_rad: Some(wrap_mod_pi(r.phase_deg.to_radians())),
+            };
+            let ch = m.channel(r.freq_khz);
+            for (f, ok) in refs.iter_mut().zip(ok.iter_mut()) {
+                if *ok
+                    && f.step(dt, p.sigma_dv_mps.powi(2) * dt, &obs, &ch, &noise)
+                        .is_err()
+                {
+                    *ok = false;
+                }
+            }
+            // Every slot still holding its original hypothesis matches its reference exactly.
+            for (i, f) in refs.iter().enumerate() {
+                if let Some(h) = bank.hypothesis(i) {
+                    if h.age as usize == k + 1 && ok[i] {
+                        assert_eq!([h.d_m, h.v_mps], f.mean(), "slot {i} read {k}");
+                        assert_eq!(h.cov, f.cov(), "slot {i} read {k}");
+                        compared += 1;
+                    }
+                }
+            }
+        }
+        assert!(compared >= 500, "only {compared} comparisons");
+    }
+
+    #[test]
+    fn ukf_bank_equals_a_loop_over_reference_ukfs() {
+        bank_equals_reference_loop::<Ukf>();
+    }
+
+    #[test]
+    fn ekf_bank_equals_a_loop_over_reference_ekfs() {
+        bank_equals_reference_loop::<Ekf>();
+    }
+
+    #[test]
+    fn bad_reads_are_refused_counted_and_change_nothing() {
+        let m = model();
+        let rs = reads(&m, 10.0, 4, |_| 0.1);
+        let mut a = Bank::new(m.clone(), BankParams::default()).unwrap();
+        let mut b = Bank::new(m, BankParams::default()).unwrap();
+        let bads = [
+            Read {
+                rssi_dbm: f64::NAN,
+                ..rs[0]
+            },
+            Read {
+                rssi_dbm: 200.0,
+                ..rs[0]
+            },
+            Read {
+                phase_deg: 400.0,
+                ..rs[0]
+            },
+            Read {
+                t_s: f64::INFINITY,
+                ..rs[0]
+            },
+            Read {
+                freq_khz: 0,
+                ..rs[0]
+            },
+        ];
+        for (k, r) in rs.iter().enumerate() {
+            let ea = a.step(r).unwrap();
+            if k % 10 == 5 {
+                for bad in &bads {
+                    assert!(b.step(bad).is_err());
+                }
+            }
+            let eb = b.step(r).unwrap();
+            assert_eq!(ea, eb);
+        }
+        assert_eq!(b.counters().rejected, 5 * 10);
+        assert_eq!(b.counters().reads, rs.len() as u64);
+        assert!(matches!(b.step(&bads[2]), Err(ReadError::Phase(_))));
+    }
+
+    #[test]
+    fn estimates_are_physical_and_bounded() {
+        let m = model();
+        for kind in [FilterKind::Mhukf, FilterKind::Mhekf] {
+            let p = BankParams {
+                kind,
+                ..BankParams::default()
+            };
+            let mut bank = Bank::new(m.clone(), p.clone()).unwrap();
+            // Out to 0.6 m: beyond d_max, and back.
+            let rs = reads(&m, 60.0, 5, |t| {
+                0.05 + 0.55 * (1.0 - (t / 30.0 - 1.0).abs())
+            });
+            for r in &rs {
+                let e = bank.step(r).unwrap();
+                assert!(e.d_m >= p.d_floor_m && e.d_m <= p.d_ceiling_m, "{e:?}");
+                assert!(e.d_sd_m.is_finite() && e.d_sd_m > 0.0);
+                assert!(e.v_sd_mps.is_finite() && e.v_sd_mps > 0.0);
+                assert!((0.0..=1.0).contains(&e.conf));
+                assert!(e.hyps >= 1 && e.hyps as usize <= p.hypotheses);
+                assert!((e.hyp as usize) < p.hypotheses);
+                assert!(e.phase_used);
+                for i in 0..p.hypotheses {
+                    if let Some(h) = bank.hypothesis(i) {
+                        assert!(h.log_weight <= 0.0 && h.log_weight >= W_FLOOR);
+                        assert!(h.cov.is_positive_definite());
+                    }
+                }
+            }
+            // The target went beyond d_max (0.2 m) and was followed there.
+            let peak = rs
+                .iter()
+                .map(|r| (r.t_s - 30.0).abs())
+                .enumerate()
+                .min_by(|a, b| a.1.partial_cmp(&b.1).unwrap())
+                .unwrap()
+                .0;
+            let mut bank2 = Bank::new(m.clone(), p).unwrap();
+            let mut at_peak = None;
+            for (k, r) in rs.iter().enumerate() {
+                let e = bank2.step(r).unwrap();
+                if k == peak {
+                    at_peak = Some(e);
+                }
+            }
+            let e = at_peak.unwrap();
+            assert!((e.d_m - 0.6).abs() < 0.1, "{e:?}");
+            assert!(e.d_m > 0.2);
+        }
+    }
+
+    #[test]
+    fn a_jump_is_detected_as_lost_and_recovered() {
+        let m = model();
+        // Still at 6 cm for 20 s, then (a swap of tags, a knock) at 17 cm.
+        let rs = reads(&m, 60.0, 6, |t| if t < 20.0 { 0.06 } else { 0.17 });
+        let mut bank = Bank::new(m, BankParams::default()).unwrap();
+        let mut states = Vec::new();
+        let mut last = None;
+        for r in &rs {
+            let e = bank.step(r).unwrap();
+            states.push((r.t_s, e.state));
+            last = Some(e);
+        }
+        let tracking_before = states
+            .iter()
+            .filter(|(t, _)| (10.0..20.0).contains(t))
+            .all(|(_, s)| *s == BankState::Tracking);
+        assert!(tracking_before, "not tracking before the jump");
+        let lost_after = states
+            .iter()
+            .any(|(t, s)| (20.0..25.0).contains(t) && *s == BankState::Lost);
+        assert!(lost_after, "the jump was not noticed");
+        let e = last.unwrap();
+        assert!((e.d_m - 0.17).abs() < 0.01, "not recovered: {e:?}");
+        assert_eq!(e.state, BankState::Tracking);
+        let c = bank.counters();
+        assert!(c.lost >= 1 && c.reseeds >= 1, "{c:?}");
+    }
+
+    #[test]
+    fn constant_phase_switches_to_rssi_only_and_says_so() {
+        let m = model();
+        let rs: Vec<Read> = reads(&m, 30.0, 7, |t| 0.05 + 0.004 * t)
+            .into_iter()
+            .map(|r| Read {
+                phase_deg: 0.0,
+                ..r
+            })
+            .collect();
+        let mut auto = Bank::new(m.clone(), BankParams::default()).unwrap();
+        let mut off = Bank::new(
+            m.clone(),
+            BankParams {
+                phase: PhaseMode::Off,
+                ..BankParams::default()
+            },
+        )
+        .unwrap();
+        for (k, r) in rs.iter().enumerate() {
+            let ea = auto.step(r).unwrap();
+            let eo = off.step(r).unwrap();
+            assert!(!eo.phase_used);
+            if k + 1 < PHASE_AUTO_READS {
+                assert!(ea.phase_used);
+            } else {
+                // Switched, replayed: from here on exactly the phase-less bank.
+                assert!(!ea.phase_used);
+                assert_eq!(ea, eo, "read {k}");
+            }
+        }
+        // Phase "off" ignores whatever phase is reported.
+        let mut off2 = Bank::new(
+            m.clone(),
+            BankParams {
+                phase: PhaseMode::Off,
+                ..BankParams::default()
+            },
+        )
+        .unwrap();
+        let mut off3 = off2.clone();
+        for r in &rs {
+            let a = off2.step(r).unwrap();
+            let b = off3
+                .step(&Read {
+                    phase_deg: 123.0,
+                    ..*r
+                })
+                .unwrap();
+            assert_eq!(a, b);
+        }
+        // A varying phase keeps it on.
+        let mut auto2 = Bank::new(m.clone(), BankParams::default()).unwrap();
+        for r in reads(&m, 5.0, 8, |_| 0.1) {
+            assert!(auto2.step(&r).unwrap().phase_used);
+        }
+    }
+
+    #[test]
+    fn a_perfectly_still_single_channel_reader_keeps_its_phase() {
+        let m = model();
+        let z = m.predict(0.1, 866_500);
+        let r = Read {
+            t_s: 0.0,
+            rssi_dbm: z.rssi_dbm.round(),
+            phase_deg: z.phase_rad.to_degrees().round(),
+            freq_khz: 866_500,
+        };
+        let mut bank = Bank::new(m, BankParams::default()).unwrap();
+        for k in 0..40 {
+            let e = bank
+                .step(&Read {
+                    t_s: 0.1 * k as f64,
+                    ..r
+                })
+                .unwrap();
+            assert!(e.phase_used, "read {k}");
+        }
+    }
+
+    #[test]
+    fn offline_selection_is_the_largest_final_weight() {
+        let m = model();
+        let mut bank = Bank::new(m.clone(), BankParams::default()).unwrap();
+        for r in reads(&m, 10.0, 9, |t| 0.08 + 0.002 * t) {
+            bank.step(&r).unwrap();
+        }
+        let best = bank.best_slot();
+        let bw = bank.hypothesis(best).unwrap().log_weight;
+        assert_eq!(bw, 0.0);
+        for i in 0..bank.params().hypotheses {
+            if let Some(h) = bank.hypothesis(i) {
+                assert!(h.log_weight <= bw);
+            }
+        }
+        assert!((bank.hypothesis(best).unwrap().d_m - 0.1).abs() < 0.01);
+    }
+
+    #[test]
+    fn chi2_quantiles_are_close() {
+        // χ²(16) at p = 1e-3: 39.25; χ²(2) at p = 0.05: 5.99.
+        assert!((chi2_quantile(16.0, 1e-3) - 39.25).abs() < 0.5);
+        assert!((chi2_quantile(2.0, 0.05) - 5.99).abs() < 0.2);
     }
 }
