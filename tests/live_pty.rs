@@ -327,3 +327,63 @@ stale_after_s = 30.0
         assert_eq!(a, b, "line {i} differs");
     }
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_killed_daemon_leaves_a_readable_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("m6e");
+    let rec = dir.path().join("crash.bin");
+    let cfg = dir.path().join("m6e-track.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[serial]\nport = \"{}\"\n[reader]\nregion = \"NA2\"\npower_dbm = 20.0\n\
+             [[pair]]\nname = \"gripper\"\nprobe_epc = \"{PROBE}\"\n",
+            link.display()
+        ),
+    )
+    .unwrap();
+    let fake: Fake = Arc::new(tokio::sync::Mutex::new(FakeModule::new(
+        FakeOptions::stationary(PROBE.parse::<Epc>().unwrap(), 0.1),
+    )));
+    let (task, _slave) = plug(&fake, &link);
+    let mut child = Command::new(BIN)
+        .arg("--config")
+        .arg(&cfg)
+        .args(["--no-socket", "--record"])
+        .arg(&rec)
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut out = Lines::of(&mut child);
+    out.until("DIST lines", Duration::from_secs(20), |l| {
+        count(l, r#""class":"DIST""#) >= 60
+    })
+    .await;
+    // No goodbye: SIGKILL. What was flushed (at most ~100 ms old) must read back.
+    child.kill().unwrap();
+    child.wait().unwrap();
+    task.abort();
+    let live_dists = count(&out.seen, r#""class":"DIST""#);
+    let replay = Command::new(BIN)
+        .arg("--replay")
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(
+        replay.status.success(),
+        "{}",
+        String::from_utf8_lossy(&replay.stderr)
+    );
+    let replayed = String::from_utf8(replay.stdout)
+        .unwrap()
+        .lines()
+        .filter(|l| l.starts_with(r#"{"class":"DIST""#))
+        .count();
+    println!("killed: {live_dists} DIST lines live, {replayed} from the recording");
+    // The region's hop table (no frequencies configured) and the header's [config] are used.
+    assert!(
+        replayed >= 40 && replayed <= live_dists + 40,
+        "{replayed} vs {live_dists}"
+    );
+}
