@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, watch};
 
 use crate::config::{self, Config, ConfigError, Format};
-use crate::output::objects::{self, Object};
+use crate::output::objects::Object;
 use crate::output::socket::{Server, ServerOptions, SocketError, FD_NAME};
 use crate::output::stdout::StdoutWriter;
 use crate::pipeline::{Pipeline, PipelineCounters};
@@ -81,17 +81,6 @@ pub struct LiveSummary {
     pub pairs: Vec<PairSummary>,
     /// `READY=1` was sent.
     pub ready: bool,
-}
-
-/// The `STATUS` object saying the pairs run on RSSI alone. A host-side condition, not a
-/// status word: `code` 0.
-pub fn phase_less_status(t_us: u64, reason: &str) -> objects::Status {
-    objects::Status {
-        t: objects::seconds(t_us),
-        code: 0,
-        name: "no phase".into(),
-        message: format!("{reason}: every pair is estimated from RSSI alone"),
-    }
 }
 
 /// Runs live until `shutdown` resolves (then the reader is stopped, its acknowledgement
@@ -169,10 +158,6 @@ pub async fn run_live<C: Connect>(
                             emit(&Object::Device(device.device_object(false)));
                             state = format!("reader lost: {reason}; reconnecting");
                             let _ = notifier.status(&state);
-                        }
-                        ReaderEvent::PhaseLess { t_us, reason } => {
-                            emit(&Object::Status(phase_less_status(t_us, &reason)));
-                            pipeline.phase_less(t_us, &reason, &mut |o| emit(&o));
                         }
                         ReaderEvent::Waiting { path, reason } => {
                             state = format!("waiting for the reader at {path}: {reason}");

@@ -4,6 +4,7 @@
 //!
 //! Pure: no I/O, no clocks. The caller says where objects go.
 
+use crate::mercury::responses::VersionInfo;
 use crate::mercury::status::Status as StatusWord;
 use crate::output::objects::{self, Object, Read};
 use crate::reads::{ReadEvent, TagRead};
@@ -27,6 +28,8 @@ pub struct Pipeline {
     counters: PipelineCounters,
     /// Reused buffer for the tracker's events.
     scratch: Vec<TrackEvent>,
+    /// The "no phase" `STATUS` was sent.
+    phase_less_announced: bool,
 }
 
 impl Pipeline {
@@ -37,6 +40,7 @@ impl Pipeline {
             started_unix_us,
             counters: PipelineCounters::default(),
             scratch: Vec::with_capacity(4),
+            phase_less_announced: false,
         }
     }
 
@@ -74,18 +78,32 @@ impl Pipeline {
                     version.model().name(),
                     version.firmware_string()
                 );
-                if !version.model().reports_phase() {
-                    self.phase_less(
-                        *t_us,
-                        &format!("{} reports no phase", version.model().name()),
-                        out,
-                    );
-                }
+                self.on_version(*t_us, version, out);
             }
+            ReadEvent::Version { t_us, version } => self.on_version(*t_us, version, out),
             ReadEvent::StreamStarted { .. }
             | ReadEvent::StreamStopped { .. }
             | ReadEvent::Temperature { .. } => {}
         }
+    }
+
+    /// The module said what it is (version reply or boot frame). One that reports no phase
+    /// (an M6e Nano) gets a `STATUS` saying so, once, and every pair runs on RSSI alone. Decided
+    /// here, from the bytes, so that a replay of a recording does what the live run did.
+    fn on_version(&mut self, t_us: u64, version: &VersionInfo, out: &mut impl FnMut(Object)) {
+        let model = version.model();
+        if model.reports_phase() || self.phase_less_announced {
+            return;
+        }
+        self.phase_less_announced = true;
+        let reason = format!(
+            "the {} (model 0x{:02X}) reports no phase",
+            model.name(),
+            version.hardware[0]
+        );
+        self.counters.status_objects += 1;
+        out(Object::Status(phase_less_status(t_us, &reason)));
+        self.phase_less(t_us, &reason, out);
     }
 
     /// The reader reports no phase (e.g. an M6e Nano): run every pair on RSSI alone.
@@ -126,6 +144,17 @@ impl Pipeline {
             out(self.tracker.to_object(&e, self.started_unix_us));
         }
         self.scratch = std::mem::take(events);
+    }
+}
+
+/// The `STATUS` object saying the pairs run on RSSI alone. A host-side condition, not a status
+/// word: `code` 0.
+pub fn phase_less_status(t_us: u64, reason: &str) -> objects::Status {
+    objects::Status {
+        t: objects::seconds(t_us),
+        code: 0,
+        name: "no phase".into(),
+        message: format!("{reason}: every pair is estimated from RSSI alone"),
     }
 }
 

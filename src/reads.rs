@@ -180,6 +180,11 @@ pub enum ReadEvent {
         t_us: u64,
         version: VersionInfo,
     },
+    /// The module answered Get Version (the host's probe at connect).
+    Version {
+        t_us: u64,
+        version: VersionInfo,
+    },
     /// Continuous reading started (start acknowledgement).
     StreamStarted {
         t_us: u64,
@@ -252,6 +257,10 @@ impl ReadBuilder {
         match frame.opcode() {
             opcode::READ_TAG_MULTIPLE => self.sync_command_us = Some(t_us),
             opcode::GET_TAG_BUFFER => self.buffer_count_request = frame.data().is_empty(),
+            // The host is (re)connecting and probing: whatever cycle it knew of is gone. A module
+            // still streaming from before gets frame times until its next cycle starts, the same
+            // live and in a replay of the recording.
+            opcode::GET_VERSION => self.cycle_start_us = None,
             _ => {}
         }
     }
@@ -260,6 +269,15 @@ impl ReadBuilder {
     pub fn module_frame(&mut self, frame: &Frame<'_>, t_us: u64, sink: &mut impl FnMut(ReadEvent)) {
         if frame.opcode() == opcode::GET_TAG_BUFFER {
             self.tag_buffer(frame, t_us, sink);
+            return;
+        }
+        if frame.opcode() == opcode::GET_VERSION {
+            // The version reply says which module this is (e.g. a Nano, which has no phase).
+            if frame.status().is_some_and(|s| s.is_success()) {
+                if let Ok(version) = VersionInfo::parse(frame.data()) {
+                    sink(ReadEvent::Version { t_us, version });
+                }
+            }
             return;
         }
         let msg = match StreamMessage::parse(frame) {

@@ -58,10 +58,19 @@ fn replay_reads_through_the_binary_match_expected_json() {
             .unwrap();
         assert!(out.status.success(), "{name}: exit {:?}", out.status);
         let stdout = String::from_utf8(out.stdout).unwrap();
-        let got: Vec<Value> = stdout
+        let objects: Vec<Value> = stdout
             .lines()
             .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{name}: {l}: {e}")))
             .collect();
+        // All of these are M6e Nano captures: the version reply makes the daemon say, once,
+        // that the module reports no phase; everything else on stdout is a READ.
+        let (got, others): (Vec<Value>, Vec<Value>) =
+            objects.into_iter().partition(|o| o["class"] == "READ");
+        assert!(others.len() <= 1, "{name}: {others:?}");
+        for o in &others {
+            assert_eq!(o["class"], "STATUS", "{name}");
+            assert_eq!(o["name"], "no phase", "{name}");
+        }
         let want = exp["reads"].as_array().unwrap();
         assert_eq!(got.len(), want.len(), "{name}: number of READ objects");
         for (i, (g, w)) in got.iter().zip(want).enumerate() {

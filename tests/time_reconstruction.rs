@@ -223,3 +223,34 @@ fn conditions_in_end_of_cycle_frames_are_reported_and_still_start_a_cycle() {
     assert_eq!(r.times(), vec![3_000]);
     assert_eq!(r.p.read_stats().end_of_cycles, 1);
 }
+
+#[test]
+fn a_version_probe_forgets_the_cycle_and_the_reply_says_which_module() {
+    use m6e_track::sim::stream::SIM_VERSION;
+    let mut version_reply = Vec::new();
+    SIM_VERSION
+        .encode_frame(op::GET_VERSION, &mut version_reply)
+        .unwrap();
+    let mut r = Run::new();
+    r.rx(1_000_000, &msg(StreamMessage::start_ack()))
+        .rx(1_100_000, &tag_frame(50, 0x11))
+        // The host reconnects and probes while the module is still streaming from before.
+        .tx(5_000_000, &cmd(Command::GetVersion))
+        .rx(5_010_000, &tag_frame(700, 0x11))
+        .rx(5_020_000, &version_reply);
+    let reads = r.reads();
+    assert_eq!(reads[0].t_us, 1_050_000, "cycle start + offset");
+    assert_eq!(
+        reads[1].t_us, 5_010_000,
+        "after a probe no cycle start is known: the frame's own time"
+    );
+    let versions: Vec<_> = r
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            ReadEvent::Version { t_us, version } => Some((*t_us, *version)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(versions, vec![(5_020_000, SIM_VERSION)]);
+}

@@ -13,7 +13,7 @@
 //! | [`error`]   | transport / device / protocol / refused errors, kept apart               |
 //!
 //! The [`Driver`] sends [`ReaderEvent`]s to the daemon: every reads-stage event in order (the
-//! same events a replay of the recording produces), plus attach/loss and "no phase".
+//! same events a replay of the recording produces), plus attach and loss.
 
 pub mod boot;
 pub mod error;
@@ -120,8 +120,6 @@ pub enum ReaderEvent {
         t_us: u64,
         reason: String,
     },
-    /// The module reports no phase (e.g. an M6e Nano): the pairs must run on RSSI alone.
-    PhaseLess { t_us: u64, reason: String },
     /// Opening or starting failed; the driver retries.
     Waiting { path: String, reason: String },
 }
@@ -221,7 +219,6 @@ impl<C: Connect> Driver<C> {
     /// interval, keeping the tap (and so the reads stage and the recording).
     pub async fn run(mut self) -> Result<DriverSummary, ReaderError> {
         let mut summary = DriverSummary::default();
-        let mut phase_less_sent = false;
         let mut failures_in_a_row = 0u32;
         let path = self.connector.path();
         let result = loop {
@@ -324,21 +321,6 @@ impl<C: Connect> Driver<C> {
             );
             s.forward_events().await;
             let _ = self.out.send(ReaderEvent::Attached(device.clone())).await;
-            let model = device.version.model();
-            if !model.reports_phase() && !phase_less_sent {
-                phase_less_sent = true;
-                let _ = self
-                    .out
-                    .send(ReaderEvent::PhaseLess {
-                        t_us: s.tap().clock().now_us(),
-                        reason: format!(
-                            "the {} (model 0x{:02X}) reports no phase",
-                            model.name(),
-                            device.version.hardware[0]
-                        ),
-                    })
-                    .await;
-            }
             let ended = stream::run(
                 &mut s,
                 self.opts.silence(),
