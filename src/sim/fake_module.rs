@@ -1,7 +1,6 @@
 //! A fake M6e-family module in real time (tokio) for end-to-end tests of the live driver: a
-//! real counterpart, not a canned byte stream. (`fake_reader` is the simulator's pure,
-//! clock-free fake; this one adds the misbehaviours and the async lines the driver tests need.) It frames every command with the protocol's decoder (a bad CRC is counted and
-//! not answered), answers per mercury.md 4 (refusing what a module refuses: power outside its
+//! real counterpart, not a canned byte stream. It frames every command with the protocol's
+//! decoder (a bad CRC is counted and not answered), answers per mercury.md 4 (refusing what a module refuses: power outside its
 //! limits, channels outside the region, start without a region, set commands in the
 //! bootloader), streams tag frames and end-of-cycle frames in real time only after a start
 //! command, and sends the stop acknowledgement only after a stop (after flushing an end of

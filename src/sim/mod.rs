@@ -14,14 +14,12 @@
 //! | [`link`]       | UART timing and the host's `read()` chunking into capture records     |
 //! | [`corrupt`]    | injected byte corruption                                              |
 //! | [`stream`]     | the session on the wire: boot exchange, tag frames, cycles, stop       |
-//! | [`fake_reader`]| a fake M6e answering commands and streaming, for driver end-to-end tests |
-//! | [`fake_module`]| the same in real time over async lines, with misbehaviours (live tests) |
+//! | [`fake_module`]| a fake M6e answering commands and streaming in real time over async lines, with misbehaviours (driver end-to-end tests) |
 //! | [`header`]     | the capture header with the replay's `[config]`                       |
 //! | [`truth`]      | the `NAME.truth.csv` sidecar                                          |
 
 pub mod corrupt;
 pub mod fake_module;
-pub mod fake_reader;
 pub mod fixtures;
 pub mod header;
 pub mod link;
