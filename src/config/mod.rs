@@ -66,7 +66,7 @@ pub const BAUD_RATES: &[u32] = &[
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ReaderConfig {
-    /// Mercury region name (mercury.md 4.4, see [`regions::REGIONS`]); required when running live.
+    /// Mercury region name (mercury.md 4.4, see [`regions::regions`]); required when running live.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub region: Option<String>,
     /// Read TX power, dBm (sent as centi-dBm, mercury.md 4.8); checked against the module's limits.
@@ -282,17 +282,18 @@ pub struct ModelConfig {
 }
 
 impl Default for ModelConfig {
-    /// The paper's parameters (Bianchi et al. 2024, Sec. IV).
+    /// The paper's parameters (Bianchi et al. 2024, Sec. II), as the model defines them.
     fn default() -> Self {
+        let m = crate::model::ModelParams::default();
         ModelConfig {
-            d0_m: 1.0,
-            rssi0_dbm: -59.68,
-            gamma0: 0.02,
-            phi_gamma0_rad: 0.8416,
-            phi0_rad: 0.0,
-            channel_phi0_rad: Vec::new(),
-            near_field: Vec::new(),
-            near_field_below_m: 0.05,
+            d0_m: m.d0_m,
+            rssi0_dbm: m.rssi0_dbm,
+            gamma0: m.gamma0,
+            phi_gamma0_rad: m.phi_gamma0_rad,
+            phi0_rad: m.phi0_rad,
+            channel_phi0_rad: m.channel_phi0_rad,
+            near_field: m.near_field,
+            near_field_below_m: m.near_field_below_m,
         }
     }
 }

@@ -30,7 +30,8 @@ pub mod region {
     pub const NA3: u8 = 0x0E;
     pub const OPEN: u8 = 0xFF;
 
-    /// Region names as the configuration spells them (`[reader] region`), with their codes.
+    /// Region names as the configuration spells them (`[reader] region`), with their codes:
+    /// every region the Mercury API names (`OPEN-EXTENDED` is the M6e+'s 0xFE).
     pub const NAMES: &[(&str, u8)] = &[
         ("NONE", NONE),
         ("NA", NA),
@@ -63,6 +64,10 @@ pub mod region {
         ("HK", 0x1C),
         ("BD", 0x1D),
         ("EU4", 0x1E),
+        ("UNIVERSAL", 0x1F),
+        ("IS2", 0x20),
+        ("NA4", 0x21),
+        ("OPEN-EXTENDED", 0xFE),
         ("OPEN", OPEN),
     ];
 
