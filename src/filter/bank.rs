@@ -10,6 +10,12 @@
 //! - **Physical hypotheses.** An instance whose d leaves [d_floor, d_ceiling] (or whose filter
 //!   fails) is dropped; [d_min, d_max] is only where instances start and are re-seeded, so a
 //!   target may be tracked beyond d_max.
+//! - **Noise scale inferred.** The configured σ_RSSI and σ_φ are a floor: a robust running mean
+//!   of the selected instance's per-component normalised squared innovations inflates R (up to
+//!   [`NOISE_SCALE_MAX`]×) when the reads are noisier than assumed. A σ assumed too small makes
+//!   every weight update (eqs. 12/20) overconfident, so that one noisy read moves a far-off
+//!   hypothesis ahead by many nats, and makes the absolute χ² lost test below fail on a good
+//!   track; a real reader's noise is not known in advance (tests/noise_mismatch.rs).
 //! - **Lost detection.** The selected instance's normalised innovations over the last
 //!   `lost_window` reads are tested against the χ² bound they would meet if it explained the
 //!   reads; failing it makes the state `lost`.
@@ -24,7 +30,9 @@
 //!   takes over. So σ_dv can describe smooth motion between changes, which keeps the estimate
 //!   quiet, without making it lag at every turn.
 //! - **Probation.** A re-seeded or spawned hypothesis is not selected before it has seen a few
-//!   reads, so one lucky read cannot make the estimate jump.
+//!   reads, so one lucky read cannot make the estimate jump; a re-seeded one far from an
+//!   established selection must moreover have a full `lost_window` of reads and explain them
+//!   clearly better than the selection.
 //! - **Duplicates merged.** Instances that have collapsed onto the selected one (within a fraction
 //!   of its standard deviation) are merged into it (weights added), which makes `conf` mean
 //!   "how much of the belief is on this track", and frees their slots.
@@ -129,7 +137,8 @@ pub struct BankParams {
     /// `sigma_phase_deg`: phase noise assumed. Default 3°: about 2° of read noise plus the
     /// integer-degree quantization and some model mismatch; the paper's simulations' 10°
     /// throws away most of the phase's information, its experiments' 0.2° (Sec. V) trusts the
-    /// model far beyond what it is.
+    /// model far beyond what it is. Both σ are floors: the bank inflates them when the
+    /// innovations show noisier reads (a phase noise of 5° is then handled, see the module doc).
     pub sigma_phase_deg: f64,
     /// `sigma_v0_mps`: initial velocity sd, also that of re-seeded and spawned hypotheses.
     /// Default 0.01 m/s: instances start at v = 0 while the target may already move at a cm/s
@@ -347,6 +356,22 @@ const PROBATION_READS: u32 = 3;
 const SPAWN_EVERY_S: f64 = 1.0;
 /// Only slots at least this far behind the leader (nats) are recycled for spawning.
 const SPAWN_RECYCLE_NATS: f64 = 10.0;
+/// Largest noise scale (variance multiplier) the bank infers: σ up to 3× the assumed one.
+pub const NOISE_SCALE_MAX: f64 = 9.0;
+/// Reads the running noise-scale estimate averages over (an exponential window).
+const NOISE_SCALE_READS: f64 = 200.0;
+/// Pseudo-reads at scale 1 the estimate starts with (so the first reads cannot swing it).
+const NOISE_SCALE_PRIOR_READS: f64 = 20.0;
+/// Each normalised squared innovation component is clipped here before averaging (a 3σ
+/// outlier, or a wrong selection, raises the scale by a bounded step only).
+const NOISE_SCALE_CLIP: f64 = 9.0;
+/// Mean of min(χ²(1), NOISE_SCALE_CLIP): what the clipped average is when R is right.
+const NOISE_SCALE_CLIPPED_MEAN: f64 = 0.9946;
+/// Two hypotheses are "far apart" beyond this many sds of their combined d uncertainty.
+const FAR_SDS: f64 = 3.0;
+/// A far hypothesis replaces an established selection only if its normalised innovations over
+/// the last `lost_window` reads sum to at least this much less (≈ 5 nats) than the selection's.
+const SWITCH_NIS: f64 = 10.0;
 
 /// One hypothesis slot.
 #[derive(Debug, Clone)]
@@ -359,10 +384,14 @@ struct Slot<F> {
     age: u32,
     /// Re-seeded or spawned (on probation until `PROBATION_READS` reads), not an initial one.
     fresh: bool,
+    /// Re-seeded from the grid (a distance unrelated to the track), not spawned or initial.
+    reseeded: bool,
     /// Normalised innovations of the last reads, a ring indexed by `age`.
     nis: [f64; MAX_WINDOW],
     /// Measurement dimensions of those reads.
     dims: [u8; MAX_WINDOW],
+    /// The last read's normalised squared innovation components (RSSI, phase).
+    last_nis: [f64; 2],
 }
 
 /// The multi-hypothesis bank over filter type `F` (use [`Bank`] to pick at run time).
@@ -371,7 +400,14 @@ pub struct HypothesisBank<F: Filter> {
     model: Model,
     params: BankParams,
     slots: Vec<Slot<F>>,
+    /// The R the filters use now: `noise_base` times the inferred `noise_scale`.
     noise: MeasNoise,
+    /// The R of the parameters (`sigma_rssi_db`, `sigma_phase_deg`).
+    noise_base: MeasNoise,
+    /// Running means of the selected hypothesis' clipped normalised squared innovations
+    /// (RSSI, phase), in units of the base R, and how many reads they hold.
+    noise_mean: [f64; 2],
+    noise_reads: f64,
     t_prev: Option<f64>,
     phase_on: bool,
     /// Auto phase detection: still undecided, and the reads seen so far.
@@ -464,6 +500,14 @@ impl Bank {
         }
     }
 
+    /// The inferred noise scale (RSSI, phase), see [`HypothesisBank::noise_scale`].
+    pub fn noise_scale(&self) -> [f64; 2] {
+        match self {
+            Bank::Ukf(b) => b.noise_scale(),
+            Bank::Ekf(b) => b.noise_scale(),
+        }
+    }
+
     /// Whether the phase is being used (false once running phase-less).
     pub fn phase_used(&self) -> bool {
         match self {
@@ -553,8 +597,10 @@ impl<F: Filter> HypothesisBank<F> {
             alive: false,
             age: 0,
             fresh: false,
+            reseeded: false,
             nis: [0.0; MAX_WINDOW],
             dims: [0; MAX_WINDOW],
+            last_nis: [0.0; 2],
         };
         let chi2_bound = (0..=2 * MAX_WINDOW)
             .map(|k| {
@@ -572,6 +618,9 @@ impl<F: Filter> HypothesisBank<F> {
             first_reads: Vec::with_capacity(PHASE_AUTO_READS),
             slots: vec![dummy; n],
             noise,
+            noise_base: noise,
+            noise_mean: [1.0; 2],
+            noise_reads: NOISE_SCALE_PRIOR_READS,
             t_prev: None,
             recent: vec![
                 Read {
@@ -623,6 +672,7 @@ impl<F: Filter> HypothesisBank<F> {
             s.alive = true;
             s.age = 0;
             s.fresh = false;
+            s.reseeded = false;
         }
         self.t_prev = None;
         self.t_spawn = None;
@@ -635,10 +685,60 @@ impl<F: Filter> HypothesisBank<F> {
         self.selected = 0;
         self.lost = false;
         self.last = None;
+        self.noise = self.noise_base;
+        self.noise_mean = [1.0; 2];
+        self.noise_reads = NOISE_SCALE_PRIOR_READS;
+    }
+
+    /// The measurement noise the next read will be processed with: the configured R, inflated
+    /// by the scale inferred from the innovations (see [`Self::noise_scale`]).
+    pub fn meas_noise(&self) -> MeasNoise {
+        self.noise
+    }
+
+    /// The inferred noise scale (RSSI, phase): variance multipliers in 1..=[`NOISE_SCALE_MAX`]
+    /// applied to the configured σ², 1 while the reads are no noisier than assumed.
+    pub fn noise_scale(&self) -> [f64; 2] {
+        [
+            self.noise.var_rssi / self.noise_base.var_rssi,
+            self.noise.var_phase / self.noise_base.var_phase,
+        ]
+    }
+
+    /// Robust running estimate of the real noise scale from the selected hypothesis' innovations:
+    /// each component's Δz²/S (χ²(1) when R is right) is clipped, scaled back to the base R and
+    /// averaged over about [`NOISE_SCALE_READS`] reads. A σ assumed too small otherwise makes
+    /// every weight update overconfident (one noisy read then moves a far hypothesis ahead by
+    /// many nats) and the absolute χ² lost test fail on a good track. Only inflates: an assumed
+    /// σ larger than the real one just makes the bank conservative.
+    fn update_noise_scale(&mut self) {
+        let s = &self.slots[self.selected];
+        if self.lost || (s.age as usize) < self.params.lost_window || s.w < -1.0 {
+            // Only a selection that explains the reads says anything about their noise.
+            return;
+        }
+        self.noise_reads = (self.noise_reads + 1.0).min(NOISE_SCALE_READS);
+        let a = 1.0 / self.noise_reads;
+        let scale = self.noise_scale();
+        let dims = if self.phase_on { 2 } else { 1 };
+        for (j, &u) in s.last_nis.iter().enumerate().take(dims) {
+            let x = u.min(NOISE_SCALE_CLIP) * scale[j];
+            self.noise_mean[j] += a * (x - self.noise_mean[j]);
+        }
+        let k =
+            |j: usize| (self.noise_mean[j] / NOISE_SCALE_CLIPPED_MEAN).clamp(1.0, NOISE_SCALE_MAX);
+        self.noise = MeasNoise {
+            var_rssi: self.noise_base.var_rssi * k(0),
+            var_phase: self.noise_base.var_phase * k(1),
+        };
     }
 
     /// The live slot with the largest weight among those off probation (online selection);
-    /// any live slot if all are on probation.
+    /// any live slot if all are on probation. A re-seeded leader far from an established
+    /// selection (one with a full window of reads) takes over only once it has a full window
+    /// too and explains it clearly better ([`SWITCH_NIS`]): a re-seeded hypothesis' lead won on
+    /// a few lucky reads never makes the estimate jump. (Initial hypotheses have the whole run
+    /// behind their weights; spawned ones start at the selection's distance.)
     fn select(&self) -> usize {
         let mut best = None;
         let mut bw = f64::NEG_INFINITY;
@@ -649,7 +749,43 @@ impl<F: Filter> HypothesisBank<F> {
                 best = Some(i);
             }
         }
-        best.unwrap_or_else(|| self.best_slot())
+        let best = best.unwrap_or_else(|| self.best_slot());
+        let cur = self.selected;
+        let w = self.params.lost_window;
+        let (c, b) = (&self.slots[cur], &self.slots[best]);
+        if best == cur || !b.reseeded || !c.alive || (c.age as usize) < w {
+            return best;
+        }
+        let (dc, db) = (c.filter.mean()[0], b.filter.mean()[0]);
+        let sd = (c.filter.cov().dd + b.filter.cov().dd).max(0.0).sqrt();
+        if (db - dc).abs() <= FAR_SDS * sd {
+            return best;
+        }
+        if (b.age as usize) < w {
+            return cur;
+        }
+        if self.window_sum(best) + SWITCH_NIS <= self.window_sum(cur) {
+            best
+        } else {
+            cur
+        }
+    }
+
+    /// Sum of slot `i`'s normalised innovations over the last `lost_window` reads, and their
+    /// measurement dimensions (the slot has at least that many reads).
+    fn window(&self, i: usize) -> (f64, usize) {
+        let s = &self.slots[i];
+        let (mut sum, mut k) = (0.0, 0usize);
+        for j in 0..self.params.lost_window {
+            let idx = (s.age as usize - 1 - j) % MAX_WINDOW;
+            sum += s.nis[idx];
+            k += s.dims[idx] as usize;
+        }
+        (sum, k)
+    }
+
+    fn window_sum(&self, i: usize) -> f64 {
+        self.window(i).0
     }
 
     /// The live slot with the largest weight (offline selection after the last read).
@@ -792,6 +928,7 @@ impl<F: Filter> HypothesisBank<F> {
                     let k = s.age as usize % MAX_WINDOW;
                     s.nis[k] = inn.nis;
                     s.dims[k] = inn.dim;
+                    s.last_nis = [inn.nis_rssi, inn.nis_phase];
                     s.age = s.age.saturating_add(1);
                     any = true;
                     wmax = wmax.max(s.w);
@@ -837,6 +974,7 @@ impl<F: Filter> HypothesisBank<F> {
         if self.lost && !was_lost {
             self.counters.lost += 1;
         }
+        self.update_noise_scale();
         // Re-seed when the selection is lost (and again every window while it stays lost), or
         // when most slots have been dropped.
         self.reads_since_reseed = self.reads_since_reseed.saturating_add(1);
@@ -860,17 +998,10 @@ impl<F: Filter> HypothesisBank<F> {
 
     /// `Some(passes)` once the slot has a full window of reads.
     fn window_ok(&self, i: usize) -> Option<bool> {
-        let s = &self.slots[i];
-        let w = self.params.lost_window;
-        if (s.age as usize) < w {
+        if (self.slots[i].age as usize) < self.params.lost_window {
             return None;
         }
-        let (mut sum, mut k) = (0.0, 0usize);
-        for j in 0..w {
-            let idx = (s.age as usize - 1 - j) % MAX_WINDOW;
-            sum += s.nis[idx];
-            k += s.dims[idx] as usize;
-        }
+        let (sum, k) = self.window(i);
         Some(sum <= self.chi2_bound[k])
     }
 
@@ -880,25 +1011,31 @@ impl<F: Filter> HypothesisBank<F> {
         let [d0, v0] = self.slots[sel].filter.mean();
         let p = self.slots[sel].filter.cov();
         let (tol_d, tol_v) = (MERGE_SDS * p.dd.sqrt(), MERGE_SDS * p.vv.sqrt());
-        let mut mass = 1.0; // exp(w_sel) with w_sel = 0 (the leader)
+        let w_sel = self.slots[sel].w;
+        let mut mass = 1.0; // in units of exp(w_sel)
         for (i, s) in self.slots.iter_mut().enumerate() {
             if i == sel || !s.alive {
                 continue;
             }
             let [d, v] = s.filter.mean();
             if (d - d0).abs() <= tol_d && (v - v0).abs() <= tol_v {
-                mass += s.w.exp();
+                mass += (s.w - w_sel).exp();
                 s.alive = false;
                 self.counters.merged += 1;
             }
         }
         if mass > 1.0 {
-            // The leader absorbs the merged weight, then everything is re-referenced to it.
-            let lm = mass.ln();
+            // The selection absorbs the merged weight, then everything is re-referenced to the
+            // leader (the selection is not always the leader, see `select`).
+            self.slots[sel].w = w_sel + mass.ln();
+            let wmax = self
+                .slots
+                .iter()
+                .filter(|s| s.alive)
+                .fold(f64::NEG_INFINITY, |m, s| m.max(s.w));
             for s in self.slots.iter_mut().filter(|s| s.alive) {
-                s.w = (s.w - lm).max(W_FLOOR);
+                s.w = (s.w - wmax).max(W_FLOOR);
             }
-            self.slots[sel].w = 0.0;
         }
     }
 
@@ -942,21 +1079,16 @@ impl<F: Filter> HypothesisBank<F> {
         }
         // Local minima, best first.
         self.cands.clear();
+        // Interior ones only: the far-field model flattens towards a constant as d grows, so
+        // the cost usually falls towards d_ceiling without a minimum there; an end of the grid
+        // is where the search stops, not a distance the reads point to.
         for _ in 0..RESEED_CANDIDATES {
             let mut best = None;
             let mut bc = f64::INFINITY;
-            for g in 0..GRID {
+            for g in 1..GRID - 1 {
                 let c = self.grid_cost[g];
-                let left = if g > 0 {
-                    self.grid_cost[g - 1]
-                } else {
-                    f64::INFINITY
-                };
-                let right = if g + 1 < GRID {
-                    self.grid_cost[g + 1]
-                } else {
-                    f64::INFINITY
-                };
+                let left = self.grid_cost[g - 1];
+                let right = self.grid_cost[g + 1];
                 let d = lo + step * g as f64;
                 if c <= left
                     && c <= right
@@ -1008,6 +1140,7 @@ impl<F: Filter> HypothesisBank<F> {
             s.alive = true;
             s.age = 0;
             s.fresh = true;
+            s.reseeded = true;
             self.counters.reseeded += 1;
         }
     }
@@ -1043,6 +1176,7 @@ impl<F: Filter> HypothesisBank<F> {
         s.alive = true;
         s.age = 0;
         s.fresh = true;
+        s.reseeded = false;
         self.counters.spawned += 1;
     }
 
@@ -1092,6 +1226,17 @@ mod tests {
     /// Reads of a target at `d(t)`, 10 per second over four channels, RSSI noise 0.5 dB and
     /// phase noise 2° before quantization (the accuracy tests' generator, in small).
     fn reads(model: &Model, seconds: f64, seed: u64, d: impl Fn(f64) -> f64) -> Vec<Read> {
+        reads_sigma(model, seconds, seed, 2.0, d)
+    }
+
+    /// [`reads`] with phase noise `sigma_phase_deg` before quantization.
+    fn reads_sigma(
+        model: &Model,
+        seconds: f64,
+        seed: u64,
+        sigma_phase_deg: f64,
+        d: impl Fn(f64) -> f64,
+    ) -> Vec<Read> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut normal = move || {
             let u = |r: &mut ChaCha8Rng| (r.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
@@ -1108,7 +1253,7 @@ mod tests {
                 Read {
                     t_s: t,
                     rssi_dbm: (p.rssi_dbm + 0.5 * normal()).round(),
-                    phase_deg: (p.phase_rad.to_degrees() + 2.0 * normal())
+                    phase_deg: (p.phase_rad.to_degrees() + sigma_phase_deg * normal())
                         .round()
                         .rem_euclid(180.0),
                     freq_khz: f,
@@ -1197,11 +1342,13 @@ mod tests {
     }
 
     /// The bank is a loop over reference instances: every slot never merged, spawned into or
-    /// re-seeded holds exactly what an independent instance fed the same reads holds.
-    fn bank_equals_reference_loop<F: Filter + std::fmt::Debug>() {
+    /// re-seeded holds exactly what an independent instance fed the same reads, with the R the
+    /// bank uses for each read, holds. With phase noise 2° (as assumed or less) that R is the
+    /// configured one throughout; with 5° the bank inflates it.
+    fn bank_equals_reference_loop<F: Filter + std::fmt::Debug>(sigma_phase_deg: f64) {
         let m = model();
         let p = BankParams::default();
-        let rs = reads(&m, 20.0, 3, |t| 0.05 + 0.005 * t);
+        let rs = reads_sigma(&m, 20.0, 3, sigma_phase_deg, |t| 0.05 + 0.005 * t);
         let mut bank = HypothesisBank::<F>::new(m.clone(), p.clone()).unwrap();
         let mut refs: Vec<F> = (0..bank.len())
             .map(|i| {
@@ -1210,13 +1357,22 @@ mod tests {
             })
             .collect();
         let mut ok = vec![true; refs.len()];
-        let noise = MeasNoise {
+        let configured = MeasNoise {
             var_rssi: p.sigma_rssi_db.powi(2),
             var_phase: p.sigma_phase_deg.to_radians().powi(2),
         };
         let mut t_prev = None;
         let mut compared = 0;
+        let mut inflated = 0;
+        let mut max_phase_scale: f64 = 1.0;
         for (k, r) in rs.iter().enumerate() {
+            let noise = bank.meas_noise();
+            assert!(noise.var_rssi >= configured.var_rssi);
+            assert!(noise.var_phase >= configured.var_phase);
+            if noise != configured {
+                inflated += 1;
+            }
+            max_phase_scale = max_phase_scale.max(noise.var_phase / configured.var_phase);
             bank.step(r).unwrap();
             let dt = t_prev.map_or(0.0, |t0| r.t_s - t0);
             t_prev = Some(r.t_s);
@@ -1245,16 +1401,54 @@ mod tests {
             }
         }
         assert!(compared >= 500, "only {compared} comparisons");
+        if sigma_phase_deg <= p.sigma_phase_deg {
+            assert!(max_phase_scale < 1.1, "phase R inflated ×{max_phase_scale}");
+        } else {
+            assert!(inflated > 100, "R inflated on only {inflated} reads");
+        }
     }
 
     #[test]
     fn ukf_bank_equals_a_loop_over_reference_ukfs() {
-        bank_equals_reference_loop::<Ukf>();
+        bank_equals_reference_loop::<Ukf>(2.0);
+        bank_equals_reference_loop::<Ukf>(5.0);
     }
 
     #[test]
     fn ekf_bank_equals_a_loop_over_reference_ekfs() {
-        bank_equals_reference_loop::<Ekf>();
+        bank_equals_reference_loop::<Ekf>(2.0);
+        bank_equals_reference_loop::<Ekf>(5.0);
+    }
+
+    /// The phase noise scale is inferred (σ_φ 3° assumed, 5° + integer rounding real: variance
+    /// ×2.8), the RSSI's stays ~1 (0.5 dB + rounding vs 0.6 dB assumed), and reads as noisy as
+    /// assumed leave R alone.
+    #[test]
+    fn the_noise_scale_follows_the_reads() {
+        let m = model();
+        for kind in [FilterKind::Mhukf, FilterKind::Mhekf] {
+            let p = BankParams {
+                kind,
+                ..BankParams::default()
+            };
+            let mut bank = Bank::new(m.clone(), p.clone()).unwrap();
+            for r in reads_sigma(&m, 60.0, 11, 5.0, |t| 0.08 + 0.04 * (t / 10.0).sin()) {
+                bank.step(&r).unwrap();
+            }
+            let [sr, sp] = bank.noise_scale();
+            let want = (25.0 + 1.0 / 12.0) / 9.0;
+            assert!((sp / want - 1.0).abs() < 0.3, "{kind:?}: phase scale {sp}");
+            assert!(sr < 1.3, "{kind:?}: RSSI scale {sr}");
+            // Back to the configured R on reset.
+            bank.reset();
+            assert_eq!(bank.noise_scale(), [1.0, 1.0]);
+            let mut quiet = Bank::new(m.clone(), p).unwrap();
+            for r in reads_sigma(&m, 60.0, 12, 1.0, |t| 0.08 + 0.04 * (t / 10.0).sin()) {
+                quiet.step(&r).unwrap();
+            }
+            let [sr, sp] = quiet.noise_scale();
+            assert!(sp < 1.05 && sr < 1.3, "{kind:?}: {sr} {sp}");
+        }
     }
 
     #[test]

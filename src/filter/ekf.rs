@@ -55,6 +55,8 @@ impl Filter for Ekf {
         let x_new;
         let p_new;
         let nis;
+        let nis_rssi;
+        let nis_phase;
         let dim;
         match obs.phase_rad {
             Some(phase) => {
@@ -84,6 +86,8 @@ impl Filter for Ekf {
                 };
                 p_new = joseph(pp, a, b, krk(0, 0), krk(0, 1), krk(1, 1));
                 nis = dr * (ia * dr + ib * dp) + dp * (ib * dr + ic * dp);
+                nis_rssi = dr * dr / srr;
+                nis_phase = dp * dp / spp;
                 dim = 2;
             }
             None => {
@@ -104,6 +108,8 @@ impl Filter for Ekf {
                     k[1] * k[1] * r,
                 );
                 nis = dr * dr / srr;
+                nis_rssi = nis;
+                nis_phase = 0.0;
                 dim = 1;
             }
         }
@@ -117,7 +123,12 @@ impl Filter for Ekf {
         };
         self.x = x_new;
         self.p = p_new;
-        Ok(Innovation { nis, dim })
+        Ok(Innovation {
+            nis,
+            dim,
+            nis_rssi,
+            nis_phase,
+        })
     }
 }
 

@@ -79,11 +79,17 @@ pub struct MeasNoise {
 }
 
 /// What an update learned: the normalised innovation squared Δzᵀ S⁻¹ Δz (eqs. 11/19) and the
-/// measurement dimension it was computed over (2 with phase, 1 phase-less).
+/// measurement dimension it was computed over (2 with phase, 1 phase-less), and each
+/// component's own normalised square Δz_i² / S_ii (each χ²(1) if the assumed R is right: the
+/// bank estimates the real noise scale from them).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Innovation {
     pub nis: f64,
     pub dim: u8,
+    /// Δz_RSSI² / S_RSSI,RSSI.
+    pub nis_rssi: f64,
+    /// Δz_φ² / S_φφ (0 phase-less).
+    pub nis_phase: f64,
 }
 
 /// Why a filter step failed. The filter is left unchanged when this is returned.

@@ -123,6 +123,8 @@ impl Filter for Ukf {
         let x_new;
         let p_new;
         let nis;
+        let nis_rssi;
+        let nis_phase;
         let dim;
         match obs.phase_rad {
             Some(phase) => {
@@ -163,6 +165,8 @@ impl Filter for Ukf {
                     vv: pp.vv - (k[1][0] * xv_r + k[1][1] * xv_p),
                 };
                 nis = dr * (ia * dr + ib * dp) + dp * (ib * dr + ic * dp);
+                nis_rssi = dr * dr / srr;
+                nis_phase = dp * dp / spp;
                 dim = 2;
             }
             None => {
@@ -187,6 +191,8 @@ impl Filter for Ukf {
                     vv: pp.vv - k1 * xv_r,
                 };
                 nis = dr * dr / srr;
+                nis_rssi = nis;
+                nis_phase = 0.0;
                 dim = 1;
             }
         }
@@ -201,7 +207,12 @@ impl Filter for Ukf {
         };
         self.x = x_new;
         self.p = p_new;
-        Ok(Innovation { nis, dim })
+        Ok(Innovation {
+            nis,
+            dim,
+            nis_rssi,
+            nis_phase,
+        })
     }
 }
 

@@ -158,9 +158,21 @@ pub const SIGMA_PHASE_DEG: f64 = 2.0;
 
 /// One read as the reader would report it at distance `d_m` on `freq_khz`.
 pub fn reported(model: &Model, noise: &mut Noise, t_s: f64, d_m: f64, freq_khz: u32) -> Read {
+    reported_with(model, noise, t_s, d_m, freq_khz, SIGMA_PHASE_DEG)
+}
+
+/// [`reported`] with phase noise `sigma_phase_deg` before quantization instead of 2°.
+pub fn reported_with(
+    model: &Model,
+    noise: &mut Noise,
+    t_s: f64,
+    d_m: f64,
+    freq_khz: u32,
+    sigma_phase_deg: f64,
+) -> Read {
     let p = model.predict(d_m, freq_khz);
     let rssi = (p.rssi_dbm + SIGMA_RSSI_DB * noise.normal()).round();
-    let phase = (p.phase_rad.to_degrees() + SIGMA_PHASE_DEG * noise.normal())
+    let phase = (p.phase_rad.to_degrees() + sigma_phase_deg * noise.normal())
         .round()
         .rem_euclid(180.0);
     Read {
@@ -173,6 +185,18 @@ pub fn reported(model: &Model, noise: &mut Noise, t_s: f64, d_m: f64, freq_khz: 
 
 /// The reads of one run, with the true distance at each read's time.
 pub fn reads(model: &Model, traj: &Trajectory, case: Case, seed: u64) -> Vec<(Read, f64)> {
+    reads_with(model, traj, case, seed, SIGMA_PHASE_DEG)
+}
+
+/// [`reads`] with phase noise `sigma_phase_deg` before quantization instead of 2° (the same
+/// draws, so the same seed gives the same read times and channels).
+pub fn reads_with(
+    model: &Model,
+    traj: &Trajectory,
+    case: Case,
+    seed: u64,
+    sigma_phase_deg: f64,
+) -> Vec<(Read, f64)> {
     let mut noise = Noise::new(seed);
     let mut out = Vec::new();
     let steps = traj.d_m.len();
@@ -181,7 +205,10 @@ pub fn reads(model: &Model, traj: &Trajectory, case: Case, seed: u64) -> Vec<(Re
             for k in 0..steps {
                 let t = k as f64;
                 let d = traj.d_m[k];
-                out.push((reported(model, &mut noise, t, d, 866_500), d));
+                out.push((
+                    reported_with(model, &mut noise, t, d, 866_500, sigma_phase_deg),
+                    d,
+                ));
             }
         }
         Case::Dense => {
@@ -206,7 +233,10 @@ pub fn reads(model: &Model, traj: &Trajectory, case: Case, seed: u64) -> Vec<(Re
                     t_prev = t;
                     let d = traj.at(t);
                     let f = order[(j / 3).min(3)];
-                    out.push((reported(model, &mut noise, t, d, f), d));
+                    out.push((
+                        reported_with(model, &mut noise, t, d, f, sigma_phase_deg),
+                        d,
+                    ));
                 }
             }
         }
