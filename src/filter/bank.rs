@@ -359,9 +359,9 @@ const SPAWN_RECYCLE_NATS: f64 = 10.0;
 /// Largest noise scale (variance multiplier) the bank infers: σ up to 3× the assumed one.
 pub const NOISE_SCALE_MAX: f64 = 9.0;
 /// Reads the running noise-scale estimate averages over (an exponential window).
-const NOISE_SCALE_READS: f64 = 200.0;
+const NOISE_SCALE_READS: f64 = 100.0;
 /// Pseudo-reads at scale 1 the estimate starts with (so the first reads cannot swing it).
-const NOISE_SCALE_PRIOR_READS: f64 = 20.0;
+const NOISE_SCALE_PRIOR_READS: f64 = 8.0;
 /// Each normalised squared innovation component is clipped here before averaging (a 3σ
 /// outlier, or a wrong selection, raises the scale by a bounded step only).
 const NOISE_SCALE_CLIP: f64 = 9.0;
