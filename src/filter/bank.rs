@@ -657,7 +657,8 @@ impl<F: Filter> HypothesisBank<F> {
     }
 
     /// Back to the paper's initial hypotheses: n_f instances evenly over [d_min, d_max],
-    /// σ_d0 = (d_max − d_min)/n_f/6, v = 0, σ_v0, weights 0.
+    /// σ_d0 = (d_max − d_min)/n_f/6, v = 0, σ_v0, weights 0; and to the configured R (the noise
+    /// scale is learnt again: a re-initialised pair may be read under other conditions).
     pub fn reset(&mut self) {
         let n = self.slots.len();
         let p = &self.params;
@@ -1547,9 +1548,26 @@ mod tests {
 
     #[test]
     fn a_jump_is_detected_as_lost_and_recovered() {
+        jump_detected_and_recovered(2.0);
+    }
+
+    /// The inferred noise scale does not hide a real jump: with reads noisier than assumed
+    /// (5° phase noise, R inflated ×2.8 before the jump) it is still noticed and recovered.
+    #[test]
+    fn a_jump_is_detected_with_noisier_reads_than_assumed() {
+        jump_detected_and_recovered(5.0);
+    }
+
+    fn jump_detected_and_recovered(sigma_phase_deg: f64) {
         let m = model();
         // Still at 6 cm for 20 s, then (a swap of tags, a knock) at 17 cm.
-        let rs = reads(&m, 60.0, 6, |t| if t < 20.0 { 0.06 } else { 0.17 });
+        let rs = reads_sigma(&m, 60.0, 6, sigma_phase_deg, |t| {
+            if t < 20.0 {
+                0.06
+            } else {
+                0.17
+            }
+        });
         let mut bank = Bank::new(m, BankParams::default()).unwrap();
         let mut states = Vec::new();
         let mut last = None;
