@@ -369,8 +369,9 @@ const NOISE_SCALE_CLIP: f64 = 9.0;
 const NOISE_SCALE_CLIPPED_MEAN: f64 = 0.9946;
 /// Two hypotheses are "far apart" beyond this many sds of their combined d uncertainty.
 const FAR_SDS: f64 = 3.0;
-/// A far hypothesis replaces an established selection only if its normalised innovations over
-/// the last `lost_window` reads sum to at least this much less (≈ 5 nats) than the selection's.
+/// A far re-seeded hypothesis replaces an established selection only if its normalised
+/// innovations over its reads (up to `lost_window`) sum to at least this much less (≈ 5 nats)
+/// than the selection's over the same reads.
 const SWITCH_NIS: f64 = 10.0;
 
 /// One hypothesis slot.
@@ -736,9 +737,10 @@ impl<F: Filter> HypothesisBank<F> {
 
     /// The live slot with the largest weight among those off probation (online selection);
     /// any live slot if all are on probation. A re-seeded leader far from an established
-    /// selection (one with a full window of reads) takes over only once it has a full window
-    /// too and explains it clearly better ([`SWITCH_NIS`]): a re-seeded hypothesis' lead won on
-    /// a few lucky reads never makes the estimate jump. (Initial hypotheses have the whole run
+    /// selection (one with a full window of reads) takes over only if it explains its own
+    /// reads (up to a window) clearly better than the selection explains the same reads
+    /// ([`SWITCH_NIS`]): a re-seeded hypothesis' weight lead won on a noisy read or two never
+    /// makes the estimate jump. (Initial hypotheses have the whole run
     /// behind their weights; spawned ones start at the selection's distance.)
     fn select(&self) -> usize {
         let mut best = None;
@@ -762,10 +764,10 @@ impl<F: Filter> HypothesisBank<F> {
         if (db - dc).abs() <= FAR_SDS * sd {
             return best;
         }
-        if (b.age as usize) < w {
-            return cur;
-        }
-        if self.window_sum(best) + SWITCH_NIS <= self.window_sum(cur) {
+        // Over the challenger's reads (all of them, up to a window): with sparse reads a
+        // selection that is badly lost must not be kept for a whole window.
+        let n = (b.age as usize).min(w);
+        if self.window_n(best, n).0 + SWITCH_NIS <= self.window_n(cur, n).0 {
             best
         } else {
             cur
@@ -775,18 +777,19 @@ impl<F: Filter> HypothesisBank<F> {
     /// Sum of slot `i`'s normalised innovations over the last `lost_window` reads, and their
     /// measurement dimensions (the slot has at least that many reads).
     fn window(&self, i: usize) -> (f64, usize) {
+        self.window_n(i, self.params.lost_window)
+    }
+
+    /// The same over the last `n` (≤ the slot's age, ≤ [`MAX_WINDOW`]) reads.
+    fn window_n(&self, i: usize, n: usize) -> (f64, usize) {
         let s = &self.slots[i];
         let (mut sum, mut k) = (0.0, 0usize);
-        for j in 0..self.params.lost_window {
+        for j in 0..n {
             let idx = (s.age as usize - 1 - j) % MAX_WINDOW;
             sum += s.nis[idx];
             k += s.dims[idx] as usize;
         }
         (sum, k)
-    }
-
-    fn window_sum(&self, i: usize) -> f64 {
-        self.window(i).0
     }
 
     /// The live slot with the largest weight (offline selection after the last read).
