@@ -31,8 +31,8 @@
 //!   quiet, without making it lag at every turn.
 //! - **Probation.** A re-seeded or spawned hypothesis is not selected before it has seen a few
 //!   reads, so one lucky read cannot make the estimate jump; a re-seeded one far from an
-//!   established selection must moreover have a full `lost_window` of reads and explain them
-//!   clearly better than the selection.
+//!   established selection must moreover explain its reads (up to `lost_window` of them)
+//!   clearly better than the selection explains the same reads.
 //! - **Duplicates merged.** Instances that have collapsed onto the selected one (within a fraction
 //!   of its standard deviation) are merged into it (weights added), which makes `conf` mean
 //!   "how much of the belief is on this track", and frees their slots.
@@ -740,8 +740,8 @@ impl<F: Filter> HypothesisBank<F> {
     /// selection (one with a full window of reads) takes over only if it explains its own
     /// reads (up to a window) clearly better than the selection explains the same reads
     /// ([`SWITCH_NIS`]): a re-seeded hypothesis' weight lead won on a noisy read or two never
-    /// makes the estimate jump. (Initial hypotheses have the whole run
-    /// behind their weights; spawned ones start at the selection's distance.)
+    /// makes the estimate jump. (Initial hypotheses have the whole run behind their weights;
+    /// spawned ones start at the selection's distance.)
     fn select(&self) -> usize {
         let mut best = None;
         let mut bw = f64::NEG_INFINITY;
