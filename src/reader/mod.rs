@@ -214,6 +214,33 @@ impl<C: Connect> Driver<C> {
         }
     }
 
+    /// After a failed attempt: logs it (a warning the first time in a row, then quietly), tells
+    /// the daemon it is waiting, flushes the recording, and pauses until the next try. `true`
+    /// when a shutdown came meanwhile.
+    async fn wait_to_retry(
+        &mut self,
+        failures_in_a_row: &mut u32,
+        path: &str,
+        what: String,
+        reason: String,
+    ) -> bool {
+        if *failures_in_a_row == 0 {
+            tracing::warn!("{what}");
+        } else {
+            tracing::debug!("{what}");
+        }
+        *failures_in_a_row += 1;
+        let _ = self
+            .out
+            .send(ReaderEvent::Waiting {
+                path: path.to_string(),
+                reason,
+            })
+            .await;
+        self.tap.flush_recording();
+        Self::pause(&mut self.shutdown, self.opts.retry_interval).await
+    }
+
     /// Runs until shutdown (`Ok`) or a configuration the module refuses (`Err`, fatal).
     /// Every other failure closes the port, reports it, and starts over after the retry
     /// interval, keeping the tap (and so the reads stage and the recording).
@@ -233,20 +260,11 @@ impl<C: Connect> Driver<C> {
             let port = match port {
                 Ok(p) => p,
                 Err(e) => {
-                    if failures_in_a_row == 0 {
-                        tracing::warn!("{e}; retrying every {:?}", self.opts.retry_interval);
-                    } else {
-                        tracing::debug!("{e}");
-                    }
-                    failures_in_a_row += 1;
-                    let _ = self
-                        .out
-                        .send(ReaderEvent::Waiting {
-                            path: path.clone(),
-                            reason: e.to_string(),
-                        })
-                        .await;
-                    if Self::pause(&mut self.shutdown, self.opts.retry_interval).await {
+                    let what = format!("{e}; retrying every {:?}", self.opts.retry_interval);
+                    if self
+                        .wait_to_retry(&mut failures_in_a_row, &path, what, e.to_string())
+                        .await
+                    {
                         break Ok(());
                     }
                     continue;
@@ -275,21 +293,11 @@ impl<C: Connect> Driver<C> {
                 Err(e) => {
                     s.forward_events().await;
                     drop(s);
-                    if failures_in_a_row == 0 {
-                        tracing::warn!("{path}: could not start the reader: {e}");
-                    } else {
-                        tracing::debug!("{path}: could not start the reader: {e}");
-                    }
-                    failures_in_a_row += 1;
-                    let _ = self
-                        .out
-                        .send(ReaderEvent::Waiting {
-                            path: path.clone(),
-                            reason: e.to_string(),
-                        })
-                        .await;
-                    self.tap.flush_recording();
-                    if Self::pause(&mut self.shutdown, self.opts.retry_interval).await {
+                    let what = format!("{path}: could not start the reader: {e}");
+                    if self
+                        .wait_to_retry(&mut failures_in_a_row, &path, what, e.to_string())
+                        .await
+                    {
                         break Ok(());
                     }
                     continue;
