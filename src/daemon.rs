@@ -254,6 +254,7 @@ pub fn main(args: DaemonArgs) -> u8 {
     }
     let source = loaded.source.to_string();
     let cfg = loaded.config;
+    crate::logging::apply_level(cfg.log.level);
     if let Err(e) = cfg.validate_for_live(&source) {
         eprintln!("{e}");
         return EXIT_USAGE;

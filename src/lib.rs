@@ -17,6 +17,7 @@ pub mod capture;
 pub mod config;
 pub mod daemon;
 pub mod filter;
+pub mod logging;
 pub mod mercury;
 pub mod model;
 pub mod output;

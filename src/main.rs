@@ -77,14 +77,7 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_env("M6E_TRACK_LOG")
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .init();
+    m6e_track::logging::init();
     if let Some(Command::Simulate(args)) = &cli.command {
         return match args.run() {
             Ok(summary) => {
@@ -152,8 +145,9 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
     if let Some(w) = &loaded.warning {
         tracing::warn!("{w}");
     }
-    tracing::info!("configuration: {}", loaded.source);
     let cfg = loaded.config;
+    m6e_track::logging::apply_level(cfg.log.level);
+    tracing::info!("configuration: {}", loaded.source);
     let tracker = match Tracker::from_config(&cfg) {
         Ok(t) => t,
         Err(e) => {

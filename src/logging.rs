@@ -1,0 +1,44 @@
+//! Logs to stderr through `tracing`, at the configuration's `[log] level`.
+//!
+//! Logging starts before the configuration is read (its errors are logged too), at `info`; once
+//! a configuration is loaded, [`apply_level`] switches to its level. The environment variable
+//! `M6E_TRACK_LOG` (a full `tracing` filter, e.g. `m6e_track::reader=debug`) overrides both.
+
+use std::sync::OnceLock;
+
+use tracing_subscriber::layer::SubscriberExt;
+use tracing_subscriber::util::SubscriberInitExt;
+use tracing_subscriber::{reload, EnvFilter, Registry};
+
+use crate::config::LogLevel;
+
+/// The environment variable that overrides `[log] level`.
+pub const ENV: &str = "M6E_TRACK_LOG";
+
+static LEVEL: OnceLock<reload::Handle<EnvFilter, Registry>> = OnceLock::new();
+
+/// Installs the stderr subscriber (once; later calls do nothing).
+pub fn init() {
+    let from_env = EnvFilter::try_from_env(ENV).ok();
+    let overridden = from_env.is_some();
+    let (filter, handle) = reload::Layer::new(from_env.unwrap_or_else(|| EnvFilter::new("info")));
+    let fmt = tracing_subscriber::fmt::layer()
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()));
+    if tracing_subscriber::registry()
+        .with(filter)
+        .with(fmt)
+        .try_init()
+        .is_ok()
+        && !overridden
+    {
+        let _ = LEVEL.set(handle);
+    }
+}
+
+/// Logs at `level` from now on, unless `M6E_TRACK_LOG` chose the filter.
+pub fn apply_level(level: LogLevel) {
+    if let Some(handle) = LEVEL.get() {
+        let _ = handle.reload(EnvFilter::new(level.as_str()));
+    }
+}
