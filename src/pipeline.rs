@@ -182,3 +182,90 @@ pub fn status_object(t_us: u64, status: StatusWord) -> objects::Status {
         message,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::track::PairSpec;
+
+    fn pipeline() -> Pipeline {
+        let spec = PairSpec {
+            name: "gripper".into(),
+            probe_epc: "E28011700000020A0B0C0D01".parse().unwrap(),
+            target_epc: None,
+            antenna: None,
+            stale_after_us: 2_000_000,
+            model: crate::model::ModelParams::default(),
+            filter: crate::filter::bank::BankParams::default(),
+        };
+        Pipeline::new(Tracker::new(vec![spec]).unwrap(), false, None)
+    }
+
+    fn nano() -> VersionInfo {
+        let mut v = crate::sim::stream::SIM_VERSION;
+        v.hardware = [0x30, 0x00, 0x00, 0x02];
+        v
+    }
+
+    fn run(p: &mut Pipeline, events: &[ReadEvent]) -> Vec<Object> {
+        let mut out = Vec::new();
+        for e in events {
+            p.on_event(e, &mut |o| out.push(o));
+        }
+        out
+    }
+
+    #[test]
+    fn a_nano_is_announced_once_and_its_pairs_go_phase_less() {
+        let mut p = pipeline();
+        let version = ReadEvent::Version {
+            t_us: 10,
+            version: nano(),
+        };
+        let boot = ReadEvent::Boot {
+            t_us: 20,
+            version: nano(),
+        };
+        let out = run(&mut p, &[version, boot]);
+        let statuses: Vec<_> = out
+            .iter()
+            .filter_map(|o| match o {
+                Object::Status(s) => Some(s),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(statuses.len(), 1, "{out:?}");
+        assert_eq!(
+            (statuses[0].code, statuses[0].name.as_str()),
+            (0, "no phase")
+        );
+        assert!(out
+            .iter()
+            .any(|o| matches!(o, Object::Pair(p) if p.reason.contains("RSSI alone"))));
+    }
+
+    #[test]
+    fn an_m6e_is_not_phase_less_and_cycle_statuses_become_status_objects() {
+        let mut p = pipeline();
+        let out = run(
+            &mut p,
+            &[
+                ReadEvent::Version {
+                    t_us: 10,
+                    version: crate::sim::stream::SIM_VERSION,
+                },
+                ReadEvent::Status {
+                    t_us: 2_500_000,
+                    status: StatusWord(0x0504),
+                },
+            ],
+        );
+        assert_eq!(out.len(), 1, "{out:?}");
+        let Object::Status(s) = &out[0] else {
+            panic!("{out:?}")
+        };
+        assert_eq!((s.t, s.code), (2.5, 1284));
+        assert_eq!(s.name, "temperature exceeds limits");
+        assert_eq!(p.counters().status_objects, 1);
+    }
+}
