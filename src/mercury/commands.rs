@@ -71,6 +71,45 @@ pub mod region {
         ("OPEN", OPEN),
     ];
 
+    /// Channel plans of the regions mercury.md 4.4 gives (kHz, inclusive, from the Nano's
+    /// release notes): the firmware refuses a channel outside its region's bands (0x0104 /
+    /// 0x0105). Regions not listed are not checked.
+    pub const BANDS_KHZ: &[(&str, &[(u32, u32)])] = &[
+        ("EU3", &[(865_600, 867_600)]),
+        ("IN", &[(865_000, 867_000)]),
+        ("NA2", &[(917_400, 927_200)]),
+        ("NA3", &[(917_500, 922_500)]),
+        ("JP", &[(916_800, 923_400)]),
+        ("PRC", &[(920_125, 924_875)]),
+        ("KR2", &[(917_000, 923_500)]),
+        ("AU", &[(920_000, 926_000)]),
+        ("NZ", &[(922_000, 927_500)]),
+        ("OPEN", &[(859_000, 873_000), (915_000, 930_000)]),
+    ];
+
+    /// The bands of a region name (case-insensitive), if its channel plan is known.
+    pub fn bands_khz(name: &str) -> Option<&'static [(u32, u32)]> {
+        BANDS_KHZ
+            .iter()
+            .find(|(n, _)| n.eq_ignore_ascii_case(name))
+            .map(|&(_, b)| b)
+    }
+
+    /// `Err` with the region's bands spelt out when `freq_khz` lies outside them; `Ok` when it
+    /// lies inside, or when the region's plan is not known.
+    pub fn check_channel(name: &str, freq_khz: u32) -> Result<(), String> {
+        match bands_khz(name) {
+            Some(bands) if !bands.iter().any(|&(lo, hi)| (lo..=hi).contains(&freq_khz)) => {
+                let spelt: Vec<String> = bands
+                    .iter()
+                    .map(|(lo, hi)| format!("{lo}..={hi} kHz"))
+                    .collect();
+                Err(spelt.join(", "))
+            }
+            _ => Ok(()),
+        }
+    }
+
     /// Code of a region name, case-insensitive.
     pub fn from_name(name: &str) -> Option<u8> {
         NAMES
@@ -543,6 +582,19 @@ mod tests {
         s.split_whitespace()
             .map(|b| u8::from_str_radix(b, 16).unwrap())
             .collect()
+    }
+
+    #[test]
+    fn channels_are_checked_against_the_region_plan() {
+        assert_eq!(region::check_channel("eu3", 867_500), Ok(()));
+        assert_eq!(
+            region::check_channel("EU3", 915_000),
+            Err("865600..=867600 kHz".to_string())
+        );
+        assert!(region::check_channel("OPEN", 920_000).is_ok());
+        assert!(region::check_channel("OPEN", 900_000).is_err());
+        // No plan known: not checked here (the module itself answers).
+        assert_eq!(region::check_channel("RU", 915_000), Ok(()));
     }
 
     /// The minimum streaming sequence of mercury.md 8 and the other frames of section 4.

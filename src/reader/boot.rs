@@ -59,21 +59,11 @@ impl StartPlan {
                 "reader.region = \"{name}\" is not a Mercury region"
             )));
         };
-        if let Some((_, bands)) = crate::sim::scenario::REGION_BANDS_KHZ
-            .iter()
-            .find(|(n, _)| n.eq_ignore_ascii_case(&name))
-        {
-            for &f in &r.frequencies_khz {
-                if !bands.iter().any(|&(lo, hi)| (lo..=hi).contains(&f)) {
-                    let bands: Vec<String> = bands
-                        .iter()
-                        .map(|(lo, hi)| format!("{lo}..={hi} kHz"))
-                        .collect();
-                    return Err(ReaderError::Refused(format!(
-                        "reader.frequencies_khz: {f} kHz is outside region {name} ({})",
-                        bands.join(", ")
-                    )));
-                }
+        for &f in &r.frequencies_khz {
+            if let Err(bands) = crate::mercury::commands::region::check_channel(&name, f) {
+                return Err(ReaderError::Refused(format!(
+                    "reader.frequencies_khz: {f} kHz is outside region {name} ({bands})"
+                )));
             }
         }
         let target = match config.reader.target {

@@ -39,7 +39,6 @@ use crate::reader::{Connect, Port, TransportError};
 use crate::reads::Epc;
 use crate::sim::measure::{quantize_phase_deg, quantize_rssi_dbm};
 use crate::sim::rng::{SimRng, Stream};
-use crate::sim::scenario::REGION_BANDS_KHZ;
 use crate::sim::trajectory::Trajectory;
 
 /// The module family the fake claims to be.
@@ -397,10 +396,7 @@ impl FakeModule {
             return self.state.hop_khz[self.channel];
         }
         let name = region::name(self.state.region).unwrap_or("OPEN");
-        REGION_BANDS_KHZ
-            .iter()
-            .find(|(n, _)| n.eq_ignore_ascii_case(name))
-            .map_or(915_000, |(_, b)| (b[0].0 + b[0].1) / 2)
+        region::bands_khz(name).map_or(915_000, |b| (b[0].0 + b[0].1) / 2)
     }
 
     /// The next tag frame or end-of-cycle frame of the stream.
@@ -590,14 +586,7 @@ impl FakeModule {
             }
             Command::SetFrequencyHopTable { freqs_khz } => {
                 let name = region::name(self.state.region).unwrap_or("NONE");
-                let bands = REGION_BANDS_KHZ
-                    .iter()
-                    .find(|(n, _)| n.eq_ignore_ascii_case(name));
-                let inside = |f: u32| {
-                    bands.map_or(true, |(_, b)| {
-                        b.iter().any(|&(lo, hi)| (lo..=hi).contains(&f))
-                    })
-                };
+                let inside = |f: u32| region::check_channel(name, f).is_ok();
                 if self.state.region == region::NONE {
                     reply(out, 0x0105, &[]);
                 } else if freqs_khz.iter().all(|&f| inside(f)) {

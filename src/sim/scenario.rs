@@ -162,22 +162,6 @@ pub enum ScenarioError {
     DuplicatePair(String),
 }
 
-/// Channel plans of the regions mercury.md 4.4 gives (kHz, inclusive): a channel outside its
-/// region's bands is refused, as the firmware would (0x0104 / 0x0105). Regions not listed are
-/// not checked.
-pub const REGION_BANDS_KHZ: &[(&str, &[(u32, u32)])] = &[
-    ("EU3", &[(865_600, 867_600)]),
-    ("IN", &[(865_000, 867_000)]),
-    ("NA2", &[(917_400, 927_200)]),
-    ("NA3", &[(917_500, 922_500)]),
-    ("JP", &[(916_800, 923_400)]),
-    ("PRC", &[(920_125, 924_875)]),
-    ("KR2", &[(917_000, 923_500)]),
-    ("AU", &[(920_000, 926_000)]),
-    ("NZ", &[(922_000, 927_500)]),
-    ("OPEN", &[(859_000, 873_000), (915_000, 930_000)]),
-];
-
 /// Bytes of one streamed tag frame with metadata 0x01FF and a 96-bit EPC (mercury.md 5.2).
 pub const TAG_FRAME_BYTES_96: usize = 47;
 
@@ -251,22 +235,13 @@ impl Scenario {
         if r.frequencies_khz.is_empty() || r.frequencies_khz.len() > 62 {
             return Err(ScenarioError::BadChannels(r.frequencies_khz.len()));
         }
-        if let Some((_, bands)) = REGION_BANDS_KHZ
-            .iter()
-            .find(|(n, _)| n.eq_ignore_ascii_case(&r.region))
-        {
-            for &f in &r.frequencies_khz {
-                if !bands.iter().any(|&(lo, hi)| (lo..=hi).contains(&f)) {
-                    let bands: Vec<String> = bands
-                        .iter()
-                        .map(|(lo, hi)| format!("{lo}..{hi} kHz"))
-                        .collect();
-                    return Err(ScenarioError::ChannelOutsideRegion {
-                        freq_khz: f,
-                        region: r.region.clone(),
-                        bands: bands.join(", "),
-                    });
-                }
+        for &f in &r.frequencies_khz {
+            if let Err(bands) = crate::mercury::commands::region::check_channel(&r.region, f) {
+                return Err(ScenarioError::ChannelOutsideRegion {
+                    freq_khz: f,
+                    region: r.region.clone(),
+                    bands,
+                });
             }
         }
         if r.hop_dwell_ms == 0 {
