@@ -236,9 +236,8 @@ async fn poll_gives_last_dist_per_pair_and_devices_the_readers() {
         .collect();
     assert_eq!(dists, [("door".into(), 1.5), ("gripper".into(), 2.0)]);
     assert_eq!(
-        poll["dists"][1]["class"],
-        Value::Null,
-        "inner DISTs carry no class"
+        poll["dists"][1]["class"], "DIST",
+        "inner DISTs are whole DIST objects"
     );
     // POLL follows the client's pair filter.
     c.request(r#"?WATCH={"pairs":["door"]}"#).await;
@@ -250,6 +249,7 @@ async fn poll_gives_last_dist_per_pair_and_devices_the_readers() {
     assert_eq!(devices["class"], "DEVICES");
     let list = devices["devices"].as_array().unwrap();
     assert_eq!(list.len(), 2);
+    assert_eq!(list[0]["class"], "DEVICE");
     assert_eq!(list[0]["path"], "/dev/m6e");
     assert_eq!(
         list[0]["activated"], false,

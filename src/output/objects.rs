@@ -190,16 +190,40 @@ pub struct Watch {
     pub pairs: Option<Vec<String>>,
 }
 
-/// `POLL`: the last `DIST` of each pair.
+/// `POLL`: the last `DIST` of each pair, each a whole `DIST` object with its `class` (as gpsd's
+/// `POLL` carries whole `TPV` objects), so a client parses them like streamed ones.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Poll {
+    #[serde(serialize_with = "with_class")]
     pub dists: Vec<Dist>,
 }
 
-/// `DEVICES`: the known readers.
+/// `DEVICES`: the known readers, each a whole `DEVICE` object.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Devices {
+    #[serde(serialize_with = "with_class")]
     pub devices: Vec<Device>,
+}
+
+/// Serialises each item as the output object it is, `class` first.
+fn with_class<T, S>(items: &[T], s: S) -> Result<S::Ok, S::Error>
+where
+    T: Clone + Into<Object>,
+    S: serde::Serializer,
+{
+    s.collect_seq(items.iter().map(|item| item.clone().into()))
+}
+
+impl From<Dist> for Object {
+    fn from(d: Dist) -> Object {
+        Object::Dist(d)
+    }
+}
+
+impl From<Device> for Object {
+    fn from(d: Device) -> Object {
+        Object::Device(d)
+    }
 }
 
 /// Microseconds on the run clock to seconds (exact to the microsecond in the JSON text).
