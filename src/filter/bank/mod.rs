@@ -1,0 +1,555 @@
+//! The multi-hypothesis bank (paper Sec. III-A/B "MHEKF"/"MHUKF"), made robust.
+//!
+//! n_f filter instances start evenly over [d_min, d_max] with σ_d0 = (d_max − d_min)/n_f/6 and
+//! v = 0 (paper Sec. III-A). Each read steps every live instance and adds −½·NIS to its
+//! log-space weight (eqs. 12 and 20); weights are kept bounded by subtracting the maximum. The
+//! online estimate is the instance with the largest weight at each read; the offline one is the
+//! instance with the largest final weight ([`Bank::best_slot`]).
+//!
+//! Beyond the paper (DESIGN.md "The estimator"):
+//! - **Physical hypotheses.** An instance whose d leaves [d_floor, d_ceiling] (or whose filter
+//!   fails) is dropped; [d_min, d_max] is only where instances start and are re-seeded, so a
+//!   target may be tracked beyond d_max.
+//! - **Noise scale inferred.** The configured σ_RSSI and σ_φ are a floor: a robust running mean
+//!   of the selected instance's per-component normalised squared innovations inflates R (up to
+//!   [`NOISE_SCALE_MAX`]×) when the reads are noisier than assumed. A σ assumed too small makes
+//!   every weight update (eqs. 12/20) overconfident, so that one noisy read moves a far-off
+//!   hypothesis ahead by many nats, and makes the absolute χ² lost test below fail on a good
+//!   track; a real reader's noise is not known in advance (tests/noise_mismatch.rs).
+//! - **Lost detection.** The selected instance's normalised innovations over the last
+//!   `lost_window` reads are tested against the χ² bound they would meet if it explained the
+//!   reads; failing it makes the state `lost`.
+//! - **Recovery.** Losing (or losing most slots) triggers re-seeding: the distances that best
+//!   explain the recent reads are found on a grid over [d_floor, d_ceiling] and free or hopeless
+//!   slots restart there, some nats behind the leader, so they take over only if they explain
+//!   the next reads clearly better. A good track is never replaced by this.
+//! - **Motion changes.** The paper's bank collapses onto one track that overshoots when the
+//!   target stops or turns. Once a second (of read time) a "the motion changed" hypothesis is
+//!   spawned at the selected one's distance with v = 0 and the initial velocity uncertainty,
+//!   in a hopeless slot; if the target stopped or turned it explains the next reads better and
+//!   takes over. So σ_dv can describe smooth motion between changes, which keeps the estimate
+//!   quiet, without making it lag at every turn.
+//! - **Probation.** A re-seeded or spawned hypothesis is not selected before it has seen a few
+//!   reads, so one lucky read cannot make the estimate jump; a re-seeded one far from an
+//!   established selection must moreover explain its reads (up to `lost_window` of them)
+//!   clearly better than the selection explains the same reads.
+//! - **Duplicates merged.** Instances that have collapsed onto the selected one (within a fraction
+//!   of its standard deviation) are merged into it (weights added), which makes `conf` mean
+//!   "how much of the belief is on this track", and frees their slots.
+//! - **Optional pruning.** Instances far behind the leader are dropped to save time; recovery
+//!   re-seeds slots when needed.
+//! - **Phase-less mode.** With a reader that reports no phase, the bank runs on RSSI alone
+//!   ([`PhaseMode`]); `auto` detects a constant phase over the first reads and says so in
+//!   [`Estimate::phase_used`].
+//!
+//! No allocation after [`Bank::new`]: every buffer is sized there.
+
+mod io;
+mod lost;
+mod params;
+mod reseed;
+mod select;
+#[cfg(test)]
+mod tests;
+
+pub use io::{BankCounters, BankState, Estimate, HypothesisView, Read, ReadError};
+pub use lost::NOISE_SCALE_MAX;
+pub use params::{BankError, BankParams, FilterKind, PhaseMode, MAX_WINDOW, PHASE_AUTO_READS};
+
+use super::linalg::Cov2;
+use super::{Ekf, Filter, FilterError, MeasNoise, Observation, Ukf};
+use crate::model::{wrap_mod_pi, Model, ModelParams};
+use lost::{chi2_quantile, NOISE_SCALE_PRIOR_READS};
+use reseed::{GRID, RESEED_CANDIDATES, SPAWN_EVERY_S};
+
+/// `conf` needed (with a passing innovation test) for `tracking`.
+const CONF_TRACKING: f64 = 0.5;
+/// A re-seeded or spawned hypothesis is not selected before it has seen this many reads (one
+/// lucky read must not make the estimate jump).
+const PROBATION_READS: u32 = 3;
+
+/// One hypothesis slot.
+#[derive(Debug, Clone)]
+struct Slot<F> {
+    filter: F,
+    /// Log-space weight w̄ (eqs. 12/20), relative to the leader (≤ 0).
+    w: f64,
+    alive: bool,
+    /// Reads since this slot was (re)seeded.
+    age: u32,
+    /// Re-seeded or spawned (on probation until `PROBATION_READS` reads), not an initial one.
+    fresh: bool,
+    /// Re-seeded from the grid (a distance unrelated to the track), not spawned or initial.
+    reseeded: bool,
+    /// Normalised innovations of the last reads, a ring indexed by `age`.
+    nis: [f64; MAX_WINDOW],
+    /// Measurement dimensions of those reads.
+    dims: [u8; MAX_WINDOW],
+    /// The last read's normalised squared innovation components (RSSI, phase).
+    last_nis: [f64; 2],
+}
+
+/// The multi-hypothesis bank over filter type `F` (use [`Bank`] to pick at run time).
+#[derive(Debug, Clone)]
+pub struct HypothesisBank<F: Filter> {
+    model: Model,
+    params: BankParams,
+    slots: Vec<Slot<F>>,
+    /// The R the filters use now: `noise_base` times the inferred `noise_scale`.
+    noise: MeasNoise,
+    /// The R of the parameters (`sigma_rssi_db`, `sigma_phase_deg`).
+    noise_base: MeasNoise,
+    /// Running means of the selected hypothesis' clipped normalised squared innovations
+    /// (RSSI, phase), in units of the base R, and how many reads they hold.
+    noise_mean: [f64; 2],
+    noise_reads: f64,
+    t_prev: Option<f64>,
+    phase_on: bool,
+    /// Auto phase detection: still undecided, and the reads seen so far.
+    phase_undecided: bool,
+    first_reads: Vec<Read>,
+    /// Recent reads (for re-seeding), a ring.
+    recent: Vec<Read>,
+    recent_next: usize,
+    recent_len: usize,
+    /// Grid costs for re-seeding.
+    grid_cost: Vec<f64>,
+    cands: Vec<f64>,
+    selected: usize,
+    lost: bool,
+    /// Read time of the last spawn.
+    t_spawn: Option<f64>,
+    /// Reads since the last re-seeding.
+    reads_since_reseed: u32,
+    /// χ² bound for the window test, per measurement dimension sum (index = Σ dims).
+    chi2_bound: Vec<f64>,
+    counters: BankCounters,
+    last: Option<Estimate>,
+}
+
+/// The bank the daemon holds: MHUKF or MHEKF chosen by [`BankParams::kind`].
+#[derive(Debug, Clone)]
+pub enum Bank {
+    Ukf(HypothesisBank<Ukf>),
+    Ekf(HypothesisBank<Ekf>),
+}
+
+impl Bank {
+    pub fn new(model: Model, params: BankParams) -> Result<Bank, BankError> {
+        Ok(match params.kind {
+            FilterKind::Mhukf => Bank::Ukf(HypothesisBank::new(model, params)?),
+            FilterKind::Mhekf => Bank::Ekf(HypothesisBank::new(model, params)?),
+        })
+    }
+
+    /// Feed one read; the estimate after it, or why it was refused (counted, bank unchanged).
+    pub fn step(&mut self, read: &Read) -> Result<Estimate, ReadError> {
+        match self {
+            Bank::Ukf(b) => b.step(read),
+            Bank::Ekf(b) => b.step(read),
+        }
+    }
+
+    /// Back to the initial hypotheses (e.g. after the pair went stale).
+    pub fn reset(&mut self) {
+        match self {
+            Bank::Ukf(b) => b.reset(),
+            Bank::Ekf(b) => b.reset(),
+        }
+    }
+
+    /// The slot with the largest weight now (offline selection: call after the last read).
+    pub fn best_slot(&self) -> usize {
+        match self {
+            Bank::Ukf(b) => b.best_slot(),
+            Bank::Ekf(b) => b.best_slot(),
+        }
+    }
+
+    pub fn counters(&self) -> BankCounters {
+        match self {
+            Bank::Ukf(b) => b.counters(),
+            Bank::Ekf(b) => b.counters(),
+        }
+    }
+
+    pub fn last_estimate(&self) -> Option<Estimate> {
+        match self {
+            Bank::Ukf(b) => b.last,
+            Bank::Ekf(b) => b.last,
+        }
+    }
+
+    /// Slot `i`, when live (see [`HypothesisBank::hypothesis`]).
+    pub fn hypothesis(&self, i: usize) -> Option<HypothesisView> {
+        match self {
+            Bank::Ukf(b) => b.hypothesis(i),
+            Bank::Ekf(b) => b.hypothesis(i),
+        }
+    }
+
+    pub fn params(&self) -> &BankParams {
+        match self {
+            Bank::Ukf(b) => b.params(),
+            Bank::Ekf(b) => b.params(),
+        }
+    }
+
+    /// The inferred noise scale (RSSI, phase), see [`HypothesisBank::noise_scale`].
+    pub fn noise_scale(&self) -> [f64; 2] {
+        match self {
+            Bank::Ukf(b) => b.noise_scale(),
+            Bank::Ekf(b) => b.noise_scale(),
+        }
+    }
+
+    /// Whether the phase is being used (false once running phase-less).
+    pub fn phase_used(&self) -> bool {
+        match self {
+            Bank::Ukf(b) => b.phase_on,
+            Bank::Ekf(b) => b.phase_on,
+        }
+    }
+}
+
+impl<F: Filter> HypothesisBank<F> {
+    /// A bank of `params.hypotheses` instances of `F` over `model`. The model's own floor is
+    /// raised to `d_floor_m` if lower, so no hypothesis is ever evaluated nearer the pole.
+    pub fn new(model: Model, params: BankParams) -> Result<HypothesisBank<F>, BankError> {
+        params.validate()?;
+        let model = if model.d_floor_m() < params.d_floor_m {
+            Model::new(ModelParams {
+                d_floor_m: params.d_floor_m,
+                ..model.params().clone()
+            })
+            .expect("raising a valid model's floor keeps it valid")
+        } else {
+            model
+        };
+        let noise = MeasNoise {
+            var_rssi: params.sigma_rssi_db.powi(2),
+            var_phase: params.sigma_phase_deg.to_radians().powi(2),
+        };
+        let n = params.hypotheses;
+        let dummy = Slot {
+            filter: F::init(params.d_min_m, 0.0, Cov2::diag(1.0, 1.0)),
+            w: 0.0,
+            alive: false,
+            age: 0,
+            fresh: false,
+            reseeded: false,
+            nis: [0.0; MAX_WINDOW],
+            dims: [0; MAX_WINDOW],
+            last_nis: [0.0; 2],
+        };
+        let chi2_bound = (0..=2 * MAX_WINDOW)
+            .map(|k| {
+                if k == 0 {
+                    f64::INFINITY
+                } else {
+                    chi2_quantile(k as f64, params.lost_p)
+                }
+            })
+            .collect();
+        let mut bank = HypothesisBank {
+            model,
+            phase_on: params.phase != PhaseMode::Off,
+            phase_undecided: params.phase == PhaseMode::Auto,
+            first_reads: Vec::with_capacity(PHASE_AUTO_READS),
+            slots: vec![dummy; n],
+            noise,
+            noise_base: noise,
+            noise_mean: [1.0; 2],
+            noise_reads: NOISE_SCALE_PRIOR_READS,
+            t_prev: None,
+            recent: vec![
+                Read {
+                    t_s: 0.0,
+                    rssi_dbm: 0.0,
+                    phase_deg: 0.0,
+                    freq_khz: 0
+                };
+                MAX_WINDOW
+            ],
+            recent_next: 0,
+            recent_len: 0,
+            grid_cost: vec![0.0; GRID],
+            cands: Vec::with_capacity(RESEED_CANDIDATES),
+            selected: 0,
+            lost: false,
+            t_spawn: None,
+            reads_since_reseed: 0,
+            chi2_bound,
+            counters: BankCounters::default(),
+            last: None,
+            params,
+        };
+        bank.reset();
+        Ok(bank)
+    }
+
+    pub fn params(&self) -> &BankParams {
+        &self.params
+    }
+
+    pub fn counters(&self) -> BankCounters {
+        self.counters
+    }
+
+    /// Back to the paper's initial hypotheses: n_f instances evenly over [d_min, d_max],
+    /// σ_d0 = (d_max − d_min)/n_f/6, v = 0, σ_v0, weights 0; and to the configured R (the noise
+    /// scale is learnt again: a re-initialised pair may be read under other conditions).
+    pub fn reset(&mut self) {
+        let n = self.slots.len();
+        let p = &self.params;
+        let span = p.d_max_m - p.d_min_m;
+        let sd0 = span / n as f64 / 6.0;
+        let cov = Cov2::diag(sd0 * sd0, p.sigma_v0_mps * p.sigma_v0_mps);
+        for (i, s) in self.slots.iter_mut().enumerate() {
+            // Centres of n equal segments of [d_min, d_max].
+            let d = p.d_min_m + span * (i as f64 + 0.5) / n as f64;
+            s.filter = F::init(d, 0.0, cov);
+            s.w = 0.0;
+            s.alive = true;
+            s.age = 0;
+            s.fresh = false;
+            s.reseeded = false;
+        }
+        self.t_prev = None;
+        self.t_spawn = None;
+        self.reads_since_reseed = 0;
+        self.phase_on = p.phase != PhaseMode::Off;
+        self.phase_undecided = p.phase == PhaseMode::Auto;
+        self.first_reads.clear();
+        self.recent_len = 0;
+        self.recent_next = 0;
+        self.selected = 0;
+        self.lost = false;
+        self.last = None;
+        self.noise = self.noise_base;
+        self.noise_mean = [1.0; 2];
+        self.noise_reads = NOISE_SCALE_PRIOR_READS;
+    }
+
+    /// Slot `i`, when live (e.g. to record per-hypothesis trajectories for offline selection:
+    /// a slot whose `age` restarted was re-seeded and begins a new trajectory).
+    pub fn hypothesis(&self, i: usize) -> Option<HypothesisView> {
+        let s = self.slots.get(i)?;
+        s.alive.then(|| {
+            let [d_m, v_mps] = s.filter.mean();
+            HypothesisView {
+                d_m,
+                v_mps,
+                cov: s.filter.cov(),
+                log_weight: s.w,
+                age: s.age,
+            }
+        })
+    }
+
+    /// Number of slots (n_f).
+    pub fn len(&self) -> usize {
+        self.slots.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.slots.is_empty()
+    }
+
+    fn validate_read(read: &Read) -> Result<(), ReadError> {
+        if !read.t_s.is_finite() {
+            return Err(ReadError::Time(read.t_s));
+        }
+        if !(read.rssi_dbm.is_finite() && (-150.0..=30.0).contains(&read.rssi_dbm)) {
+            return Err(ReadError::Rssi(read.rssi_dbm));
+        }
+        if !(read.phase_deg.is_finite() && (0.0..=360.0).contains(&read.phase_deg)) {
+            return Err(ReadError::Phase(read.phase_deg));
+        }
+        if !(100_000..=6_000_000).contains(&read.freq_khz) {
+            return Err(ReadError::Frequency(read.freq_khz));
+        }
+        Ok(())
+    }
+
+    /// Feed one read. Refused reads are counted and leave the bank unchanged. Δt is the time
+    /// since the previous accepted read, clamped at 0 (times never go backwards).
+    pub fn step(&mut self, read: &Read) -> Result<Estimate, ReadError> {
+        if let Err(e) = Self::validate_read(read) {
+            self.counters.rejected += 1;
+            return Err(e);
+        }
+        self.counters.reads += 1;
+        if self.phase_undecided {
+            if self.first_reads.len() < PHASE_AUTO_READS {
+                self.first_reads.push(*read);
+            }
+            let p0 = self.first_reads[0].phase_deg;
+            if self.first_reads.iter().any(|r| r.phase_deg != p0) {
+                // The phase varies: it is real.
+                self.phase_undecided = false;
+                self.first_reads.clear();
+            } else if self.first_reads.len() == PHASE_AUTO_READS {
+                let r0 = self.first_reads[0];
+                let others_vary = self
+                    .first_reads
+                    .iter()
+                    .any(|r| r.rssi_dbm != r0.rssi_dbm || r.freq_khz != r0.freq_khz);
+                if !others_vary {
+                    // Nothing varied at all (a still target, a quiet reader, one channel): no
+                    // evidence against the phase, which is consistent. Keep it.
+                    self.phase_undecided = false;
+                    self.first_reads.clear();
+                    return self.step_inner(read);
+                }
+                // A constant phase while RSSI or channel change: junk. Restart on RSSI alone
+                // and replay what we saw.
+                let mut buf = [*read; PHASE_AUTO_READS];
+                buf.copy_from_slice(&self.first_reads);
+                let counters = self.counters;
+                self.reset();
+                self.counters = counters;
+                self.phase_undecided = false;
+                self.phase_on = false;
+                let mut est = None;
+                for r in &buf {
+                    est = Some(self.step_inner(r));
+                }
+                return est.expect("PHASE_AUTO_READS > 0");
+            }
+        }
+        self.step_inner(read)
+    }
+
+    fn step_inner(&mut self, read: &Read) -> Result<Estimate, ReadError> {
+        let dt = match self.t_prev {
+            Some(t0) => (read.t_s - t0).max(0.0),
+            None => 0.0,
+        };
+        let q_vv = self.params.sigma_dv_mps.powi(2) * dt;
+        let obs = Observation {
+            rssi_dbm: read.rssi_dbm,
+            phase_rad: self
+                .phase_on
+                .then(|| wrap_mod_pi(read.phase_deg.to_radians())),
+        };
+        let ch = self.model.channel(read.freq_khz);
+        let (floor, ceiling) = (self.params.d_floor_m, self.params.d_ceiling_m);
+        let span2 = (ceiling - floor).powi(2);
+        let mut any = false;
+        let mut wmax = f64::NEG_INFINITY;
+        let mut dropped = false;
+        for s in self.slots.iter_mut() {
+            if !s.alive {
+                continue;
+            }
+            match s.filter.step(dt, q_vv, &obs, &ch, &self.noise) {
+                Ok(inn) => {
+                    let d = s.filter.mean()[0];
+                    // Outside the physical range, or knowing nothing any more.
+                    if d < floor || d > ceiling || s.filter.cov().dd > span2 {
+                        s.alive = false;
+                        self.counters.out_of_range += 1;
+                        dropped = true;
+                        continue;
+                    }
+                    // Eqs. 12/20.
+                    s.w -= 0.5 * inn.nis;
+                    let k = s.age as usize % MAX_WINDOW;
+                    s.nis[k] = inn.nis;
+                    s.dims[k] = inn.dim;
+                    s.last_nis = [inn.nis_rssi, inn.nis_phase];
+                    s.age = s.age.saturating_add(1);
+                    any = true;
+                    wmax = wmax.max(s.w);
+                }
+                Err(FilterError::NotPositiveDefinite)
+                | Err(FilterError::NonFinite)
+                | Err(FilterError::SingularInnovation) => {
+                    s.alive = false;
+                    self.counters.filter_errors += 1;
+                    dropped = true;
+                }
+            }
+        }
+        self.t_prev = Some(read.t_s);
+        self.push_recent(read);
+        if !any {
+            // Nothing survived: start again from the paper's seeding (this read is lost).
+            let counters = self.counters;
+            self.reset();
+            self.counters = counters;
+            self.t_prev = Some(read.t_s);
+            return Err(ReadError::NoHypothesis);
+        }
+        self.rebase_and_prune(wmax);
+        self.selected = self.select();
+        self.merge_duplicates();
+
+        // Windowed normalised-innovation test on the selected hypothesis.
+        let window_ok = self.window_ok(self.selected);
+        let was_lost = self.lost;
+        self.lost = match window_ok {
+            Some(ok) => !ok,
+            None => self.lost,
+        };
+        if self.lost && !was_lost {
+            self.counters.lost += 1;
+        }
+        self.update_noise_scale();
+        // Re-seed when the selection is lost (and again every window while it stays lost), or
+        // when most slots have been dropped.
+        self.reads_since_reseed = self.reads_since_reseed.saturating_add(1);
+        let retry = self.reads_since_reseed as usize >= self.params.lost_window;
+        if (self.lost && (!was_lost || retry)) || (dropped && self.live() < self.slots.len() / 4) {
+            self.reseed();
+        }
+        if !self.lost && self.slots[self.selected].age >= PROBATION_READS {
+            let due = self.t_spawn.map_or(true, |t| read.t_s - t >= SPAWN_EVERY_S);
+            if due {
+                self.spawn();
+                self.t_spawn = Some(read.t_s);
+            }
+        }
+        Ok(self.estimate(read.t_s))
+    }
+
+    fn live(&self) -> usize {
+        self.slots.iter().filter(|s| s.alive).count()
+    }
+
+    fn estimate(&mut self, t_s: f64) -> Estimate {
+        let sel = self.selected;
+        let s = &self.slots[sel];
+        let [d, v] = s.filter.mean();
+        let p = s.filter.cov();
+        let mut total = 0.0;
+        let mut hyps = 0u32;
+        for s in self.slots.iter().filter(|s| s.alive) {
+            total += s.w.exp();
+            hyps += 1;
+        }
+        let conf = (s.w.exp() / total).clamp(0.0, 1.0);
+        let state = if self.lost {
+            BankState::Lost
+        } else if conf >= CONF_TRACKING && self.window_ok(sel) == Some(true) {
+            BankState::Tracking
+        } else {
+            BankState::Converging
+        };
+        let e = Estimate {
+            t_s,
+            d_m: d,
+            d_sd_m: p.dd.max(0.0).sqrt(),
+            v_mps: v,
+            v_sd_mps: p.vv.max(0.0).sqrt(),
+            state,
+            hyp: sel as u32,
+            hyps,
+            conf,
+            phase_used: self.phase_on,
+        };
+        self.last = Some(e);
+        e
+    }
+}

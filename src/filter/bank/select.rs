@@ -1,0 +1,117 @@
+//! Weights, selection (online and offline), merging of duplicates and pruning.
+
+use super::{HypothesisBank, PROBATION_READS};
+use crate::filter::Filter;
+
+/// Lowest log-weight, relative to the leader (bounded weights). A hypothesis this far behind
+/// has lost by e^-1000: it is dropped and its slot reused (spawning, re-seeding), which keeps
+/// the time per read down without touching any hypothesis that could still win.
+pub(super) const W_FLOOR: f64 = -1e3;
+/// Two hypotheses are duplicates within this many of the selected one's sds, in d and v.
+const MERGE_SDS: f64 = 0.25;
+/// Two hypotheses are "far apart" beyond this many sds of their combined d uncertainty.
+const FAR_SDS: f64 = 3.0;
+/// A far re-seeded hypothesis replaces an established selection only if its normalised
+/// innovations over its reads (up to `lost_window`) sum to at least this much less (≈ 5 nats)
+/// than the selection's over the same reads.
+const SWITCH_NIS: f64 = 10.0;
+
+impl<F: Filter> HypothesisBank<F> {
+    /// Bounded log-weights: leader at 0, floor at W_FLOOR; prune the hopeless if asked.
+    pub(super) fn rebase_and_prune(&mut self, wmax: f64) {
+        let prune = self.params.prune.then_some(-self.params.prune_nats);
+        for s in self.slots.iter_mut().filter(|s| s.alive) {
+            s.w -= wmax;
+            if s.w <= W_FLOOR || prune.is_some_and(|p| s.w < p) {
+                s.alive = false;
+                self.counters.pruned += 1;
+            }
+        }
+    }
+
+    /// The live slot with the largest weight among those off probation (online selection);
+    /// any live slot if all are on probation. A re-seeded leader far from an established
+    /// selection (one with a full window of reads) takes over only if it explains its own
+    /// reads (up to a window) clearly better than the selection explains the same reads
+    /// ([`SWITCH_NIS`]): a re-seeded hypothesis' weight lead won on a noisy read or two never
+    /// makes the estimate jump. (Initial hypotheses have the whole run behind their weights;
+    /// spawned ones start at the selection's distance.)
+    pub(super) fn select(&self) -> usize {
+        let mut best = None;
+        let mut bw = f64::NEG_INFINITY;
+        for (i, s) in self.slots.iter().enumerate() {
+            let eligible = !s.fresh || s.age >= PROBATION_READS;
+            if s.alive && eligible && s.w > bw {
+                bw = s.w;
+                best = Some(i);
+            }
+        }
+        let best = best.unwrap_or_else(|| self.best_slot());
+        let cur = self.selected;
+        let w = self.params.lost_window;
+        let (c, b) = (&self.slots[cur], &self.slots[best]);
+        if best == cur || !b.reseeded || !c.alive || (c.age as usize) < w {
+            return best;
+        }
+        let (dc, db) = (c.filter.mean()[0], b.filter.mean()[0]);
+        let sd = (c.filter.cov().dd + b.filter.cov().dd).max(0.0).sqrt();
+        if (db - dc).abs() <= FAR_SDS * sd {
+            return best;
+        }
+        // Over the challenger's reads (all of them, up to a window): with sparse reads a
+        // selection that is badly lost must not be kept for a whole window.
+        let n = (b.age as usize).min(w);
+        if self.window_n(best, n).0 + SWITCH_NIS <= self.window_n(cur, n).0 {
+            best
+        } else {
+            cur
+        }
+    }
+
+    /// The live slot with the largest weight (offline selection after the last read).
+    pub fn best_slot(&self) -> usize {
+        let mut best = 0;
+        let mut bw = f64::NEG_INFINITY;
+        for (i, s) in self.slots.iter().enumerate() {
+            if s.alive && s.w > bw {
+                bw = s.w;
+                best = i;
+            }
+        }
+        best
+    }
+
+    /// Merge live hypotheses that have collapsed onto the selected one into it.
+    pub(super) fn merge_duplicates(&mut self) {
+        let sel = self.selected;
+        let [d0, v0] = self.slots[sel].filter.mean();
+        let p = self.slots[sel].filter.cov();
+        let (tol_d, tol_v) = (MERGE_SDS * p.dd.sqrt(), MERGE_SDS * p.vv.sqrt());
+        let w_sel = self.slots[sel].w;
+        let mut mass = 1.0; // in units of exp(w_sel)
+        for (i, s) in self.slots.iter_mut().enumerate() {
+            if i == sel || !s.alive {
+                continue;
+            }
+            let [d, v] = s.filter.mean();
+            if (d - d0).abs() <= tol_d && (v - v0).abs() <= tol_v {
+                mass += (s.w - w_sel).exp();
+                s.alive = false;
+                self.counters.merged += 1;
+            }
+        }
+        if mass > 1.0 {
+            // The selection absorbs the merged weight, then everything is re-referenced to the
+            // leader (the selection is not always the leader, see `select`).
+            self.slots[sel].w = w_sel + mass.ln();
+            let wmax = self
+                .slots
+                .iter()
+                .filter(|s| s.alive)
+                .fold(f64::NEG_INFINITY, |m, s| m.max(s.w));
+            for s in self.slots.iter_mut().filter(|s| s.alive) {
+                s.w = (s.w - wmax).max(W_FLOOR);
+            }
+        }
+    }
+}
