@@ -4,6 +4,8 @@
 use crate::filter::linalg::Cov2;
 
 /// A read refused by [`Bank::step`]: counted, and (but for `NoHypothesis`) the bank unchanged.
+///
+/// [`Bank::step`]: super::Bank::step
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ReadError {
     #[error("read time is not finite: {0}")]
@@ -91,6 +93,8 @@ pub struct Estimate {
 }
 
 /// One live hypothesis, as [`HypothesisBank::hypothesis`] shows it.
+///
+/// [`HypothesisBank::hypothesis`]: super::HypothesisBank::hypothesis
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HypothesisView {
     pub d_m: f64,
@@ -110,6 +114,8 @@ pub struct BankCounters {
     /// Hypotheses dropped for leaving [d_floor, d_ceiling] (or for a d sd wider than it).
     pub out_of_range: u64,
     /// Hypotheses dropped because their filter failed (typed [`FilterError`]).
+    ///
+    /// [`FilterError`]: crate::filter::FilterError
     pub filter_errors: u64,
     pub merged: u64,
     /// Hypotheses dropped for being hopeless: `prune_nats` behind with `prune`, else
