@@ -337,25 +337,10 @@ impl Model {
 
     /// Prediction and Jacobian at once (one evaluation of the transcendental functions).
     pub fn predict_with_jacobian(&self, d_m: f64, freq_khz: u32) -> (Prediction, Jacobian) {
-        let floored = d_m < self.params.d_floor_m;
-        let d = d_m.max(self.params.d_floor_m);
-        let beta = Self::beta(freq_khz);
-        let (ln_mag2, arg2, dln, darg2) = self.far_field(d, beta);
-        let (nr, np, dnr, dnp) = self.near(d);
+        let ((rssi_dbm, phase), jac) = self.channel(freq_khz).predict_with_jacobian(d_m);
         let pred = Prediction {
-            rssi_dbm: self.params.rssi0_dbm + K_DB * ln_mag2 + nr,
-            phase_rad: wrap_mod_pi(arg2 + self.phase_offset(beta, freq_khz) + np),
-        };
-        let jac = if floored {
-            Jacobian {
-                drssi_dd: 0.0,
-                dphase_dd: 0.0,
-            }
-        } else {
-            Jacobian {
-                drssi_dd: K_DB * dln + dnr,
-                dphase_dd: darg2 + dnp,
-            }
+            rssi_dbm,
+            phase_rad: wrap_mod_pi(phase),
         };
         (pred, jac)
     }
