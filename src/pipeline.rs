@@ -103,14 +103,9 @@ impl Pipeline {
         );
         self.counters.status_objects += 1;
         out(Object::Status(phase_less_status(t_us, &reason)));
-        self.phase_less(t_us, &reason, out);
-    }
-
-    /// The reader reports no phase (e.g. an M6e Nano): run every pair on RSSI alone.
-    pub fn phase_less(&mut self, t_us: u64, reason: &str, out: &mut impl FnMut(Object)) {
         let mut events = std::mem::take(&mut self.scratch);
         self.tracker
-            .set_phase_less(t_us, reason, &mut |e| events.push(e));
+            .set_phase_less(t_us, &reason, &mut |e| events.push(e));
         self.emit_all(&mut events, out);
     }
 

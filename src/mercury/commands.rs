@@ -577,12 +577,7 @@ impl Command {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn hex(s: &str) -> Vec<u8> {
-        s.split_whitespace()
-            .map(|b| u8::from_str_radix(b, 16).unwrap())
-            .collect()
-    }
+    use crate::mercury::hex;
 
     #[test]
     fn channels_are_checked_against_the_region_plan() {

@@ -65,3 +65,11 @@ pub use frame::{encode_command, encode_response, Direction, Frame, FrameError};
 pub use status::{DeviceError, Status};
 pub use stream::StreamMessage;
 pub use tag::TagRecord;
+
+/// Hex-string frames for the unit tests of this module's files (mercury.md quotes frames so).
+#[cfg(test)]
+pub(crate) fn hex(s: &str) -> Vec<u8> {
+    s.split_whitespace()
+        .map(|b| u8::from_str_radix(b, 16).unwrap())
+        .collect()
+}

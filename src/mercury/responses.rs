@@ -586,13 +586,8 @@ impl ResponseData for TagBuffer {
 mod tests {
     use super::*;
     use crate::mercury::frame::Direction;
+    use crate::mercury::hex;
     use crate::mercury::opcode as op;
-
-    fn hex(s: &str) -> Vec<u8> {
-        s.split_whitespace()
-            .map(|b| u8::from_str_radix(b, 16).unwrap())
-            .collect()
-    }
 
     #[test]
     fn nano_version_replies_of_mercury_md_4_1() {

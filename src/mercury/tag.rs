@@ -375,12 +375,7 @@ pub fn tx_port(antenna_byte: u8) -> u8 {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn hex(s: &str) -> Vec<u8> {
-        s.split_whitespace()
-            .map(|b| u8::from_str_radix(b, 16).unwrap())
-            .collect()
-    }
+    use crate::mercury::hex;
 
     #[test]
     fn the_hs_record_of_mercury_md_6_2_decodes_to_the_api_values() {
