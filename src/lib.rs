@@ -12,16 +12,21 @@
 //! | outputs   | [`output`]  | the JSON objects, stdout, the UNIX socket server                     |
 //!
 //! [`sim`] produces realistic captures with ground truth; [`config`] is the TOML configuration.
+//! [`calibrate`] fits a pair's model to a sweep at known distances, [`eval`] scores the estimates
+//! against a truth, and [`plot`] draws them (SVG).
 
+pub mod calibrate;
 pub mod capture;
 pub mod config;
 pub mod daemon;
+pub mod eval;
 pub mod filter;
 pub mod logging;
 pub mod mercury;
 pub mod model;
 pub mod output;
 pub mod pipeline;
+pub mod plot;
 pub mod reader;
 pub mod reads;
 pub mod replay;

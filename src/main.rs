@@ -73,6 +73,12 @@ enum Command {
     /// Write a simulated capture (and its truth sidecar) of probe/target pairs on the paper's
     /// trajectories.
     Simulate(m6e_track::sim::options::SimulateArgs),
+    /// Fit a pair's model (RSSI0, Gamma0, PhiGamma0, phase offsets) to a sweep at known
+    /// distances and print a [pair.model] snippet.
+    Calibrate(m6e_track::calibrate::cli::CalibrateArgs),
+    /// Run the estimator over a capture and score it against the truth, per pair (table or
+    /// --json; --plot draws it).
+    Eval(m6e_track::eval::cli::EvalArgs),
 }
 
 fn main() -> ExitCode {
@@ -94,6 +100,11 @@ fn main() -> ExitCode {
             }
         };
     }
+    match &cli.command {
+        Some(Command::Calibrate(args)) => return report_run("calibrate", args.run()),
+        Some(Command::Eval(args)) => return report_run("eval", args.run()),
+        _ => {}
+    }
     if cli.check_config {
         return check_config(&cli);
     }
@@ -111,6 +122,24 @@ fn main() -> ExitCode {
         }),
         record: cli.record.clone(),
     }))
+}
+
+/// A calibrate or eval run: its text to stdout, or its error to stderr with DESIGN.md's exit
+/// code.
+fn report_run(
+    name: &str,
+    result: Result<String, m6e_track::calibrate::collect::InputError>,
+) -> ExitCode {
+    match result {
+        Ok(text) => {
+            print!("{text}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("m6e-track {name}: {e}");
+            ExitCode::from(e.exit_code())
+        }
+    }
 }
 
 /// `--replay FILE`: the capture through the decoder, the tracker and the outputs; a summary on
