@@ -64,6 +64,12 @@ struct Cli {
     #[arg(long, value_name = "FILE", conflicts_with = "replay")]
     record: Option<PathBuf>,
 
+    /// With --replay: draw the run to this SVG file (distance estimate with a +-2 sd band, RSSI
+    /// and phase reads against the model curve at the estimated distance, the selected
+    /// hypothesis over time). `m6e-track eval --plot` draws the same against a truth.
+    #[arg(long, value_name = "FILE", requires = "replay")]
+    plot: Option<PathBuf>,
+
     #[command(subcommand)]
     command: Option<Command>,
 }
@@ -206,6 +212,10 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
     let stdout = std::io::stdout();
     let mut out = StdoutWriter::new(std::io::BufWriter::new(stdout.lock()), format, reads);
     let mut write_failed: Option<std::io::Error> = None;
+    let mut plotted = cli
+        .plot
+        .as_ref()
+        .map(|_| m6e_track::eval::Collector::default());
     let result = replay::replay(
         &mut reader,
         replay::ReplayOptions {
@@ -213,6 +223,10 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
         },
         &mut |ev| {
             pipeline.on_event(&ev, &mut |obj| {
+                if let (Some(c), m6e_track::output::objects::Object::Dist(d)) = (&mut plotted, &obj)
+                {
+                    c.push(d);
+                }
                 if let Some(s) = &socket {
                     s.server.publish(&obj);
                 }
@@ -276,6 +290,12 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
             },
         );
     }
+    if let (Some(path), Some(c)) = (&cli.plot, &plotted) {
+        if let Err(e) = write_plot(path, &cfg, c) {
+            eprintln!("m6e-track: --plot {}: {e}", path.display());
+            return ExitCode::from(EXIT_RUNTIME);
+        }
+    }
     if let Some(e) = write_failed {
         if e.kind() != std::io::ErrorKind::BrokenPipe {
             eprintln!("m6e-track: writing stdout: {e}");
@@ -283,6 +303,37 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
         }
     }
     ExitCode::SUCCESS
+}
+
+/// `--replay --plot FILE`: the run's estimates drawn without a truth.
+fn write_plot(
+    path: &std::path::Path,
+    cfg: &m6e_track::config::Config,
+    runs: &m6e_track::eval::Collector,
+) -> Result<(), String> {
+    use m6e_track::plot::{render_svg, PairPlot};
+    let models: Vec<(String, m6e_track::model::Model)> = cfg
+        .pairs
+        .iter()
+        .map(|p| {
+            let spec = m6e_track::track::PairSpec::from_config(p);
+            let model = m6e_track::model::Model::new(spec.model).map_err(|e| e.to_string())?;
+            Ok((spec.name, model))
+        })
+        .collect::<Result<_, String>>()?;
+    let plots: Vec<PairPlot> = models
+        .iter()
+        .filter_map(|(name, model)| {
+            runs.series(name).map(|s| PairPlot {
+                name,
+                points: &s.points,
+                truth: None,
+                model,
+            })
+        })
+        .collect();
+    let svg = render_svg(&plots).map_err(|e| e.to_string())?;
+    std::fs::write(path, svg).map_err(|e| e.to_string())
 }
 
 /// The socket server during a (synchronous) replay: its tasks run on a small runtime of their

@@ -143,7 +143,7 @@ pub fn pair_metrics(
 /// the near-field table; empty for none).
 pub fn table(rows: &[(String, PairMetrics)]) -> String {
     let mut s = format!(
-        "{:<24} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>8} {:>5}   near field (<, mean / rmse)\n",
+        "{:<24} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>8} {:>5}   near field: d < near_field_below_m\n",
         "pair", "n", "mean_cm", "med_cm", "rmse_cm", "max_cm", "final_cm", "converge", "switches",
         "lost"
     );
@@ -160,7 +160,7 @@ pub fn table(rows: &[(String, PairMetrics)]) -> String {
             || "-".to_string(),
             |n| {
                 format!(
-                    "{} est., {:.2} / {:.2} cm",
+                    "n {}, mean {:.2} cm, rmse {:.2} cm",
                     n.estimates,
                     n.mean_m * 100.0,
                     n.rmse_m * 100.0
