@@ -79,7 +79,7 @@ fn args(capture: &Path, truth: &Path, config: &Path) -> CalibrateArgs {
         fit_d0: false,
         near_field: false,
         near_bin_m: 0.005,
-        bin_m: 0.01,
+        bin_m: 0.005,
         guard_s: 0.05,
         out: None,
     }

@@ -3,7 +3,7 @@
 //!
 //! Pure: no I/O.
 
-use crate::calibrate::fit::{huber_location, residuals, Sample};
+use crate::calibrate::fit::{residuals, robust_mean, Sample};
 use crate::model::{circular_mean_mod_pi, wrap_phase_residual, Model};
 
 /// The residuals (measured − model) of the reads in one distance bin.
@@ -12,7 +12,8 @@ pub struct BinSummary {
     /// Mean true distance of the bin's reads, metres.
     pub d_m: f64,
     pub reads: usize,
-    /// Huber mean of the RSSI residuals, dB (unbiased on integer dBm, robust to a few outliers).
+    /// Robust mean of the RSSI residuals, dB ([`robust_mean`]: unbiased on integer dBm, gross
+    /// outliers dropped).
     pub rssi_mean_db: f64,
     /// Root mean square of the RSSI residuals, dB.
     pub rssi_rms_db: f64,
@@ -56,7 +57,7 @@ pub fn summarise(model: &Model, samples: &[Sample], bin_m: f64) -> Vec<BinSummar
             BinSummary {
                 d_m: idx.iter().map(|&i| samples[i].d_m).sum::<f64>() / n,
                 reads: idx.len(),
-                rssi_mean_db: huber_location(&er, 1.345),
+                rssi_mean_db: robust_mean(&er),
                 rssi_rms_db: (er.iter().map(|e| e * e).sum::<f64>() / n).sqrt(),
                 phase_mean_rad: phase_mean,
                 phase_rms_rad: (ep.iter().map(|e| e * e).sum::<f64>() / n).sqrt(),

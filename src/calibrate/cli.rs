@@ -64,7 +64,7 @@ pub struct CalibrateArgs {
 
     /// Width of the distance bins the residuals are reported in, metres (a step sweep's step
     /// gives one line per position).
-    #[arg(long, value_name = "M", default_value_t = 0.01)]
+    #[arg(long, value_name = "M", default_value_t = 0.005)]
     pub bin_m: f64,
 
     /// Reads closer than this to a step of the truth are not used, seconds (read times carry
@@ -87,6 +87,8 @@ pub struct PairCalibration {
     pub near_field: Option<Vec<(f64, f64, f64)>>,
     /// Reads of the probe with a truth (before the step guard).
     pub reads_total: usize,
+    /// Reads away from the truth's steps (`--guard-s`).
+    pub reads_used: usize,
     pub bins: Vec<BinSummary>,
     pub configured_bins: Vec<BinSummary>,
     pub phase_note: Option<&'static str>,
@@ -99,6 +101,7 @@ impl PairCalibration {
             pair: &self.pair,
             fit: &self.fit,
             reads_total: self.reads_total,
+            reads_used: self.reads_used,
             bins: &self.bins,
             configured_bins: &self.configured_bins,
             near_field: self
@@ -203,6 +206,7 @@ impl CalibrateArgs {
                 params,
                 near_field,
                 reads_total: all.len(),
+                reads_used: used.len(),
                 phase_note,
             });
         }

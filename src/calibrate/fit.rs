@@ -173,14 +173,21 @@ pub fn residuals(model: &Model, samples: &[Sample]) -> Vec<(f64, f64)> {
         .collect()
 }
 
-/// 1.4826 · median |x − median x|: the standard deviation for Gaussian data, robust to outliers.
+/// A robust scale: 1.4826 · median |x − median x| (the standard deviation for Gaussian data,
+/// robust to outliers), but at least half the plain standard deviation. The floor matters for
+/// the reader's integer values: residuals at one distance take two or three values, more than
+/// half of them often the same, and the MAD alone is then 0 (which would make every other
+/// value an outlier and a Huber mean the biased median).
 pub fn robust_scale(xs: &[f64]) -> f64 {
     if xs.is_empty() {
         return 0.0;
     }
     let med = median(xs);
     let dev: Vec<f64> = xs.iter().map(|x| (x - med).abs()).collect();
-    1.4826 * median(&dev)
+    let n = xs.len() as f64;
+    let mean = xs.iter().sum::<f64>() / n;
+    let sd = (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt();
+    (1.4826 * median(&dev)).max(0.5 * sd)
 }
 
 pub fn median(xs: &[f64]) -> f64 {
@@ -196,25 +203,31 @@ pub fn median(xs: &[f64]) -> f64 {
     }
 }
 
-/// Huber's M-estimate of location (scale from the MAD): the mean where the data are Gaussian,
-/// without the median's bias on integer-quantized values, robust to a few outliers.
-pub fn huber_location(xs: &[f64], k: f64) -> f64 {
-    let mut mu = median(xs);
-    let s = robust_scale(xs).max(1e-9);
-    for _ in 0..30 {
-        let (mut sw, mut swx) = (0.0, 0.0);
-        for &x in xs {
-            let w = huber_weight((x - mu) / s, k);
-            sw += w;
-            swx += w * x;
-        }
-        let next = swx / sw;
-        if (next - mu).abs() < 1e-12 * (1.0 + mu.abs()) {
-            return next;
-        }
-        mu = next;
+/// A robust mean: the plain mean of the values within 5 robust scales of the median.
+///
+/// Gross outliers (a stray read, a read given the wrong distance) are dropped; every other
+/// value counts fully. A Huber or median estimate would not do here: the reader's integer
+/// values make the residuals at one distance a lopsided two- or three-valued set, whose median
+/// and Huber mean sit off the true mean by up to half a quantum, while the plain mean of
+/// dithered integer values is unbiased.
+pub fn robust_mean(xs: &[f64]) -> f64 {
+    if xs.is_empty() {
+        return f64::NAN;
     }
-    mu
+    let med = median(xs);
+    let radius = 5.0 * robust_scale(xs);
+    let (mut n, mut sum) = (0usize, 0.0);
+    for &x in xs {
+        if (x - med).abs() <= radius {
+            n += 1;
+            sum += x;
+        }
+    }
+    if n == 0 {
+        med
+    } else {
+        sum / n as f64
+    }
 }
 
 fn huber_weight(r: f64, k: f64) -> f64 {
@@ -354,7 +367,7 @@ impl Problem<'_> {
         }
         let res = self.residuals(x)?;
         let er: Vec<f64> = res.iter().map(|e| e.0).collect();
-        x[0] = huber_location(&er, 1.345);
+        x[0] = robust_mean(&er);
         if l.use_phase {
             let nk = l.freqs.len();
             let mut sums = vec![(0.0, 0.0); nk];
@@ -716,6 +729,22 @@ mod tests {
         }
         assert!(r.downweighted >= 25, "the +8 dB reads are down-weighted");
         assert!(r.rssi0_dbm.sd > 0.0 && r.rssi0_dbm.sd < 0.1);
+    }
+
+    #[test]
+    fn robust_mean_of_integer_reads_is_not_the_median() {
+        // 30 reads of -0.35, 15 of +0.65, 6 of -1.35 (integer dBm minus a model value): the
+        // MAD is 0; the robust mean must be the mean, not the median -0.35.
+        let mut xs = vec![-0.35; 30];
+        xs.extend(vec![0.65; 15]);
+        xs.extend(vec![-1.35; 6]);
+        let mean = xs.iter().sum::<f64>() / xs.len() as f64;
+        let h = robust_mean(&xs);
+        assert!((h - mean).abs() < 1e-12, "{h} vs mean {mean}");
+        // A wild value is dropped.
+        xs.push(40.0);
+        let h2 = robust_mean(&xs);
+        assert!((h2 - mean).abs() < 1e-12, "{h2}");
     }
 
     #[test]

@@ -17,8 +17,11 @@ pub type NearFieldRows<'a> = (&'a [(f64, f64, f64)], f64);
 pub struct PairReport<'a> {
     pub pair: &'a str,
     pub fit: &'a FitResult,
-    /// Reads of the probe with a truth, and those used (not within the guard of a step).
+    /// Reads of the probe with a truth.
     pub reads_total: usize,
+    /// Those not within the guard of a step (the far-field fit takes those at or beyond
+    /// `near_field_below_m` of them when a near-field table is built).
+    pub reads_used: usize,
     /// Per-position residuals of the fitted model (far field, and near field if built).
     pub bins: &'a [BinSummary],
     /// Per-position residuals of the configured model, for comparison.
@@ -44,11 +47,12 @@ pub fn render(r: &PairReport) -> String {
     });
     let _ = writeln!(
         s,
-        "# m6e-track calibrate: pair \"{}\": {} reads used of {} with a truth, {} positions \
-         ({:.1} .. {:.1} cm), {} channel(s)",
+        "# m6e-track calibrate: pair \"{}\": {} reads with a truth, {} away from its steps, {} in \
+         the fit; {} positions ({:.1} .. {:.1} cm), {} channel(s)",
         r.pair,
-        f.reads,
         r.reads_total,
+        r.reads_used,
+        f.reads,
         r.bins.len(),
         dmin * 100.0,
         dmax * 100.0,

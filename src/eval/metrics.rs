@@ -143,7 +143,7 @@ pub fn pair_metrics(
 /// the near-field table; empty for none).
 pub fn table(rows: &[(String, PairMetrics)]) -> String {
     let mut s = format!(
-        "{:<24} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>8} {:>5}   near field: d < near_field_below_m\n",
+        "{:<30} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>8} {:>5}   near field: d < near_field_below_m\n",
         "pair", "n", "mean_cm", "med_cm", "rmse_cm", "max_cm", "final_cm", "converge", "switches",
         "lost"
     );
@@ -168,7 +168,7 @@ pub fn table(rows: &[(String, PairMetrics)]) -> String {
             },
         );
         s.push_str(&format!(
-            "{:<24} {:>6} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>9} {:>8} {:>5}   {near}\n",
+            "{:<30} {:>6} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>9} {:>8} {:>5}   {near}\n",
             name,
             m.all.estimates,
             m.all.mean_m * 100.0,

@@ -78,6 +78,14 @@ pub fn header_toml(scenario: &Scenario, seed: u64) -> String {
         "mismatch_channel_phase_sd_deg = {}",
         float(scenario.mismatch.channel_phase_sd_deg)
     );
+    if !scenario.near_field_truth.is_empty() {
+        let rows: Vec<String> = scenario
+            .near_field_truth
+            .iter()
+            .map(|(a, b, c)| format!("[{}, {}, {}]", float(*a), float(*b), float(*c)))
+            .collect();
+        let _ = writeln!(h, "mismatch_near_field = [{}]", rows.join(", "));
+    }
     let corrupt = scenario.corruption.map_or(0.0, |c| c.rate_per_byte);
     let _ = writeln!(h, "corrupt_rate_per_byte = {}", float(corrupt));
     let strays: Vec<String> = scenario

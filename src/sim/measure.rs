@@ -73,6 +73,9 @@ impl<'a> Measurer<'a> {
             .map(|p| {
                 let mut truth = p.model.clone();
                 truth.rssi0_dbm += mm.rssi0_offset_db;
+                if !scenario.near_field_truth.is_empty() {
+                    truth.near_field = scenario.near_field_truth.clone();
+                }
                 if mm.channel_phase_sd_deg > 0.0 {
                     for &f in &scenario.reader.frequencies_khz {
                         let off = mismatch_rng

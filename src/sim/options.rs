@@ -17,6 +17,8 @@ Scenarios (paper: Bianchi et al., IEEE J-RFID 2024):
   two-pairs       'gripper' (antenna 1) 5 -> 20 cm at 1.5 cm/s; 'drawer' (antenna 2) 8 cm for
                   4 s then 8 -> 16 cm at 1 cm/s (12 s); 70 probe reads/s each
   steps           Sec. V-A as measured: 4 -> 28 cm in 1 cm steps held 1 s each (25 s); 60 reads/s
+  near-steps      a calibration sweep into the near field: 1 -> 5 cm in 0.5 cm steps, then 1 cm
+                  steps to 28 cm, each held 1 s (32 s); 60 probe reads/s
 Unless overridden: an M6e in EU3 at 27 dBm, channels 865700,866300,866900,867500 kHz (200 ms
 each), 1000 ms search cycles, 115200 baud, target 25 reads/s (15 in two-pairs), two stray tags
 at 10 reads/s each (one in two-pairs), noise 0.5 dB / 5 deg, jitter 0.5, read() latency
@@ -32,7 +34,7 @@ give the same bytes on every build.";
 #[command(after_help = AFTER_HELP)]
 pub struct SimulateArgs {
     /// The scenario (trajectories, rates): forward, back-and-forth, far, piecewise, stationary,
-    /// two-pairs, steps (see below).
+    /// two-pairs, steps, near-steps (see below).
     #[arg(long, value_name = "NAME")]
     pub scenario: String,
 
@@ -112,6 +114,12 @@ pub struct SimulateArgs {
     #[arg(long, value_name = "DEG")]
     pub channel_phase_sd: Option<f64>,
 
+    /// Model mismatch: the probe's true near-field correction, rows D_M:RSSI_DB:PHASE_RAD
+    /// (comma-separated, by increasing distance, at least two; end with a zero row at 0.05 for a
+    /// continuous model), added below near_field_below_m; the header's [config] does not know it.
+    #[arg(long, value_name = "D:DB:RAD,...", value_delimiter = ',', value_parser = parse_near_row)]
+    pub near_field_truth: Option<Vec<(f64, f64, f64)>>,
+
     /// Injected corruption of the streamed bytes: probability per byte of a flipped, inserted or
     /// deleted byte (a third each); start and stop acknowledgements stay intact.
     #[arg(long, value_name = "P")]
@@ -130,6 +138,20 @@ pub struct SimulateArgs {
     /// without it the header has none, so READ/DIST objects carry no `time`.
     #[arg(long, value_name = "US")]
     pub started_unix_us: Option<u64>,
+}
+
+/// `D:DB:RAD`: one near-field row.
+fn parse_near_row(s: &str) -> Result<(f64, f64, f64), String> {
+    let f: Vec<&str> = s.split(':').collect();
+    let n = |x: &str| {
+        x.trim()
+            .parse::<f64>()
+            .map_err(|e| format!("'{x}': {e} (expected D_M:RSSI_DB:PHASE_RAD)"))
+    };
+    match f.as_slice() {
+        [d, r, p] => Ok((n(d)?, n(r)?, n(p)?)),
+        _ => Err(format!("'{s}': expected D_M:RSSI_DB:PHASE_RAD")),
+    }
 }
 
 /// `MIN,MAX` in microseconds.
@@ -229,6 +251,9 @@ impl SimulateArgs {
         }
         if let Some(v) = self.channel_phase_sd {
             s.mismatch.channel_phase_sd_deg = v;
+        }
+        if let Some(v) = &self.near_field_truth {
+            s.near_field_truth = v.clone();
         }
         if let Some(v) = self.corrupt_rate {
             s.corruption = (v != 0.0).then_some(CorruptionSpec { rate_per_byte: v });

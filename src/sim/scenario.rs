@@ -106,6 +106,10 @@ pub struct Scenario {
     pub corruption: Option<CorruptionSpec>,
     /// Model mismatch (none by default: the probe follows the configured model exactly).
     pub mismatch: MismatchSpec,
+    /// Model mismatch: the probe's true near-field correction `(d_m, rssi_offset_db,
+    /// phase_offset_rad)` below each pair's `near_field_below_m`, which the header's `[config]`
+    /// does not know (the far-field formula is wrong that close, paper Sec. II). Empty: none.
+    pub near_field_truth: Vec<(f64, f64, f64)>,
     /// Written as the header's `started_unix_us` when given (never the real clock: fixtures
     /// must not change between runs).
     pub started_unix_us: Option<u64>,
@@ -160,6 +164,8 @@ pub enum ScenarioError {
     DuplicateEpc(String),
     #[error("two pairs share the name '{0}'")]
     DuplicatePair(String),
+    #[error("the true near-field table: {0}")]
+    BadNearField(String),
 }
 
 /// Bytes of one streamed tag frame with metadata 0x01FF and a 96-bit EPC (mercury.md 5.2).
@@ -286,6 +292,15 @@ impl Scenario {
         if m.channel_phase_sd_deg < 0.0 {
             return Err(ScenarioError::BadNoise(m.channel_phase_sd_deg));
         }
+        if !self.near_field_truth.is_empty() {
+            let p = ModelParams {
+                near_field: self.near_field_truth.clone(),
+                ..ModelParams::default()
+            };
+            if let Err(e) = crate::model::Model::new(p) {
+                return Err(ScenarioError::BadNearField(e.to_string()));
+            }
+        }
         if let Some(c) = self.corruption {
             if !(0.0..=0.5).contains(&c.rate_per_byte) {
                 return Err(ScenarioError::BadCorruption(c.rate_per_byte));
@@ -331,6 +346,11 @@ pub const SCENARIOS: &[(&str, &str)] = &[
     (
         "steps",
         "paper Sec. V-A as measured: 4 -> 28 cm in 1 cm steps held 1 s each, 25 s",
+    ),
+    (
+        "near-steps",
+        "a calibration sweep into the near field: 1 -> 5 cm in 0.5 cm steps, then 1 cm steps to \
+         28 cm, each held 1 s, 32 s",
     ),
 ];
 
@@ -401,6 +421,7 @@ fn base(name: &str, pairs: Vec<PairSpec>) -> Scenario {
         },
         corruption: None,
         mismatch: MismatchSpec::default(),
+        near_field_truth: Vec::new(),
         started_unix_us: None,
     }
 }
@@ -496,6 +517,17 @@ impl Scenario {
                 let tr = traj(
                     Trajectory::starting_at(0.0, 0.04)
                         .hold(1.0)
+                        .step_to(0.28, 0.01, 1.0),
+                )?;
+                let mut p = gripper(tr);
+                p.probe_rate_hz = 60.0;
+                base(name, vec![p])
+            }
+            "near-steps" => {
+                let tr = traj(
+                    Trajectory::starting_at(0.0, 0.01)
+                        .hold(1.0)
+                        .step_to(0.05, 0.005, 1.0)
                         .step_to(0.28, 0.01, 1.0),
                 )?;
                 let mut p = gripper(tr);
