@@ -748,6 +748,43 @@ mod tests {
     }
 
     #[test]
+    fn fits_d0_on_request() {
+        // Noise-free reads of a model with D0 = 0.8 m; the fit starts from 1.0 m.
+        let t = ModelParams {
+            d0_m: 0.8,
+            ..truth()
+        };
+        let model = Model::new(t.clone()).unwrap();
+        let mut s = Vec::new();
+        for pos in 0..25 {
+            let d = 0.04 + 0.01 * pos as f64;
+            for f in [865_700, 866_300, 866_900, 867_500] {
+                let p = model.predict(d, f);
+                s.push(Sample {
+                    d_m: d,
+                    rssi_dbm: p.rssi_dbm,
+                    phase_rad: p.phase_rad,
+                    freq_khz: f,
+                });
+            }
+        }
+        let r = fit(
+            &s,
+            &FitOptions {
+                fit_d0: true,
+                ..FitOptions::default()
+            },
+        )
+        .unwrap();
+        assert!((r.d0_m.value - 0.8).abs() < 1e-3, "{r:?}");
+        assert!(r.d0_m.sd > 0.0);
+        assert!((r.gamma0.value - t.gamma0).abs() < 1e-5, "{r:?}");
+        // Held when not asked for.
+        let held = fit(&s, &FitOptions::default()).unwrap();
+        assert_eq!((held.d0_m.value, held.d0_m.sd), (1.0, 0.0));
+    }
+
+    #[test]
     fn phase_less_and_errors() {
         let t = truth();
         let s = sweep(&t, 4, false);

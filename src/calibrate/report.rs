@@ -93,6 +93,11 @@ pub fn render(r: &PairReport) -> String {
             "# d0_m             {:>10.4}    {:>9.4} m",
             f.d0_m.value, f.d0_m.sd
         );
+        let _ = writeln!(
+            s,
+            "#   (D0 and the phase constants trade off through -2 beta D0: their sds are large \
+             together, the channels' whole phase is still well determined)"
+        );
     } else {
         let _ = writeln!(s, "# d0_m             {:>10.4}    (held)", f.d0_m.value);
     }

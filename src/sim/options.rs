@@ -378,6 +378,28 @@ mod tests {
     }
 
     #[test]
+    fn near_field_truth_rows_are_parsed_and_checked() {
+        let a = args(&[
+            "--scenario",
+            "near-steps",
+            "--near-field-truth",
+            "0.01:4.0:0.4,0.05:0:0",
+        ]);
+        let s = a.scenario().unwrap();
+        assert_eq!(s.near_field_truth, vec![(0.01, 4.0, 0.4), (0.05, 0.0, 0.0)]);
+        let bad = args(&[
+            "--scenario",
+            "near-steps",
+            "--near-field-truth",
+            "0.05:0:0,0.01:4.0:0.4",
+        ]);
+        assert!(matches!(bad.scenario(), Err(SimulateError::Usage(_))));
+        let mut v = vec!["t", "--out", "x.bin", "--scenario", "steps"];
+        v.extend(["--near-field-truth", "0.01:4.0"]);
+        assert!(T::try_parse_from(v).is_err());
+    }
+
+    #[test]
     fn help_lists_every_scenario() {
         for (name, _) in crate::sim::SCENARIOS {
             assert!(AFTER_HELP.contains(&format!("  {name} ")), "{name}");
