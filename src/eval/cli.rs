@@ -24,6 +24,10 @@ the truth interpolated at the estimate's time:
   lost      estimates in state 'lost'
   near field  the error figures of the estimates whose true distance is below the pair's
             near_field_below_m (when the truth goes there)
+--json prints one object: {\"capture\", \"config\", \"converge_m\", \"final_s\", \"pairs\": [{\"pair\",
+\"estimates\", \"mean_m\", \"median_m\", \"rmse_m\", \"max_m\", \"final_m\", \"converge_s\" (omitted if never),
+\"switches\", \"lost\", \"duration_s\", \"near\" {same error fields} (when any), \"without_near_field\"
+{same fields} (with --compare-near-field)}]}; metres and seconds.
 Exit codes: 0 done; 1 a capture or truth file that cannot be read or parsed; 2 bad options, an
 invalid configuration, or a truth naming none of the configuration's pairs.";
 
