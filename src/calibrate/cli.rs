@@ -16,7 +16,8 @@ const AFTER_HELP: &str = "\
 Record a sweep at known distances (like the paper's Sec. V experiment): hold the target at a
 series of measured distances from the probe, a second or more each, and write the truth file
 (t_s,pair,d_m on the capture's clock; a repeated time is a step, e.g. '3.0,gripper,0.06' then
-'3.0,gripper,0.07'). Moving sweeps work too: the truth is linear between rows.
+'3.0,gripper,0.07'). Moving sweeps work too: the truth is linear between rows. Reads before
+the first row or after the last are not used.
 
 The fit is a robust (Huber) Levenberg-Marquardt over every read's RSSI and phase (modulo pi):
 RSSI0, Gamma0, PhiGamma0 and one phase constant per channel the reader hopped over (phi0 is

@@ -180,9 +180,10 @@ impl AntennaFilter for Option<u8> {
     }
 }
 
-/// The reads of `pair` with their true distance, skipping those within `guard_s` seconds of a
-/// step of the truth (the reconstructed read time may be a few ms off the true one, DESIGN.md
-/// `t`) and those below `d_floor_m`.
+/// The reads of `pair` with their true distance, skipping those outside the truth's time span
+/// (before its first row or after its last: where the target was is not known), those within
+/// `guard_s` seconds of a step of the truth (the reconstructed read time may be a few ms off
+/// the true one, DESIGN.md `t`) and those below `d_floor_m`.
 pub fn samples(
     reads: &[TagRead],
     truth: &Truth,
@@ -194,10 +195,14 @@ pub fn samples(
     let Some(tr) = truth.trajectory(pair) else {
         return Vec::new();
     };
+    let (first, last) = (tr.knots()[0].0, tr.end_s());
     reads
         .iter()
         .filter_map(|r| {
             let t = r.t_us as f64 * 1e-6;
+            if t < first || t > last {
+                return None;
+            }
             if steps.iter().any(|&s| (t - s).abs() < guard_s) {
                 return None;
             }

@@ -14,7 +14,7 @@ use crate::track::PairSpec;
 
 const AFTER_HELP: &str = "\
 Figures per pair, over every DIST (estimate) of the run, the error being |d - d_true(t)| with
-the truth interpolated at the estimate's time:
+the truth interpolated at the estimate's time (held at the first and last rows outside them):
   n         estimates
   mean, median, rmse, max   of the error over all estimates
   final     mean error over the last --final-s seconds of estimates
