@@ -271,7 +271,7 @@ pub struct ModelConfig {
     pub phi_gamma0_rad: f64,
     /// φ0: constant phase offset of the reader chain, radians.
     pub phi0_rad: f64,
-    /// Per-channel phase offsets `[freq_khz, offset_rad]`, replacing `phi0_rad` on that channel.
+    /// Per-channel phase offsets `[freq_khz, offset_rad]`, added to `phi0_rad` on that channel.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub channel_phi0_rad: Vec<(u32, f64)>,
     /// Near-field calibration `[d_m, rssi_offset_db, phase_offset_rad]`, by increasing `d_m`.
