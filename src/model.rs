@@ -368,6 +368,23 @@ pub struct Channel<'a> {
     offset_rad: f64,
 }
 
+impl<'a> Channel<'a> {
+    /// The model this channel evaluates.
+    pub fn model(&self) -> &'a Model {
+        self.model
+    }
+
+    /// β = 2πf/c of this carrier, 1/m.
+    pub fn beta(&self) -> f64 {
+        self.beta
+    }
+
+    /// The constant part of the phase on this carrier, −2βD0 + φ0 + the channel's offset, rad.
+    pub fn offset_rad(&self) -> f64 {
+        self.offset_rad
+    }
+}
+
 impl Channel<'_> {
     /// RSSI (dBm) and phase (rad, not reduced modulo π) at `d_m`, floored as in
     /// [`Model::predict`].

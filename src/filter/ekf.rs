@@ -130,6 +130,16 @@ impl Filter for Ekf {
             nis_phase,
         })
     }
+    fn step_lanes(
+        lanes: &mut super::Lanes,
+        dt_s: f64,
+        q_vv: f64,
+        obs: &Observation,
+        ch: &Channel<'_>,
+        noise: &MeasNoise,
+    ) {
+        super::soa::ekf_step_lanes(lanes, dt_s, q_vv, obs, ch, noise)
+    }
 }
 
 /// (I − KH) P (I − KH)ᵀ + K R Kᵀ with I − KH = [[1 − a, 0], [−b, 1]] and K R Kᵀ given by its

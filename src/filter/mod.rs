@@ -49,7 +49,9 @@
 pub mod bank;
 pub mod ekf;
 pub mod linalg;
+pub mod soa;
 pub mod ukf;
+mod vmath;
 
 pub use bank::{
     Bank, BankCounters, BankError, BankParams, BankState, Estimate, FilterKind, HypothesisBank,
@@ -57,6 +59,7 @@ pub use bank::{
 };
 pub use ekf::Ekf;
 pub use linalg::Cov2;
+pub use soa::Lanes;
 pub use ukf::Ukf;
 
 use crate::model::Channel;
@@ -121,4 +124,19 @@ pub trait Filter: Clone {
         ch: &Channel<'_>,
         noise: &MeasNoise,
     ) -> Result<Innovation, FilterError>;
+
+    /// [`Filter::step`] for many instances at once, laid out side by side in `lanes` (the
+    /// bank's fast path, [`soa`]). Lanes it handles get their new state and
+    /// [`Lanes::done`]; the others are left untouched for [`Filter::step`]. This default handles
+    /// none.
+    fn step_lanes(
+        lanes: &mut Lanes,
+        _dt_s: f64,
+        _q_vv: f64,
+        _obs: &Observation,
+        _ch: &Channel<'_>,
+        _noise: &MeasNoise,
+    ) {
+        lanes.defer_all();
+    }
 }

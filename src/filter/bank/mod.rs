@@ -57,7 +57,7 @@ pub use lost::NOISE_SCALE_MAX;
 pub use params::{BankError, BankParams, FilterKind, PhaseMode, MAX_WINDOW, PHASE_AUTO_READS};
 
 use super::linalg::Cov2;
-use super::{Ekf, Filter, FilterError, MeasNoise, Observation, Ukf};
+use super::{Ekf, Filter, FilterError, Lanes, MeasNoise, Observation, Ukf};
 use crate::model::{wrap_mod_pi, Model, ModelParams};
 use lost::{chi2_quantile, NOISE_SCALE_PRIOR_READS};
 use reseed::{GRID, RESEED_CANDIDATES, SPAWN_EVERY_S};
@@ -125,6 +125,8 @@ pub struct HypothesisBank<F: Filter> {
     chi2_bound: Vec<f64>,
     counters: BankCounters,
     last: Option<Estimate>,
+    /// The live hypotheses side by side for the fast path ([`Filter::step_lanes`]).
+    lanes: Lanes,
 }
 
 /// The bank the daemon holds: MHUKF or MHEKF chosen by [`BankParams::kind`].
@@ -282,6 +284,7 @@ impl<F: Filter> HypothesisBank<F> {
             chi2_bound,
             counters: BankCounters::default(),
             last: None,
+            lanes: Lanes::with_capacity(n),
             params,
         };
         bank.reset();
@@ -439,11 +442,27 @@ impl<F: Filter> HypothesisBank<F> {
         let mut any = false;
         let mut wmax = f64::NEG_INFINITY;
         let mut dropped = false;
-        for s in self.slots.iter_mut() {
-            if !s.alive {
-                continue;
+        // All live hypotheses at once on the fast path; the lanes it leaves (repairs, errors,
+        // the model's floor) by the reference filter, one by one.
+        let lanes = &mut self.lanes;
+        lanes.clear();
+        for (i, s) in self.slots.iter().enumerate() {
+            if s.alive {
+                lanes.push(i as u32, s.filter.mean(), s.filter.cov());
             }
-            match s.filter.step(dt, q_vv, &obs, &ch, &self.noise) {
+        }
+        F::step_lanes(lanes, dt, q_vv, &obs, &ch, &self.noise);
+        for j in 0..lanes.len() {
+            let s = &mut self.slots[lanes.tag(j) as usize];
+            let result = match lanes.done(j) {
+                Some(inn) => {
+                    let ([d, v], p) = lanes.state(j);
+                    s.filter = F::init(d, v, p);
+                    Ok(inn)
+                }
+                None => s.filter.step(dt, q_vv, &obs, &ch, &self.noise),
+            };
+            match result {
                 Ok(inn) => {
                     let d = s.filter.mean()[0];
                     // Outside the physical range, or knowing nothing any more.

@@ -49,6 +49,11 @@ fn reads_sigma(
 
 const PI_F: f64 = std::f64::consts::PI;
 
+/// |a − b| ≤ rel·max(|a|, |b|) (or both tiny).
+fn close(a: f64, b: f64, rel: f64) -> bool {
+    (a - b).abs() <= rel * a.abs().max(b.abs()).max(1e-300)
+}
+
 fn model() -> Model {
     Model::new(ModelParams::default()).unwrap()
 }
@@ -174,12 +179,23 @@ fn bank_equals_reference_loop<F: Filter + std::fmt::Debug>(sigma_phase_deg: f64)
                 *ok = false;
             }
         }
-        // Every slot still holding its original hypothesis matches its reference exactly.
+        // Every slot still holding its original hypothesis matches its reference (the bank
+        // steps them side by side, `soa`: the same arithmetic but for an ulp or two in ln and
+        // sin/cos, so a relative 1e-9 over the whole run).
         for (i, f) in refs.iter().enumerate() {
             if let Some(h) = bank.hypothesis(i) {
                 if h.age as usize == k + 1 && ok[i] {
-                    assert_eq!([h.d_m, h.v_mps], f.mean(), "slot {i} read {k}");
-                    assert_eq!(h.cov, f.cov(), "slot {i} read {k}");
+                    let [d, v] = f.mean();
+                    let p = f.cov();
+                    assert!(close(h.d_m, d, 1e-9), "slot {i} read {k}: {} {d}", h.d_m);
+                    assert!(
+                        close(h.v_mps, v, 1e-9),
+                        "slot {i} read {k}: {} {v}",
+                        h.v_mps
+                    );
+                    assert!(close(h.cov.dd, p.dd, 1e-9), "slot {i} read {k}");
+                    assert!(close(h.cov.dv, p.dv, 1e-9), "slot {i} read {k}");
+                    assert!(close(h.cov.vv, p.vv, 1e-9), "slot {i} read {k}");
                     compared += 1;
                 }
             }
@@ -479,4 +495,96 @@ fn chi2_quantiles_are_close() {
     // χ²(16) at p = 1e-3: 39.25; χ²(2) at p = 0.05: 5.99.
     assert!((chi2_quantile(16.0, 1e-3) - 39.25).abs() < 0.5);
     assert!((chi2_quantile(2.0, 0.05) - 5.99).abs() < 0.2);
+}
+
+/// A filter with no fast path: the bank steps it by the reference alone (the default
+/// [`Filter::step_lanes`] defers every lane).
+#[derive(Debug, Clone)]
+struct ReferenceOnly<F>(F);
+
+impl<F: Filter> Filter for ReferenceOnly<F> {
+    fn init(d_m: f64, v_mps: f64, p: Cov2) -> Self {
+        ReferenceOnly(F::init(d_m, v_mps, p))
+    }
+    fn mean(&self) -> [f64; 2] {
+        self.0.mean()
+    }
+    fn cov(&self) -> Cov2 {
+        self.0.cov()
+    }
+    fn step(
+        &mut self,
+        dt_s: f64,
+        q_vv: f64,
+        obs: &Observation,
+        ch: &crate::model::Channel<'_>,
+        noise: &MeasNoise,
+    ) -> Result<crate::filter::Innovation, FilterError> {
+        self.0.step(dt_s, q_vv, obs, ch, noise)
+    }
+}
+
+/// The whole bank on the side-by-side path against the same bank on the reference filters
+/// alone, over a run that tracks, jumps (lost, re-seeded), spawns and merges, with phase and
+/// phase-less: every estimate agrees to a relative 1e-9 and every discrete decision (state,
+/// selected slot, number of hypotheses) is the same.
+fn fast_path_equals_reference_path<F: Filter + std::fmt::Debug>(phase: PhaseMode, n_f: usize) {
+    let m = model();
+    let rs = reads_sigma(&m, 60.0, 11, 2.0, |t| {
+        if t < 20.0 {
+            0.06
+        } else if t < 40.0 {
+            // A jump (lost, re-seeded), then a slow motion away.
+            0.17
+        } else {
+            0.17 + 0.004 * (t - 40.0)
+        }
+    });
+    let p = BankParams {
+        phase,
+        hypotheses: n_f,
+        ..BankParams::default()
+    };
+    let mut fast = HypothesisBank::<F>::new(m.clone(), p.clone()).unwrap();
+    let mut reference = HypothesisBank::<ReferenceOnly<F>>::new(m, p).unwrap();
+    let mut worst: f64 = 0.0;
+    for (k, r) in rs.iter().enumerate() {
+        let (a, b) = (fast.step(r), reference.step(r));
+        match (a, b) {
+            (Ok(a), Ok(b)) => {
+                assert_eq!(
+                    (a.state, a.hyp, a.hyps, a.phase_used),
+                    (b.state, b.hyp, b.hyps, b.phase_used),
+                    "read {k}"
+                );
+                for (x, y) in [(a.d_m, b.d_m), (a.v_mps, b.v_mps), (a.d_sd_m, b.d_sd_m)] {
+                    assert!(close(x, y, 1e-9), "read {k}: {a:?} {b:?}");
+                    worst = worst.max((x - y).abs());
+                }
+                assert!((a.conf - b.conf).abs() < 1e-9, "read {k}");
+            }
+            (a, b) => assert_eq!(a.is_ok(), b.is_ok(), "read {k}: {a:?} {b:?}"),
+        }
+    }
+    let (ca, cb) = (fast.counters(), reference.counters());
+    assert_eq!(format!("{ca:?}"), format!("{cb:?}"));
+    // The run went through the merge and spawn paths, and with phase the recovery ones (on
+    // RSSI alone the jump is within what the track explains).
+    assert!(ca.merged >= 1 && ca.spawned >= 1, "{ca:?}");
+    if phase != PhaseMode::Off {
+        assert!(ca.lost >= 1 && ca.reseeds >= 1, "{phase:?}: {ca:?}");
+    }
+    assert!(worst < 1e-9, "worst {worst}");
+}
+
+#[test]
+fn ukf_fast_path_equals_the_reference_path() {
+    fast_path_equals_reference_path::<Ukf>(PhaseMode::On, 200);
+    fast_path_equals_reference_path::<Ukf>(PhaseMode::Off, 50);
+}
+
+#[test]
+fn ekf_fast_path_equals_the_reference_path() {
+    fast_path_equals_reference_path::<Ekf>(PhaseMode::On, 200);
+    fast_path_equals_reference_path::<Ekf>(PhaseMode::Off, 50);
 }

@@ -1,0 +1,272 @@
+//! Branch-free f64 functions for the side-by-side kernels ([`super::soa`]): each is a straight
+//! line of arithmetic, selects and bit operations (no calls, no table look-ups), so the compiler
+//! can run them on several hypotheses per instruction. Each also says whether its argument was
+//! in the range it handles exactly; the kernels send a lane that was not to the reference filter.
+//!
+//! Only IEEE basic operations (no fused multiply-add), so a result is the same bits whatever
+//! vector width runs it.
+
+use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, FRAC_PI_8, PI};
+
+/// 1.5·2⁵²: adding and subtracting it rounds an |x| < 2⁵¹ to the nearest integer (ties to even)
+/// under the default rounding mode.
+const ROUND_MAGIC: f64 = 6_755_399_441_055_744.0;
+
+#[inline(always)]
+fn round_even(x: f64) -> f64 {
+    (x + ROUND_MAGIC) - ROUND_MAGIC
+}
+
+/// (sin a, cos a) for |a| ≤ 0.8 (remainder below 0.8¹⁹/19! < 1e-18): the same Taylor
+/// polynomials, evaluated in the same order, as the model's `sin_cos_small` (so the same bits).
+#[inline(always)]
+fn sin_cos_taylor(a: f64) -> (f64, f64) {
+    let a2 = a * a;
+    let mut s = 1.0 / 355_687_428_096_000.0; // 1/17!
+    s = s * a2 - 1.0 / 1_307_674_368_000.0; // 1/15!
+    s = s * a2 + 1.0 / 6_227_020_800.0; // 1/13!
+    s = s * a2 - 1.0 / 39_916_800.0; // 1/11!
+    s = s * a2 + 1.0 / 362_880.0; // 1/9!
+    s = s * a2 - 1.0 / 5_040.0; // 1/7!
+    s = s * a2 + 1.0 / 120.0; // 1/5!
+    s = s * a2 - 1.0 / 6.0; // 1/3!
+    s = s * a2 * a + a;
+    let mut c = 1.0 / 6_402_373_705_728_000.0; // 1/18!
+    c = c * a2 - 1.0 / 20_922_789_888_000.0; // 1/16!
+    c = c * a2 + 1.0 / 87_178_291_200.0; // 1/14!
+    c = c * a2 - 1.0 / 479_001_600.0; // 1/12!
+    c = c * a2 + 1.0 / 3_628_800.0; // 1/10!
+    c = c * a2 - 1.0 / 40_320.0; // 1/8!
+    c = c * a2 + 1.0 / 720.0; // 1/6!
+    c = c * a2 - 1.0 / 24.0; // 1/4!
+    c = c * a2 + 0.5;
+    c = 1.0 - c * a2;
+    (s, c)
+}
+
+/// Largest |x| [`sin_cos`] reduces accurately (n·π/2 split in two parts, n < 2²⁰ exact).
+pub const SIN_COS_MAX: f64 = 1e5;
+
+/// (sin x, cos x) for |x| ≤ [`SIN_COS_MAX`], within a couple of ulp of the library's: x = n·π/2 + r
+/// with |r| ≤ π/4 (Cody-Waite, π/2 in a 33-bit head and a tail), the Taylor polynomials on r,
+/// then the quadrant n mod 4 by selects.
+#[inline(always)]
+pub fn sin_cos(x: f64) -> (f64, f64) {
+    // fdlibm's π/2 head (33 bits, so n·head is exact) and tail.
+    const PIO2_HI: f64 = 1.570_796_326_734_125_6;
+    const PIO2_LO: f64 = 6.077_100_506_506_192e-11;
+    let n = round_even(x * (2.0 / PI));
+    let r = (x - n * PIO2_HI) - n * PIO2_LO;
+    let (s, c) = sin_cos_taylor(r);
+    // n mod 4 in 0..4, exactly (n is an integer-valued f64).
+    let q = n - 4.0 * (n * 0.25).floor();
+    let odd = (q == 1.0) | (q == 3.0);
+    let (s1, c1) = if odd { (c, s) } else { (s, c) };
+    // sin is negated in quadrants 2 and 3, cos in 1 and 2.
+    let sin = if q >= 2.0 { -s1 } else { s1 };
+    let cos = if (q == 1.0) | (q == 2.0) { -c1 } else { c1 };
+    (sin, cos)
+}
+
+/// Smallest and largest argument [`ln`] takes (normal, well away from overflow).
+pub const LN_MIN: f64 = 1e-300;
+pub const LN_MAX: f64 = 1e300;
+
+/// Whether [`ln`] takes x (both comparisons evaluated: no branch in a vector loop).
+#[inline(always)]
+#[allow(clippy::manual_range_contains)]
+pub fn ln_ok(x: f64) -> bool {
+    (x >= LN_MIN) & (x <= LN_MAX)
+}
+
+/// ln x for x in [[`LN_MIN`], [`LN_MAX`]], within a couple of ulp: x = 2ᵉ·m with m in
+/// [√½, √2), ln m = 2 atanh(s), s = (m − 1)/(m + 1), |s| ≤ 0.172, by its series to s²³.
+#[inline(always)]
+pub fn ln(x: f64) -> f64 {
+    const LN2_HI: f64 = 6.931_471_803_691_238e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    let bits = x.to_bits();
+    // Biased exponent as an f64 without an integer conversion: 2⁵² + e in the mantissa.
+    let e_biased = f64::from_bits((bits >> 52) | 0x4330_0000_0000_0000) - 4_503_599_627_370_496.0;
+    let m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
+    let big = m > std::f64::consts::SQRT_2;
+    let m = if big { 0.5 * m } else { m };
+    let e = e_biased - 1023.0 + if big { 1.0 } else { 0.0 };
+    let s = (m - 1.0) / (m + 1.0);
+    let s2 = s * s;
+    // atanh s / s = 1 + s²/3 + s⁴/5 + ... + s²²/23, Horner in s².
+    let mut p = 1.0 / 23.0;
+    p = p * s2 + 1.0 / 21.0;
+    p = p * s2 + 1.0 / 19.0;
+    p = p * s2 + 1.0 / 17.0;
+    p = p * s2 + 1.0 / 15.0;
+    p = p * s2 + 1.0 / 13.0;
+    p = p * s2 + 1.0 / 11.0;
+    p = p * s2 + 1.0 / 9.0;
+    p = p * s2 + 1.0 / 7.0;
+    p = p * s2 + 1.0 / 5.0;
+    p = p * s2 + 1.0 / 3.0;
+    // 2s(1 + s²p) = 2s + 2s·s²·p: the small part added last.
+    let two_s = 2.0 * s;
+    e * LN2_HI + (two_s + (two_s * s2 * p + e * LN2_LO))
+}
+
+/// Whether [`atan2`] takes (y, x): finite and not both zero.
+#[inline(always)]
+pub fn atan2_ok(y: f64, x: f64) -> bool {
+    let finite = (y.abs() <= f64::MAX) & (x.abs() <= f64::MAX);
+    finite & !((x == 0.0) & (y == 0.0))
+}
+
+/// atan2(y, x) for [`atan2_ok`] arguments: the model's own atan2 (the same reduction and
+/// polynomial, so the same bits) with its branches as selects.
+#[inline(always)]
+pub fn atan2(y: f64, x: f64) -> f64 {
+    const TAN_PI_16: f64 = 0.198_912_367_379_658;
+    const TAN_3PI_16: f64 = 0.668_178_637_919_298_9;
+    const TAN_PI_8: f64 = 0.414_213_562_373_095_03;
+    let (ax, ay) = (x.abs(), y.abs());
+    let swap = ay > ax;
+    let num = if swap { ax } else { ay };
+    let den = if swap { ay } else { ax };
+    let r1 = num <= TAN_PI_16 * den;
+    let r2 = num <= TAN_3PI_16 * den;
+    let base = if r1 {
+        0.0
+    } else if r2 {
+        FRAC_PI_8
+    } else {
+        FRAC_PI_4
+    };
+    let unum = if r1 {
+        num
+    } else if r2 {
+        num - TAN_PI_8 * den
+    } else {
+        num - den
+    };
+    let uden = if r1 {
+        den
+    } else if r2 {
+        den + TAN_PI_8 * num
+    } else {
+        den + num
+    };
+    let u = unum / uden;
+    let u2 = u * u;
+    let mut p = -1.0 / 21.0;
+    p = p * u2 + 1.0 / 19.0;
+    p = p * u2 - 1.0 / 17.0;
+    p = p * u2 + 1.0 / 15.0;
+    p = p * u2 - 1.0 / 13.0;
+    p = p * u2 + 1.0 / 11.0;
+    p = p * u2 - 1.0 / 9.0;
+    p = p * u2 + 1.0 / 7.0;
+    p = p * u2 - 1.0 / 5.0;
+    p = p * u2 + 1.0 / 3.0;
+    p = p * u2 - 1.0;
+    let a = base - u * p;
+    let a = if swap { FRAC_PI_2 - a } else { a };
+    let a = if x < 0.0 { PI - a } else { a };
+    if y < 0.0 {
+        -a
+    } else {
+        a
+    }
+}
+
+/// A phase difference wrapped into (−π/2, π/2], as `model::wrap_phase_residual` (the same bits
+/// but for an exact tie x/π = k + ½, k ≠ 0, −1, where this rounds to even).
+#[inline(always)]
+pub fn wrap_phase_residual(x: f64) -> f64 {
+    let half = 0.5 * PI;
+    let inside = (x > -half) & (x <= half);
+    let mut r = x - PI * round_even(x * (1.0 / PI));
+    r = if r <= -half { r + PI } else { r };
+    r = if r > half { r - PI } else { r };
+    if inside {
+        x
+    } else {
+        r
+    }
+}
+
+/// Largest |x| [`wrap_phase_residual`] takes (the rounding trick needs |x/π| < 2⁵¹).
+pub const WRAP_MAX: f64 = 1e12;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ulps(a: f64, b: f64) -> f64 {
+        ((a - b) / b.abs().max(f64::MIN_POSITIVE)).abs() / f64::EPSILON
+    }
+
+    #[test]
+    fn ln_is_within_two_ulp_of_the_library() {
+        let mut worst: f64 = 0.0;
+        let mut x = 1e-300;
+        while x < 1e300 {
+            for k in 0..50 {
+                let y = x * (1.0 + k as f64 * 0.0371);
+                let (a, b) = (ln(y), y.ln());
+                // Near 1 the result is small: compare absolutely there.
+                let err = if b.abs() < 1e-3 {
+                    (a - b).abs() / f64::EPSILON / 1e-3
+                } else {
+                    ulps(a, b)
+                };
+                worst = worst.max(err);
+            }
+            x *= 3.7;
+        }
+        for k in 0..20_000 {
+            let y = 0.5 + k as f64 * 1e-4;
+            let (a, b) = (ln(y), y.ln());
+            assert!(
+                (a - b).abs() <= 2.0 * f64::EPSILON * b.abs().max(1e-3),
+                "{y}: {a} {b}"
+            );
+        }
+        assert!(worst <= 2.0, "worst {worst} ulp");
+    }
+
+    #[test]
+    fn sin_cos_is_within_a_few_ulp_of_the_library_over_the_range_used() {
+        for k in -200_000..200_000 {
+            let x = k as f64 * 0.000_713_1;
+            let (s, c) = sin_cos(x);
+            let (s0, c0) = x.sin_cos();
+            assert!((s - s0).abs() <= 4.0 * f64::EPSILON, "sin {x}: {s} {s0}");
+            assert!((c - c0).abs() <= 4.0 * f64::EPSILON, "cos {x}: {c} {c0}");
+        }
+        // Signs by quadrant at exact multiples of π/2 neighbours.
+        for q in 0..8 {
+            let x = q as f64 * FRAC_PI_2 + 0.3;
+            let (s, c) = sin_cos(x);
+            assert!(
+                (s - x.sin()).abs() < 1e-15 && (c - x.cos()).abs() < 1e-15,
+                "{q}"
+            );
+        }
+    }
+
+    #[test]
+    fn atan2_and_wrap_match_the_models_bits() {
+        use crate::model::wrap_phase_residual as reference_wrap;
+        for i in -60..=60 {
+            for j in -60..=60 {
+                let (y, x) = (i as f64 * 0.173, j as f64 * 0.219);
+                if atan2_ok(y, x) {
+                    let a = atan2(y, x);
+                    assert!((a - y.atan2(x)).abs() <= 4.0 * f64::EPSILON, "{y} {x}");
+                }
+            }
+        }
+        assert!(!atan2_ok(0.0, 0.0) && !atan2_ok(f64::NAN, 1.0) && !atan2_ok(1.0, f64::INFINITY));
+        for k in -100_000..100_000 {
+            let x = k as f64 * 1.37e-4 * 7.0;
+            assert_eq!(wrap_phase_residual(x), reference_wrap(x), "{x}");
+        }
+    }
+}
