@@ -1,5 +1,7 @@
-//! Estimator benchmark: prints ns per hypothesis-step for the UKF and the EKF, and µs per bank
-//! step (one measurement) at n_f = 50 and 200, with and without pruning.
+//! Estimator benchmark: prints ns per hypothesis-step for the UKF and the EKF (one reference
+//! instance, and side by side over 200 lanes), and µs per bank step (one measurement) at
+//! n_f = 50, 200 and 1000, with and without pruning, on the side-by-side path and (with all
+//! hypotheses live) on the reference filters one by one, the layout before `filter::soa`.
 //!
 //! `cargo bench --bench estimator` (release profile, one thread). Reads are the accuracy tests'
 //! dense back-and-forth case: real read times, four channels, quantized RSSI and phase. Times are
@@ -12,7 +14,8 @@ mod common;
 
 use common::*;
 use m6e_track::filter::{
-    Bank, BankParams, Cov2, Ekf, Filter, FilterKind, MeasNoise, Observation, Read, Ukf,
+    Bank, BankParams, Cov2, Ekf, Filter, FilterKind, HypothesisBank, Lanes, MeasNoise, Observation,
+    Read, ReferenceOnly, Ukf,
 };
 use m6e_track::model::{wrap_mod_pi, Model};
 use std::hint::black_box;
@@ -89,6 +92,79 @@ fn per_hypothesis_step<F: Filter>(model: &Model, rs: &[(Read, f64)], reps: usize
     t0.elapsed().as_nanos() / steps as f64
 }
 
+/// ns per hypothesis-step side by side: `n` lanes spread around the truth, stepped together
+/// ([`Filter::step_lanes`]) over the reads; also the fraction the fast path left to the
+/// reference.
+fn per_lane_step<F: Filter>(
+    rs: &[(Read, f64)],
+    model: &Model,
+    n: usize,
+    reps: usize,
+) -> (f64, f64) {
+    let p = BankParams::default();
+    let noise = MeasNoise {
+        var_rssi: p.sigma_rssi_db.powi(2),
+        var_phase: p.sigma_phase_deg.to_radians().powi(2),
+    };
+    let mut lanes = Lanes::with_capacity(n);
+    let (mut steps, mut deferred) = (0u64, 0u64);
+    let mut elapsed = 0.0;
+    for _ in 0..reps {
+        lanes.clear();
+        for i in 0..n {
+            let d = rs[0].1 + 0.002 * (i as f64 / n as f64 - 0.5);
+            lanes.push(i as u32, [d, 0.0], Cov2::diag(1e-6, 1e-4));
+        }
+        let mut t_prev = rs[0].0.t_s;
+        let t0 = Instant::now();
+        for (r, _) in rs {
+            let dt = r.t_s - t_prev;
+            t_prev = r.t_s;
+            let obs = Observation {
+                rssi_dbm: r.rssi_dbm,
+                phase_rad: Some(wrap_mod_pi(r.phase_deg.to_radians())),
+            };
+            let ch = model.channel(r.freq_khz);
+            F::step_lanes(
+                &mut lanes,
+                dt,
+                p.sigma_dv_mps.powi(2) * dt,
+                &obs,
+                &ch,
+                &noise,
+            );
+            steps += n as u64;
+        }
+        elapsed += t0.elapsed().as_nanos();
+        deferred += (0..n).filter(|&j| lanes.done(j).is_none()).count() as u64;
+    }
+    black_box(lanes.state(0));
+    (elapsed / steps as f64, deferred as f64 / (n * reps) as f64)
+}
+
+/// µs per bank step over the first `first` reads of fresh banks stepping the reference filters
+/// one by one (all n_f hypotheses live): the bank before the side-by-side layout.
+fn per_full_reference_bank_step<F: Filter>(
+    model: &Model,
+    params: &BankParams,
+    rs: &[Read],
+    first: usize,
+) -> f64 {
+    let mut elapsed = 0.0;
+    let mut steps = 0;
+    for _ in 0..20 {
+        let mut bank =
+            HypothesisBank::<ReferenceOnly<F>>::new(model.clone(), params.clone()).unwrap();
+        let t0 = Instant::now();
+        for r in &rs[..first] {
+            let _ = black_box(bank.step(r));
+            steps += 1;
+        }
+        elapsed += t0.elapsed().as_secs_f64();
+    }
+    elapsed * 1e6 / steps as f64
+}
+
 /// µs per bank step, and the mean number of live hypotheses.
 fn per_bank_step(model: &Model, params: &BankParams, rs: &[Read], reps: usize) -> (f64, f64) {
     let mut steps = 0u64;
@@ -147,8 +223,23 @@ fn main() {
     let ukf = trials(|| per_hypothesis_step::<Ukf>(&model, &rs, 100));
     let ekf = trials(|| per_hypothesis_step::<Ekf>(&model, &rs, 100));
     println!(
-        "hypothesis step  UKF: {:6.1} ns (median {:6.1})   EKF: {:6.1} ns (median {:6.1})",
+        "hypothesis step, one reference instance  UKF: {:6.1} ns (median {:6.1})   EKF: {:6.1} ns (median {:6.1})",
         ukf.0, ukf.1, ekf.0, ekf.1
+    );
+    let mut left = (0.0, 0.0);
+    let ukf_l = trials(|| {
+        let (ns, f) = per_lane_step::<Ukf>(&rs, &model, 200, 10);
+        left.0 = f;
+        ns
+    });
+    let ekf_l = trials(|| {
+        let (ns, f) = per_lane_step::<Ekf>(&rs, &model, 200, 10);
+        left.1 = f;
+        ns
+    });
+    println!(
+        "hypothesis step, side by side (200 lanes)  UKF: {:6.1} ns (median {:6.1})   EKF: {:6.1} ns (median {:6.1})   (left to the reference: {:.2}% / {:.2}%)",
+        ukf_l.0, ukf_l.1, ekf_l.0, ekf_l.1, 100.0 * left.0, 100.0 * left.1
     );
     let model_ns = trials(|| {
         let ch = model.channel(866_500);
@@ -169,7 +260,7 @@ fn main() {
     );
     let brs = reads_for_bench(&model);
     for kind in [FilterKind::Mhukf, FilterKind::Mhekf] {
-        for n_f in [50usize, 200] {
+        for n_f in [50usize, 200, 1000] {
             for prune in [false, true] {
                 let p = BankParams {
                     kind,
@@ -194,6 +285,19 @@ fn main() {
                     println!(
                         "           first 5 reads, all {n_f} hypotheses live: {full:6.2} µs per measurement (median {full_med:6.2}; {:.0} ns per hypothesis)",
                         full * 1e3 / n_f as f64
+                    );
+                    let (reference, ref_med) = trials(|| match kind {
+                        FilterKind::Mhukf => {
+                            per_full_reference_bank_step::<Ukf>(&model, &p, &brs, 5)
+                        }
+                        FilterKind::Mhekf => {
+                            per_full_reference_bank_step::<Ekf>(&model, &p, &brs, 5)
+                        }
+                    });
+                    println!(
+                        "           the same on the reference filters one by one (before): {reference:6.2} µs (median {ref_med:6.2}; {:.0} ns per hypothesis): {:.1}x",
+                        reference * 1e3 / n_f as f64,
+                        reference / full
                     );
                 }
             }

@@ -1,5 +1,5 @@
 //! Throughput of the stream decoder and the reads stage on simulated streaming traffic.
-//! Run: `cargo run --release --example bench_decoder` (prints MB/s and reads/s).
+//! Run: `cargo run --release --example bench_decoder` (prints MB/s, frames/s and reads/s).
 
 use std::time::Instant;
 
@@ -39,8 +39,9 @@ fn main() {
         }
         let s = t0.elapsed().as_secs_f64();
         println!(
-            "decoder, {chunk:>4}-byte chunks: {frames} 0x22 frames, {mb:.1} MB in {s:.3} s = {:.0} MB/s",
-            mb / s
+            "decoder, {chunk:>4}-byte chunks: {frames} 0x22 frames, {mb:.1} MB in {s:.3} s = {:.0} MB/s, {:.2} M frames/s",
+            mb / s,
+            frames as f64 / s / 1e6
         );
 
         let t0 = Instant::now();

@@ -176,6 +176,8 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
     let mut pipeline = Pipeline::new(tracker, reads, header.started_unix_us);
     let stdout = std::io::stdout();
     let mut out = StdoutWriter::new(std::io::BufWriter::new(stdout.lock()), format, reads);
+    // As fast as it goes, no one waits for each line: one write per buffer-full.
+    out.set_flush_each_line(cli.realtime);
     let mut write_failed: Option<std::io::Error> = None;
     let result = replay::replay(
         &mut reader,
@@ -195,6 +197,11 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
             })
         },
     );
+    if write_failed.is_none() {
+        if let Err(e) = out.flush() {
+            write_failed = Some(e);
+        }
+    }
     if let Some(s) = socket {
         s.shutdown();
     }

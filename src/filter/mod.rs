@@ -59,7 +59,7 @@ pub use bank::{
 };
 pub use ekf::Ekf;
 pub use linalg::Cov2;
-pub use soa::Lanes;
+pub use soa::{Lanes, ReferenceOnly};
 pub use ukf::Ukf;
 
 use crate::model::Channel;

@@ -18,7 +18,7 @@
 //! Pure: no I/O, no clocks; no allocation once the lanes have their capacity.
 
 use super::vmath;
-use super::{Innovation, MeasNoise, Observation};
+use super::{Filter, FilterError, Innovation, MeasNoise, Observation};
 use crate::filter::linalg::Cov2;
 use crate::filter::ukf::{KAPPA, N_A, N_SIGMA};
 use crate::model::Channel;
@@ -28,9 +28,11 @@ use std::f64::consts::LN_10;
 const K_DB: f64 = 20.0 / LN_10;
 
 /// Hypotheses side by side: lane j holds one filter's state (and after a step its innovation),
-/// plus a caller's tag (the bank's slot index).
+/// plus a caller's tag (the bank's slot index). The arrays are sized once, at
+/// [`Lanes::with_capacity`]; the first `len` entries are in use.
 #[derive(Debug, Clone, Default)]
 pub struct Lanes {
+    len: usize,
     tag: Vec<u32>,
     d: Vec<f64>,
     v: Vec<f64>,
@@ -47,64 +49,63 @@ pub struct Lanes {
 }
 
 impl Lanes {
-    /// Room for `n` lanes (pushing up to `n` then allocates nothing).
+    /// Room for `n` lanes (the only allocation).
     pub fn with_capacity(n: usize) -> Lanes {
         Lanes {
-            tag: Vec::with_capacity(n),
-            d: Vec::with_capacity(n),
-            v: Vec::with_capacity(n),
-            pdd: Vec::with_capacity(n),
-            pdv: Vec::with_capacity(n),
-            pvv: Vec::with_capacity(n),
-            nis: Vec::with_capacity(n),
-            nis_rssi: Vec::with_capacity(n),
-            nis_phase: Vec::with_capacity(n),
-            done: Vec::with_capacity(n),
+            len: 0,
+            tag: vec![0; n],
+            d: vec![0.0; n],
+            v: vec![0.0; n],
+            pdd: vec![0.0; n],
+            pdv: vec![0.0; n],
+            pvv: vec![0.0; n],
+            nis: vec![0.0; n],
+            nis_rssi: vec![0.0; n],
+            nis_phase: vec![0.0; n],
+            done: vec![false; n],
             dim: 0,
         }
     }
 
     pub fn clear(&mut self) {
-        self.tag.clear();
-        self.d.clear();
-        self.v.clear();
-        self.pdd.clear();
-        self.pdv.clear();
-        self.pvv.clear();
-        self.nis.clear();
-        self.nis_rssi.clear();
-        self.nis_phase.clear();
-        self.done.clear();
+        self.len = 0;
     }
 
-    /// Adds a lane with mean [d_m, v_mps] and covariance `p`, tagged `tag`.
+    /// Adds a lane with mean [d_m, v_mps] and covariance `p`, tagged `tag`. Panics when the
+    /// capacity is used up.
+    #[inline]
     pub fn push(&mut self, tag: u32, mean: [f64; 2], p: Cov2) {
-        self.tag.push(tag);
-        self.d.push(mean[0]);
-        self.v.push(mean[1]);
-        self.pdd.push(p.dd);
-        self.pdv.push(p.dv);
-        self.pvv.push(p.vv);
-        self.nis.push(0.0);
-        self.nis_rssi.push(0.0);
-        self.nis_phase.push(0.0);
-        self.done.push(false);
+        let j = self.len;
+        assert!(
+            j < self.tag.len(),
+            "Lanes: capacity {} used up",
+            self.tag.len()
+        );
+        self.tag[j] = tag;
+        self.d[j] = mean[0];
+        self.v[j] = mean[1];
+        self.pdd[j] = p.dd;
+        self.pdv[j] = p.dv;
+        self.pvv[j] = p.vv;
+        self.done[j] = false;
+        self.len = j + 1;
     }
 
     pub fn len(&self) -> usize {
-        self.tag.len()
+        self.len
     }
 
     pub fn is_empty(&self) -> bool {
-        self.tag.is_empty()
+        self.len == 0
     }
 
     pub fn tag(&self, j: usize) -> u32 {
-        self.tag[j]
+        self.tag[..self.len][j]
     }
 
     /// Lane j's mean and covariance (after a step: the new ones if [`Lanes::done`]).
     pub fn state(&self, j: usize) -> ([f64; 2], Cov2) {
+        assert!(j < self.len);
         (
             [self.d[j], self.v[j]],
             Cov2 {
@@ -118,7 +119,7 @@ impl Lanes {
     /// After a step: lane j's innovation if the fast path handled it, `None` if the reference
     /// filter must step it (its state is untouched).
     pub fn done(&self, j: usize) -> Option<Innovation> {
-        self.done[j].then(|| Innovation {
+        self.done[..self.len][j].then(|| Innovation {
             nis: self.nis[j],
             dim: self.dim,
             nis_rssi: self.nis_rssi[j],
@@ -128,7 +129,35 @@ impl Lanes {
 
     /// Marks every lane for the reference filter (what a filter without a fast path does).
     pub fn defer_all(&mut self) {
-        self.done.iter_mut().for_each(|f| *f = false);
+        self.done[..self.len].iter_mut().for_each(|f| *f = false);
+    }
+}
+
+/// A filter stepped by its reference alone: `F` without its fast path (the default
+/// [`Filter::step_lanes`] defers every lane). `HypothesisBank<ReferenceOnly<Ukf>>` is the bank
+/// as it was before the side-by-side layout, kept to compare against (tests, benchmarks).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReferenceOnly<F>(pub F);
+
+impl<F: Filter> Filter for ReferenceOnly<F> {
+    fn init(d_m: f64, v_mps: f64, p: Cov2) -> Self {
+        ReferenceOnly(F::init(d_m, v_mps, p))
+    }
+    fn mean(&self) -> [f64; 2] {
+        self.0.mean()
+    }
+    fn cov(&self) -> Cov2 {
+        self.0.cov()
+    }
+    fn step(
+        &mut self,
+        dt_s: f64,
+        q_vv: f64,
+        obs: &Observation,
+        ch: &Channel<'_>,
+        noise: &MeasNoise,
+    ) -> Result<Innovation, FilterError> {
+        self.0.step(dt_s, q_vv, obs, ch, noise)
     }
 }
 
@@ -291,7 +320,7 @@ const W: [f64; N_SIGMA] = [W0, WI, WI, WI, WI, WI, WI];
 /// follows operation for operation.
 #[inline(always)]
 fn ukf_lanes<const PHASE: bool>(lanes: &mut Lanes, k: &Shared) {
-    let n = lanes.tag.len();
+    let n = lanes.len;
     let d = &mut lanes.d[..n];
     let v = &mut lanes.v[..n];
     let pdd = &mut lanes.pdd[..n];
@@ -460,7 +489,7 @@ fn ukf_lanes<const PHASE: bool>(lanes: &mut Lanes, k: &Shared) {
 /// operation for operation.
 #[inline(always)]
 fn ekf_lanes<const PHASE: bool>(lanes: &mut Lanes, k: &Shared) {
-    let n = lanes.tag.len();
+    let n = lanes.len;
     let d = &mut lanes.d[..n];
     let v = &mut lanes.v[..n];
     let pdd = &mut lanes.pdd[..n];
@@ -589,7 +618,7 @@ fn joseph(p: [f64; 3], a: f64, b: f64, kr00: f64, kr01: f64, kr11: f64) -> [f64;
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::filter::{Ekf, Filter, Ukf};
+    use crate::filter::{Ekf, Ukf};
     use crate::model::{wrap_mod_pi, Model, ModelParams};
 
     /// Reads of a target moving over [0.02, 0.62] m (the phase wraps every ~8.6 cm), four

@@ -1,6 +1,8 @@
 //! The stdout writer: data objects only (DESIGN.md: `DIST`, `PAIR`, `DEVICE`, `STATUS`, and
-//! `READ` with `--reads`), NDJSON or text, one line per object, flushed per line so that a pipe
-//! reader sees each estimate when it is made.
+//! `READ` with `--reads`), NDJSON or text, one line per object. Live, each line is flushed as it
+//! is written, so that a pipe reader sees each estimate when it is made; a replay as fast as
+//! it goes defers flushing to its buffer (and [`StdoutWriter::flush`] at the end), one write per
+//! buffer-full instead of one per line.
 
 use std::io::{self, Write};
 
@@ -14,6 +16,8 @@ pub struct StdoutWriter<W: Write> {
     format: Format,
     reads: bool,
     written: u64,
+    /// Flush after every line (else the caller flushes, or a buffered `out` when full).
+    flush_each_line: bool,
 }
 
 impl StdoutWriter<io::Stdout> {
@@ -31,7 +35,20 @@ impl<W: Write> StdoutWriter<W> {
             format,
             reads,
             written: 0,
+            flush_each_line: true,
         }
+    }
+
+    /// Whether every line is flushed as it is written (the default). Turn it off only where
+    /// no one waits for the lines as they come (a replay as fast as it goes), over a buffered
+    /// `out`, and call [`StdoutWriter::flush`] at the end.
+    pub fn set_flush_each_line(&mut self, on: bool) {
+        self.flush_each_line = on;
+    }
+
+    /// Flushes what is buffered.
+    pub fn flush(&mut self) -> io::Result<()> {
+        self.out.flush()
     }
 
     /// Whether stdout carries this object.
@@ -56,7 +73,9 @@ impl<W: Write> StdoutWriter<W> {
         };
         line.push('\n');
         self.out.write_all(line.as_bytes())?;
-        self.out.flush()?;
+        if self.flush_each_line {
+            self.out.flush()?;
+        }
         self.written += 1;
         Ok(true)
     }
@@ -157,5 +176,21 @@ mod tests {
         let inner = w.into_inner();
         assert_eq!(inner.1, 3);
         assert_eq!(inner.0.iter().filter(|&&b| b == b'\n').count(), 3);
+    }
+
+    #[test]
+    fn deferred_flushing_writes_the_same_lines_and_flushes_only_when_asked() {
+        let mut each = StdoutWriter::new(Flushes(Vec::new(), 0), Format::Json, true);
+        let mut deferred = StdoutWriter::new(Flushes(Vec::new(), 0), Format::Json, true);
+        deferred.set_flush_each_line(false);
+        for o in objects() {
+            each.write(&o).unwrap();
+            deferred.write(&o).unwrap();
+        }
+        assert_eq!(deferred.out.1, 0);
+        deferred.flush().unwrap();
+        let (a, b) = (each.into_inner(), deferred.into_inner());
+        assert_eq!(a.0, b.0);
+        assert_eq!((a.1, b.1), (3, 1));
     }
 }

@@ -77,11 +77,12 @@ impl<F: Filter> HypothesisBank<F> {
     /// The same over the last `n` (≤ the slot's age, ≤ [`MAX_WINDOW`]) reads.
     pub(super) fn window_n(&self, i: usize, n: usize) -> (f64, usize) {
         let s = &self.slots[i];
+        let ring = &self.rings[i];
         let (mut sum, mut k) = (0.0, 0usize);
         for j in 0..n {
             let idx = (s.age as usize - 1 - j) % MAX_WINDOW;
-            sum += s.nis[idx];
-            k += s.dims[idx] as usize;
+            sum += ring.nis[idx];
+            k += ring.dims[idx] as usize;
         }
         (sum, k)
     }

@@ -81,12 +81,18 @@ struct Slot<F> {
     fresh: bool,
     /// Re-seeded from the grid (a distance unrelated to the track), not spawned or initial.
     reseeded: bool,
-    /// Normalised innovations of the last reads, a ring indexed by `age`.
+    /// The last read's normalised squared innovation components (RSSI, phase).
+    last_nis: [f64; 2],
+}
+
+/// One slot's recent normalised innovations, apart from [`Slot`] so that the passes over all
+/// slots at every read (stepping, weights, selection) walk compact memory.
+#[derive(Debug, Clone)]
+struct NisRing {
+    /// Normalised innovations of the last reads, a ring indexed by the slot's `age`.
     nis: [f64; MAX_WINDOW],
     /// Measurement dimensions of those reads.
     dims: [u8; MAX_WINDOW],
-    /// The last read's normalised squared innovation components (RSSI, phase).
-    last_nis: [f64; 2],
 }
 
 /// The multi-hypothesis bank over filter type `F` (use [`Bank`] to pick at run time).
@@ -95,6 +101,8 @@ pub struct HypothesisBank<F: Filter> {
     model: Model,
     params: BankParams,
     slots: Vec<Slot<F>>,
+    /// Per slot (same index).
+    rings: Vec<NisRing>,
     /// The R the filters use now: `noise_base` times the inferred `noise_scale`.
     noise: MeasNoise,
     /// The R of the parameters (`sigma_rssi_db`, `sigma_phase_deg`).
@@ -240,9 +248,11 @@ impl<F: Filter> HypothesisBank<F> {
             age: 0,
             fresh: false,
             reseeded: false,
+            last_nis: [0.0; 2],
+        };
+        let ring = NisRing {
             nis: [0.0; MAX_WINDOW],
             dims: [0; MAX_WINDOW],
-            last_nis: [0.0; 2],
         };
         let chi2_bound = (0..=2 * MAX_WINDOW)
             .map(|k| {
@@ -259,6 +269,7 @@ impl<F: Filter> HypothesisBank<F> {
             phase_undecided: params.phase == PhaseMode::Auto,
             first_reads: Vec::with_capacity(PHASE_AUTO_READS),
             slots: vec![dummy; n],
+            rings: vec![ring; n],
             noise,
             noise_base: noise,
             noise_mean: [1.0; 2],
@@ -453,7 +464,8 @@ impl<F: Filter> HypothesisBank<F> {
         }
         F::step_lanes(lanes, dt, q_vv, &obs, &ch, &self.noise);
         for j in 0..lanes.len() {
-            let s = &mut self.slots[lanes.tag(j) as usize];
+            let i = lanes.tag(j) as usize;
+            let s = &mut self.slots[i];
             let result = match lanes.done(j) {
                 Some(inn) => {
                     let ([d, v], p) = lanes.state(j);
@@ -475,8 +487,9 @@ impl<F: Filter> HypothesisBank<F> {
                     // Eqs. 12/20.
                     s.w -= 0.5 * inn.nis;
                     let k = s.age as usize % MAX_WINDOW;
-                    s.nis[k] = inn.nis;
-                    s.dims[k] = inn.dim;
+                    let ring = &mut self.rings[i];
+                    ring.nis[k] = inn.nis;
+                    ring.dims[k] = inn.dim;
                     s.last_nis = [inn.nis_rssi, inn.nis_phase];
                     s.age = s.age.saturating_add(1);
                     any = true;

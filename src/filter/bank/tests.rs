@@ -497,32 +497,7 @@ fn chi2_quantiles_are_close() {
     assert!((chi2_quantile(2.0, 0.05) - 5.99).abs() < 0.2);
 }
 
-/// A filter with no fast path: the bank steps it by the reference alone (the default
-/// [`Filter::step_lanes`] defers every lane).
-#[derive(Debug, Clone)]
-struct ReferenceOnly<F>(F);
-
-impl<F: Filter> Filter for ReferenceOnly<F> {
-    fn init(d_m: f64, v_mps: f64, p: Cov2) -> Self {
-        ReferenceOnly(F::init(d_m, v_mps, p))
-    }
-    fn mean(&self) -> [f64; 2] {
-        self.0.mean()
-    }
-    fn cov(&self) -> Cov2 {
-        self.0.cov()
-    }
-    fn step(
-        &mut self,
-        dt_s: f64,
-        q_vv: f64,
-        obs: &Observation,
-        ch: &crate::model::Channel<'_>,
-        noise: &MeasNoise,
-    ) -> Result<crate::filter::Innovation, FilterError> {
-        self.0.step(dt_s, q_vv, obs, ch, noise)
-    }
-}
+use crate::filter::soa::ReferenceOnly;
 
 /// The whole bank on the side-by-side path against the same bank on the reference filters
 /// alone, over a run that tracks, jumps (lost, re-seeded), spawns and merges, with phase and

@@ -1,0 +1,272 @@
+//! Added latency of the live daemon: from the last byte of a tag frame written into a
+//! pseudo-terminal serial port to the `DIST` line readable on the daemon's socket.
+//!
+//! The fake M6e (`sim::fake_module`) serves the master side of a pty; every write it makes goes
+//! through a wrapper that decodes the bytes and notes the time just after the write holding the
+//! last byte of each tag frame returned. The real binary (`target/release/m6e-track`, or the
+//! path given) runs on the slave side with n_f = 200 and `--socket`; a client thread notes the
+//! time each `DIST` line is read. Every probe read gives exactly one `DIST`, in order, so the
+//! k-th tag frame pairs with the k-th `DIST`; after the last one the fake's writes are dropped
+//! and the counts are checked equal (else the pairing would be wrong: the run fails).
+//!
+//! `cargo run --release --example bench_latency -- [READS [READS_PER_S [BIN]]]`
+//! (defaults 10000 reads at 170/s: about a minute). Prints p50 / p99 / max.
+
+use std::io::BufRead;
+use std::os::fd::AsRawFd;
+use std::pin::Pin;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::task::{Context, Poll};
+use std::time::{Duration, Instant};
+
+use m6e_track::mercury::{Decoder, StreamMessage};
+use m6e_track::reads::Epc;
+use m6e_track::sim::fake_module::{FakeModule, FakeOptions};
+use m6e_track::sim::trajectory::Trajectory;
+use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
+use tokio_serial::{SerialPort, SerialStream};
+
+const PROBE: &str = "E28011700000020A0B0C0D01";
+/// Reads not timed at the start (boot, the bank's first steps with all hypotheses live).
+const WARMUP: usize = 200;
+
+/// The master side of the pty, noting when each tag frame's last byte has been written.
+struct Stamped {
+    io: SerialStream,
+    decoder: Decoder,
+    frames: Arc<Mutex<Vec<Instant>>>,
+    /// Once set, writes are dropped (so no frame is left in flight at the end).
+    mute: Arc<AtomicBool>,
+}
+
+impl AsyncRead for Stamped {
+    fn poll_read(
+        mut self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        buf: &mut ReadBuf<'_>,
+    ) -> Poll<std::io::Result<()>> {
+        Pin::new(&mut self.io).poll_read(cx, buf)
+    }
+}
+
+impl AsyncWrite for Stamped {
+    fn poll_write(
+        mut self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        buf: &[u8],
+    ) -> Poll<std::io::Result<usize>> {
+        if self.mute.load(Ordering::SeqCst) {
+            return Poll::Ready(Ok(buf.len()));
+        }
+        let r = Pin::new(&mut self.io).poll_write(cx, buf);
+        if let Poll::Ready(Ok(n)) = r {
+            let now = Instant::now();
+            let this = &mut *self;
+            this.decoder.feed(&buf[..n]);
+            while let Some(f) = this.decoder.next_frame() {
+                if let Ok(StreamMessage::Tag(_)) = StreamMessage::parse(&f) {
+                    this.frames.lock().unwrap().push(now);
+                }
+            }
+        }
+        r
+    }
+
+    fn poll_flush(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<std::io::Result<()>> {
+        Pin::new(&mut self.io).poll_flush(cx)
+    }
+
+    fn poll_shutdown(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<std::io::Result<()>> {
+        Pin::new(&mut self.io).poll_shutdown(cx)
+    }
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
+    sorted[i]
+}
+
+#[tokio::main(flavor = "current_thread")]
+async fn main() {
+    let mut args = std::env::args().skip(1);
+    let reads: usize = args.next().map_or(10_000, |s| s.parse().expect("READS"));
+    let rate: f64 = args
+        .next()
+        .map_or(170.0, |s| s.parse().expect("READS_PER_S"));
+    let bin = args.next().map_or_else(
+        || {
+            let exe = std::env::current_exe().unwrap();
+            // target/release/examples/bench_latency -> target/release/m6e-track
+            exe.parent().unwrap().parent().unwrap().join("m6e-track")
+        },
+        std::path::PathBuf::from,
+    );
+    let dir = tempfile::tempdir().expect("a temporary directory");
+
+    let (master, slave) = SerialStream::pair().expect("a pseudo-terminal");
+    for fd in [master.as_raw_fd(), slave.as_raw_fd()] {
+        // SAFETY: fcntl on an fd this process owns.
+        assert_eq!(
+            unsafe { libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC) },
+            0
+        );
+    }
+    let port = slave.name().expect("the slave's path");
+    let cfg = dir.path().join("m6e-track.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            r#"
+[serial]
+port = "{port}"
+baud = 115200
+[reader]
+region = "EU3"
+power_dbm = 27.0
+frequencies_khz = [865700, 866300, 866900, 867500]
+[[pair]]
+name = "gripper"
+probe_epc = "{PROBE}"
+stale_after_s = 30.0
+[pair.filter]
+hypotheses = 200
+"#
+        ),
+    )
+    .unwrap();
+
+    let mut opts = FakeOptions::stationary(PROBE.parse::<Epc>().unwrap(), 0.04);
+    opts.reads_per_s = rate;
+    let mut tr = Trajectory::starting_at(0.0, 0.04);
+    for _ in 0..200 {
+        tr = tr
+            .hold(1.0)
+            .move_to(0.28, 0.02)
+            .move_to(0.04, 0.02)
+            .hold(1.0);
+    }
+    opts.trajectory = tr.build().unwrap();
+    let frames = Arc::new(Mutex::new(Vec::with_capacity(reads + 2 * WARMUP)));
+    let mute = Arc::new(AtomicBool::new(false));
+    let stamped = Stamped {
+        io: master,
+        decoder: Decoder::module_to_host(),
+        frames: frames.clone(),
+        mute: mute.clone(),
+    };
+    let fake = tokio::spawn(async move {
+        let mut f = FakeModule::new(opts);
+        f.serve(stamped, None).await;
+    });
+
+    let sock = dir.path().join("m6e.sock");
+    let mut child = std::process::Command::new(&bin)
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--socket")
+        .arg(&sock)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("{}: {e}", bin.display()));
+
+    // The client: connects as soon as the socket exists, notes when each DIST line is read.
+    let dists = Arc::new(Mutex::new(Vec::with_capacity(reads + 2 * WARMUP)));
+    let client = {
+        let dists = dists.clone();
+        let sock = sock.clone();
+        std::thread::spawn(move || {
+            let t0 = Instant::now();
+            let stream = loop {
+                match std::os::unix::net::UnixStream::connect(&sock) {
+                    Ok(s) => break s,
+                    Err(_) if t0.elapsed() < Duration::from_secs(10) => {
+                        std::thread::sleep(Duration::from_millis(1))
+                    }
+                    Err(e) => panic!("connecting to the socket: {e}"),
+                }
+            };
+            stream
+                .set_read_timeout(Some(Duration::from_secs(2)))
+                .unwrap();
+            let mut lines = std::io::BufReader::new(stream);
+            let mut line = String::new();
+            loop {
+                line.clear();
+                match lines.read_line(&mut line) {
+                    Ok(0) | Err(_) => break,
+                    Ok(_) => {
+                        if line.starts_with(r#"{"class":"DIST""#) {
+                            dists.lock().unwrap().push(Instant::now());
+                        }
+                    }
+                }
+            }
+        })
+    };
+
+    let want = reads + WARMUP;
+    let started = Instant::now();
+    let limit = Duration::from_secs_f64(want as f64 / rate * 2.0 + 30.0);
+    while frames.lock().unwrap().len() < want {
+        assert!(started.elapsed() < limit, "timed out");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    mute.store(true, Ordering::SeqCst);
+    // Let the frames in flight come out as DIST lines.
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    // SAFETY: kill on the child's own pid.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let _ = child.wait();
+    let _ = client.join();
+    fake.abort();
+    drop(slave);
+
+    let frames = frames.lock().unwrap().clone();
+    let dists = dists.lock().unwrap().clone();
+    if frames.len() != dists.len() {
+        eprintln!(
+            "bench_latency: {} tag frames written but {} DIST lines read: cannot pair them",
+            frames.len(),
+            dists.len()
+        );
+        std::process::exit(1);
+    }
+    // Signed: a DIST can be read before the fake's write() call has returned (the daemon and
+    // the client run on the other core meanwhile): such a read counts as 0 µs late. A pairing
+    // off by one would make about every DIST early or late by a whole read interval.
+    let signed_us: Vec<f64> = frames
+        .iter()
+        .zip(&dists)
+        .skip(WARMUP)
+        .map(|(f, d)| {
+            if d >= f {
+                d.duration_since(*f).as_secs_f64() * 1e6
+            } else {
+                -(f.duration_since(*d).as_secs_f64() * 1e6)
+            }
+        })
+        .collect();
+    let early = signed_us.iter().filter(|&&x| x < 0.0).count();
+    let worst_early = signed_us.iter().cloned().fold(0.0f64, f64::min);
+    if early * 100 > signed_us.len() {
+        eprintln!(
+            "bench_latency: {early} of {} DIST lines before their frame: the pairing is wrong",
+            signed_us.len()
+        );
+        std::process::exit(1);
+    }
+    let mut lat_us: Vec<f64> = signed_us.iter().map(|&x| x.max(0.0)).collect();
+    lat_us.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    println!(
+        "added latency, tag frame's last byte into the pty -> DIST line read on the socket \
+         (n_f = 200, {rate:.0} reads/s, {} reads timed after {WARMUP} warm-up): \
+         p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs ({early} read before the write returned, \
+         by up to {:.0} µs)",
+        lat_us.len(),
+        percentile(&lat_us, 0.5),
+        percentile(&lat_us, 0.99),
+        lat_us.last().unwrap(),
+        -worst_early
+    );
+}
