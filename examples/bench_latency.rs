@@ -215,6 +215,15 @@ hypotheses = 200
     mute.store(true, Ordering::SeqCst);
     // Let the frames in flight come out as DIST lines.
     tokio::time::sleep(Duration::from_millis(500)).await;
+    // The daemon's peak resident memory, before it exits.
+    let hwm = std::fs::read_to_string(format!("/proc/{}/status", child.id()))
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .map(|l| l["VmHWM:".len()..].trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown".into());
     // SAFETY: kill on the child's own pid.
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
     let _ = child.wait();
@@ -268,5 +277,8 @@ hypotheses = 200
         percentile(&lat_us, 0.99),
         lat_us.last().unwrap(),
         -worst_early
+    );
+    println!(
+        "live daemon's peak resident memory (VmHWM, n_f = 200, socket client attached): {hwm}"
     );
 }

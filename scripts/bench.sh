@@ -1,0 +1,81 @@
+#!/usr/bin/env bash
+# The performance benchmark (issue 6): everything between a byte from the reader and a DIST line
+# on the socket, measured in one run, pinned to one core (BENCH_CPU, default 1) when taskset is
+# there. Prints:
+#   - the decoder: MB/s and frames/s;
+#   - the estimator: ns per hypothesis-step (UKF, EKF; one reference instance and side by side),
+#     µs per bank step at n_f = 50, 200, 1000 with and without pruning, and all hypotheses live
+#     side by side against the reference filters one by one (the layout before filter::soa);
+#   - end to end: a simulated one-hour capture (170 probe reads/s, one pair plus target and two
+#     stray tags) replayed at n_f = 200, full bank and pruning: wall, CPU, reads/s, peak RSS;
+#     with BASE_BIN=path/to/an/older/m6e-track, the same replays by that binary beside
+#     (before/after in the same run) and the largest |Δd| between their DIST lines;
+#   - added latency: tag frame's last byte into a pty -> DIST line read on the socket,
+#     p50/p99/max over LATENCY_READS (default 10000) reads at n_f = 200, and the live daemon's
+#     peak RSS.
+# Not a CI step (a few minutes). The capture goes to a temporary directory, removed after.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+CPU=${BENCH_CPU:-1}
+READS=${LATENCY_READS:-10000}
+PIN=()
+if command -v taskset >/dev/null; then PIN=(taskset -c "$CPU"); fi
+TIME=/usr/bin/time
+[ -x "$TIME" ] || { echo "bench.sh: needs GNU time at /usr/bin/time" >&2; exit 1; }
+
+echo "== m6e-track benchmark, $(git rev-parse --short HEAD 2>/dev/null || echo '?'), $(date -u +%FT%TZ)"
+echo "machine: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'); pinned: ${PIN[*]:-no}"
+echo "load before: $(cut -d' ' -f1-3 /proc/loadavg)"
+
+cargo build --release --locked --quiet --bin m6e-track --examples
+cargo bench --locked --quiet --bench estimator --no-run 2>/dev/null
+
+echo
+echo "== decoder"
+"${PIN[@]}" target/release/examples/bench_decoder
+
+echo
+echo "== estimator"
+"${PIN[@]}" cargo bench --locked --quiet --bench estimator
+
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+echo
+echo "== end to end: replay of a simulated one-hour capture (n_f = 200)"
+target/release/examples/bench_capture "$tmp/hour.bin"
+
+replay() { # BIN CONFIG LABEL
+    local bin=$1 cfg=$2 label=$3 out="$tmp/out.$3"
+    "${PIN[@]}" "$TIME" -f '%e %U %S %M' -o "$tmp/time.$label" \
+        "$bin" --replay "$tmp/hour.bin" --config "$tmp/hour.$cfg.toml" >"$out" 2>"$tmp/err.$label"
+    local dists wall user sys rss
+    dists=$(grep -c '"class":"DIST"' "$out")
+    read -r wall user sys rss <"$tmp/time.$label"
+    awk -v l="$label" -v n="$dists" -v w="$wall" -v u="$user" -v s="$sys" -v m="$rss" 'BEGIN {
+        printf "%-13s %7d DIST  wall %6.2f s  CPU %6.2f s (user %.2f, sys %.2f)  %8.0f reads/s  peak RSS %.1f MB\n",
+            l, n, w, u + s, u, s, n / w, m / 1024 }'
+}
+replay target/release/m6e-track full after-full
+replay target/release/m6e-track prune after-prune
+if [ -n "${BASE_BIN:-}" ]; then
+    replay "$BASE_BIN" full before-full
+    replay "$BASE_BIN" prune before-prune
+    for c in full prune; do
+        if cmp -s "$tmp/out.before-$c" "$tmp/out.after-$c"; then
+            echo "$c: before and after print the same bytes"
+        else
+            # Largest |Δd| between corresponding DIST lines.
+            paste -d' ' <(grep '"class":"DIST"' "$tmp/out.before-$c" | sed 's/.*"d":\([-0-9.e]*\).*/\1/') \
+                        <(grep '"class":"DIST"' "$tmp/out.after-$c" | sed 's/.*"d":\([-0-9.e]*\).*/\1/') |
+                awk -v c="$c" '{ d = $1 - $2; if (d < 0) d = -d; if (d > m) m = d; if ($1 != $2) k++ }
+                    END { printf "%s: %d DIST lines differ in d, largest |Δd| %.3g m\n", c, k, m }'
+        fi
+    done
+fi
+
+echo
+echo "== added latency (live daemon on a pty, socket client)"
+"${PIN[@]}" target/release/examples/bench_latency "$READS" 170 2>"$tmp/latency.err" ||
+    { cat "$tmp/latency.err" >&2; exit 1; }
+echo "load after: $(cut -d' ' -f1-3 /proc/loadavg)"
