@@ -12,7 +12,8 @@
 #     (before/after in the same run) and the largest |Δd| between their DIST lines;
 #   - added latency: tag frame's last byte into a pty -> DIST line read on the socket,
 #     p50/p99/max over LATENCY_READS (default 10000) reads at n_f = 200, and the live daemon's
-#     peak RSS.
+#     peak RSS. The fake module, the daemon and the client share LATENCY_CPUS (default: the
+#     same one core; e.g. LATENCY_CPUS=0,1 to let the daemon run beside the other two).
 # Not a CI step (a few minutes). The capture goes to a temporary directory, removed after.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -20,7 +21,11 @@ cd "$(dirname "$0")/.."
 CPU=${BENCH_CPU:-1}
 READS=${LATENCY_READS:-10000}
 PIN=()
-if command -v taskset >/dev/null; then PIN=(taskset -c "$CPU"); fi
+LPIN=()
+if command -v taskset >/dev/null; then
+    PIN=(taskset -c "$CPU")
+    LPIN=(taskset -c "${LATENCY_CPUS:-$CPU}")
+fi
 TIME=/usr/bin/time
 [ -x "$TIME" ] || { echo "bench.sh: needs GNU time at /usr/bin/time" >&2; exit 1; }
 
@@ -76,6 +81,6 @@ fi
 
 echo
 echo "== added latency (live daemon on a pty, socket client)"
-"${PIN[@]}" target/release/examples/bench_latency "$READS" 170 2>"$tmp/latency.err" ||
+"${LPIN[@]}" target/release/examples/bench_latency "$READS" 170 2>"$tmp/latency.err" ||
     { cat "$tmp/latency.err" >&2; exit 1; }
 echo "load after: $(cut -d' ' -f1-3 /proc/loadavg)"

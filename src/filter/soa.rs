@@ -46,6 +46,8 @@ pub struct Lanes {
     done: Vec<bool>,
     /// Measurement dimension of the last step (2 with phase, 1 phase-less).
     dim: u8,
+    /// Run the AVX2 build of the kernels (decided once, at construction).
+    avx2: bool,
 }
 
 impl Lanes {
@@ -64,6 +66,7 @@ impl Lanes {
             nis_phase: vec![0.0; n],
             done: vec![false; n],
             dim: 0,
+            avx2: avx2_wanted(),
         }
     }
 
@@ -73,7 +76,7 @@ impl Lanes {
 
     /// Adds a lane with mean [d_m, v_mps] and covariance `p`, tagged `tag`. Panics when the
     /// capacity is used up.
-    #[inline]
+    #[inline(always)]
     pub fn push(&mut self, tag: u32, mean: [f64; 2], p: Cov2) {
         let j = self.len;
         assert!(
@@ -91,6 +94,7 @@ impl Lanes {
         self.len = j + 1;
     }
 
+    #[inline]
     pub fn len(&self) -> usize {
         self.len
     }
@@ -99,11 +103,13 @@ impl Lanes {
         self.len == 0
     }
 
+    #[inline]
     pub fn tag(&self, j: usize) -> u32 {
         self.tag[..self.len][j]
     }
 
     /// Lane j's mean and covariance (after a step: the new ones if [`Lanes::done`]).
+    #[inline]
     pub fn state(&self, j: usize) -> ([f64; 2], Cov2) {
         assert!(j < self.len);
         (
@@ -118,6 +124,7 @@ impl Lanes {
 
     /// After a step: lane j's innovation if the fast path handled it, `None` if the reference
     /// filter must step it (its state is untouched).
+    #[inline]
     pub fn done(&self, j: usize) -> Option<Innovation> {
         self.done[..self.len][j].then(|| Innovation {
             nis: self.nis[j],
@@ -130,6 +137,20 @@ impl Lanes {
     /// Marks every lane for the reference filter (what a filter without a fast path does).
     pub fn defer_all(&mut self) {
         self.done[..self.len].iter_mut().for_each(|f| *f = false);
+    }
+}
+
+/// Whether this CPU has AVX2 and the environment does not set `M6E_TRACK_NO_AVX2` (for tools
+/// that do not decode every AVX2 instruction, e.g. valgrind 3.19: the baseline build gives the
+/// same bits).
+fn avx2_wanted() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2") && std::env::var_os("M6E_TRACK_NO_AVX2").is_none()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
     }
 }
 
@@ -239,8 +260,8 @@ pub fn ukf_step_lanes(
     let phase = obs.phase_rad.is_some();
     lanes.dim = if phase { 2 } else { 1 };
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2 (checked just above).
+    if lanes.avx2 {
+        // SAFETY: the CPU has AVX2 (checked when the lanes were made).
         unsafe {
             if phase {
                 ukf_avx2::<true>(lanes, &k)
@@ -270,8 +291,8 @@ pub fn ekf_step_lanes(
     let phase = obs.phase_rad.is_some();
     lanes.dim = if phase { 2 } else { 1 };
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2 (checked just above).
+    if lanes.avx2 {
+        // SAFETY: the CPU has AVX2 (checked when the lanes were made).
         unsafe {
             if phase {
                 ekf_avx2::<true>(lanes, &k)
@@ -804,5 +825,63 @@ mod tests {
         lanes.push(0, [0.02, 0.0], Cov2::diag(1e-6, 1e-6));
         Ekf::step_lanes(&mut lanes, 0.1, 1e-6, &obs, &ch, &noise);
         assert!(lanes.done(0).is_none());
+    }
+
+    /// The AVX2 and the baseline builds of the kernels give the same bits (no fused
+    /// multiply-add, no library calls): the results do not depend on the CPU.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_and_baseline_builds_agree_bit_for_bit() {
+        if !std::is_x86_feature_detected!("avx2") {
+            eprintln!("no AVX2 on this CPU: nothing to compare");
+            return;
+        }
+        let m = wrapped_model();
+        let noise = MeasNoise {
+            var_rssi: 0.25,
+            var_phase: 0.002,
+        };
+        let n = 203;
+        let mut wide = Lanes::with_capacity(n);
+        let mut base = Lanes::with_capacity(n);
+        wide.avx2 = true;
+        base.avx2 = false;
+        for i in 0..n {
+            let d = 0.004 + 0.9 * i as f64 / n as f64;
+            let p = Cov2::diag(1e-6 * (1 + i % 7) as f64, 1e-4);
+            wide.push(i as u32, [d, 0.01], p);
+            base.push(i as u32, [d, 0.01], p);
+        }
+        let mut t_prev = 0.0;
+        for (t, rssi, phase_deg, f) in trajectory(&m) {
+            let (dt, ch) = (t - t_prev, m.channel(f));
+            t_prev = t;
+            for phase in [Some(wrap_mod_pi(phase_deg.to_radians())), None] {
+                let obs = Observation {
+                    rssi_dbm: rssi,
+                    phase_rad: phase,
+                };
+                for ekf in [false, true] {
+                    if ekf {
+                        ekf_step_lanes(&mut wide, dt, 1e-6 * dt, &obs, &ch, &noise);
+                        ekf_step_lanes(&mut base, dt, 1e-6 * dt, &obs, &ch, &noise);
+                    } else {
+                        ukf_step_lanes(&mut wide, dt, 1e-6 * dt, &obs, &ch, &noise);
+                        ukf_step_lanes(&mut base, dt, 1e-6 * dt, &obs, &ch, &noise);
+                    }
+                    for j in 0..n {
+                        let (a, b) = (wide.state(j), base.state(j));
+                        let bits = |x: ([f64; 2], Cov2)| {
+                            [x.0[0], x.0[1], x.1.dd, x.1.dv, x.1.vv].map(f64::to_bits)
+                        };
+                        assert_eq!(bits(a), bits(b), "t={t} lane {j}");
+                        assert_eq!(
+                            wide.done(j).map(|i| i.nis.to_bits()),
+                            base.done(j).map(|i| i.nis.to_bits())
+                        );
+                    }
+                }
+            }
+        }
     }
 }

@@ -58,8 +58,10 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
     let n = round_even(x * (2.0 / PI));
     let r = (x - n * PIO2_HI) - n * PIO2_LO;
     let (s, c) = sin_cos_taylor(r);
-    // n mod 4 in 0..4, exactly (n is an integer-valued f64).
-    let q = n - 4.0 * (n * 0.25).floor();
+    // n mod 4 in 0..4, exactly (n is an integer-valued f64): ⌊n/4⌋ without `floor` (a library
+    // call on the SSE2 baseline, which would stop the loop vectorising). n/4 = k + f with f in
+    // {0, ¼, ½, ¾}, so n/4 − ⅜ is never a tie and rounds to k.
+    let q = n - 4.0 * round_even(n * 0.25 - 0.375);
     let odd = (q == 1.0) | (q == 3.0);
     let (s1, c1) = if odd { (c, s) } else { (s, c) };
     // sin is negated in quadrants 2 and 3, cos in 1 and 2.
