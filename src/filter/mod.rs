@@ -5,6 +5,9 @@
 //!   equations (eqs. 4-10 and 13-18), behind the small [`Filter`] trait.
 //! - [`bank::Bank`] runs n_f instances, weights them (eqs. 12 and 20), selects one, keeps them
 //!   physical, notices when the selection stops explaining the reads and re-seeds.
+//! - [`soa`] is the bank's fast path: the same step for all live instances at once, laid out
+//!   side by side so that it vectorises; whatever it cannot do exactly as the reference (repairs,
+//!   errors, the model's floor and near-field table) it leaves to [`Filter::step`].
 //!
 //! State x = [d, v]: distance probe-target (m) and its rate (m/s), constant-velocity dynamics with
 //! a velocity random walk (eq. 4) over the real Δt between reads: d' = d + Δt·v, v' = v + n with

@@ -4,7 +4,7 @@
 //! The structure allows it: the prediction is linear, the measurement depends on d alone, and
 //! every hypothesis sees the same read, Δt and R; only the state [d, v] and P differ. Each kernel
 //! is the reference filter's arithmetic ([`super::ukf`], [`super::ekf`]) written per lane, with
-//! the library's transcendental functions replaced by the branch-free ones of [`super::vmath`]
+//! the library's transcendental functions replaced by the branch-free ones of `vmath`
 //! (same results to an ulp or two) and every rare branch replaced by a flag: a lane whose
 //! Cholesky factor needs repair, whose new covariance needs repair, that is near the model's
 //! floor or in its near-field table, or whose step fails in any way, is left untouched and
