@@ -5,6 +5,9 @@
 //!   equations (eqs. 4-10 and 13-18), behind the small [`Filter`] trait.
 //! - [`bank::Bank`] runs n_f instances, weights them (eqs. 12 and 20), selects one, keeps them
 //!   physical, notices when the selection stops explaining the reads and re-seeds.
+//! - [`soa`] is the bank's fast path: the same step for all live instances at once, laid out
+//!   side by side so that it vectorises; whatever it cannot do exactly as the reference (repairs,
+//!   errors, the model's floor and near-field table) it leaves to [`Filter::step`].
 //!
 //! State x = [d, v]: distance probe-target (m) and its rate (m/s), constant-velocity dynamics with
 //! a velocity random walk (eq. 4) over the real Δt between reads: d' = d + Δt·v, v' = v + n with
@@ -49,7 +52,9 @@
 pub mod bank;
 pub mod ekf;
 pub mod linalg;
+pub mod soa;
 pub mod ukf;
+mod vmath;
 
 pub use bank::{
     Bank, BankCounters, BankError, BankParams, BankState, Estimate, FilterKind, HypothesisBank,
@@ -57,6 +62,7 @@ pub use bank::{
 };
 pub use ekf::Ekf;
 pub use linalg::Cov2;
+pub use soa::{Lanes, ReferenceOnly};
 pub use ukf::Ukf;
 
 use crate::model::Channel;
@@ -121,4 +127,19 @@ pub trait Filter: Clone {
         ch: &Channel<'_>,
         noise: &MeasNoise,
     ) -> Result<Innovation, FilterError>;
+
+    /// [`Filter::step`] for many instances at once, laid out side by side in `lanes` (the
+    /// bank's fast path, [`soa`]). Lanes it handles get their new state and
+    /// [`Lanes::done`]; the others are left untouched for [`Filter::step`]. This default handles
+    /// none.
+    fn step_lanes(
+        lanes: &mut Lanes,
+        _dt_s: f64,
+        _q_vv: f64,
+        _obs: &Observation,
+        _ch: &Channel<'_>,
+        _noise: &MeasNoise,
+    ) {
+        lanes.defer_all();
+    }
 }

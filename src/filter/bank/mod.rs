@@ -57,7 +57,7 @@ pub use lost::NOISE_SCALE_MAX;
 pub use params::{BankError, BankParams, FilterKind, PhaseMode, MAX_WINDOW, PHASE_AUTO_READS};
 
 use super::linalg::Cov2;
-use super::{Ekf, Filter, FilterError, MeasNoise, Observation, Ukf};
+use super::{Ekf, Filter, FilterError, Lanes, MeasNoise, Observation, Ukf};
 use crate::model::{wrap_mod_pi, Model, ModelParams};
 use lost::{chi2_quantile, NOISE_SCALE_PRIOR_READS};
 use reseed::{GRID, RESEED_CANDIDATES, SPAWN_EVERY_S};
@@ -81,12 +81,18 @@ struct Slot<F> {
     fresh: bool,
     /// Re-seeded from the grid (a distance unrelated to the track), not spawned or initial.
     reseeded: bool,
-    /// Normalised innovations of the last reads, a ring indexed by `age`.
+    /// The last read's normalised squared innovation components (RSSI, phase).
+    last_nis: [f64; 2],
+}
+
+/// One slot's recent normalised innovations, apart from [`Slot`] so that the passes over all
+/// slots at every read (stepping, weights, selection) walk compact memory.
+#[derive(Debug, Clone)]
+struct NisRing {
+    /// Normalised innovations of the last reads, a ring indexed by the slot's `age`.
     nis: [f64; MAX_WINDOW],
     /// Measurement dimensions of those reads.
     dims: [u8; MAX_WINDOW],
-    /// The last read's normalised squared innovation components (RSSI, phase).
-    last_nis: [f64; 2],
 }
 
 /// The multi-hypothesis bank over filter type `F` (use [`Bank`] to pick at run time).
@@ -95,6 +101,8 @@ pub struct HypothesisBank<F: Filter> {
     model: Model,
     params: BankParams,
     slots: Vec<Slot<F>>,
+    /// Per slot (same index).
+    rings: Vec<NisRing>,
     /// The R the filters use now: `noise_base` times the inferred `noise_scale`.
     noise: MeasNoise,
     /// The R of the parameters (`sigma_rssi_db`, `sigma_phase_deg`).
@@ -125,6 +133,8 @@ pub struct HypothesisBank<F: Filter> {
     chi2_bound: Vec<f64>,
     counters: BankCounters,
     last: Option<Estimate>,
+    /// The live hypotheses side by side for the fast path ([`Filter::step_lanes`]).
+    lanes: Lanes,
 }
 
 /// The bank the daemon holds: MHUKF or MHEKF chosen by [`BankParams::kind`].
@@ -238,9 +248,11 @@ impl<F: Filter> HypothesisBank<F> {
             age: 0,
             fresh: false,
             reseeded: false,
+            last_nis: [0.0; 2],
+        };
+        let ring = NisRing {
             nis: [0.0; MAX_WINDOW],
             dims: [0; MAX_WINDOW],
-            last_nis: [0.0; 2],
         };
         let chi2_bound = (0..=2 * MAX_WINDOW)
             .map(|k| {
@@ -257,6 +269,7 @@ impl<F: Filter> HypothesisBank<F> {
             phase_undecided: params.phase == PhaseMode::Auto,
             first_reads: Vec::with_capacity(PHASE_AUTO_READS),
             slots: vec![dummy; n],
+            rings: vec![ring; n],
             noise,
             noise_base: noise,
             noise_mean: [1.0; 2],
@@ -282,6 +295,7 @@ impl<F: Filter> HypothesisBank<F> {
             chi2_bound,
             counters: BankCounters::default(),
             last: None,
+            lanes: Lanes::with_capacity(n),
             params,
         };
         bank.reset();
@@ -439,11 +453,28 @@ impl<F: Filter> HypothesisBank<F> {
         let mut any = false;
         let mut wmax = f64::NEG_INFINITY;
         let mut dropped = false;
-        for s in self.slots.iter_mut() {
-            if !s.alive {
-                continue;
+        // All live hypotheses at once on the fast path; the lanes it leaves (repairs, errors,
+        // the model's floor) by the reference filter, one by one.
+        let lanes = &mut self.lanes;
+        lanes.clear();
+        for (i, s) in self.slots.iter().enumerate() {
+            if s.alive {
+                lanes.push(i as u32, s.filter.mean(), s.filter.cov());
             }
-            match s.filter.step(dt, q_vv, &obs, &ch, &self.noise) {
+        }
+        F::step_lanes(lanes, dt, q_vv, &obs, &ch, &self.noise);
+        for j in 0..lanes.len() {
+            let i = lanes.tag(j) as usize;
+            let s = &mut self.slots[i];
+            let result = match lanes.done(j) {
+                Some(inn) => {
+                    let ([d, v], p) = lanes.state(j);
+                    s.filter = F::init(d, v, p);
+                    Ok(inn)
+                }
+                None => s.filter.step(dt, q_vv, &obs, &ch, &self.noise),
+            };
+            match result {
                 Ok(inn) => {
                     let d = s.filter.mean()[0];
                     // Outside the physical range, or knowing nothing any more.
@@ -456,8 +487,9 @@ impl<F: Filter> HypothesisBank<F> {
                     // Eqs. 12/20.
                     s.w -= 0.5 * inn.nis;
                     let k = s.age as usize % MAX_WINDOW;
-                    s.nis[k] = inn.nis;
-                    s.dims[k] = inn.dim;
+                    let ring = &mut self.rings[i];
+                    ring.nis[k] = inn.nis;
+                    ring.dims[k] = inn.dim;
                     s.last_nis = [inn.nis_rssi, inn.nis_phase];
                     s.age = s.age.saturating_add(1);
                     any = true;
