@@ -352,7 +352,7 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
     let summary = result?;
     eprintln!(
         "live: {} connections, {} starts, {} losses, stop {}; {} bytes read, {} written; \
-         {} reads, {} DIST, {} PAIR, {} STATUS",
+         {} frames, {} CRC errors, {} bytes skipped; {} reads, {} DIST, {} PAIR, {} STATUS",
         summary.driver.connections,
         summary.driver.starts,
         summary.driver.losses,
@@ -363,6 +363,9 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
         },
         summary.driver.bytes_read,
         summary.driver.bytes_written,
+        summary.driver.rx.frames,
+        summary.driver.rx.crc_errors,
+        summary.driver.rx.skipped_bytes,
         summary.track.reads,
         summary.pipeline.dists,
         summary.pipeline.pair_objects,

@@ -48,7 +48,11 @@ pub struct DriverOptions {
     pub boot_timeout: Duration,
     /// Waiting for the stop acknowledgement (DESIGN: about 2 s).
     pub stop_timeout: Duration,
-    /// Between reconnection attempts.
+    /// The first reconnection attempt after a loss or failure; each failed attempt in a row
+    /// doubles the wait, up to `retry_interval`. A replugged reader is found quickly, an absent
+    /// one costs an open() every `retry_interval`.
+    pub retry_first: Duration,
+    /// The longest wait between reconnection attempts.
     pub retry_interval: Duration,
     /// Search cycle length asked for in the start command, ms (one end-of-cycle frame each).
     pub cycle_ms: u16,
@@ -68,6 +72,7 @@ impl Default for DriverOptions {
             command_timeout: Duration::from_millis(1000),
             boot_timeout: Duration::from_millis(3000),
             stop_timeout: Duration::from_millis(2000),
+            retry_first: Duration::from_millis(250),
             retry_interval: Duration::from_millis(2000),
             cycle_ms: ContinuousRead::default().cycle_ms,
             silence_cycles: 3,
@@ -79,6 +84,15 @@ impl Default for DriverOptions {
 }
 
 impl DriverOptions {
+    /// The wait before reconnection attempt `n` (0-based) in a row: `retry_first` doubled `n`
+    /// times, at most `retry_interval` (and never below it if `retry_first` is larger).
+    pub fn retry_delay(&self, n: u32) -> Duration {
+        let first = self.retry_first.min(self.retry_interval);
+        first
+            .saturating_mul(1u32 << n.min(16))
+            .min(self.retry_interval)
+    }
+
     /// No frame for this long while streaming: the module or the line is gone.
     pub fn silence(&self) -> Duration {
         Duration::from_millis(u64::from(self.cycle_ms) * u64::from(self.silence_cycles))
@@ -174,6 +188,9 @@ pub struct DriverSummary {
     pub stop_acked: Option<bool>,
     pub bytes_read: u64,
     pub bytes_written: u64,
+    /// The reads stage's module -> host decoder over the whole run: bad CRCs and bytes skipped
+    /// as line noise (never a read).
+    pub rx: crate::mercury::decoder::DecoderStats,
 }
 
 /// The driver: one [`Tap`] (clock, recording, reads stage) for the whole run, connections come
@@ -229,6 +246,7 @@ impl<C: Connect> Driver<C> {
         } else {
             tracing::debug!("{what}");
         }
+        let delay = self.opts.retry_delay(*failures_in_a_row);
         *failures_in_a_row += 1;
         let _ = self
             .out
@@ -238,7 +256,7 @@ impl<C: Connect> Driver<C> {
             })
             .await;
         self.tap.flush_recording();
-        Self::pause(&mut self.shutdown, self.opts.retry_interval).await
+        Self::pause(&mut self.shutdown, delay).await
     }
 
     /// Runs until shutdown (`Ok`) or a configuration the module refuses (`Err`, fatal).
@@ -260,7 +278,10 @@ impl<C: Connect> Driver<C> {
             let port = match port {
                 Ok(p) => p,
                 Err(e) => {
-                    let what = format!("{e}; retrying every {:?}", self.opts.retry_interval);
+                    let what = format!(
+                        "{e}; retrying, at most every {:?}",
+                        self.opts.retry_interval
+                    );
                     if self
                         .wait_to_retry(&mut failures_in_a_row, &path, what, e.to_string())
                         .await
@@ -303,7 +324,6 @@ impl<C: Connect> Driver<C> {
                     continue;
                 }
             };
-            failures_in_a_row = 0;
             summary.starts += 1;
             let device = DeviceInfo {
                 path: path.clone(),
@@ -363,10 +383,8 @@ impl<C: Connect> Driver<C> {
                 }
                 Err(e) => {
                     summary.losses += 1;
-                    tracing::warn!(
-                        "{path}: lost the reader: {e}; reconnecting in {:?}",
-                        self.opts.retry_interval
-                    );
+                    let delay = self.opts.retry_delay(0);
+                    tracing::warn!("{path}: lost the reader: {e}; reconnecting in {delay:?}");
                     let _ = self
                         .out
                         .send(ReaderEvent::Lost {
@@ -375,7 +393,9 @@ impl<C: Connect> Driver<C> {
                             reason: e.to_string(),
                         })
                         .await;
-                    if Self::pause(&mut self.shutdown, self.opts.retry_interval).await {
+                    // A new series of attempts: the next failure waits twice as long.
+                    failures_in_a_row = 1;
+                    if Self::pause(&mut self.shutdown, delay).await {
                         break Ok(());
                     }
                 }
@@ -387,6 +407,25 @@ impl<C: Connect> Driver<C> {
         }
         summary.bytes_read = self.tap.bytes_read();
         summary.bytes_written = self.tap.bytes_written();
+        summary.rx = self.tap.pipeline().rx_stats();
         result.map(|()| summary)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reconnection_backs_off_from_the_first_delay_to_the_interval() {
+        let o = DriverOptions::default();
+        let ms: Vec<u128> = (0..7).map(|n| o.retry_delay(n).as_millis()).collect();
+        assert_eq!(ms, [250, 500, 1000, 2000, 2000, 2000, 2000]);
+        assert_eq!(o.retry_delay(u32::MAX), Duration::from_secs(2));
+        let slow = DriverOptions {
+            retry_first: Duration::from_secs(5),
+            ..DriverOptions::default()
+        };
+        assert_eq!(slow.retry_delay(0), Duration::from_secs(2));
     }
 }

@@ -9,7 +9,8 @@
 //!
 //! It can misbehave ([`FakeOptions`]): start in the bootloader or already streaming, reset mid
 //! stream (unsolicited 0x04), go silent, close the line, end cycles with 0x0504/0x0505/0x0503,
-//! be a Nano (no phase), run at another baud rate than the host's.
+//! be a Nano (no phase), run at another baud rate than the host's (over an in-memory line or a
+//! pseudo-terminal: [`PtyBaud`]), put garbage on the line between frames.
 //!
 //! The module's state outlives a connection, as a real module outlives its cable: [`serve`]
 //! runs one connection; [`FakeConnector`] hands the driver a new in-memory line per connect
@@ -110,12 +111,18 @@ pub struct FakeOptions {
     pub reset_after_frames: Option<u64>,
     /// After this many tag frames: nothing more on this connection, no reply to anything.
     pub silent_after_frames: Option<u64>,
+    /// How long a silent module stays hung before its watchdog resets it (an unsolicited boot
+    /// frame, then idle, on the same line); `None`: until the host closes the line.
+    pub silent_for: Option<Duration>,
     /// After this many tag frames: the module closes the line (the host reads EOF); it keeps
     /// streaming, as a module does when its cable goes.
     pub close_after_frames: Option<u64>,
     /// Statuses of the end-of-cycle frames of the first cycles (e.g. 0x0504, 0x0505, 0x0503);
     /// later cycles end with 0x0400.
     pub cycle_statuses: Vec<u16>,
+    /// After every this many tag frames: a burst of line noise before the next frame (random
+    /// bytes, a tag frame with a broken CRC, a false frame start), see [`garbage`].
+    pub garbage_every_frames: Option<u64>,
 }
 
 impl FakeOptions {
@@ -135,8 +142,10 @@ impl FakeOptions {
             seed: 1,
             reset_after_frames: None,
             silent_after_frames: None,
+            silent_for: None,
             close_after_frames: None,
             cycle_statuses: Vec::new(),
+            garbage_every_frames: None,
         }
     }
 }
@@ -159,6 +168,11 @@ pub struct FakeLog {
     pub resets: u64,
     /// Times the host wrote at the wrong baud rate (bytes the module could not read).
     pub garbled_writes: u64,
+    /// Bursts of garbage put on the line, and their bytes (`garbage_every_frames`).
+    pub garbage_bursts: u64,
+    pub garbage_bytes: u64,
+    /// Tag frames actually written to the host (not lost to a baud mismatch or silence).
+    pub tag_frames_written: u64,
 }
 
 impl FakeLog {
@@ -211,6 +225,9 @@ pub struct FakeModule {
     pending_baud: Option<u32>,
     /// Powered up since the last connection: announce it with the boot frame.
     boot_pending: bool,
+    garbage_rng: SimRng,
+    /// Tag frames in the output buffer not yet written.
+    tags_in_out: u64,
 }
 
 fn idle_state() -> ModuleState {
@@ -249,6 +266,7 @@ impl FakeModule {
         }
         let model = Model::new(opts.model_params.clone()).expect("valid model parameters");
         let rng = SimRng::new(opts.seed, Stream::ProbeNoise);
+        let garbage_rng = SimRng::new(opts.seed, Stream::Corruption);
         let mut f = FakeModule {
             baud: opts.baud,
             opts,
@@ -261,6 +279,8 @@ impl FakeModule {
             channel: 0,
             pending_baud: None,
             boot_pending: false,
+            garbage_rng,
+            tags_in_out: 0,
         };
         if let Some(s) = &mut f.state.streaming {
             s.reads_in_cycle = reads_per_cycle(f.opts.reads_per_s, s.read.cycle_ms);
@@ -282,6 +302,21 @@ impl FakeModule {
         self.boot_pending = true;
     }
 
+    /// What a module streaming without a line does: the reads due meanwhile went nowhere.
+    /// Its stream goes on from now (a new search cycle), instead of catching up in a burst.
+    pub fn skip_lost_time(&mut self) {
+        let n = reads_per_cycle(self.opts.reads_per_s, self.cycle_ms());
+        if let Some(s) = &mut self.state.streaming {
+            s.cycle_start = Instant::now();
+            s.next_read = 0;
+            s.reads_in_cycle = n;
+        }
+    }
+
+    fn cycle_ms(&self) -> u16 {
+        self.state.streaming.as_ref().map_or(0, |s| s.read.cycle_ms)
+    }
+
     /// Whether it is streaming now.
     pub fn is_streaming(&self) -> bool {
         self.state.streaming.is_some()
@@ -301,16 +336,15 @@ impl FakeModule {
     pub async fn serve<S: AsyncRead + AsyncWrite + Unpin>(
         &mut self,
         mut io: S,
-        host_baud: Option<Arc<AtomicU32>>,
+        host_baud: Option<Arc<dyn HostBaud>>,
     ) -> ServeEnd {
         self.log_mut().serves += 1;
         let mut decoder = Decoder::host_to_module();
         let mut buf = vec![0u8; 1024];
         let mut out = Vec::new();
         let mut silent = false;
-        let matched = |b: &Option<Arc<AtomicU32>>, mine: u32| {
-            b.as_ref()
-                .map_or(true, |h| h.load(Ordering::SeqCst) == mine)
+        let matched = |b: &Option<Arc<dyn HostBaud>>, mine: u32| {
+            b.as_ref().map_or(true, |h| h.host_baud() == Some(mine))
         };
         if std::mem::take(&mut self.boot_pending) {
             // ~200 ms after power-up at 115200 (mercury.md 2.4); the host may already be
@@ -325,9 +359,16 @@ impl FakeModule {
             }
             self.log_mut().resets += 1;
         }
+        let mut silent_until: Option<Instant> = None;
         let end = loop {
             let due = if silent { None } else { self.next_due() };
             tokio::select! {
+                () = sleep_until_opt(silent_until), if silent_until.is_some() => {
+                    // The watchdog: back with a boot frame, unconfigured.
+                    silent_until = None;
+                    silent = false;
+                    self.reset(&mut out);
+                }
                 r = io.read(&mut buf) => {
                     let n = match r {
                         Ok(0) | Err(_) => break ServeEnd::HostClosed,
@@ -359,6 +400,10 @@ impl FakeModule {
             if write && (io.write_all(&out).await.is_err() || io.flush().await.is_err()) {
                 break ServeEnd::WriteFailed;
             }
+            if write {
+                self.log_mut().tag_frames_written += std::mem::take(&mut self.tags_in_out);
+            }
+            self.tags_in_out = 0;
             out.clear();
             if let Some(b) = pending_baud {
                 self.baud = b;
@@ -367,6 +412,7 @@ impl FakeModule {
             if self.opts.silent_after_frames.is_some_and(|n| frames >= n) && !silent {
                 self.opts.silent_after_frames = None;
                 silent = true;
+                silent_until = self.opts.silent_for.map(|d| Instant::now() + d);
             }
             if self.opts.close_after_frames.is_some_and(|n| frames >= n) {
                 self.opts.close_after_frames = None;
@@ -439,6 +485,7 @@ impl FakeModule {
                 record,
             };
             tag.encode(out).expect("a tag frame fits");
+            self.tags_in_out += 1;
             if let Some(st) = &mut self.state.streaming {
                 st.next_read += 1;
             }
@@ -447,6 +494,17 @@ impl FakeModule {
                 log.tag_frames += 1;
                 log.tag_frames
             };
+            if self
+                .opts
+                .garbage_every_frames
+                .is_some_and(|n| n > 0 && frames % n == 0)
+            {
+                let at = out.len();
+                garbage(&mut self.garbage_rng, &tag, out);
+                let mut log = self.log_mut();
+                log.garbage_bursts += 1;
+                log.garbage_bytes += (out.len() - at) as u64;
+            }
             if self.opts.reset_after_frames.is_some_and(|n| frames >= n) {
                 self.opts.reset_after_frames = None;
                 self.reset(out);
@@ -644,6 +702,48 @@ async fn sleep_until_opt(due: Option<Instant>) {
     }
 }
 
+/// A burst of line noise as a flaky cable or a module glitch makes: random bytes, then a copy
+/// of `tag`'s frame with its CRC broken, then a frame start (0xFF and a length) that the next
+/// real frame's bytes do not complete. A decoder must skip all of it and lose no real frame.
+pub fn garbage(rng: &mut SimRng, tag: &StreamedTag, out: &mut Vec<u8>) {
+    let n = 3 + (rng.next_u64() % 20) as usize;
+    for _ in 0..n {
+        out.push((rng.next_u64() & 0xFF) as u8);
+    }
+    let mut frame = Vec::new();
+    tag.encode(&mut frame).expect("a tag frame fits");
+    let last = frame.len() - 1;
+    frame[last] ^= 0x5A;
+    out.extend_from_slice(&frame);
+    out.extend_from_slice(&[0xFF, 0x30, 0x22, 0x00]);
+}
+
+/// The host side's baud rate as the fake module sees it: `None` when it cannot tell.
+pub trait HostBaud: Send + Sync {
+    fn host_baud(&self) -> Option<u32>;
+}
+
+impl HostBaud for AtomicU32 {
+    fn host_baud(&self) -> Option<u32> {
+        Some(self.load(Ordering::SeqCst))
+    }
+}
+
+/// The baud rate the host set on a pseudo-terminal, read from its master side (on Linux the
+/// master's termios requests act on the slave's settings; serialport sets arbitrary rates with
+/// `TCSETS2`, so they are read back with `TCGETS2`).
+#[derive(Debug, Clone, Copy)]
+pub struct PtyBaud(pub std::os::fd::RawFd);
+
+impl HostBaud for PtyBaud {
+    fn host_baud(&self) -> Option<u32> {
+        // SAFETY: TCGETS2 fills a termios2 for a terminal descriptor; a bad descriptor fails.
+        let mut t: libc::termios2 = unsafe { std::mem::zeroed() };
+        let r = unsafe { libc::ioctl(self.0, libc::TCGETS2, &mut t) };
+        (r == 0).then_some(t.c_ospeed)
+    }
+}
+
 /// The host's end of an in-memory line with a baud rate the fake module can compare with its
 /// own (what a UART at the wrong rate does: nothing understood either way).
 #[derive(Debug)]
@@ -730,7 +830,7 @@ impl Connect for FakeConnector {
         let line_baud = baud.clone();
         tokio::spawn(async move {
             let mut r = reader.lock().await;
-            r.serve(module, Some(line_baud)).await
+            r.serve(module, Some(line_baud as Arc<dyn HostBaud>)).await
         });
         Ok(SimPort { io: host, baud })
     }

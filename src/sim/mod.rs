@@ -20,6 +20,7 @@
 
 pub mod corrupt;
 pub mod fake_module;
+pub mod fake_pty;
 pub mod fixtures;
 pub mod header;
 pub mod link;
