@@ -57,6 +57,7 @@ impl DaemonError {
     pub fn exit_code(&self) -> u8 {
         match self {
             DaemonError::Config(_) | DaemonError::Refused(_) => EXIT_USAGE,
+            DaemonError::Socket(e) if e.is_config() => EXIT_USAGE,
             _ => EXIT_RUNTIME,
         }
     }

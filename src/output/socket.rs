@@ -71,12 +71,33 @@ pub enum SocketError {
     Symlink(PathBuf),
     #[error("{0}: exists and is not a socket; refusing to replace it")]
     NotSocket(PathBuf),
+    #[error(
+        "{path}: its directory {} is writable by anyone and not sticky (mode {mode:04o}): \
+         anyone could replace the socket; refusing to serve it there (use a directory only \
+         the daemon may write, or one with the sticky bit, as /tmp)", dir.display()
+    )]
+    InsecureDir {
+        path: PathBuf,
+        dir: PathBuf,
+        mode: u32,
+    },
     #[error("{0}: a live daemon already serves this socket")]
     InUse(PathBuf),
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: io::Error },
     #[error("socket activation: {0}")]
     Activation(String),
+}
+
+impl SocketError {
+    /// The configured path cannot be served as it is: retrying cannot help (the daemon exits
+    /// with status 2, which the service unit does not restart).
+    pub fn is_config(&self) -> bool {
+        matches!(
+            self,
+            SocketError::Symlink(_) | SocketError::NotSocket(_) | SocketError::InsecureDir { .. }
+        )
+    }
 }
 
 fn io_err(path: &Path) -> impl FnOnce(io::Error) -> SocketError + '_ {
@@ -267,8 +288,23 @@ impl Drop for Server {
     }
 }
 
-/// Refuses symlinks, non-sockets and live sockets at `path`; removes a stale socket file.
+/// Refuses a directory anyone may write that is not sticky, symlinks, non-sockets and live
+/// sockets at `path`; removes a stale socket file.
 fn prepare_path(path: &Path) -> Result<(), SocketError> {
+    // In such a directory anyone can swap the socket for a symlink between the checks below
+    // and the chmod after bind (which follows symlinks), or remove it under a running daemon.
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let mode = std::fs::metadata(dir).map_err(io_err(dir))?.mode();
+    if mode & 0o002 != 0 && mode & 0o1000 == 0 {
+        return Err(SocketError::InsecureDir {
+            path: path.to_path_buf(),
+            dir: dir.to_path_buf(),
+            mode: mode & 0o7777,
+        });
+    }
     let meta = match std::fs::symlink_metadata(path) {
         Ok(m) => m,
         Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(()),
