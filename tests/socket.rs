@@ -466,3 +466,123 @@ async fn serves_a_listener_passed_in() {
         "a passed-in socket file is not ours to remove"
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_megabyte_without_a_newline_costs_one_error_and_slows_nobody() {
+    let dir = tempfile::tempdir().unwrap();
+    let (server, path) = serve(dir.path(), ServerOptions::default());
+    let mut flood = Client::connect(&path).await;
+    let mut good = Client::connect(&path).await;
+    // 1 MB with no newline, written while the server publishes to the good client.
+    let writer = {
+        let mb = vec![b'x'; 1 << 20];
+        let mut tx = flood.tx;
+        tokio::spawn(async move {
+            for chunk in mb.chunks(64 * 1024) {
+                tx.write_all(chunk).await.unwrap();
+            }
+            tx
+        })
+    };
+    for i in 0..2000 {
+        server.publish(&dist("g", f64::from(i)));
+        if i % 100 == 99 {
+            for k in i - 99..=i {
+                let o = good.next().await.unwrap();
+                assert_eq!(o["class"], "DIST", "{o}");
+                assert_eq!(o["t"].as_f64().unwrap(), f64::from(k));
+            }
+        }
+    }
+    flood.tx = writer.await.unwrap();
+    // The flooding client: one ERROR for the whole line, its DISTs, and it is still served:
+    // after the newline its next request is answered.
+    flood.send(b"\n?POLL;\n").await;
+    let (mut errors, mut dists) = (0, 0);
+    loop {
+        let o = flood.next().await.expect("still connected");
+        match o["class"].as_str().unwrap() {
+            "ERROR" => {
+                assert!(o["message"].as_str().unwrap().contains("longer than 4096"));
+                errors += 1;
+            }
+            "DIST" => dists += 1,
+            "LAG" => dists += o["dropped"].as_u64().unwrap() as usize,
+            "POLL" => break,
+            other => panic!("unexpected {other}: {o}"),
+        }
+    }
+    // A LAG may follow the reply (it waits for the queue to drain to half): one more DIST,
+    // and everything before it is delivered or counted.
+    server.publish(&dist("g", 2000.0));
+    loop {
+        let o = flood.next().await.expect("still connected");
+        match o["class"].as_str().unwrap() {
+            "DIST" if o["t"].as_f64().unwrap() == 2000.0 => break,
+            "DIST" => dists += 1,
+            "LAG" => dists += o["dropped"].as_u64().unwrap() as usize,
+            other => panic!("unexpected {other}: {o}"),
+        }
+    }
+    assert_eq!(errors, 1, "one ERROR for one over-long line");
+    assert_eq!(dists, 2000, "every DIST delivered or counted in a LAG");
+    assert_eq!(server.clients(), 2);
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn clients_connecting_and_leaving_in_a_loop_leave_nothing_behind() {
+    let dir = tempfile::tempdir().unwrap();
+    let (server, path) = serve(dir.path(), ServerOptions::default());
+    let mut good = Client::connect(&path).await;
+    let churn = {
+        let path = path.clone();
+        tokio::spawn(async move {
+            for i in 0..300 {
+                let mut c = Client::connect(&path).await;
+                // Some leave at once, some after a request, some half-way through a line.
+                match i % 3 {
+                    0 => {}
+                    1 => {
+                        c.send(b"?WATCH;\n").await;
+                        while c.next().await.unwrap()["class"] != "WATCH" {}
+                    }
+                    _ => c.send(b"?WATCH={\"rea").await,
+                }
+            }
+        })
+    };
+    let mut t = 0.0;
+    while !churn.is_finished() {
+        server.publish(&dist("g", t));
+        assert_eq!(good.next().await.unwrap()["t"].as_f64().unwrap(), t);
+        t += 1.0;
+    }
+    churn.await.unwrap();
+    // Every departed client's task ended: only the good one is counted.
+    let start = Instant::now();
+    while server.clients() != 1 {
+        assert!(start.elapsed() < PATIENCE, "{} clients", server.clients());
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    // A client that watches nothing and leaves is let go at once too (no object would ever
+    // fail to reach it), while one that only shut its sending side still gets the stream.
+    let mut half = Client::connect(&path).await;
+    half.tx.shutdown().await.unwrap();
+    let mut idle = Client::connect(&path).await;
+    assert_eq!(
+        idle.request(r#"?WATCH={"enable":false}"#).await["class"],
+        "WATCH"
+    );
+    assert_eq!(server.clients(), 3);
+    drop(idle);
+    let start = Instant::now();
+    while server.clients() != 2 {
+        assert!(start.elapsed() < PATIENCE, "{} clients", server.clients());
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    server.publish(&status(1.0));
+    assert_eq!(good.next().await.unwrap()["class"], "STATUS");
+    assert_eq!(half.next().await.unwrap()["class"], "STATUS");
+    server.shutdown().await;
+}

@@ -26,6 +26,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use tokio::io::Interest;
 use tokio::net::{UnixListener, UnixStream};
 use tokio::sync::{broadcast, watch};
 use tokio::task::{JoinHandle, JoinSet};
@@ -466,7 +467,17 @@ async fn client(
                     break;
                 }
                 match stream.try_read(&mut buf) {
-                    Ok(0) => c.reading = false,
+                    Ok(0) => {
+                        c.reading = false;
+                        // Closed, not only shut for sending (`socat` after its input ends):
+                        // hang up now. Otherwise a client with nothing queued (or watching
+                        // nothing) would hold its task and descriptor until the next object
+                        // it wants fails to write, perhaps never.
+                        match stream.ready(Interest::WRITABLE).await {
+                            Ok(r) if !r.is_write_closed() => {}
+                            _ => break,
+                        }
+                    }
                     Ok(n) => {
                         c.on_bytes(&buf[..n], &shared);
                         count.reads = c.policy.reads;

@@ -123,6 +123,9 @@ pub struct FakeOptions {
     /// After every this many tag frames: a burst of line noise before the next frame (random
     /// bytes, a tag frame with a broken CRC, a false frame start), see [`garbage`].
     pub garbage_every_frames: Option<u64>,
+    /// Keep the instant each tag frame was written ([`FakeLog::write_times`]), to measure the
+    /// host's latency from the wire to its output.
+    pub record_write_times: bool,
 }
 
 impl FakeOptions {
@@ -146,6 +149,7 @@ impl FakeOptions {
             close_after_frames: None,
             cycle_statuses: Vec::new(),
             garbage_every_frames: None,
+            record_write_times: false,
         }
     }
 }
@@ -173,6 +177,8 @@ pub struct FakeLog {
     pub garbage_bytes: u64,
     /// Tag frames actually written to the host (not lost to a baud mismatch or silence).
     pub tag_frames_written: u64,
+    /// With `record_write_times`: when each written tag frame was written, in order.
+    pub write_times: Vec<Instant>,
 }
 
 impl FakeLog {
@@ -401,7 +407,15 @@ impl FakeModule {
                 break ServeEnd::WriteFailed;
             }
             if write {
-                self.log_mut().tag_frames_written += std::mem::take(&mut self.tags_in_out);
+                let n = std::mem::take(&mut self.tags_in_out);
+                let record = self.opts.record_write_times;
+                let mut log = self.log_mut();
+                log.tag_frames_written += n;
+                if record {
+                    let now = Instant::now();
+                    log.write_times
+                        .extend(std::iter::repeat(now).take(n as usize));
+                }
             }
             self.tags_in_out = 0;
             out.clear();
