@@ -139,6 +139,7 @@ struct Cycle {
     first_dist: Duration,
     jump_m: f64,
     state_after: String,
+    in_flight: u64,
 }
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
@@ -178,6 +179,8 @@ async fn main() {
     let mut at = out.wait(0, limit, |v| device(v, true)).await;
     let rss_start = rss_kb(pid);
     let mut cycles = Vec::new();
+    let log = pty.log();
+    let mut lost_so_far = 0u64;
     let run_start = Instant::now();
     for i in 0..a.cycles {
         // Streaming steadily: 30 estimates since the (re)attach.
@@ -187,7 +190,15 @@ async fn main() {
         }
         let unplug = Instant::now();
         pty.unplug().await;
+        let written_before = log.lock().unwrap().tag_frames_written;
         let lost = out.wait(k + 1, limit, |v| device(v, false)).await;
+        let dists_before = out.seen[..lost]
+            .iter()
+            .filter(|(_, v)| class(v) == "DIST")
+            .count() as u64;
+        // Written by the module but never estimated: in the pty when it closed.
+        let in_flight = written_before.saturating_sub(dists_before + lost_so_far);
+        lost_so_far += in_flight;
         let detect = out.seen[lost].0 - unplug;
         let before = out.seen[..lost]
             .iter()
@@ -215,11 +226,13 @@ async fn main() {
             first_dist: *t - plug,
             jump_m: (v["d"].as_f64().unwrap() - before).abs(),
             state_after: v["state"].as_str().unwrap_or("").to_string(),
+            in_flight,
         };
         if a.verbose {
             println!(
                 "cycle {i:3}: unplugged {:5} ms{}, lost after {:6.1} ms, streaming {:7.1} ms \
-                 after the replug, first DIST {:7.1} ms, |d jump| {:.4} m, {}",
+                 after the replug, first DIST {:7.1} ms, |d jump| {:.4} m, {}, {} reads in \
+                 flight at the unplug",
                 c.unplugged.as_millis(),
                 if c.power_cycled {
                     " (power-cycled)"
@@ -230,7 +243,8 @@ async fn main() {
                 c.reconnect.as_secs_f64() * 1e3,
                 c.first_dist.as_secs_f64() * 1e3,
                 c.jump_m,
-                c.state_after
+                c.state_after,
+                c.in_flight
             );
         }
         cycles.push(c);
@@ -264,8 +278,14 @@ async fn main() {
         })
         .count();
     let dists = out.seen.iter().filter(|(_, v)| class(v) == "DIST").count();
-    let log = pty.log();
     let log = log.lock().unwrap().clone();
+    let in_flight: u64 = cycles.iter().map(|c| c.in_flight).sum();
+    println!(
+        "  reads written by the module and not estimated: {} in total, {in_flight} of them in \
+         the pty when it was unplugged (in {} cycles)",
+        log.tag_frames_written.saturating_sub(dists as u64),
+        cycles.iter().filter(|c| c.in_flight > 0).count()
+    );
     println!(
         "{} unplug/replug cycles in {:.1} s ({} power-cycled), the module at {D_M} m, 100 reads/s:",
         cycles.len(),
