@@ -171,6 +171,10 @@ async fn every_reader_fault_on_a_pty_keeps_the_filter() {
             after.1["state"]
         );
         assert!((dist_d(&before.1) - dist_d(&after.1)).abs() < 0.01);
+        if k == 1 {
+            // After a reset the module answers at once: the first retry (0.25 s) finds it.
+            assert!(seen[back].0 - seen[lost].0 < Duration::from_millis(1500));
+        }
         assert_eq!(after.1["state"], "tracking");
     }
     assert!(
