@@ -177,6 +177,9 @@ async fn every_reader_fault_on_a_pty_keeps_the_filter() {
         }
         assert_eq!(after.1["state"], "tracking");
     }
+    for (_, v) in seen.iter().filter(|(_, v)| class(v) == "PAIR") {
+        println!("PAIR t={} {} ({})", v["t"], v["state"], v["reason"]);
+    }
     assert!(
         !seen
             .iter()
