@@ -521,3 +521,40 @@ async fn the_boot_frame_of_a_power_up_during_the_probe_is_retried() {
     assert_eq!((summary.driver.starts, summary.driver.losses), (1, 0));
     assert!(count_dists(&r.seen) >= 20);
 }
+
+#[tokio::test]
+async fn garbage_on_the_line_is_skipped_and_counted_and_makes_no_read() {
+    let mut f = fake(0.08);
+    f.garbage_every_frames = Some(7);
+    let r = run(
+        f,
+        config(30.0),
+        fast_driver(),
+        Duration::from_secs(20),
+        |s, _| count_dists(s) >= 300,
+    )
+    .await;
+    let summary = r.result.unwrap();
+    println!(
+        "garbage: {} bursts ({} bytes); decoder: {} CRC errors, {} bytes skipped; {} DIST for {} \
+         tag frames",
+        r.log.garbage_bursts,
+        r.log.garbage_bytes,
+        summary.driver.rx.crc_errors,
+        summary.driver.rx.skipped_bytes,
+        summary.pipeline.dists,
+        r.log.tag_frames_written
+    );
+    assert!(r.log.garbage_bursts >= 40);
+    // No read lost to the noise, none made from it (the broken copies of real tag frames).
+    assert_eq!(summary.pipeline.dists, r.log.tag_frames_written);
+    assert_eq!(summary.track.reads, r.log.tag_frames_written);
+    // Each burst holds at least the broken copy; every garbage byte skipped.
+    assert!(summary.driver.rx.crc_errors >= r.log.garbage_bursts);
+    assert_eq!(summary.driver.rx.skipped_bytes, r.log.garbage_bytes);
+    // The stream was never given up for it.
+    assert_eq!((summary.driver.starts, summary.driver.losses), (1, 0));
+    assert_eq!(summary.pairs[0].resets, 0);
+    let err = late_error(&dists(&r.seen), 0.08);
+    assert!(err < 0.02, "mean error {err} m");
+}
