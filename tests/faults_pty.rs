@@ -50,9 +50,9 @@ async fn every_reader_fault_on_a_pty_keeps_the_filter() {
     o.garbage_every_frames = Some(25);
     // Mid-stream: the daemon's 3rd to 5th search cycles (1 s each; around the reset).
     o.cycle_statuses = vec![0x0400, 0x0400, 0x0504, 0x0505, 0x0503];
-    // Not a multiple of 25: garbage right before the boot frame could hold it back (a false
-    // frame start waits for its bytes), and the reset would be found by silence instead.
-    o.reset_after_frames = Some(610);
+    // A multiple of 25: the garbage burst, ending with a false frame start, comes right
+    // before the boot frame (the reset must still be noticed at once, not by silence).
+    o.reset_after_frames = Some(600);
     o.silent_after_frames = Some(1610);
     // Longer than the daemon's silence threshold (3 cycles + 0.5 s = 3.5 s).
     o.silent_for = Some(Duration::from_millis(4500));

@@ -558,3 +558,33 @@ async fn garbage_on_the_line_is_skipped_and_counted_and_makes_no_read() {
     let err = late_error(&dists(&r.seen), 0.08);
     assert!(err < 0.02, "mean error {err} m");
 }
+
+#[tokio::test]
+async fn a_reset_right_after_line_noise_is_noticed_at_once() {
+    // The burst after tag frame 150 ends with a frame start (0xFF and a length) whose bytes
+    // never come: the boot frame right behind it must not wait for them (the module, reset,
+    // sends nothing more), else the reset is found only by silence.
+    let mut f = fake(0.08);
+    f.garbage_every_frames = Some(50);
+    f.reset_after_frames = Some(150);
+    let driver = fast_driver();
+    let silence = driver.silence();
+    let r = run(f, config(30.0), driver, Duration::from_secs(20), |s, _| {
+        devices(s).iter().filter(|(_, d)| d.activated).count() >= 2 && count_dists(s) >= 200
+    })
+    .await;
+    let summary = r.result.unwrap();
+    assert_eq!(r.log.resets, 1);
+    assert_eq!((summary.driver.starts, summary.driver.losses), (2, 1));
+    let dev = devices(&r.seen);
+    let last = dists(&r.seen)
+        .iter()
+        .rev()
+        .find(|(t, _)| *t < dev[1].0)
+        .unwrap()
+        .0;
+    let noticed = dev[1].0 - last;
+    println!("reset behind a false frame start: noticed {noticed:?} after the last DIST (silence: {silence:?})");
+    assert!(noticed < silence / 2, "{noticed:?}");
+    assert_eq!(summary.pairs[0].resets, 0);
+}

@@ -24,6 +24,12 @@ use crate::mercury::status::Status;
 /// Bytes asked of one read(): more than a UART delivers between two polls.
 const READ_BUF_BYTES: usize = 4096;
 
+/// A frame whose remaining bytes do not come within this long was a false start (line noise:
+/// 0xFF and a length). A longest frame takes 22 ms at 115200 baud, and a module sends a frame
+/// in one go. Past the gap, the bytes behind it are looked at: a boot frame there, after which
+/// a reset module sends nothing, must not wait for bytes that never come.
+pub const FRAME_GAP: Duration = Duration::from_millis(50);
+
 /// A short name of a command for messages: `Get Version (0x03)`.
 pub fn command_name(cmd: &Command) -> String {
     let name = match cmd {
@@ -129,6 +135,9 @@ impl<'a, P: Port> Session<'a, P> {
     }
 
     /// The next complete frame, or `None` when `deadline` passes first. Cancel-safe.
+    ///
+    /// Only this session's framing gives up an incomplete frame after [`FRAME_GAP`]; the reads
+    /// stage (the tap) sees the same bytes as a replay of the recording does.
     pub async fn next_frame(
         &mut self,
         deadline: Instant,
@@ -138,7 +147,10 @@ impl<'a, P: Port> Session<'a, P> {
                 self.last_frame_at = Instant::now();
                 return Ok(Some(f.to_owned_frame()));
             }
-            match tokio::time::timeout_at(deadline, self.read_chunk()).await {
+            let gap = (self.decoder.pending() > 0).then(|| Instant::now() + FRAME_GAP);
+            let until = gap.map_or(deadline, |g| g.min(deadline));
+            match tokio::time::timeout_at(until, self.read_chunk()).await {
+                Err(_) if gap.is_some_and(|g| g <= deadline) => self.decoder.finish(),
                 Err(_) => return Ok(None),
                 Ok(r) => r?,
             }
