@@ -128,6 +128,7 @@ struct BadCounts {
     long_line_errors: AtomicU64,
     bad_requests: AtomicU64,
     bad_request_errors: AtomicU64,
+    never_readers_dropped: AtomicU64,
 }
 
 /// The bad clients, until `stop`.
@@ -158,13 +159,26 @@ fn bad_clients(
             }
         }));
     }
-    // 10 clients that never read (they hold their connection until the end).
+    // 10 clients that never read (they hold their connection until the end; then they look
+    // whether the daemon hung up on them, past `client_max_dropped` missed objects).
     for _ in 0..10 {
-        let (path, stop) = (path.to_path_buf(), stop.clone());
+        let (path, stop, counts) = (path.to_path_buf(), stop.clone(), counts.clone());
         tasks.push(tokio::spawn(async move {
-            let _s = UnixStream::connect(&path).await.unwrap();
+            let s = UnixStream::connect(&path).await.unwrap();
             while !stop.load(Ordering::Relaxed) {
                 tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+            let mut buf = vec![0u8; 1 << 16];
+            loop {
+                match s.try_read(&mut buf) {
+                    Ok(0) => {
+                        counts.never_readers_dropped.fetch_add(1, Ordering::Relaxed);
+                        break;
+                    }
+                    Ok(_) => {}
+                    Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                    Err(_) => break,
+                }
             }
         }));
     }
@@ -426,11 +440,13 @@ async fn main() {
     }
     let c = &counts;
     println!(
-        "bad clients: {} connect/disconnect cycles ({:.0}/s, {} failed), 10 never reading, {} \
-         lines of 1 MB ({} ERROR), {} bad requests ({} ERROR)",
+        "bad clients: {} connect/disconnect cycles ({:.0}/s, {} failed), 10 never reading ({} \
+         of them disconnected by the daemon), {} lines of 1 MB ({} ERROR), {} bad requests ({} \
+         ERROR)",
         c.connects.load(Ordering::Relaxed),
         c.connects.load(Ordering::Relaxed) as f64 / figures[1].seconds,
         c.connect_errors.load(Ordering::Relaxed),
+        c.never_readers_dropped.load(Ordering::Relaxed),
         c.long_lines.load(Ordering::Relaxed),
         c.long_line_errors.load(Ordering::Relaxed),
         c.bad_requests.load(Ordering::Relaxed),

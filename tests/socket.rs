@@ -586,3 +586,28 @@ async fn clients_connecting_and_leaving_in_a_loop_leave_nothing_behind() {
     assert_eq!(half.next().await.unwrap()["class"], "STATUS");
     server.shutdown().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn at_shutdown_every_client_gets_what_was_published_before_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let (server, path) = serve(dir.path(), ServerOptions::default());
+    let mut c = Client::connect(&path).await;
+    // The daemon's last objects (the final DEVICE activated false, say) are published just
+    // before the server stops: a reading client must get them before its EOF.
+    for i in 0..300 {
+        server.publish(&dist("g", f64::from(i)));
+    }
+    server.publish(&device("/dev/m6e", false));
+    // The client reads while the server stops (what fits its socket buffer would go anyway).
+    let stopping = tokio::spawn(server.shutdown());
+    for i in 0..300 {
+        let o = c
+            .next()
+            .await
+            .unwrap_or_else(|| panic!("EOF after {i} objects"));
+        assert_eq!(o["t"].as_f64().unwrap(), f64::from(i));
+    }
+    assert_eq!(c.next().await.unwrap()["activated"], false);
+    assert!(c.next().await.is_none(), "then EOF");
+    stopping.await.unwrap();
+}

@@ -38,6 +38,9 @@ use crate::config::OutputConfig;
 /// Mode of the socket file: the daemon's user and group read and write.
 pub const SOCKET_MODE: u32 = 0o660;
 
+/// At shutdown, how long each client may take to receive what is queued for it.
+const SHUTDOWN_FLUSH: Duration = Duration::from_millis(500);
+
 /// The `FileDescriptorName=` of `systemd/m6e-track.socket`.
 pub const FD_NAME: &str = "m6e-track";
 
@@ -261,7 +264,9 @@ impl Server {
         self.bound.as_ref().map(|(p, _, _)| p.as_path())
     }
 
-    /// Stops accepting, disconnects the clients, waits (at most about 1 s) for the tasks, and
+    /// Stops accepting, hands each client what was published before (as far as it takes it
+    /// within 0.5 s: the daemon's last `DEVICE`), disconnects the clients, waits (at most
+    /// about 1 s) for the tasks, and
     /// removes the socket file if it created it and it is still the same file.
     pub async fn shutdown(mut self) {
         let _ = self.shutdown.send(true);
@@ -455,7 +460,22 @@ async fn client(
         }
         tokio::select! {
             biased;
-            _ = shutdown.changed() => break,
+            _ = shutdown.changed() => {
+                // Hand over what was published before the stop (the daemon's last DEVICE,
+                // say) if the client takes it within a short while.
+                while let Ok(line) = rx.try_recv() {
+                    c.offer(line);
+                }
+                let _ = tokio::time::timeout(SHUTDOWN_FLUSH, async {
+                    while !c.out.is_empty() {
+                        if stream.writable().await.is_err() || c.flush(&stream).is_err() {
+                            break;
+                        }
+                    }
+                })
+                .await;
+                break;
+            }
             r = stream.writable(), if !c.out.is_empty() => {
                 if r.is_err() || c.flush(&stream).is_err() {
                     break;
