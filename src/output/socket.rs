@@ -26,6 +26,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use tokio::io::Interest;
 use tokio::net::{UnixListener, UnixStream};
 use tokio::sync::{broadcast, watch};
 use tokio::task::{JoinHandle, JoinSet};
@@ -36,6 +37,9 @@ use crate::config::OutputConfig;
 
 /// Mode of the socket file: the daemon's user and group read and write.
 pub const SOCKET_MODE: u32 = 0o660;
+
+/// At shutdown, how long each client may take to receive what is queued for it.
+const SHUTDOWN_FLUSH: Duration = Duration::from_millis(500);
 
 /// The `FileDescriptorName=` of `systemd/m6e-track.socket`.
 pub const FD_NAME: &str = "m6e-track";
@@ -71,12 +75,33 @@ pub enum SocketError {
     Symlink(PathBuf),
     #[error("{0}: exists and is not a socket; refusing to replace it")]
     NotSocket(PathBuf),
+    #[error(
+        "{path}: its directory {} is writable by anyone and not sticky (mode {mode:04o}): \
+         anyone could replace the socket; refusing to serve it there (use a directory only \
+         the daemon may write, or one with the sticky bit, as /tmp)", dir.display()
+    )]
+    InsecureDir {
+        path: PathBuf,
+        dir: PathBuf,
+        mode: u32,
+    },
     #[error("{0}: a live daemon already serves this socket")]
     InUse(PathBuf),
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: io::Error },
     #[error("socket activation: {0}")]
     Activation(String),
+}
+
+impl SocketError {
+    /// The configured path cannot be served as it is: retrying cannot help (the daemon exits
+    /// with status 2, which the service unit does not restart).
+    pub fn is_config(&self) -> bool {
+        matches!(
+            self,
+            SocketError::Symlink(_) | SocketError::NotSocket(_) | SocketError::InsecureDir { .. }
+        )
+    }
 }
 
 fn io_err(path: &Path) -> impl FnOnce(io::Error) -> SocketError + '_ {
@@ -239,7 +264,9 @@ impl Server {
         self.bound.as_ref().map(|(p, _, _)| p.as_path())
     }
 
-    /// Stops accepting, disconnects the clients, waits (at most about 1 s) for the tasks, and
+    /// Stops accepting, hands each client what was published before (as far as it takes it
+    /// within 0.5 s: the daemon's last `DEVICE`), disconnects the clients, waits (at most
+    /// about 1 s) for the tasks, and
     /// removes the socket file if it created it and it is still the same file.
     pub async fn shutdown(mut self) {
         let _ = self.shutdown.send(true);
@@ -267,8 +294,23 @@ impl Drop for Server {
     }
 }
 
-/// Refuses symlinks, non-sockets and live sockets at `path`; removes a stale socket file.
+/// Refuses a directory anyone may write that is not sticky, symlinks, non-sockets and live
+/// sockets at `path`; removes a stale socket file.
 fn prepare_path(path: &Path) -> Result<(), SocketError> {
+    // In such a directory anyone can swap the socket for a symlink between the checks below
+    // and the chmod after bind (which follows symlinks), or remove it under a running daemon.
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let mode = std::fs::metadata(dir).map_err(io_err(dir))?.mode();
+    if mode & 0o002 != 0 && mode & 0o1000 == 0 {
+        return Err(SocketError::InsecureDir {
+            path: path.to_path_buf(),
+            dir: dir.to_path_buf(),
+            mode: mode & 0o7777,
+        });
+    }
     let meta = match std::fs::symlink_metadata(path) {
         Ok(m) => m,
         Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(()),
@@ -418,7 +460,22 @@ async fn client(
         }
         tokio::select! {
             biased;
-            _ = shutdown.changed() => break,
+            _ = shutdown.changed() => {
+                // Hand over what was published before the stop (the daemon's last DEVICE,
+                // say) if the client takes it within a short while.
+                while let Ok(line) = rx.try_recv() {
+                    c.offer(line);
+                }
+                let _ = tokio::time::timeout(SHUTDOWN_FLUSH, async {
+                    while !c.out.is_empty() {
+                        if stream.writable().await.is_err() || c.flush(&stream).is_err() {
+                            break;
+                        }
+                    }
+                })
+                .await;
+                break;
+            }
             r = stream.writable(), if !c.out.is_empty() => {
                 if r.is_err() || c.flush(&stream).is_err() {
                     break;
@@ -430,7 +487,17 @@ async fn client(
                     break;
                 }
                 match stream.try_read(&mut buf) {
-                    Ok(0) => c.reading = false,
+                    Ok(0) => {
+                        c.reading = false;
+                        // Closed, not only shut for sending (`socat` after its input ends):
+                        // hang up now. Otherwise a client with nothing queued (or watching
+                        // nothing) would hold its task and descriptor until the next object
+                        // it wants fails to write, perhaps never.
+                        match stream.ready(Interest::WRITABLE).await {
+                            Ok(r) if !r.is_write_closed() => {}
+                            _ => break,
+                        }
+                    }
                     Ok(n) => {
                         c.on_bytes(&buf[..n], &shared);
                         count.reads = c.policy.reads;
