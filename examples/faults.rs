@@ -153,8 +153,8 @@ async fn main() {
         format!(
             "[serial]\nport = \"{}\"\nbaud = 115200\n[reader]\nregion = \"EU3\"\npower_dbm = 27.0\n\
              frequencies_khz = [865700, 866300, 866900, 867500]\n[[pair]]\nname = \"gripper\"\n\
-             probe_epc = \"{PROBE}\"\n# Longer than any unplug: staleness is not under test.\n\
-             stale_after_s = 60.0\n",
+             probe_epc = \"{PROBE}\"\n# The default stale_after_s (2 s): shorter than most unplugs, which are\n\
+             # outages of the reader, not absences of the probe.\n",
             link.display()
         ),
     )

@@ -1,6 +1,6 @@
 //! The live daemon: the reader driver ([`crate::reader`]) feeding the same pipeline a replay
 //! uses ([`crate::pipeline`]), objects to stdout and the UNIX socket, `DEVICE` objects on attach
-//! and loss, staleness on a 100 ms timer, and the service manager told how it goes
+//! and loss, a 100 ms timer for the watchdog and status, and the service manager told how it goes
 //! (`READY=1`, `STATUS=`, `WATCHDOG=1`, `STOPPING=1`).
 //!
 //! [`run_live`] is the loop, generic over the line ([`Connect`]) so tests drive it against the
@@ -28,7 +28,8 @@ use crate::track::{PairSummary, TrackCounters, Tracker};
 pub const EXIT_RUNTIME: u8 = 1;
 pub const EXIT_USAGE: u8 = 2;
 
-/// How often the pipeline is ticked (staleness) without reads.
+/// How often the loop looks at the watchdog and the status line. Not staleness: that is
+/// measured in the reader's time, by the pipeline (see [`crate::track`]).
 pub const TICK_INTERVAL: Duration = Duration::from_millis(100);
 /// How often `STATUS=` is sent to the service manager.
 const STATUS_INTERVAL: Duration = Duration::from_secs(5);
@@ -173,7 +174,6 @@ pub async fn run_live<C: Connect>(
                     }
                 }
                 _ = tick.tick() => {
-                    pipeline.tick(clock.now_us(), &mut |o| emit(&o));
                     if let Some(w) = watchdog {
                         if last_watchdog.elapsed() >= w {
                             last_watchdog = Instant::now();

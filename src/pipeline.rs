@@ -16,6 +16,8 @@ pub struct PipelineCounters {
     pub dists: u64,
     pub pair_objects: u64,
     pub status_objects: u64,
+    /// End-of-cycle statuses not sent again: the same condition as the cycle before.
+    pub status_repeats: u64,
     pub bad_records: u64,
 }
 
@@ -30,6 +32,9 @@ pub struct Pipeline {
     scratch: Vec<TrackEvent>,
     /// The "no phase" `STATUS` was sent.
     phase_less_announced: bool,
+    /// The status of the last end-of-cycle frame, if not 0x0400: a condition that lasts is
+    /// reported once, not once per search cycle.
+    cycle_status: Option<StatusWord>,
 }
 
 impl Pipeline {
@@ -41,6 +46,7 @@ impl Pipeline {
             counters: PipelineCounters::default(),
             scratch: Vec::with_capacity(4),
             phase_less_announced: false,
+            cycle_status: None,
         }
     }
 
@@ -60,9 +66,19 @@ impl Pipeline {
     pub fn on_event(&mut self, event: &ReadEvent, out: &mut impl FnMut(Object)) {
         match event {
             ReadEvent::Read(read) => self.on_read(read, out),
+            ReadEvent::CycleEnd { t_us } => {
+                self.cycle_status = None;
+                self.tick(*t_us, out);
+            }
             ReadEvent::Status { t_us, status } => {
-                self.counters.status_objects += 1;
-                out(Object::Status(status_object(*t_us, *status)));
+                if self.cycle_status == Some(*status) {
+                    self.counters.status_repeats += 1;
+                } else {
+                    self.cycle_status = Some(*status);
+                    self.counters.status_objects += 1;
+                    out(Object::Status(status_object(*t_us, *status)));
+                }
+                self.tick(*t_us, out);
             }
             ReadEvent::BadRecord { t_us, error } => {
                 self.counters.bad_records += 1;
@@ -78,9 +94,16 @@ impl Pipeline {
                     version.model().name(),
                     version.firmware_string()
                 );
+                self.tracker.on_reader_attached(*t_us);
+                self.cycle_status = None;
                 self.on_version(*t_us, version, out);
             }
-            ReadEvent::Version { t_us, version } => self.on_version(*t_us, version, out),
+            ReadEvent::Version { t_us, version } => {
+                // The host's probe at (re)connect was answered.
+                self.tracker.on_reader_attached(*t_us);
+                self.cycle_status = None;
+                self.on_version(*t_us, version, out);
+            }
             ReadEvent::StreamStarted { .. }
             | ReadEvent::StreamStopped { .. }
             | ReadEvent::Temperature { .. } => {}
@@ -109,8 +132,8 @@ impl Pipeline {
         self.emit_all(&mut events, out);
     }
 
-    /// Time passes without reads (the live daemon's timer): staleness.
-    pub fn tick(&mut self, now_us: u64, out: &mut impl FnMut(Object)) {
+    /// The reader's time moved without a read (an end of cycle): staleness.
+    fn tick(&mut self, now_us: u64, out: &mut impl FnMut(Object)) {
         let mut events = std::mem::take(&mut self.scratch);
         self.tracker.tick(now_us, &mut |e| events.push(e));
         self.emit_all(&mut events, out);
@@ -262,5 +285,131 @@ mod tests {
         assert_eq!((s.t, s.code), (2.5, 1284));
         assert_eq!(s.name, "temperature exceeds limits");
         assert_eq!(p.counters().status_objects, 1);
+    }
+
+    fn probe_read(t_us: u64) -> ReadEvent {
+        let model = crate::model::Model::new(crate::model::ModelParams::default()).unwrap();
+        let m = model.predict(0.08, 867_500);
+        ReadEvent::Read(TagRead {
+            t_us,
+            epc: "E28011700000020A0B0C0D01".parse().unwrap(),
+            antenna: 1,
+            antenna_byte: 0x11,
+            rssi_dbm: m.rssi_dbm.round() as i8,
+            phase_deg: (m.phase_rad.to_degrees().round() as u16) % 180,
+            freq_khz: 867_500,
+            timestamp_ms: 0,
+            source: crate::reads::ReadSource::Stream,
+        })
+    }
+
+    fn pair_states(out: &[Object]) -> Vec<(f64, TrackStateName)> {
+        out.iter()
+            .filter_map(|o| match o {
+                Object::Pair(p) => Some((p.t, format!("{:?}", p.state))),
+                _ => None,
+            })
+            .collect()
+    }
+    type TrackStateName = String;
+
+    fn resets(out: &[Object]) -> usize {
+        out.iter()
+            .filter(|o| matches!(o, Object::Pair(p) if p.reason.contains("re-initialised")))
+            .count()
+    }
+
+    /// Probe reads every 100 ms from `from_s` for `n` reads, with a cycle end after each.
+    fn reading(from_us: u64, n: u64) -> Vec<ReadEvent> {
+        (0..n)
+            .flat_map(|i| {
+                let t = from_us + i * 100_000;
+                [probe_read(t), ReadEvent::CycleEnd { t_us: t + 50_000 }]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_probe_goes_stale_when_cycles_go_on_without_it() {
+        let mut p = pipeline();
+        let mut events = reading(0, 20);
+        // The reader keeps cycling, the probe is gone: stale at the first cycle end 2 s after
+        // its last read (1.9 s), not before.
+        events.extend((1..=30).map(|i| ReadEvent::CycleEnd {
+            t_us: 1_900_000 + i * 100_000,
+        }));
+        events.extend(reading(5_000_000, 3));
+        let out = run(&mut p, &events);
+        let states = pair_states(&out);
+        let stale: Vec<_> = states.iter().filter(|(_, s)| s == "Stale").collect();
+        assert_eq!(stale.len(), 1, "{states:?}");
+        assert_eq!(stale[0].0, 3.9);
+        assert_eq!(resets(&out), 1, "re-initialised when it came back");
+    }
+
+    #[test]
+    fn a_reader_outage_does_not_make_the_probe_stale() {
+        // Reads until 1.9 s, then nothing from the reader (unplugged, silent or reset) for
+        // 8 s, then the host's probe is answered and the probe is read again: the filter goes
+        // on (no stale, no reset), as long as the probe comes back within stale_after_s of the
+        // reader's return.
+        for back in [
+            ReadEvent::Version {
+                t_us: 10_000_000,
+                version: crate::sim::stream::SIM_VERSION,
+            },
+            ReadEvent::Boot {
+                t_us: 10_000_000,
+                version: crate::sim::stream::SIM_VERSION,
+            },
+        ] {
+            let mut p = pipeline();
+            let mut events = reading(0, 20);
+            events.push(back);
+            events.push(ReadEvent::StreamStarted { t_us: 10_500_000 });
+            events.extend(reading(11_000_000, 20));
+            let out = run(&mut p, &events);
+            let states = pair_states(&out);
+            assert!(states.iter().all(|(_, s)| s != "Stale"), "{states:?}");
+            assert_eq!(resets(&out), 0);
+        }
+        // Control: without the reader's return in between, the same gap is staleness.
+        let mut p = pipeline();
+        let mut events = reading(0, 20);
+        events.extend(reading(11_000_000, 20));
+        assert_eq!(resets(&run(&mut p, &events)), 1);
+    }
+
+    #[test]
+    fn a_lasting_status_is_reported_once_until_it_clears() {
+        let mut p = pipeline();
+        let hot = |t_us| ReadEvent::Status {
+            t_us,
+            status: StatusWord(0x0504),
+        };
+        let out = run(
+            &mut p,
+            &[
+                hot(1_000_000),
+                hot(2_000_000),
+                hot(3_000_000),
+                ReadEvent::Status {
+                    t_us: 4_000_000,
+                    status: StatusWord(0x0505),
+                },
+                ReadEvent::CycleEnd { t_us: 5_000_000 },
+                hot(6_000_000),
+            ],
+        );
+        let codes: Vec<_> = out
+            .iter()
+            .filter_map(|o| match o {
+                Object::Status(s) => Some((s.t, s.code)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(codes, [(1.0, 0x0504), (4.0, 0x0505), (6.0, 0x0504)]);
+        assert_eq!(p.counters().status_objects, 3);
+        assert_eq!(p.counters().status_repeats, 2);
     }
 }

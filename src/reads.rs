@@ -164,6 +164,11 @@ pub enum BadRead {
 #[derive(Debug, Clone, PartialEq)]
 pub enum ReadEvent {
     Read(TagRead),
+    /// A search cycle ended normally (an end-of-cycle frame with status 0x0400): the reader is
+    /// reading, whether or not it saw any tag. What staleness is measured against.
+    CycleEnd {
+        t_us: u64,
+    },
     /// A condition the reader reports in the stream: an end-of-cycle frame with a status other
     /// than 0x0400 (0x0504 temperature, 0x0505 return loss, ...). `t_us` is the frame's time.
     Status {
@@ -302,7 +307,9 @@ impl ReadBuilder {
                 if !self.stopped {
                     self.cycle_start_us = Some(t_us);
                 }
-                if eoc.status != Status::NO_TAGS_FOUND {
+                if eoc.status == Status::NO_TAGS_FOUND {
+                    sink(ReadEvent::CycleEnd { t_us });
+                } else {
                     sink(ReadEvent::Status {
                         t_us,
                         status: eoc.status,

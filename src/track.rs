@@ -5,6 +5,12 @@
 //! reads a clock. A pair whose probe is not seen for `stale_after_s` goes `stale` (a `PAIR`
 //! object) and is re-initialised when the probe comes back: after a gap the old hypotheses say
 //! nothing about where the target is now.
+//!
+//! Staleness is measured in the reader's time, not the host's: only the reader's own frames
+//! (reads, end-of-cycle frames) move the clock, and [`Tracker::on_reader_attached`] restarts it
+//! after the reader was away. A reader that is unplugged, reset or silent for a while does not
+//! make the probe stale, so its filter state survives the outage; and a replay of a recording
+//! decides exactly as the live run did.
 
 use std::collections::HashMap;
 
@@ -266,8 +272,9 @@ impl Tracker {
         }
     }
 
-    /// Time passes without reads: pairs whose probe has not been seen for `stale_after_s` go
-    /// stale. Called before every read, and by the live daemon on a timer.
+    /// Time passes without probe reads: pairs whose probe has not been seen for `stale_after_s`
+    /// go stale. Called before every read and at every end of a search cycle, with the reader's
+    /// time.
     pub fn tick(&mut self, now_us: u64, sink: &mut impl FnMut(TrackEvent)) {
         for (i, p) in self.pairs.iter_mut().enumerate() {
             let Some(seen) = p.last_seen_us else { continue };
@@ -283,6 +290,16 @@ impl Tracker {
                         p.spec.stale_after_us as f64 * 1e-6
                     ),
                 });
+            }
+        }
+    }
+
+    /// The reader (re)attached or rebooted at `t_us`: time without a reader is not time without
+    /// the probe, so each pair's staleness clock restarts here.
+    pub fn on_reader_attached(&mut self, t_us: u64) {
+        for p in &mut self.pairs {
+            if let Some(seen) = p.last_seen_us.as_mut() {
+                *seen = (*seen).max(t_us);
             }
         }
     }

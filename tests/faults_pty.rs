@@ -38,7 +38,9 @@ async fn every_reader_fault_on_a_pty_keeps_the_filter() {
         format!(
             "[serial]\nport = \"{}\"\nbaud = 115200\n[reader]\nregion = \"EU3\"\npower_dbm = 27.0\n\
              frequencies_khz = [865700, 866900]\n[[pair]]\nname = \"gripper\"\n\
-             probe_epc = \"{PROBE}\"\nstale_after_s = 60.0\n",
+             probe_epc = \"{PROBE}\"\n",
+             // The default stale_after_s (2 s), shorter than the silent reader's outage: an
+             // outage of the reader is not an absence of the probe (src/track.rs).
             link.display()
         ),
     )

@@ -244,7 +244,8 @@ pub struct PairConfig {
     /// Only reads of the probe on this logical antenna (the model assumes one antenna).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub antenna: Option<u8>,
-    /// No probe read for this long, seconds: `PAIR` state `stale`; re-initialised when it returns.
+    /// No probe read for this long, seconds, while the reader reads (its outages do not count):
+    /// `PAIR` state `stale`; re-initialised when it returns.
     #[serde(default = "default_stale_after_s")]
     pub stale_after_s: f64,
     #[serde(default)]
