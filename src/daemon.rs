@@ -353,7 +353,7 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
     let summary = result?;
     eprintln!(
         "live: {} connections, {} starts, {} losses, stop {}; {} bytes read, {} written; \
-         {} frames, {} CRC errors, {} bytes skipped; {} reads, {} DIST, {} PAIR, {} STATUS",
+         {} frames, {} CRC errors, {} bytes skipped; {} reads, {} DIST, {} PAIR, {} STATUS ({} repeats not sent)",
         summary.driver.connections,
         summary.driver.starts,
         summary.driver.losses,
@@ -371,6 +371,7 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
         summary.pipeline.dists,
         summary.pipeline.pair_objects,
         summary.pipeline.status_objects,
+        summary.pipeline.status_repeats,
     );
     Ok(())
 }

@@ -261,7 +261,7 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
     let tc = pipeline.track_counters();
     eprintln!(
         "tracker: {} reads: {} probe ({} accepted, {} refused, {} on another antenna), {} target, \
-         {} other tags; {} DIST, {} PAIR, {} STATUS",
+         {} other tags; {} DIST, {} PAIR, {} STATUS ({} repeats of a lasting status not sent)",
         tc.reads,
         tc.probe,
         tc.accepted,
@@ -272,6 +272,7 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
         pipeline.counters().dists,
         pipeline.counters().pair_objects,
         pipeline.counters().status_objects,
+        pipeline.counters().status_repeats,
     );
     for p in pipeline.tracker().summaries() {
         let last = p.last.map_or_else(
