@@ -158,6 +158,10 @@ pub enum BadRead {
     Buffer(#[from] ResponseError),
     #[error("tag record lacks the {0} metadata a read needs")]
     MissingMetadata(&'static str),
+    /// The record's tag CRC does not match its PC + EPC: a damaged frame whose frame CRC passed
+    /// by chance (mercury.md 6.2); its EPC and metadata cannot be trusted.
+    #[error("tag record's CRC 0x{0:04X} does not match its PC and EPC")]
+    TagCrc(u16),
 }
 
 /// What the reads stage produces, in input order.
@@ -210,6 +214,9 @@ pub struct ReadStats {
     pub stop_acks: u64,
     pub stats_frames: u64,
     pub bad_records: u64,
+    /// Streamed records whose time stamp went backwards within a cycle: the cycle's end frame
+    /// was lost, so the reads up to the next one have frame times.
+    pub lost_cycle_starts: u64,
 }
 
 impl ReadStats {
@@ -230,6 +237,9 @@ impl ReadStats {
 #[derive(Debug, Clone, Default)]
 pub struct ReadBuilder {
     cycle_start_us: Option<u64>,
+    /// Time stamp of the last streamed record since the cycle started: record times only grow
+    /// within a cycle, so a smaller one means the cycle's end frame was lost.
+    last_stream_ms: Option<u32>,
     stopped: bool,
     sync_command_us: Option<u64>,
     /// The last 0x29 request had no data: its reply is buffer indices, not records.
@@ -260,7 +270,7 @@ impl ReadBuilder {
             // The host is (re)connecting and probing: whatever cycle it knew of is gone. A module
             // still streaming from before gets frame times until its next cycle starts, the same
             // live and in a replay of the recording.
-            opcode::GET_VERSION => self.cycle_start_us = None,
+            opcode::GET_VERSION => self.new_cycle(None),
             _ => {}
         }
     }
@@ -289,6 +299,18 @@ impl ReadBuilder {
         };
         match msg {
             StreamMessage::Tag(tag) => {
+                if let (Some(ms), Some(last)) = (tag.record.timestamp_ms, self.last_stream_ms) {
+                    if ms < last {
+                        // A new cycle began without its end-of-cycle frame (damaged on the
+                        // line): its start is unknown, so frame times until the next one
+                        // (DESIGN.md `t`) rather than times a whole cycle early.
+                        self.stats.lost_cycle_starts += 1;
+                        self.cycle_start_us = None;
+                    }
+                }
+                if tag.record.timestamp_ms.is_some() && tag.record.tag_crc_matches() {
+                    self.last_stream_ms = tag.record.timestamp_ms;
+                }
                 match tag_read(&tag.record, self.cycle_start_us, t_us, ReadSource::Stream) {
                     Ok(read) => {
                         self.stats.stream_reads += 1;
@@ -300,7 +322,7 @@ impl ReadBuilder {
             StreamMessage::EndOfCycle(eoc) => {
                 self.stats.end_of_cycles += 1;
                 if !self.stopped {
-                    self.cycle_start_us = Some(t_us);
+                    self.new_cycle(Some(t_us));
                 }
                 if eoc.status != Status::NO_TAGS_FOUND {
                     sink(ReadEvent::Status {
@@ -312,13 +334,13 @@ impl ReadBuilder {
             StreamMessage::StartAck { .. } => {
                 self.stats.start_acks += 1;
                 self.stopped = false;
-                self.cycle_start_us = Some(t_us);
+                self.new_cycle(Some(t_us));
                 sink(ReadEvent::StreamStarted { t_us });
             }
             StreamMessage::StopAck { .. } => {
                 self.stats.stop_acks += 1;
                 self.stopped = true;
-                self.cycle_start_us = None;
+                self.new_cycle(None);
                 sink(ReadEvent::StreamStopped { t_us });
             }
             StreamMessage::Stats(s) => {
@@ -329,7 +351,7 @@ impl ReadBuilder {
             }
             StreamMessage::Boot(version) => {
                 // A reset ends any streaming the host knew of.
-                self.cycle_start_us = None;
+                self.new_cycle(None);
                 sink(ReadEvent::Boot { t_us, version });
             }
             StreamMessage::SearchComplete { .. }
@@ -363,6 +385,11 @@ impl ReadBuilder {
                 Err(e) => self.bad(t_us, e, sink),
             }
         }
+    }
+
+    fn new_cycle(&mut self, start_us: Option<u64>) {
+        self.cycle_start_us = start_us;
+        self.last_stream_ms = None;
     }
 
     fn bad(&mut self, t_us: u64, error: BadRead, sink: &mut impl FnMut(ReadEvent)) {
@@ -465,6 +492,9 @@ fn tag_read(
     frame_us: u64,
     source: ReadSource,
 ) -> Result<TagRead, BadRead> {
+    if !r.tag_crc_matches() {
+        return Err(BadRead::TagCrc(r.tag_crc));
+    }
     let rssi_dbm = r.rssi_dbm.ok_or(BadRead::MissingMetadata("RSSI"))?;
     let antenna_byte = r.antenna.ok_or(BadRead::MissingMetadata("antenna"))?;
     let freq_khz = r.freq_khz.ok_or(BadRead::MissingMetadata("frequency"))?;

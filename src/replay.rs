@@ -44,7 +44,7 @@ impl ReplaySummary {
         let mut s = format!(
             "replay: {} records, frames {} (rx {} / tx {}), CRC errors {}, skipped bytes {}, \
              reads {} (stream {}, buffer {}), bad records {}, end-of-cycle {}, \
-             start/stop acks {}/{}",
+             start/stop acks {}/{}, lost cycle starts {}",
             self.records,
             self.rx.frames + self.tx.frames,
             self.rx.frames,
@@ -58,6 +58,7 @@ impl ReplaySummary {
             self.reads.end_of_cycles,
             self.reads.start_acks,
             self.reads.stop_acks,
+            self.reads.lost_cycle_starts,
         );
         if let Some(p) = &self.header_problem {
             s.push_str(&format!("; {p}"));

@@ -584,3 +584,116 @@ fn frame_bytes_helper_builds_valid_frames_both_ways() {
     let r = frame_bytes(Direction::ModuleToHost, 0x22, 0x0400, &[]);
     assert_eq!(r, [0xFF, 0x00, 0x22, 0x04, 0x00, 0x84, 0xE0]);
 }
+
+// ---------------------------------------------------------------- reads stage and capture reader
+// The same properties as the cargo-fuzz targets (fuzz/fuzz_targets), at CI size.
+
+use m6e_track::capture::{CaptureReader, CaptureWriter, Dir};
+use m6e_track::reads::ReadPipeline;
+
+/// What `CaptureReader` returns from `input`, written again; `None` when it is not a capture.
+fn records_again(input: &[u8]) -> Option<(Vec<u8>, bool)> {
+    let mut r = CaptureReader::new(input).ok()?;
+    let mut w = CaptureWriter::resume(Vec::new());
+    while let Some(rec) = r.next_record().unwrap() {
+        w.record(rec.t_us, rec.dir, &rec.bytes).unwrap();
+    }
+    Some((w.into_inner(), r.damage().is_some()))
+}
+
+proptest! {
+    #![proptest_config(config())]
+
+    /// Both directions' bytes in arbitrary chunks through the decoders and the reads stage:
+    /// no panic, and every byte of each direction is in a frame or counted as skipped.
+    #[test]
+    fn read_pipeline_survives_arbitrary_bytes(
+        chunks in vec((any::<bool>(), any::<u32>(), vec(prop_oneof![Just(0xFFu8), any::<u8>()], 1..300)), 0..40),
+        frames in arb_frames(),
+    ) {
+        let mut p = ReadPipeline::new();
+        let mut events = 0u64;
+        let mut t = 0u64;
+        let mut fed = [0u64; 2];
+        // Valid frames first, so a cycle is open when the junk arrives.
+        for f in &frames {
+            p.push(Direction::ModuleToHost, t, f, &mut |_| events += 1);
+            fed[1] += f.len() as u64;
+        }
+        for (to_module, dt, bytes) in &chunks {
+            t += u64::from(*dt);
+            let dir = if *to_module { Direction::HostToModule } else { Direction::ModuleToHost };
+            p.push(dir, t, bytes, &mut |_| events += 1);
+            fed[usize::from(!*to_module)] += bytes.len() as u64;
+        }
+        p.finish(&mut |_| events += 1);
+        let (tx, rx) = (p.tx_stats(), p.rx_stats());
+        prop_assert_eq!(tx.bytes, fed[0]);
+        prop_assert_eq!(rx.bytes, fed[1]);
+        prop_assert!(rx.skipped_bytes <= rx.bytes && tx.skipped_bytes <= tx.bytes);
+        let s = p.read_stats();
+        prop_assert!(s.reads() + s.bad_records + s.end_of_cycles <= rx.frames);
+    }
+
+    /// Arbitrary bytes behind a valid magic: no panic, and the records that come back are the
+    /// file's own bytes from the first record on, in order, up to the damage (or the end).
+    #[test]
+    fn capture_reader_survives_arbitrary_bytes(
+        header in vec(any::<u8>(), 0..40),
+        body in vec(prop_oneof![Just(0u8), Just(1u8), any::<u8>()], 0..2000),
+    ) {
+        let mut input = b"M6ECAP01".to_vec();
+        input.extend_from_slice(&(header.len() as u32).to_le_bytes());
+        input.extend_from_slice(&header);
+        let start = input.len();
+        input.extend_from_slice(&body);
+        let (again, damaged) = records_again(&input).expect("a valid magic and header");
+        prop_assert_eq!(&input[start..start + again.len()], &again[..]);
+        prop_assert_eq!(damaged, start + again.len() < input.len());
+        // Without the magic it is not a capture, whatever follows.
+        prop_assert!(records_again(&body).is_none() || body.starts_with(b"M6ECAP01"));
+    }
+
+    /// A capture of valid records, then damage from some byte on (cut short, or overwritten
+    /// with junk): every record wholly before the damage comes back, unchanged.
+    #[test]
+    fn capture_reader_keeps_every_record_before_damage(
+        records in vec((any::<u32>(), any::<bool>(), vec(any::<u8>(), 1..200)), 1..30),
+        at in any::<prop::sample::Index>(),
+        junk in prop::option::of(vec(any::<u8>(), 1..50)),
+    ) {
+        let mut w = CaptureWriter::new(Vec::new(), "tool = \"proptest\"\n").unwrap();
+        let mut ends = Vec::new();
+        for (t, d, b) in &records {
+            let dir = if *d { Dir::ReaderToHost } else { Dir::HostToReader };
+            w.record(u64::from(*t), dir, b).unwrap();
+            ends.push(w.get_ref().len());
+        }
+        let mut file = w.into_inner();
+        let first = ends[0] - (11 + records[0].2.len());
+        let cut = first + at.index(file.len() - first);
+        match &junk {
+            None => file.truncate(cut),
+            Some(j) => {
+                let n = j.len().min(file.len() - cut);
+                file[cut..cut + n].copy_from_slice(&j[..n]);
+            }
+        }
+        let mut r = CaptureReader::new(&file[..]).unwrap();
+        let mut got = Vec::new();
+        while let Some(rec) = r.next_record().unwrap() {
+            got.push(rec);
+        }
+        let whole = ends.iter().filter(|&&e| e <= cut).count();
+        prop_assert!(got.len() >= whole);
+        for (rec, (t, d, b)) in got.iter().zip(&records).take(whole) {
+            prop_assert_eq!(rec.t_us, u64::from(*t));
+            prop_assert_eq!(rec.dir == Dir::ReaderToHost, *d);
+            prop_assert_eq!(&rec.bytes, b);
+        }
+        if junk.is_none() {
+            prop_assert_eq!(got.len(), whole);
+            prop_assert_eq!(r.damage().is_some(), !ends.contains(&cut) && cut != first);
+        }
+    }
+}

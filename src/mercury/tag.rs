@@ -37,6 +37,16 @@ pub const PROTOCOL_GEN2: u8 = 0x05;
 /// Embedded-data length value that marks a failed embedded operation (mercury.md 6.1).
 pub const DATA_FAILED: u16 = 0x8000;
 
+/// The Gen2 tag CRC over PC + EPC: CRC-16/GENIBUS (poly 0x1021, preset 0xFFFF, inverted).
+/// Matches the real records of mercury.md 5.2 and 6.2.
+pub fn gen2_crc(pc: u16, epc: &[u8]) -> u16 {
+    const GEN2: crc::Crc<u16> = crc::Crc::<u16>::new(&crc::CRC_16_GENIBUS);
+    let mut d = GEN2.digest();
+    d.update(&pc.to_be_bytes());
+    d.update(epc);
+    d.finalize()
+}
+
 /// Why a tag record is refused. The frame itself was fine (its CRC passed); the record inside
 /// is not a read and must not become one.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -322,13 +332,22 @@ impl TagRecord {
         out.extend_from_slice(&self.tag_crc.to_be_bytes());
     }
 
+    /// Whether the tag CRC is the Gen2 CRC-16 of the PC word and EPC (as a real tag's StoredCRC
+    /// is, and the simulator's). A record that fails came from a damaged frame whose frame CRC
+    /// passed by chance (2^-16 per false start): its EPC and metadata are junk. Records with XPC
+    /// words carry a PacketCRC over other words; they are not checked (`true`).
+    pub fn tag_crc_matches(&self) -> bool {
+        self.xpc_w1.is_some() || gen2_crc(self.pc, self.epc.as_bytes()) == self.tag_crc
+    }
+
     /// Logical antenna: the TX port, 1-based (high nibble; 0 means port 16).
     pub fn tx_port(&self) -> Option<u8> {
         self.antenna.map(tx_port)
     }
 
     /// A record as a streaming M6e sends it with metadata 0x01FF (the simulator's form): read
-    /// count 1, protocol Gen2, no embedded data, GPIO `gpio`, PC for the EPC's length.
+    /// count 1, protocol Gen2, no embedded data, GPIO `gpio`, PC for the EPC's length, and the
+    /// tag CRC a real tag sends with them.
     pub fn streamed(
         epc: Epc,
         rssi_dbm: i8,
@@ -338,6 +357,7 @@ impl TagRecord {
         phase_deg: u16,
         gpio: u8,
     ) -> TagRecord {
+        let pc = pc_for_epc_len(epc.as_bytes().len());
         TagRecord {
             read_count: Some(1),
             rssi_dbm: Some(rssi_dbm),
@@ -351,7 +371,8 @@ impl TagRecord {
                 bytes: Vec::new(),
             }),
             gpio: Some(gpio),
-            pc: pc_for_epc_len(epc.as_bytes().len()),
+            pc,
+            tag_crc: gen2_crc(pc, epc.as_bytes()),
             epc,
             ..TagRecord::default()
         }
@@ -392,10 +413,22 @@ mod tests {
         assert_eq!(r.pc, 0x3000);
         assert_eq!(r.epc.to_hex(), "E2000015860E01801080AFCF");
         assert_eq!(r.tag_crc, 0x1B98);
+        assert!(r.tag_crc_matches());
         let mut back = Vec::new();
         r.encode(&mut back);
         assert_eq!(back, b);
         assert_eq!(r.metadata_flags(), 0x01FF);
+    }
+
+    #[test]
+    fn a_damaged_epc_fails_the_tag_crc() {
+        let epc: Epc = "E200206490090045180059A4".parse().unwrap();
+        assert_eq!(gen2_crc(0x3000, epc.as_bytes()), 0x492A);
+        let mut r = TagRecord::streamed(epc, -58, 0x11, 920_200, 629, 0, 0x0F);
+        assert_eq!(r.tag_crc, 0x492A);
+        assert!(r.tag_crc_matches());
+        r.epc = "E200206490090045180059A5".parse().unwrap();
+        assert!(!r.tag_crc_matches());
     }
 
     #[test]

@@ -7,8 +7,6 @@
 //! The frames come from the protocol library's encoders ([`crate::mercury`]); the link model
 //! ([`crate::sim::link`]) turns them into capture records.
 
-use crc::{Crc, CRC_16_GENIBUS};
-
 use crate::mercury::commands::{region, Command, ContinuousRead};
 use crate::mercury::frame::encode_response;
 use crate::mercury::responses::{ResponseData, VersionInfo};
@@ -25,13 +23,8 @@ use crate::sim::schedule::{plan, Planned, PlannedRead, TagRef};
 
 /// The Gen2 tag CRC (StoredCRC over PC + EPC): CRC-16/GENIBUS. Matches the tag CRCs of the real
 /// records in mercury.md 5.2 and 6.2 (PC 3000, EPC E200206490090045180059A4 -> 492A).
-const GEN2_CRC: Crc<u16> = Crc::<u16>::new(&CRC_16_GENIBUS);
-
 pub fn gen2_tag_crc(pc: u16, epc: &Epc) -> u16 {
-    let mut d = GEN2_CRC.digest();
-    d.update(&pc.to_be_bytes());
-    d.update(epc.as_bytes());
-    d.finalize()
+    crate::mercury::tag::gen2_crc(pc, epc.as_bytes())
 }
 
 /// The simulated module's version reply: an M6e (model 0x18) with firmware 01.21.01.19, which
