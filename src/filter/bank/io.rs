@@ -14,13 +14,19 @@ pub enum ReadError {
     Rssi(f64),
     #[error("phase {0}° is not finite or outside 0..=360°")]
     Phase(f64),
-    #[error("frequency {0} kHz is outside 100 MHz..6 GHz")]
+    #[error("frequency {0} kHz is outside the UHF RFID band 840..=960 MHz")]
     Frequency(u32),
     /// Every hypothesis failed or left the physical range on this read: the bank has started
     /// again from its initial hypotheses (the only refusal that changes the bank).
     #[error("every hypothesis failed on this read; the bank restarted")]
     NoHypothesis,
 }
+
+/// Carrier frequencies a Gen2 UHF reader uses, kHz: 840-960 MHz covers every region (China
+/// 840-845 MHz up to Japan/Korea/US at 960). Outside it β = 2πf/c (eq. 2) would be wrong, and a
+/// frequency there means a junk record, not a read.
+pub const FREQ_MIN_KHZ: u32 = 840_000;
+pub const FREQ_MAX_KHZ: u32 = 960_000;
 
 /// One probe read as the reader reports it.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -52,7 +52,9 @@ mod select;
 #[cfg(test)]
 mod tests;
 
-pub use io::{BankCounters, BankState, Estimate, HypothesisView, Read, ReadError};
+pub use io::{
+    BankCounters, BankState, Estimate, HypothesisView, Read, ReadError, FREQ_MAX_KHZ, FREQ_MIN_KHZ,
+};
 pub use lost::NOISE_SCALE_MAX;
 pub use params::{BankError, BankParams, FilterKind, PhaseMode, MAX_WINDOW, PHASE_AUTO_READS};
 
@@ -366,7 +368,7 @@ impl<F: Filter> HypothesisBank<F> {
         if !(read.phase_deg.is_finite() && (0.0..=360.0).contains(&read.phase_deg)) {
             return Err(ReadError::Phase(read.phase_deg));
         }
-        if !(100_000..=6_000_000).contains(&read.freq_khz) {
+        if !(io::FREQ_MIN_KHZ..=io::FREQ_MAX_KHZ).contains(&read.freq_khz) {
             return Err(ReadError::Frequency(read.freq_khz));
         }
         Ok(())
@@ -523,13 +525,20 @@ impl<F: Filter> HypothesisBank<F> {
         let s = &self.slots[sel];
         let [d, v] = s.filter.mean();
         let p = s.filter.cov();
+        // Relative to the largest live weight: after a re-seeding every weight can sit at the
+        // floor (-1000 nats), where exp() underflows to 0 and 0/0 made `conf` NaN.
+        let wmax = self
+            .slots
+            .iter()
+            .filter(|s| s.alive)
+            .fold(f64::NEG_INFINITY, |m, s| m.max(s.w));
         let mut total = 0.0;
         let mut hyps = 0u32;
         for s in self.slots.iter().filter(|s| s.alive) {
-            total += s.w.exp();
+            total += (s.w - wmax).exp();
             hyps += 1;
         }
-        let conf = (s.w.exp() / total).clamp(0.0, 1.0);
+        let conf = ((s.w - wmax).exp() / total).clamp(0.0, 1.0);
         let state = if self.lost {
             BankState::Lost
         } else if conf >= CONF_TRACKING && self.window_ok(sel) == Some(true) {
