@@ -5,7 +5,10 @@
 //! seed and the probes moving to and fro (both trajectories end where they start, so the
 //! sessions join up). Written as it is made: memory stays at one session.
 //!
-//!   cargo run --release --example soak_capture -- OUT.bin HOURS [PERIOD_S]
+//!   cargo run --release --example soak_capture -- OUT.bin HOURS [PERIOD_S [CORRUPT_RATE]]
+//!
+//! CORRUPT_RATE (default 0): streamed bytes flipped, inserted or deleted with this probability
+//! per byte (`--corrupt-rate` of `m6e-track simulate`), to soak the decoder's resynchronisation.
 //!
 //! Prints the sessions, records, reads and bytes written.
 
@@ -13,6 +16,7 @@ use std::io::BufWriter;
 
 use m6e_track::capture::{CaptureWriter, Dir};
 use m6e_track::sim::link::DIR_HOST_TO_MODULE;
+use m6e_track::sim::scenario::CorruptionSpec;
 use m6e_track::sim::trajectory::Trajectory;
 use m6e_track::sim::{simulate, Scenario};
 
@@ -35,12 +39,15 @@ fn to_and_fro(near: f64, far: f64, speed: f64, period_s: f64) -> Trajectory {
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     if args.len() < 3 {
-        eprintln!("usage: soak_capture OUT.bin HOURS [PERIOD_S]");
+        eprintln!("usage: soak_capture OUT.bin HOURS [PERIOD_S [CORRUPT_RATE]]");
         std::process::exit(2);
     }
     let out = &args[1];
     let hours: f64 = args[2].parse().expect("HOURS is a number");
     let period_s: f64 = args.get(3).map_or(600.0, |s| s.parse().expect("PERIOD_S"));
+    let corrupt: f64 = args
+        .get(4)
+        .map_or(0.0, |s| s.parse().expect("CORRUPT_RATE"));
 
     let mut s = Scenario::named("two-pairs").unwrap();
     s.pairs[0].trajectory = to_and_fro(0.05, 0.20, 0.015, period_s);
@@ -55,6 +62,11 @@ fn main() {
     // 200 tag frames/s of 47 bytes need 82 % of 115200 baud; the M6e also runs at 460800.
     s.reader.baud = 460_800;
     assert!((s.total_rate_hz() - 200.0).abs() < 1e-9);
+    if corrupt > 0.0 {
+        s.corruption = Some(CorruptionSpec {
+            rate_per_byte: corrupt,
+        });
+    }
 
     let sessions = (hours * 3600.0 / period_s).ceil() as u64;
     let file = std::fs::File::create(out).expect("create OUT");
@@ -87,7 +99,7 @@ fn main() {
     w.flush().expect("flush");
     println!(
         "soak capture {out}: {sessions} sessions of {period_s} s ({:.2} h), {records} records, \
-         {reads} tag reads, {bytes} bytes on the wire",
+         {reads} tag reads sent, {bytes} bytes on the wire, corruption rate {corrupt}",
         offset_us as f64 / 3.6e9
     );
 }

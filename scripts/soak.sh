@@ -13,6 +13,7 @@
 #
 #   scripts/soak.sh                        # 24 h (~1 GB capture, deleted afterwards)
 #   SOAK_HOURS=6 SOAK_EVERY_S=1 scripts/soak.sh
+#   SOAK_CORRUPT=0.001 scripts/soak.sh     # with 0.1 % of the streamed bytes damaged
 #   SOAK_KEEP=1 ...                        # keep the capture and the samples in target/soak/
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -21,12 +22,13 @@ EVERY=${SOAK_EVERY_S:-1}
 WARMUP_PCT=${SOAK_WARMUP_PCT:-10}
 DIR=target/soak
 mkdir -p "$DIR"
-CAP="$DIR/soak-${HOURS}h.bin"
-SAMPLES="$DIR/soak-${HOURS}h.samples.tsv"
-ERR="$DIR/soak-${HOURS}h.stderr"
+CORRUPT=${SOAK_CORRUPT:-0}
+CAP="$DIR/soak-${HOURS}h-${CORRUPT}.bin"
+SAMPLES="${CAP%.bin}.samples.tsv"
+ERR="${CAP%.bin}.stderr"
 
 cargo build --locked --release --bin m6e-track --example soak_capture 2>&1 | grep -v -E '^\s*(Compiling|Finished)' || true
-target/release/examples/soak_capture "$CAP" "$HOURS"
+target/release/examples/soak_capture "$CAP" "$HOURS" 600 "$CORRUPT"
 size=$(stat -c %s "$CAP")
 echo "capture: $CAP, $size bytes"
 

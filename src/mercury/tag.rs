@@ -3,7 +3,8 @@
 //! Fields are present exactly when their bit is set in the echoed metadata flags, in ascending
 //! bit order. The EPC part is `<u16 length in bits, counting PC + XPC + EPC + tag CRC>`, the PC
 //! word, an XPC_W1 word if PC byte 0 has bit 0x02, an XPC_W2 word if XPC_W1 byte 0 has bit 0x80,
-//! the EPC, and the 2-byte tag CRC (as received; not checked by the API either).
+//! the EPC, and the 2-byte tag CRC (as received; the API does not check it, the reads stage
+//! does: [`TagRecord::tag_crc_matches`], so garbage that passed the frame CRC is not a read).
 
 use crate::reads::{Epc, EPC_MAX_BYTES};
 
