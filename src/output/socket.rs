@@ -19,14 +19,13 @@
 
 use std::collections::{BTreeMap, VecDeque};
 use std::io;
-use std::os::fd::{FromRawFd, RawFd};
+use std::os::fd::{AsRawFd, FromRawFd, RawFd};
 use std::os::unix::fs::{FileTypeExt, MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use tokio::io::Interest;
 use tokio::net::{UnixListener, UnixStream};
 use tokio::sync::{broadcast, watch};
 use tokio::task::{JoinHandle, JoinSet};
@@ -38,6 +37,8 @@ use crate::config::OutputConfig;
 /// Mode of the socket file: the daemon's user and group read and write.
 pub const SOCKET_MODE: u32 = 0o660;
 
+/// How often a client that shut its sending side is asked whether it has closed.
+const HANGUP_CHECK: Duration = Duration::from_millis(100);
 /// At shutdown, how long each client may take to receive what is queued for it.
 const SHUTDOWN_FLUSH: Duration = Duration::from_millis(500);
 
@@ -336,6 +337,22 @@ fn prepare_path(path: &Path) -> Result<(), SocketError> {
     }
 }
 
+/// After reading end of file: did the peer close its socket, not only shut its sending side?
+/// Asked of the kernel (`poll` with no wait: `POLLHUP` once both directions are shut), not of
+/// tokio's cached readiness, which may not have seen the hang-up yet: a client that closed
+/// would then have been kept, its task and descriptor held, until an object it wanted failed
+/// to write (forever if it watched nothing).
+fn peer_closed(stream: &UnixStream) -> bool {
+    let mut pfd = libc::pollfd {
+        fd: stream.as_raw_fd(),
+        events: libc::POLLOUT,
+        revents: 0,
+    };
+    // SAFETY: one pollfd on a descriptor `stream` owns and keeps open for the call; timeout 0.
+    let n = unsafe { libc::poll(&mut pfd, 1, 0) };
+    n < 0 || pfd.revents & (libc::POLLHUP | libc::POLLERR) != 0
+}
+
 /// A passed descriptor as a listener, after checking it is a socket.
 fn listener_from_fd(fd: RawFd) -> Result<std::os::unix::net::UnixListener, SocketError> {
     // SAFETY: fstat and fcntl on a descriptor number only read/modify its flags; a closed or
@@ -450,6 +467,7 @@ async fn client(
     let mut c = Conn::new(shared.opts.queue);
     c.push_own(&Object::Version(Version::current()));
     let mut buf = vec![0u8; MAX_LINE];
+    let mut hangup_check: Option<tokio::time::Interval> = None;
     loop {
         if c.missed > shared.opts.max_dropped {
             tracing::info!(
@@ -493,10 +511,14 @@ async fn client(
                         // hang up now. Otherwise a client with nothing queued (or watching
                         // nothing) would hold its task and descriptor until the next object
                         // it wants fails to write, perhaps never.
-                        match stream.ready(Interest::WRITABLE).await {
-                            Ok(r) if !r.is_write_closed() => {}
-                            _ => break,
+                        if peer_closed(&stream) {
+                            break;
                         }
+                        // Only its sending side, so far (or the close is on its way: tokio's
+                        // write half shuts down before the socket is closed). Look again now
+                        // and then; nothing else would wake this task for a client that
+                        // watches nothing.
+                        hangup_check = Some(tokio::time::interval(HANGUP_CHECK));
                     }
                     Ok(n) => {
                         c.on_bytes(&buf[..n], &shared);
@@ -504,6 +526,11 @@ async fn client(
                     }
                     Err(e) if e.kind() == io::ErrorKind::WouldBlock => {}
                     Err(_) => break,
+                }
+            }
+            _ = async { hangup_check.as_mut().unwrap().tick().await }, if hangup_check.is_some() => {
+                if peer_closed(&stream) {
+                    break;
                 }
             }
             r = rx.recv() => match r {
