@@ -484,6 +484,13 @@ fn sin_cos_small(a: f64) -> (f64, f64) {
     if a.abs() > 0.8 || a.is_nan() {
         return a.sin_cos();
     }
+    sin_cos_taylor(a)
+}
+
+/// (sin a, cos a) by the Taylor polynomials of [`sin_cos_small`], for |a| ≤ 0.8 only. Shared
+/// with the side-by-side filter step (`filter::vmath`), so both give the same bits.
+#[inline(always)]
+pub(crate) fn sin_cos_taylor(a: f64) -> (f64, f64) {
     let a2 = a * a;
     // sin a = a(1 − a²/3! + a⁴/5! − ... + a¹⁶/17!), cos a = 1 − a²/2! + ... + a¹⁸/18!.
     let mut s = 1.0 / 355_687_428_096_000.0; // 1/17!

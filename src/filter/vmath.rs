@@ -8,6 +8,9 @@
 
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, FRAC_PI_8, PI};
 
+// (sin a, cos a) for |a| ≤ 0.8: the model's own Taylor polynomials, so the same bits.
+use crate::model::sin_cos_taylor;
+
 /// 1.5·2⁵²: adding and subtracting it rounds an |x| < 2⁵¹ to the nearest integer (ties to even)
 /// under the default rounding mode.
 const ROUND_MAGIC: f64 = 6_755_399_441_055_744.0;
@@ -15,33 +18,6 @@ const ROUND_MAGIC: f64 = 6_755_399_441_055_744.0;
 #[inline(always)]
 fn round_even(x: f64) -> f64 {
     (x + ROUND_MAGIC) - ROUND_MAGIC
-}
-
-/// (sin a, cos a) for |a| ≤ 0.8 (remainder below 0.8¹⁹/19! < 1e-18): the same Taylor
-/// polynomials, evaluated in the same order, as the model's `sin_cos_small` (so the same bits).
-#[inline(always)]
-fn sin_cos_taylor(a: f64) -> (f64, f64) {
-    let a2 = a * a;
-    let mut s = 1.0 / 355_687_428_096_000.0; // 1/17!
-    s = s * a2 - 1.0 / 1_307_674_368_000.0; // 1/15!
-    s = s * a2 + 1.0 / 6_227_020_800.0; // 1/13!
-    s = s * a2 - 1.0 / 39_916_800.0; // 1/11!
-    s = s * a2 + 1.0 / 362_880.0; // 1/9!
-    s = s * a2 - 1.0 / 5_040.0; // 1/7!
-    s = s * a2 + 1.0 / 120.0; // 1/5!
-    s = s * a2 - 1.0 / 6.0; // 1/3!
-    s = s * a2 * a + a;
-    let mut c = 1.0 / 6_402_373_705_728_000.0; // 1/18!
-    c = c * a2 - 1.0 / 20_922_789_888_000.0; // 1/16!
-    c = c * a2 + 1.0 / 87_178_291_200.0; // 1/14!
-    c = c * a2 - 1.0 / 479_001_600.0; // 1/12!
-    c = c * a2 + 1.0 / 3_628_800.0; // 1/10!
-    c = c * a2 - 1.0 / 40_320.0; // 1/8!
-    c = c * a2 + 1.0 / 720.0; // 1/6!
-    c = c * a2 - 1.0 / 24.0; // 1/4!
-    c = c * a2 + 0.5;
-    c = 1.0 - c * a2;
-    (s, c)
 }
 
 /// Largest |x| [`sin_cos`] reduces accurately (n·π/2 split in two parts, n < 2²⁰ exact).
