@@ -66,6 +66,9 @@ impl Pipeline {
     pub fn on_event(&mut self, event: &ReadEvent, out: &mut impl FnMut(Object)) {
         match event {
             ReadEvent::Read(read) => self.on_read(read, out),
+            // The host is (re)connecting: the time it was away from the reader is not time
+            // without the probe (src/track.rs).
+            ReadEvent::HostProbe { t_us } => self.tracker.on_reader_attached(*t_us),
             ReadEvent::CycleEnd { t_us } => {
                 self.cycle_status = None;
                 self.tick(*t_us, out);
@@ -354,6 +357,8 @@ mod tests {
         // on (no stale, no reset), as long as the probe comes back within stale_after_s of the
         // reader's return.
         for back in [
+            // A module left streaming: its reads come before any answer to the probe.
+            ReadEvent::HostProbe { t_us: 10_000_000 },
             ReadEvent::Version {
                 t_us: 10_000_000,
                 version: crate::sim::stream::SIM_VERSION,

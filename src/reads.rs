@@ -168,6 +168,11 @@ pub enum BadRead {
 #[derive(Debug, Clone, PartialEq)]
 pub enum ReadEvent {
     Read(TagRead),
+    /// The host probed the module (a Get Version frame it sent): it is (re)connecting. Reads
+    /// from before are from another attachment of the reader.
+    HostProbe {
+        t_us: u64,
+    },
     /// A search cycle ended normally (an end-of-cycle frame with status 0x0400): the reader is
     /// reading, whether or not it saw any tag. What staleness is measured against.
     CycleEnd {
@@ -267,15 +272,19 @@ impl ReadBuilder {
     }
 
     /// A host -> module frame the host sent at `t_us` (time of the record carrying its last
-    /// byte). Only synchronous 0x22 commands matter: they are the 0x29 reads' time base.
-    pub fn host_frame(&mut self, frame: &Frame<'_>, t_us: u64) {
+    /// byte). Synchronous 0x22 commands are the 0x29 reads' time base; a Get Version is the
+    /// host (re)connecting, an event.
+    pub fn host_frame(&mut self, frame: &Frame<'_>, t_us: u64, sink: &mut impl FnMut(ReadEvent)) {
         match frame.opcode() {
             opcode::READ_TAG_MULTIPLE => self.sync_command_us = Some(t_us),
             opcode::GET_TAG_BUFFER => self.buffer_count_request = frame.data().is_empty(),
             // The host is (re)connecting and probing: whatever cycle it knew of is gone. A module
             // still streaming from before gets frame times until its next cycle starts, the same
             // live and in a replay of the recording.
-            opcode::GET_VERSION => self.new_cycle(None),
+            opcode::GET_VERSION => {
+                self.new_cycle(None);
+                sink(ReadEvent::HostProbe { t_us });
+            }
             _ => {}
         }
     }
@@ -449,7 +458,7 @@ impl ReadPipeline {
             }
             Direction::HostToModule => {
                 self.tx.feed(bytes);
-                self.drain_tx(t_us);
+                self.drain_tx(t_us, sink);
             }
         }
     }
@@ -459,7 +468,7 @@ impl ReadPipeline {
     pub fn finish(&mut self, sink: &mut impl FnMut(ReadEvent)) {
         let t = self.last_t_us;
         self.tx.finish();
-        self.drain_tx(t);
+        self.drain_tx(t, sink);
         self.rx.finish();
         self.drain_rx(t, sink);
     }
@@ -470,9 +479,9 @@ impl ReadPipeline {
         }
     }
 
-    fn drain_tx(&mut self, t_us: u64) {
+    fn drain_tx(&mut self, t_us: u64, sink: &mut impl FnMut(ReadEvent)) {
         while let Some(f) = self.tx.next_frame() {
-            self.builder.host_frame(&f, t_us);
+            self.builder.host_frame(&f, t_us, sink);
         }
     }
 
