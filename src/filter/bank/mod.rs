@@ -64,7 +64,8 @@ use crate::model::{wrap_mod_pi, Model, ModelParams};
 use lost::{chi2_quantile, NOISE_SCALE_PRIOR_READS};
 use reseed::{GRID, RESEED_CANDIDATES, SPAWN_EVERY_S};
 
-/// `conf` needed (with a passing innovation test) for `tracking`.
+/// Weight needed on hypotheses agreeing with the selected one's distance (with a passing
+/// innovation test) for `tracking`.
 const CONF_TRACKING: f64 = 0.5;
 /// A re-seeded or spawned hypothesis is not selected before it has seen this many reads (one
 /// lucky read must not make the estimate jump).
@@ -565,15 +566,25 @@ impl<F: Filter> HypothesisBank<F> {
             .filter(|s| s.alive)
             .fold(f64::NEG_INFINITY, |m, s| m.max(s.w));
         let mut total = 0.0;
+        let mut agreeing = 0.0;
         let mut hyps = 0u32;
-        for s in self.slots.iter().filter(|s| s.alive) {
-            total += (s.w - wmax).exp();
+        for h in self.slots.iter().filter(|s| s.alive) {
+            let w = (h.w - wmax).exp();
+            total += w;
             hyps += 1;
+            // Hypotheses that put the distance where the selected one does (within 2σ of the
+            // two together): a "motion changed" sibling that shares the weight at a turn does
+            // not make the distance any less certain.
+            let dd = h.filter.mean()[0] - d;
+            if dd * dd <= 4.0 * (p.dd + h.filter.cov().dd).max(0.0) {
+                agreeing += w;
+            }
         }
         let conf = ((s.w - wmax).exp() / total).clamp(0.0, 1.0);
+        let agreement = (agreeing / total).clamp(0.0, 1.0);
         let state = if self.lost {
             BankState::Lost
-        } else if conf >= CONF_TRACKING && self.window_ok(sel) == Some(true) {
+        } else if agreement >= CONF_TRACKING && self.window_ok(sel) == Some(true) {
             BankState::Tracking
         } else {
             BankState::Converging
