@@ -553,6 +553,21 @@ impl<F: Filter> HypothesisBank<F> {
         self.slots.iter().filter(|s| s.alive).count()
     }
 
+    /// Weight (relative to `wmax`, unnormalised) of the live hypotheses that put the distance
+    /// where the selected one does, within 2σ of the two together: a "motion changed" sibling
+    /// that shares the weight at a turn does not make the distance any less certain.
+    fn agreement(&self, d_m: f64, var_dd: f64, wmax: f64) -> f64 {
+        self.slots
+            .iter()
+            .filter(|h| h.alive)
+            .filter(|h| {
+                let dd = h.filter.mean()[0] - d_m;
+                dd * dd <= 4.0 * (var_dd + h.filter.cov().dd).max(0.0)
+            })
+            .map(|h| (h.w - wmax).exp())
+            .sum()
+    }
+
     fn estimate(&mut self, t_s: f64) -> Estimate {
         let sel = self.selected;
         let s = &self.slots[sel];
@@ -566,25 +581,17 @@ impl<F: Filter> HypothesisBank<F> {
             .filter(|s| s.alive)
             .fold(f64::NEG_INFINITY, |m, s| m.max(s.w));
         let mut total = 0.0;
-        let mut agreeing = 0.0;
         let mut hyps = 0u32;
         for h in self.slots.iter().filter(|s| s.alive) {
-            let w = (h.w - wmax).exp();
-            total += w;
+            total += (h.w - wmax).exp();
             hyps += 1;
-            // Hypotheses that put the distance where the selected one does (within 2σ of the
-            // two together): a "motion changed" sibling that shares the weight at a turn does
-            // not make the distance any less certain.
-            let dd = h.filter.mean()[0] - d;
-            if dd * dd <= 4.0 * (p.dd + h.filter.cov().dd).max(0.0) {
-                agreeing += w;
-            }
         }
         let conf = ((s.w - wmax).exp() / total).clamp(0.0, 1.0);
-        let agreement = (agreeing / total).clamp(0.0, 1.0);
         let state = if self.lost {
             BankState::Lost
-        } else if agreement >= CONF_TRACKING && self.window_ok(sel) == Some(true) {
+        } else if self.window_ok(sel) == Some(true)
+            && (conf >= CONF_TRACKING || self.agreement(d, p.dd, wmax) >= CONF_TRACKING * total)
+        {
             BankState::Tracking
         } else {
             BankState::Converging
