@@ -477,6 +477,24 @@ impl Channel<'_> {
     }
 }
 
+/// −(1 − u²/3 + u⁴/5 − ... − u²⁰/21), Horner in u², so that atan(u) = −u·p for |u| ≤ tan(π/16).
+/// Shared with the side-by-side kernels (`filter::vmath`), so both give the same bits.
+#[inline(always)]
+pub(crate) fn atan_poly(u2: f64) -> f64 {
+    let mut p = -1.0 / 21.0;
+    p = p * u2 + 1.0 / 19.0;
+    p = p * u2 - 1.0 / 17.0;
+    p = p * u2 + 1.0 / 15.0;
+    p = p * u2 - 1.0 / 13.0;
+    p = p * u2 + 1.0 / 11.0;
+    p = p * u2 - 1.0 / 9.0;
+    p = p * u2 + 1.0 / 7.0;
+    p = p * u2 - 1.0 / 5.0;
+    p = p * u2 + 1.0 / 3.0;
+    p = p * u2 - 1.0;
+    p
+}
+
 /// (sin a, cos a), by the Taylor series for |a| ≤ 0.8 (remainder below 0.8¹⁹/19! < 1e-18;
 /// the UKF's sigma-point offsets are of this size), else the library's.
 #[inline]
@@ -540,18 +558,7 @@ fn atan2(y: f64, x: f64) -> f64 {
         (FRAC_PI_4, (num - den) / (den + num))
     };
     let u2 = u * u;
-    // u·(1 − u²/3 + u⁴/5 − ... − u²⁰/21), Horner in u².
-    let mut p = -1.0 / 21.0;
-    p = p * u2 + 1.0 / 19.0;
-    p = p * u2 - 1.0 / 17.0;
-    p = p * u2 + 1.0 / 15.0;
-    p = p * u2 - 1.0 / 13.0;
-    p = p * u2 + 1.0 / 11.0;
-    p = p * u2 - 1.0 / 9.0;
-    p = p * u2 + 1.0 / 7.0;
-    p = p * u2 - 1.0 / 5.0;
-    p = p * u2 + 1.0 / 3.0;
-    p = p * u2 - 1.0;
+    let p = atan_poly(u2);
     let mut a = base - u * p; // = base + atan(u)
     if swap {
         a = FRAC_PI_2 - a;

@@ -97,16 +97,10 @@ impl Pipeline {
                     version.model().name(),
                     version.firmware_string()
                 );
-                self.tracker.on_reader_attached(*t_us);
-                self.cycle_status = None;
                 self.on_version(*t_us, version, out);
             }
-            ReadEvent::Version { t_us, version } => {
-                // The host's probe at (re)connect was answered.
-                self.tracker.on_reader_attached(*t_us);
-                self.cycle_status = None;
-                self.on_version(*t_us, version, out);
-            }
+            // The host's probe at (re)connect was answered.
+            ReadEvent::Version { t_us, version } => self.on_version(*t_us, version, out),
             ReadEvent::StreamStarted { .. }
             | ReadEvent::StreamStopped { .. }
             | ReadEvent::Temperature { .. } => {}
@@ -116,7 +110,11 @@ impl Pipeline {
     /// The module said what it is (version reply or boot frame). One that reports no phase
     /// (an M6e Nano) gets a `STATUS` saying so, once, and every pair runs on RSSI alone. Decided
     /// here, from the bytes, so that a replay of a recording does what the live run did.
+    /// Either way the reader is (back) here: its staleness clock restarts, and a status of a
+    /// cycle before the reset is not the condition of the next one.
     fn on_version(&mut self, t_us: u64, version: &VersionInfo, out: &mut impl FnMut(Object)) {
+        self.tracker.on_reader_attached(t_us);
+        self.cycle_status = None;
         let model = version.model();
         if model.reports_phase() || self.phase_less_announced {
             return;
@@ -306,7 +304,7 @@ mod tests {
         })
     }
 
-    fn pair_states(out: &[Object]) -> Vec<(f64, TrackStateName)> {
+    fn pair_states(out: &[Object]) -> Vec<(f64, String)> {
         out.iter()
             .filter_map(|o| match o {
                 Object::Pair(p) => Some((p.t, format!("{:?}", p.state))),
@@ -314,7 +312,6 @@ mod tests {
             })
             .collect()
     }
-    type TrackStateName = String;
 
     fn resets(out: &[Object]) -> usize {
         out.iter()

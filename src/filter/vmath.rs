@@ -8,8 +8,8 @@
 
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, FRAC_PI_8, PI};
 
-// (sin a, cos a) for |a| ≤ 0.8: the model's own Taylor polynomials, so the same bits.
-use crate::model::sin_cos_taylor;
+// The model's own polynomials (sin/cos for |a| ≤ 0.8, atan), so the same bits.
+use crate::model::{atan_poly, sin_cos_taylor};
 
 /// 1.5·2⁵²: adding and subtracting it rounds an |x| < 2⁵¹ to the nearest integer (ties to even)
 /// under the default rounding mode.
@@ -132,17 +132,7 @@ pub fn atan2(y: f64, x: f64) -> f64 {
     };
     let u = unum / uden;
     let u2 = u * u;
-    let mut p = -1.0 / 21.0;
-    p = p * u2 + 1.0 / 19.0;
-    p = p * u2 - 1.0 / 17.0;
-    p = p * u2 + 1.0 / 15.0;
-    p = p * u2 - 1.0 / 13.0;
-    p = p * u2 + 1.0 / 11.0;
-    p = p * u2 - 1.0 / 9.0;
-    p = p * u2 + 1.0 / 7.0;
-    p = p * u2 - 1.0 / 5.0;
-    p = p * u2 + 1.0 / 3.0;
-    p = p * u2 - 1.0;
+    let p = atan_poly(u2);
     let a = base - u * p;
     let a = if swap { FRAC_PI_2 - a } else { a };
     let a = if x < 0.0 { PI - a } else { a };
