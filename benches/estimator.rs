@@ -215,8 +215,10 @@ fn main() {
     let traj = back_and_forth();
     let rs = reads(&model, &traj, Case::Dense, 5);
     println!(
-        "estimator benchmark (one thread, thread CPU time; reads: dense back-and-forth, {} per run)",
-        rs.len()
+        "estimator benchmark (one thread, thread CPU time; reads: dense back-and-forth, {} per run; \
+         kernels: {:?} build, M6E_TRACK_NO_AVX512 / M6E_TRACK_NO_AVX2 for narrower)",
+        rs.len(),
+        m6e_track::filter::Width::detect()
     );
     // Warm up.
     per_hypothesis_step::<Ukf>(&model, &rs, 20);

@@ -24,16 +24,97 @@ use m6e_track::mercury::{Decoder, StreamMessage};
 use m6e_track::reads::Epc;
 use m6e_track::sim::fake_module::{FakeModule, FakeOptions};
 use m6e_track::sim::trajectory::Trajectory;
-use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
+use std::os::fd::OwnedFd;
+use tokio::io::unix::AsyncFd;
+use tokio::io::{AsyncRead, AsyncWrite, Interest, ReadBuf};
 use tokio_serial::{SerialPort, SerialStream};
 
 const PROBE: &str = "E28011700000020A0B0C0D01";
 /// Reads not timed at the start (boot, the bank's first steps with all hypotheses live).
 const WARMUP: usize = 200;
 
+/// The pty's master side, registered for readability only, written directly. (Through a
+/// `SerialStream` it would be registered for writability too, and then every read the daemon
+/// makes on the slave would wake this process for nothing: on one core, in the middle of the
+/// daemon's work on the frame being timed.)
+struct Master {
+    fd: AsyncFd<OwnedFd>,
+}
+
+impl AsyncRead for Master {
+    fn poll_read(
+        self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        buf: &mut ReadBuf<'_>,
+    ) -> Poll<std::io::Result<()>> {
+        loop {
+            let mut guard = std::task::ready!(self.fd.poll_read_ready(cx))?;
+            let unfilled = buf.initialize_unfilled();
+            let r = guard.try_io(|fd| {
+                // SAFETY: read into the unfilled part of the buffer, at most its length.
+                let n = unsafe {
+                    libc::read(
+                        fd.get_ref().as_raw_fd(),
+                        unfilled.as_mut_ptr().cast(),
+                        unfilled.len(),
+                    )
+                };
+                if n < 0 {
+                    Err(std::io::Error::last_os_error())
+                } else {
+                    Ok(n as usize)
+                }
+            });
+            match r {
+                Ok(Ok(n)) => {
+                    buf.advance(n);
+                    return Poll::Ready(Ok(()));
+                }
+                Ok(Err(e)) => return Poll::Ready(Err(e)),
+                Err(_would_block) => continue,
+            }
+        }
+    }
+}
+
+impl AsyncWrite for Master {
+    fn poll_write(
+        self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        buf: &[u8],
+    ) -> Poll<std::io::Result<usize>> {
+        // SAFETY: write from a valid slice, at most its length.
+        let n = unsafe {
+            libc::write(
+                self.fd.get_ref().as_raw_fd(),
+                buf.as_ptr().cast(),
+                buf.len(),
+            )
+        };
+        if n >= 0 {
+            return Poll::Ready(Ok(n as usize));
+        }
+        let e = std::io::Error::last_os_error();
+        if e.kind() == std::io::ErrorKind::WouldBlock {
+            // The pty's buffer is full (the daemon stalled): try again on the next turn.
+            cx.waker().wake_by_ref();
+            return Poll::Pending;
+        }
+        Poll::Ready(Err(e))
+    }
+
+    fn poll_flush(self: Pin<&mut Self>, _: &mut Context<'_>) -> Poll<std::io::Result<()>> {
+        Poll::Ready(Ok(()))
+    }
+
+    fn poll_shutdown(self: Pin<&mut Self>, _: &mut Context<'_>) -> Poll<std::io::Result<()>> {
+        Poll::Ready(Ok(()))
+    }
+}
+
 /// The master side of the pty, noting when each tag frame's last byte has been written.
 struct Stamped {
-    io: SerialStream,
+    io: Master,
     decoder: Decoder,
     frames: Arc<Mutex<Vec<Instant>>>,
     /// Once set, writes are dropped (so no frame is left in flight at the end).
@@ -82,6 +163,47 @@ impl AsyncWrite for Stamped {
     }
 }
 
+/// With `BENCH_LATENCY_DUMP=FILE`: one line per timed read, the frame's and the DIST's times on
+/// CLOCK_MONOTONIC in ns (the clock `perf record -k CLOCK_MONOTONIC` stamps events with), to
+/// look up what ran on the core during the slow ones.
+fn dump(path: &str, frames: &[Instant], dists: &[Instant]) {
+    let now = Instant::now();
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes the struct given.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    let now_ns = ts.tv_sec as i128 * 1_000_000_000 + ts.tv_nsec as i128;
+    let mono = |t: &Instant| now_ns - now.duration_since(*t).as_nanos() as i128;
+    let mut out = String::new();
+    for (f, d) in frames.iter().zip(dists) {
+        out += &format!("{} {}\n", mono(f), mono(d));
+    }
+    std::fs::write(path, out).expect("writing BENCH_LATENCY_DUMP");
+}
+
+/// User + system CPU time of process `pid` so far (from /proc, in clock ticks), seconds.
+fn proc_cpu_s(pid: u32) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the command name (which is in parentheses and may hold spaces).
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split(' ').collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    Some(ticks / hz)
+}
+
+/// This process's CPU time so far (the fake module and the client), seconds.
+fn self_cpu_s() -> f64 {
+    // SAFETY: getrusage fills the struct given.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut ru) };
+    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    tv(ru.ru_utime) + tv(ru.ru_stime)
+}
+
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
     sorted[i]
@@ -103,6 +225,8 @@ async fn main() {
         std::path::PathBuf::from,
     );
     let dir = tempfile::tempdir().expect("a temporary directory");
+    // BENCH_NF: the bank's size (default 200, the issue's).
+    let n_f: usize = std::env::var("BENCH_NF").map_or(200, |s| s.parse().expect("BENCH_NF"));
 
     let (master, slave) = SerialStream::pair().expect("a pseudo-terminal");
     for fd in [master.as_raw_fd(), slave.as_raw_fd()] {
@@ -130,7 +254,7 @@ name = "gripper"
 probe_epc = "{PROBE}"
 stale_after_s = 30.0
 [pair.filter]
-hypotheses = 200
+hypotheses = {n_f}
 "#
         ),
     )
@@ -149,6 +273,19 @@ hypotheses = 200
     opts.trajectory = tr.build().unwrap();
     let frames = Arc::new(Mutex::new(Vec::with_capacity(reads + 2 * WARMUP)));
     let mute = Arc::new(AtomicBool::new(false));
+    // The master's descriptor, duplicated, for [`Master`]; the SerialStream is dropped.
+    // SAFETY: dup of a descriptor this process owns; the new one is owned by the OwnedFd.
+    let master_fd = unsafe {
+        let fd = libc::fcntl(master.as_raw_fd(), libc::F_DUPFD_CLOEXEC, 0);
+        assert!(fd >= 0, "a duplicate of the master");
+        <OwnedFd as std::os::fd::FromRawFd>::from_raw_fd(fd)
+    };
+    drop(master);
+    let master = Master {
+        // SAFETY: the OwnedFd stays open inside the AsyncFd.
+        fd: unsafe { AsyncFd::register_with_interest(master_fd, Interest::READABLE) }
+            .expect("registering the master"),
+    };
     let stamped = Stamped {
         io: master,
         decoder: Decoder::module_to_host(),
@@ -224,6 +361,8 @@ hypotheses = 200
                 .map(|l| l["VmHWM:".len()..].trim().to_string())
         })
         .unwrap_or_else(|| "unknown".into());
+    let daemon_cpu_s = proc_cpu_s(child.id());
+    let dists_so_far = dists.lock().unwrap().len();
     // SAFETY: kill on the child's own pid.
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
     let _ = child.wait();
@@ -265,11 +404,14 @@ hypotheses = 200
         );
         std::process::exit(1);
     }
+    if let Ok(path) = std::env::var("BENCH_LATENCY_DUMP") {
+        dump(&path, &frames[WARMUP..], &dists[WARMUP..]);
+    }
     let mut lat_us: Vec<f64> = signed_us.iter().map(|&x| x.max(0.0)).collect();
     lat_us.sort_by(|a, b| a.partial_cmp(b).unwrap());
     println!(
         "added latency, tag frame's last byte into the pty -> DIST line read on the socket \
-         (n_f = 200, {rate:.0} reads/s, {} reads timed after {WARMUP} warm-up): \
+         (n_f = {n_f}, {rate:.0} reads/s, {} reads timed after {WARMUP} warm-up): \
          p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs ({early} read before the write returned, \
          by up to {:.0} µs)",
         lat_us.len(),
@@ -278,6 +420,15 @@ hypotheses = 200
         lat_us.last().unwrap(),
         -worst_early
     );
+    let harness_cpu_s = self_cpu_s();
+    if let Some(cpu) = daemon_cpu_s {
+        println!(
+            "CPU per read (whole run, {dists_so_far} DIST): daemon {:.1} µs, this harness (fake \
+             module + client) {:.1} µs: on one core the harness's share is part of the latency",
+            cpu / dists_so_far as f64 * 1e6,
+            harness_cpu_s / dists_so_far as f64 * 1e6
+        );
+    }
     println!(
         "live daemon's peak resident memory (VmHWM, n_f = 200, socket client attached): {hwm}"
     );

@@ -62,7 +62,7 @@ pub use bank::{
 };
 pub use ekf::Ekf;
 pub use linalg::Cov2;
-pub use soa::{Lanes, ReferenceOnly};
+pub use soa::{Lanes, ReferenceOnly, Width};
 pub use ukf::Ukf;
 
 use crate::model::Channel;

@@ -46,8 +46,66 @@ pub struct Lanes {
     done: Vec<bool>,
     /// Measurement dimension of the last step (2 with phase, 1 phase-less).
     dim: u8,
-    /// Run the AVX2 build of the kernels (decided once, at construction).
-    avx2: bool,
+    /// Which build of the kernels runs (decided once, at construction).
+    width: Width,
+}
+
+/// Fewest lanes stepped with the AVX-512 build ([`Lanes::width_for_len`]).
+pub const AVX512_MIN_LANES: usize = 16;
+
+/// The builds of the kernels: the same source compiled for the baseline, for AVX2 (4 lanes per
+/// instruction) and for AVX-512 (8). Only IEEE basic operations, no fused multiply-add: every
+/// build gives the same bits (tested), so the CPU changes the speed, never the estimates.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum Width {
+    #[default]
+    Baseline,
+    Avx2,
+    Avx512,
+}
+
+impl Width {
+    /// The widest build this CPU runs, unless the environment asks for less:
+    /// `M6E_TRACK_NO_AVX512` stops at AVX2, `M6E_TRACK_NO_AVX2` at the baseline (for tools that
+    /// do not decode every such instruction, e.g. valgrind 3.19).
+    pub fn detect() -> Width {
+        let mut w = Width::Baseline;
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::env::var_os("M6E_TRACK_NO_AVX2").is_some() {
+                return w;
+            }
+            if std::is_x86_feature_detected!("avx2") {
+                w = Width::Avx2;
+            }
+            if std::is_x86_feature_detected!("avx512f")
+                && std::is_x86_feature_detected!("avx512dq")
+                && std::is_x86_feature_detected!("avx512vl")
+                && std::env::var_os("M6E_TRACK_NO_AVX512").is_none()
+            {
+                w = Width::Avx512;
+            }
+        }
+        w
+    }
+
+    /// Every build this CPU runs, narrowest first.
+    pub fn available() -> Vec<Width> {
+        let mut v = vec![Width::Baseline];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                v.push(Width::Avx2);
+            }
+            if std::is_x86_feature_detected!("avx512f")
+                && std::is_x86_feature_detected!("avx512dq")
+                && std::is_x86_feature_detected!("avx512vl")
+            {
+                v.push(Width::Avx512);
+            }
+        }
+        v
+    }
 }
 
 impl Lanes {
@@ -66,8 +124,33 @@ impl Lanes {
             nis_phase: vec![0.0; n],
             done: vec![false; n],
             dim: 0,
-            avx2: avx2_wanted(),
+            width: Width::detect(),
         }
+    }
+
+    /// The build for a step of the lanes in use: AVX-512 only from [`AVX512_MIN_LANES`] (its
+    /// vector loop takes 8 at a time and leaves the rest to scalar code, so a bank that has
+    /// merged down to a few hypotheses runs faster on AVX2).
+    #[inline]
+    fn width_for_len(&self) -> Width {
+        match self.width {
+            Width::Avx512 if self.len < AVX512_MIN_LANES => Width::Avx2,
+            w => w,
+        }
+    }
+
+    /// The build of the kernels these lanes run.
+    pub fn width(&self) -> Width {
+        self.width
+    }
+
+    /// Runs another build (one of [`Width::available`]; tests and benchmarks compare them).
+    pub fn set_width(&mut self, width: Width) {
+        assert!(
+            Width::available().contains(&width),
+            "{width:?} does not run on this CPU"
+        );
+        self.width = width;
     }
 
     pub fn clear(&mut self) {
@@ -137,20 +220,6 @@ impl Lanes {
     /// Marks every lane for the reference filter (what a filter without a fast path does).
     pub fn defer_all(&mut self) {
         self.done[..self.len].iter_mut().for_each(|f| *f = false);
-    }
-}
-
-/// Whether this CPU has AVX2 and the environment does not set `M6E_TRACK_NO_AVX2` (for tools
-/// that do not decode every AVX2 instruction, e.g. valgrind 3.19: the baseline build gives the
-/// same bits).
-fn avx2_wanted() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx2") && std::env::var_os("M6E_TRACK_NO_AVX2").is_none()
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
     }
 }
 
@@ -259,17 +328,14 @@ pub fn ukf_step_lanes(
     let k = Shared::new(dt_s, q_vv, obs, ch, noise);
     let phase = obs.phase_rad.is_some();
     lanes.dim = if phase { 2 } else { 1 };
+    // SAFETY: the CPU has the build's features (checked when the width was set).
     #[cfg(target_arch = "x86_64")]
-    if lanes.avx2 {
-        // SAFETY: the CPU has AVX2 (checked when the lanes were made).
-        unsafe {
-            if phase {
-                ukf_avx2::<true>(lanes, &k)
-            } else {
-                ukf_avx2::<false>(lanes, &k)
-            }
-        }
-        return;
+    match (lanes.width_for_len(), phase) {
+        (Width::Avx512, true) => return unsafe { ukf_avx512::<true>(lanes, &k) },
+        (Width::Avx512, false) => return unsafe { ukf_avx512::<false>(lanes, &k) },
+        (Width::Avx2, true) => return unsafe { ukf_avx2::<true>(lanes, &k) },
+        (Width::Avx2, false) => return unsafe { ukf_avx2::<false>(lanes, &k) },
+        (Width::Baseline, _) => {}
     }
     if phase {
         ukf_lanes::<true>(lanes, &k)
@@ -290,17 +356,14 @@ pub fn ekf_step_lanes(
     let k = Shared::new(dt_s, q_vv, obs, ch, noise);
     let phase = obs.phase_rad.is_some();
     lanes.dim = if phase { 2 } else { 1 };
+    // SAFETY: the CPU has the build's features (checked when the width was set).
     #[cfg(target_arch = "x86_64")]
-    if lanes.avx2 {
-        // SAFETY: the CPU has AVX2 (checked when the lanes were made).
-        unsafe {
-            if phase {
-                ekf_avx2::<true>(lanes, &k)
-            } else {
-                ekf_avx2::<false>(lanes, &k)
-            }
-        }
-        return;
+    match (lanes.width_for_len(), phase) {
+        (Width::Avx512, true) => return unsafe { ekf_avx512::<true>(lanes, &k) },
+        (Width::Avx512, false) => return unsafe { ekf_avx512::<false>(lanes, &k) },
+        (Width::Avx2, true) => return unsafe { ekf_avx2::<true>(lanes, &k) },
+        (Width::Avx2, false) => return unsafe { ekf_avx2::<false>(lanes, &k) },
+        (Width::Baseline, _) => {}
     }
     if phase {
         ekf_lanes::<true>(lanes, &k)
@@ -318,6 +381,18 @@ unsafe fn ukf_avx2<const PHASE: bool>(lanes: &mut Lanes, k: &Shared) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn ekf_avx2<const PHASE: bool>(lanes: &mut Lanes, k: &Shared) {
+    ekf_lanes::<PHASE>(lanes, k)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512dq,avx512vl")]
+unsafe fn ukf_avx512<const PHASE: bool>(lanes: &mut Lanes, k: &Shared) {
+    ukf_lanes::<PHASE>(lanes, k)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512dq,avx512vl")]
+unsafe fn ekf_avx512<const PHASE: bool>(lanes: &mut Lanes, k: &Shared) {
     ekf_lanes::<PHASE>(lanes, k)
 }
 
@@ -827,13 +902,13 @@ mod tests {
         assert!(lanes.done(0).is_none());
     }
 
-    /// The AVX2 and the baseline builds of the kernels give the same bits (no fused
-    /// multiply-add, no library calls): the results do not depend on the CPU.
-    #[cfg(target_arch = "x86_64")]
+    /// Every build of the kernels this CPU runs (AVX2, AVX-512) gives the baseline's bits (no
+    /// fused multiply-add, no library calls): the results do not depend on the CPU.
     #[test]
-    fn avx2_and_baseline_builds_agree_bit_for_bit() {
-        if !std::is_x86_feature_detected!("avx2") {
-            eprintln!("no AVX2 on this CPU: nothing to compare");
+    fn every_build_agrees_with_the_baseline_bit_for_bit() {
+        let widths = Width::available();
+        if widths.len() == 1 {
+            eprintln!("only the baseline build runs on this CPU: nothing to compare");
             return;
         }
         let m = wrapped_model();
@@ -841,17 +916,27 @@ mod tests {
             var_rssi: 0.25,
             var_phase: 0.002,
         };
+        // Not a multiple of 8 or 4: the loops' remainders run too.
         let n = 203;
-        let mut wide = Lanes::with_capacity(n);
         let mut base = Lanes::with_capacity(n);
-        wide.avx2 = true;
-        base.avx2 = false;
+        base.set_width(Width::Baseline);
+        let mut wide: Vec<Lanes> = widths[1..]
+            .iter()
+            .map(|&w| {
+                let mut l = Lanes::with_capacity(n);
+                l.set_width(w);
+                l
+            })
+            .collect();
         for i in 0..n {
             let d = 0.004 + 0.9 * i as f64 / n as f64;
             let p = Cov2::diag(1e-6 * (1 + i % 7) as f64, 1e-4);
-            wide.push(i as u32, [d, 0.01], p);
             base.push(i as u32, [d, 0.01], p);
+            for l in &mut wide {
+                l.push(i as u32, [d, 0.01], p);
+            }
         }
+        let bits = |x: ([f64; 2], Cov2)| [x.0[0], x.0[1], x.1.dd, x.1.dv, x.1.vv].map(f64::to_bits);
         let mut t_prev = 0.0;
         for (t, rssi, phase_deg, f) in trajectory(&m) {
             let (dt, ch) = (t - t_prev, m.channel(f));
@@ -862,23 +947,23 @@ mod tests {
                     phase_rad: phase,
                 };
                 for ekf in [false, true] {
-                    if ekf {
-                        ekf_step_lanes(&mut wide, dt, 1e-6 * dt, &obs, &ch, &noise);
-                        ekf_step_lanes(&mut base, dt, 1e-6 * dt, &obs, &ch, &noise);
-                    } else {
-                        ukf_step_lanes(&mut wide, dt, 1e-6 * dt, &obs, &ch, &noise);
-                        ukf_step_lanes(&mut base, dt, 1e-6 * dt, &obs, &ch, &noise);
-                    }
-                    for j in 0..n {
-                        let (a, b) = (wide.state(j), base.state(j));
-                        let bits = |x: ([f64; 2], Cov2)| {
-                            [x.0[0], x.0[1], x.1.dd, x.1.dv, x.1.vv].map(f64::to_bits)
-                        };
-                        assert_eq!(bits(a), bits(b), "t={t} lane {j}");
-                        assert_eq!(
-                            wide.done(j).map(|i| i.nis.to_bits()),
-                            base.done(j).map(|i| i.nis.to_bits())
-                        );
+                    let step = if ekf { ekf_step_lanes } else { ukf_step_lanes };
+                    step(&mut base, dt, 1e-6 * dt, &obs, &ch, &noise);
+                    for l in &mut wide {
+                        step(l, dt, 1e-6 * dt, &obs, &ch, &noise);
+                        for j in 0..n {
+                            let w = l.width();
+                            assert_eq!(
+                                bits(l.state(j)),
+                                bits(base.state(j)),
+                                "{w:?} t={t} lane {j}"
+                            );
+                            assert_eq!(
+                                l.done(j).map(|i| i.nis.to_bits()),
+                                base.done(j).map(|i| i.nis.to_bits()),
+                                "{w:?} t={t} lane {j}"
+                            );
+                        }
                     }
                 }
             }

@@ -62,7 +62,7 @@ use super::linalg::Cov2;
 use super::{Ekf, Filter, FilterError, Lanes, MeasNoise, Observation, Ukf};
 use crate::model::{wrap_mod_pi, Model, ModelParams};
 use lost::{chi2_quantile, NOISE_SCALE_PRIOR_READS};
-use reseed::{GRID, RESEED_CANDIDATES, SPAWN_EVERY_S};
+use reseed::{GridTables, GRID, RESEED_CANDIDATES, SPAWN_EVERY_S};
 
 /// Weight needed on hypotheses agreeing with the selected one's distance (with a passing
 /// innovation test) for `tracking`.
@@ -125,6 +125,8 @@ pub struct HypothesisBank<F: Filter> {
     recent_len: usize,
     /// Grid costs for re-seeding.
     grid_cost: Vec<f64>,
+    /// The model on the re-seeding grid, per channel.
+    grid_tables: GridTables,
     cands: Vec<f64>,
     selected: usize,
     lost: bool,
@@ -290,6 +292,7 @@ impl<F: Filter> HypothesisBank<F> {
             recent_next: 0,
             recent_len: 0,
             grid_cost: vec![0.0; GRID],
+            grid_tables: GridTables::default(),
             cands: Vec::with_capacity(RESEED_CANDIDATES),
             selected: 0,
             lost: false,

@@ -2,8 +2,9 @@
 
 use super::{HypothesisBank, Read, MAX_WINDOW};
 use crate::filter::linalg::Cov2;
+use crate::filter::vmath;
 use crate::filter::Filter;
-use crate::model::{wrap_mod_pi, wrap_phase_residual};
+use crate::model::{wrap_mod_pi, Model};
 
 /// A re-seeded hypothesis starts this many nats behind the leader: it must explain the next
 /// reads clearly better than the leader to take over.
@@ -22,6 +23,67 @@ pub(super) const SPAWN_EVERY_S: f64 = 1.0;
 /// Only slots at least this far behind the leader (nats) are recycled for spawning.
 const SPAWN_RECYCLE_NATS: f64 = 10.0;
 
+/// Channels whose grid tables a bank keeps (a hopping table has up to 50); beyond that the
+/// oldest table is replaced, so a stream of odd frequencies cannot grow the memory.
+const GRID_TABLES_MAX: usize = 64;
+
+/// The model at each of the [`GRID`] re-seeding distances, per channel, built on first use
+/// (the model and the grid are fixed for a bank's life, so a table never goes out of date).
+/// The room for all [`GRID_TABLES_MAX`] tables is allocated with the bank (zeroed, so its
+/// pages become resident only as channels are used): a step never allocates.
+#[derive(Debug, Clone)]
+pub(super) struct GridTables {
+    /// The channel of each table held, in order.
+    freq_khz: Vec<u32>,
+    /// Table t: RSSI dBm at `[2·t·GRID ..][..GRID]`, phase rad (not reduced) after it.
+    values: Vec<f64>,
+    /// The table replaced next once all are in use.
+    next: usize,
+}
+
+impl Default for GridTables {
+    fn default() -> Self {
+        GridTables {
+            freq_khz: Vec::with_capacity(GRID_TABLES_MAX),
+            values: vec![0.0; 2 * GRID * GRID_TABLES_MAX],
+            next: 0,
+        }
+    }
+}
+
+impl GridTables {
+    /// RSSI dBm and phase rad over the grid `lo + step·g` for `freq_khz`, built if missing.
+    fn get(&mut self, model: &Model, lo: f64, step: f64, freq_khz: u32) -> (&[f64], &[f64]) {
+        let t = match self.freq_khz.iter().position(|&f| f == freq_khz) {
+            Some(t) => t,
+            None => {
+                let t = if self.freq_khz.len() < GRID_TABLES_MAX {
+                    self.freq_khz.push(freq_khz);
+                    self.freq_khz.len() - 1
+                } else {
+                    let t = self.next;
+                    self.freq_khz[t] = freq_khz;
+                    self.next = (t + 1) % GRID_TABLES_MAX;
+                    t
+                };
+                let ch = model.channel(freq_khz);
+                let (rssi, phase) = self.values[2 * t * GRID..][..2 * GRID].split_at_mut(GRID);
+                for (g, (r, p)) in rssi.iter_mut().zip(phase.iter_mut()).enumerate() {
+                    (*r, *p) = ch.predict_unwrapped(lo + step * g as f64);
+                }
+                t
+            }
+        };
+        self.values[2 * t * GRID..][..2 * GRID].split_at(GRID)
+    }
+
+    /// Channels held.
+    #[cfg(test)]
+    pub(super) fn len(&self) -> usize {
+        self.freq_khz.len()
+    }
+}
+
 impl<F: Filter> HypothesisBank<F> {
     pub(super) fn push_recent(&mut self, read: &Read) {
         self.recent[self.recent_next] = *read;
@@ -37,27 +99,29 @@ impl<F: Filter> HypothesisBank<F> {
         let p = &self.params;
         let (lo, hi) = (p.d_floor_m, p.d_ceiling_m);
         let step = (hi - lo) / (GRID as f64 - 1.0);
-        // Cost of each grid distance (held still over the recent reads).
+        // Cost of each grid distance (held still over the recent reads): the model at every
+        // grid distance comes from the channel's table (one evaluation per channel and bank,
+        // not one per read and grid point: that made a re-seeding cost ≈ 250 µs).
         let newest = (self.recent_next + MAX_WINDOW - 1) % MAX_WINDOW;
         let t_new = self.recent[newest].t_s;
-        for c in self.grid_cost.iter_mut() {
-            *c = 0.0;
-        }
+        self.grid_cost.fill(0.0);
+        let (var_rssi, var_phase) = (self.noise.var_rssi, self.noise.var_phase);
         for j in 0..self.recent_len {
             let r = self.recent[(newest + MAX_WINDOW - j) % MAX_WINDOW];
             if t_new - r.t_s > RESEED_SPAN_S && j > 0 {
                 break;
             }
-            let ch = self.model.channel(r.freq_khz);
-            let ph = wrap_mod_pi(r.phase_deg.to_radians());
-            for (g, c) in self.grid_cost.iter_mut().enumerate() {
-                let d = lo + step * g as f64;
-                let (zr, zp) = ch.predict_unwrapped(d);
+            let (rssi, phase) = self.grid_tables.get(&self.model, lo, step, r.freq_khz);
+            let cost = &mut self.grid_cost[..];
+            for (c, zr) in cost.iter_mut().zip(rssi) {
                 let er = r.rssi_dbm - zr;
-                *c += er * er / self.noise.var_rssi;
-                if self.phase_on {
-                    let ep = wrap_phase_residual(ph - zp);
-                    *c += ep * ep / self.noise.var_phase;
+                *c += er * er / var_rssi;
+            }
+            if self.phase_on {
+                let ph = wrap_mod_pi(r.phase_deg.to_radians());
+                for (c, zp) in cost.iter_mut().zip(phase) {
+                    let ep = vmath::wrap_phase_residual(ph - zp);
+                    *c += ep * ep / var_phase;
                 }
             }
         }

@@ -563,3 +563,85 @@ fn ekf_fast_path_equals_the_reference_path() {
     fast_path_equals_reference_path::<Ekf>(PhaseMode::On, 200);
     fast_path_equals_reference_path::<Ekf>(PhaseMode::Off, 50);
 }
+
+/// Re-seeding's grid costs from the per-channel tables equal the model evaluated at every grid
+/// distance for every recent read (what re-seeding did before the tables), phase on and off.
+#[test]
+fn reseed_grid_costs_equal_the_model_evaluated_directly() {
+    use crate::model::wrap_phase_residual;
+    let m = model();
+    let rs = reads(&m, 3.0, 11, |t| 0.05 + 0.04 * t);
+    for phase_on in [true, false] {
+        let mut bank = HypothesisBank::<Ukf>::new(m.clone(), BankParams::default()).unwrap();
+        bank.phase_undecided = false;
+        bank.phase_on = phase_on;
+        for r in &rs {
+            let _ = bank.step(r);
+        }
+        bank.reseed();
+        let p = bank.params.clone();
+        let step = (p.d_ceiling_m - p.d_floor_m) / (GRID as f64 - 1.0);
+        let mut want = vec![0.0; GRID];
+        let newest = (bank.recent_next + MAX_WINDOW - 1) % MAX_WINDOW;
+        let t_new = bank.recent[newest].t_s;
+        for j in 0..bank.recent_len {
+            let r = bank.recent[(newest + MAX_WINDOW - j) % MAX_WINDOW];
+            if t_new - r.t_s > 1.0 && j > 0 {
+                break;
+            }
+            let ch = bank.model.channel(r.freq_khz);
+            let ph = wrap_mod_pi(r.phase_deg.to_radians());
+            for (g, c) in want.iter_mut().enumerate() {
+                let (zr, zp) = ch.predict_unwrapped(p.d_floor_m + step * g as f64);
+                *c += (r.rssi_dbm - zr).powi(2) / bank.noise.var_rssi;
+                if phase_on {
+                    *c += wrap_phase_residual(ph - zp).powi(2) / bank.noise.var_phase;
+                }
+            }
+        }
+        for (g, (&got, &want)) in bank.grid_cost.iter().zip(&want).enumerate() {
+            assert!(
+                close(got, want, 1e-12),
+                "phase {phase_on}, grid point {g}: {got} against {want}"
+            );
+        }
+        assert_eq!(bank.grid_tables.len(), 4, "one table per channel read");
+    }
+}
+
+/// A stream of ever new frequencies does not grow the re-seeding tables past their bound, and
+/// a channel whose table was replaced is rebuilt with the same values.
+#[test]
+fn reseed_tables_are_bounded_and_rebuilt_when_replaced() {
+    let m = model();
+    let mut bank = HypothesisBank::<Ukf>::new(m, BankParams::default()).unwrap();
+    let mut first = None;
+    for k in 0..200u32 {
+        let r = Read {
+            t_s: k as f64 * 2.0, // one read per re-seeding span
+            rssi_dbm: -60.0,
+            phase_deg: 90.0,
+            freq_khz: 840_000 + 500 * k,
+        };
+        bank.push_recent(&r);
+        bank.reseed();
+        if k == 0 {
+            first = Some(bank.grid_cost.clone());
+        }
+        assert!(
+            bank.grid_tables.len() <= 64,
+            "{} tables",
+            bank.grid_tables.len()
+        );
+    }
+    assert_eq!(bank.grid_tables.len(), 64);
+    // 840 MHz again, long after its table was replaced.
+    bank.push_recent(&Read {
+        t_s: 1000.0,
+        rssi_dbm: -60.0,
+        phase_deg: 90.0,
+        freq_khz: 840_000,
+    });
+    bank.reseed();
+    assert_eq!(Some(bank.grid_cost.clone()), first);
+}

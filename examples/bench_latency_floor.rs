@@ -1,0 +1,169 @@
+//! The floor under `bench_latency`: the same path (bytes written into a pty's master, read by
+//! another process on the slave, a line written to a UNIX socket, read by a client thread back
+//! in the first process) with nothing in between: the relay reads the slave with a blocking
+//! `read(2)` and writes one 200-byte line per read. What `bench_latency` measures above this is
+//! the daemon's own cost (decoding, the bank step, formatting, its tasks' wake-ups).
+//!
+//! `cargo run --release --example bench_latency_floor -- [WRITES [WRITES_PER_S]]`
+//! (defaults 10000 writes of a 60-byte frame at 170/s). Run it under the same `taskset` as
+//! `bench_latency` to compare. Prints p50 / p99 / max.
+
+use std::io::{BufRead, Read, Write};
+use std::os::fd::{FromRawFd, OwnedFd};
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::time::{Duration, Instant};
+
+const WARMUP: usize = 200;
+const FRAME_BYTES: usize = 60;
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    sorted[((sorted.len() as f64 - 1.0) * p).round() as usize]
+}
+
+/// The relay: `bench_latency_floor relay SLAVE_PATH SOCKET_PATH`.
+fn relay(slave: &str, sock: &str) {
+    let mut port = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(slave)
+        .expect("the pty's slave");
+    // Raw mode, as a serial driver would set it.
+    // SAFETY: termios calls on an fd this process owns, with a zeroed struct filled by tcgetattr.
+    unsafe {
+        use std::os::fd::AsRawFd;
+        let mut t: libc::termios = std::mem::zeroed();
+        assert_eq!(libc::tcgetattr(port.as_raw_fd(), &mut t), 0);
+        libc::cfmakeraw(&mut t);
+        t.c_cc[libc::VMIN] = 1;
+        t.c_cc[libc::VTIME] = 0;
+        assert_eq!(libc::tcsetattr(port.as_raw_fd(), libc::TCSANOW, &t), 0);
+    }
+    let listener = UnixListener::bind(sock).expect("the socket");
+    let (mut client, _) = listener.accept().expect("a client");
+    let line = {
+        let mut l = vec![b'x'; 199];
+        l.push(b'\n');
+        l
+    };
+    let mut buf = [0u8; 4096];
+    let mut pending = 0usize;
+    loop {
+        match port.read(&mut buf) {
+            Ok(0) | Err(_) => return,
+            Ok(n) => {
+                // One line per whole frame, as the daemon gives one DIST per tag frame.
+                pending += n;
+                while pending >= FRAME_BYTES {
+                    pending -= FRAME_BYTES;
+                    if client.write_all(&line).is_err() {
+                        return;
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.first().map(String::as_str) == Some("relay") {
+        relay(&args[1], &args[2]);
+        return;
+    }
+    let writes: usize = args.first().map_or(10_000, |s| s.parse().expect("WRITES"));
+    let rate: f64 = args
+        .get(1)
+        .map_or(170.0, |s| s.parse().expect("WRITES_PER_S"));
+
+    // SAFETY: openpty with out-pointers to locals; the fds are then owned here.
+    let (master, slave_path) = unsafe {
+        let (mut m, mut s) = (0, 0);
+        let mut name = [0 as libc::c_char; 128];
+        assert_eq!(
+            libc::openpty(
+                &mut m,
+                &mut s,
+                name.as_mut_ptr(),
+                std::ptr::null(),
+                std::ptr::null()
+            ),
+            0
+        );
+        let path = std::ffi::CStr::from_ptr(name.as_ptr())
+            .to_string_lossy()
+            .into_owned();
+        libc::close(s);
+        (OwnedFd::from_raw_fd(m), path)
+    };
+    let mut master = std::fs::File::from(master);
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let sock = dir.path().join("floor.sock");
+    let mut relay_cmd = match std::env::var("FLOOR_RELAY_CPUS") {
+        Ok(cpus) => {
+            let mut c = std::process::Command::new("taskset");
+            c.arg("-c").arg(cpus).arg(std::env::current_exe().unwrap());
+            c
+        }
+        Err(_) => std::process::Command::new(std::env::current_exe().unwrap()),
+    };
+    let mut child = relay_cmd
+        .arg("relay")
+        .arg(&slave_path)
+        .arg(&sock)
+        .spawn()
+        .expect("the relay");
+    let t0 = Instant::now();
+    let stream = loop {
+        match UnixStream::connect(&sock) {
+            Ok(s) => break s,
+            Err(_) if t0.elapsed() < Duration::from_secs(10) => {
+                std::thread::sleep(Duration::from_millis(1))
+            }
+            Err(e) => panic!("connecting to the relay: {e}"),
+        }
+    };
+    let total = writes + WARMUP;
+    let reader = std::thread::spawn(move || {
+        let mut lines = std::io::BufReader::new(stream);
+        let mut line = String::new();
+        let mut at = Vec::with_capacity(total);
+        while at.len() < total {
+            line.clear();
+            match lines.read_line(&mut line) {
+                Ok(0) | Err(_) => break,
+                Ok(_) => at.push(Instant::now()),
+            }
+        }
+        at
+    });
+    let frame = [0x5au8; FRAME_BYTES];
+    let period = Duration::from_secs_f64(1.0 / rate);
+    let mut sent = Vec::with_capacity(total);
+    let start = Instant::now();
+    for k in 0..total {
+        let due = start + period * k as u32;
+        if let Some(wait) = due.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+        master.write_all(&frame).expect("writing the pty");
+        sent.push(Instant::now());
+    }
+    let got = reader.join().unwrap();
+    let _ = child.kill();
+    let _ = child.wait();
+    assert_eq!(got.len(), sent.len(), "every write gives one line");
+    let mut lat: Vec<f64> = sent
+        .iter()
+        .zip(&got)
+        .skip(WARMUP)
+        .map(|(s, g)| g.saturating_duration_since(*s).as_secs_f64() * 1e6)
+        .collect();
+    lat.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    println!(
+        "floor: pty write -> relay process -> UNIX socket line read ({writes} writes at \
+         {rate:.0}/s): p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs",
+        percentile(&lat, 0.5),
+        percentile(&lat, 0.99),
+        lat.last().unwrap()
+    );
+}
