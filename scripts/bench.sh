@@ -12,8 +12,10 @@
 #     (before/after in the same run) and the largest |Δd| between their DIST lines;
 #   - added latency: tag frame's last byte into a pty -> DIST line read on the socket,
 #     p50/p99/max over LATENCY_READS (default 10000) reads at n_f = 200, and the live daemon's
-#     peak RSS. The fake module, the daemon and the client share LATENCY_CPUS (default: the
-#     same one core; e.g. LATENCY_CPUS=0,1 to let the daemon run beside the other two).
+#     peak RSS, the CPU time per read of the daemon and of the harness, and the floor (the same
+#     path through a trivial relay instead of the daemon). The fake module, the daemon and the
+#     client share LATENCY_CPUS (default: the same one core; e.g. LATENCY_CPUS=0,1 to let the
+#     daemon run beside the other two).
 # Not a CI step (a few minutes). The capture goes to a temporary directory, removed after.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -83,4 +85,11 @@ echo
 echo "== added latency (live daemon on a pty, socket client)"
 "${LPIN[@]}" target/release/examples/bench_latency "$READS" 170 2>"$tmp/latency.err" ||
     { cat "$tmp/latency.err" >&2; exit 1; }
+if [ -n "${BASE_BIN:-}" ]; then
+    echo "the same with BASE_BIN:"
+    "${LPIN[@]}" target/release/examples/bench_latency "$READS" 170 "$BASE_BIN" 2>"$tmp/latency.err" ||
+        { cat "$tmp/latency.err" >&2; exit 1; }
+fi
+echo "the floor: the same pty -> process -> socket path with a trivial relay for the daemon"
+"${LPIN[@]}" target/release/examples/bench_latency_floor "$READS" 170
 echo "load after: $(cut -d' ' -f1-3 /proc/loadavg)"

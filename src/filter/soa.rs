@@ -51,7 +51,7 @@ pub struct Lanes {
 }
 
 /// Fewest lanes stepped with the AVX-512 build ([`Lanes::width_for_len`]).
-pub const AVX512_MIN_LANES: usize = 16;
+pub const AVX512_MIN_LANES: usize = 64;
 
 /// The builds of the kernels: the same source compiled for the baseline, for AVX2 (4 lanes per
 /// instruction) and for AVX-512 (8). Only IEEE basic operations, no fused multiply-add: every
@@ -128,9 +128,11 @@ impl Lanes {
         }
     }
 
-    /// The build for a step of the lanes in use: AVX-512 only from [`AVX512_MIN_LANES`] (its
-    /// vector loop takes 8 at a time and leaves the rest to scalar code, so a bank that has
-    /// merged down to a few hypotheses runs faster on AVX2).
+    /// The build for a step of the lanes in use: AVX-512 only from [`AVX512_MIN_LANES`]. Its
+    /// vector loop takes 8 at a time and leaves the rest to scalar code, so a bank merged down
+    /// to a few hypotheses runs faster on AVX2; and a daemon that wakes for one read at a time
+    /// should not pay AVX-512's start-up (the wide units' power-up, the larger register state
+    /// saved at each switch) for a gain of a microsecond. From 64 lanes the gain is real.
     #[inline]
     fn width_for_len(&self) -> Width {
         match self.width {

@@ -1,6 +1,5 @@
 //! The outputs stage: the JSON objects of DESIGN.md ("Output objects"), stdout, the UNIX socket.
 
-mod client_io;
 pub mod objects;
 pub mod request;
 pub mod socket;

@@ -19,7 +19,7 @@
 
 use std::collections::{BTreeMap, VecDeque};
 use std::io;
-use std::os::fd::{FromRawFd, RawFd};
+use std::os::fd::{AsRawFd, FromRawFd, RawFd};
 use std::os::unix::fs::{FileTypeExt, MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -30,7 +30,6 @@ use tokio::net::{UnixListener, UnixStream};
 use tokio::sync::{broadcast, watch};
 use tokio::task::{JoinHandle, JoinSet};
 
-use super::client_io::ClientIo;
 use super::objects::{Device, Devices, Dist, ErrorObj, Lag, Object, Poll, Version};
 use super::request::{self, Policy, Request, MAX_LINE};
 use crate::config::OutputConfig;
@@ -343,13 +342,13 @@ fn prepare_path(path: &Path) -> Result<(), SocketError> {
 /// tokio's cached readiness, which may not have seen the hang-up yet: a client that closed
 /// would then have been kept, its task and descriptor held, until an object it wanted failed
 /// to write (forever if it watched nothing).
-fn peer_closed(fd: RawFd) -> bool {
+fn peer_closed(stream: &UnixStream) -> bool {
     let mut pfd = libc::pollfd {
-        fd,
+        fd: stream.as_raw_fd(),
         events: libc::POLLOUT,
         revents: 0,
     };
-    // SAFETY: one pollfd on a descriptor the caller keeps open for the call; timeout 0.
+    // SAFETY: one pollfd on a descriptor `stream` owns and keeps open for the call; timeout 0.
     let n = unsafe { libc::poll(&mut pfd, 1, 0) };
     n < 0 || pfd.revents & (libc::POLLHUP | libc::POLLERR) != 0
 }
@@ -465,20 +464,10 @@ async fn client(
         shared: &shared,
         reads: false,
     };
-    let mut io = match ClientIo::new(stream) {
-        Ok(io) => io,
-        Err(e) => {
-            tracing::warn!("socket client: cannot register its connection: {e}");
-            return;
-        }
-    };
     let mut c = Conn::new(shared.opts.queue);
     c.push_own(&Object::Version(Version::current()));
     let mut buf = vec![0u8; MAX_LINE];
     let mut hangup_check: Option<tokio::time::Interval> = None;
-    if c.flush(&mut io).is_err() {
-        return;
-    }
     loop {
         if c.missed > shared.opts.max_dropped {
             tracing::info!(
@@ -496,67 +485,63 @@ async fn client(
                     c.offer(line);
                 }
                 let _ = tokio::time::timeout(SHUTDOWN_FLUSH, async {
-                    while c.flush(&mut io).is_ok() && !c.out.is_empty() {
-                        if io.writable().await.is_err() {
+                    while !c.out.is_empty() {
+                        if stream.writable().await.is_err() || c.flush(&stream).is_err() {
                             break;
                         }
-                        io.stop_waiting();
                     }
                 })
                 .await;
                 break;
             }
-            r = io.writable(), if io.blocked() => {
-                io.stop_waiting();
-                if r.is_err() || c.send(&mut io).is_err() {
+            r = stream.writable(), if !c.out.is_empty() => {
+                if r.is_err() || c.flush(&stream).is_err() {
                     break;
                 }
+                c.resume_if_caught_up();
             }
-            r = io.read(&mut buf), if c.reading && c.out.len() < c.cap => match r {
-                Ok(0) => {
-                    c.reading = false;
-                    // Closed, not only shut for sending (`socat` after its input ends):
-                    // hang up now. Otherwise a client with nothing queued (or watching
-                    // nothing) would hold its task and descriptor until the next object
-                    // it wants fails to write, perhaps never.
-                    if peer_closed(io.raw_fd()) {
-                        break;
-                    }
-                    // Only its sending side, so far (or the close is on its way: tokio's
-                    // write half shuts down before the socket is closed). Look again now
-                    // and then; nothing else would wake this task for a client that
-                    // watches nothing.
-                    hangup_check = Some(tokio::time::interval(HANGUP_CHECK));
+            r = stream.readable(), if c.reading && c.out.len() < c.cap => {
+                if r.is_err() {
+                    break;
                 }
-                Ok(n) => {
-                    c.on_bytes(&buf[..n], &shared);
-                    count.reads = c.policy.reads;
-                    // Replies go out now (not on a later turn of the loop).
-                    if c.send(&mut io).is_err() {
-                        break;
+                match stream.try_read(&mut buf) {
+                    Ok(0) => {
+                        c.reading = false;
+                        // Closed, not only shut for sending (`socat` after its input ends):
+                        // hang up now. Otherwise a client with nothing queued (or watching
+                        // nothing) would hold its task and descriptor until the next object
+                        // it wants fails to write, perhaps never.
+                        if peer_closed(&stream) {
+                            break;
+                        }
+                        // Only its sending side, so far (or the close is on its way: tokio's
+                        // write half shuts down before the socket is closed). Look again now
+                        // and then; nothing else would wake this task for a client that
+                        // watches nothing.
+                        hangup_check = Some(tokio::time::interval(HANGUP_CHECK));
                     }
+                    Ok(n) => {
+                        c.on_bytes(&buf[..n], &shared);
+                        count.reads = c.policy.reads;
+                    }
+                    Err(e) if e.kind() == io::ErrorKind::WouldBlock => {}
+                    Err(_) => break,
                 }
-                Err(_) => break,
-            },
+            }
             _ = async { hangup_check.as_mut().unwrap().tick().await }, if hangup_check.is_some() => {
-                if peer_closed(io.raw_fd()) {
+                if peer_closed(&stream) {
                     break;
                 }
             }
-            r = rx.recv() => {
-                match r {
-                    Ok(line) => c.offer(line),
-                    Err(broadcast::error::RecvError::Lagged(n)) => {
-                        c.missed += n;
-                        c.lagging = true;
-                    }
-                    Err(broadcast::error::RecvError::Closed) => break,
+            r = rx.recv() => match r {
+                Ok(line) => c.offer(line),
+                Err(broadcast::error::RecvError::Lagged(n)) => {
+                    c.missed += n;
+                    c.lagging = true;
+                    c.resume_if_caught_up();
                 }
-                // Written in this turn, without a poll for writability first.
-                if c.send(&mut io).is_err() {
-                    break;
-                }
-            }
+                Err(broadcast::error::RecvError::Closed) => break,
+            },
         }
     }
 }
@@ -605,40 +590,29 @@ impl Conn {
     }
 
     /// Once a lagging client's queue has drained to half: tell it what it missed, resume.
-    /// Whether it did (a `LAG` was queued).
-    fn resume_if_caught_up(&mut self) -> bool {
+    fn resume_if_caught_up(&mut self) {
         if self.lagging && self.out.len() <= self.cap / 2 {
             let dropped = self.missed;
             self.push_own(&Object::Lag(Lag { dropped }));
             self.missed = 0;
             self.lagging = false;
-            return true;
         }
-        false
-    }
-
-    /// Writes what the socket takes, and the `LAG` once the client has caught up.
-    fn send(&mut self, io: &mut ClientIo) -> io::Result<()> {
-        self.flush(io)?;
-        if self.resume_if_caught_up() {
-            self.flush(io)?;
-        }
-        Ok(())
     }
 
     /// Writes queued lines until the socket would block or the queue is empty.
-    fn flush(&mut self, io: &mut ClientIo) -> io::Result<()> {
+    fn flush(&mut self, stream: &UnixStream) -> io::Result<()> {
         while let Some(front) = self.out.front() {
             let bytes = front.bytes();
-            match io.try_write(&bytes[self.off..])? {
-                0 => return Ok(()),
-                n => {
+            match stream.try_write(&bytes[self.off..]) {
+                Ok(n) => {
                     self.off += n;
                     if self.off == bytes.len() {
                         self.out.pop_front();
                         self.off = 0;
                     }
                 }
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => return Ok(()),
+                Err(e) => return Err(e),
             }
         }
         Ok(())
