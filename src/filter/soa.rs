@@ -69,24 +69,13 @@ impl Width {
     /// `M6E_TRACK_NO_AVX512` stops at AVX2, `M6E_TRACK_NO_AVX2` at the baseline (for tools that
     /// do not decode every such instruction, e.g. valgrind 3.19).
     pub fn detect() -> Width {
-        let mut w = Width::Baseline;
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::env::var_os("M6E_TRACK_NO_AVX2").is_some() {
-                return w;
-            }
-            if std::is_x86_feature_detected!("avx2") {
-                w = Width::Avx2;
-            }
-            if std::is_x86_feature_detected!("avx512f")
-                && std::is_x86_feature_detected!("avx512dq")
-                && std::is_x86_feature_detected!("avx512vl")
-                && std::env::var_os("M6E_TRACK_NO_AVX512").is_none()
-            {
-                w = Width::Avx512;
-            }
+        if std::env::var_os("M6E_TRACK_NO_AVX2").is_some() {
+            return Width::Baseline;
         }
-        w
+        match *Width::available().last().expect("the baseline") {
+            Width::Avx512 if std::env::var_os("M6E_TRACK_NO_AVX512").is_some() => Width::Avx2,
+            w => w,
+        }
     }
 
     /// Every build this CPU runs, narrowest first.
