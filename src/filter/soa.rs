@@ -118,10 +118,11 @@ impl Lanes {
     }
 
     /// The build for a step of the lanes in use: AVX-512 only from [`AVX512_MIN_LANES`]. Its
-    /// vector loop takes 8 at a time and leaves the rest to scalar code, so a bank merged down
-    /// to a few hypotheses runs faster on AVX2; and a daemon that wakes for one read at a time
-    /// should not pay AVX-512's start-up (the wide units' power-up, the larger register state
-    /// saved at each switch) for a gain of a microsecond. From 64 lanes the gain is real.
+    /// vector loop takes 8 lanes at a time and leaves the rest to scalar code: a bank merged
+    /// down to a few hypotheses ran 15 % slower on it than on AVX2 (n_f = 200, 6.3 live), one
+    /// with all 200 live 25 % faster. Below 64 lanes the gain is a microsecond at most, not
+    /// worth AVX-512's side effects on other code (frequency, larger saved state), which this
+    /// VM could not measure.
     #[inline]
     fn width_for_len(&self) -> Width {
         match self.width {

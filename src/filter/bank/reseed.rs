@@ -101,7 +101,7 @@ impl<F: Filter> HypothesisBank<F> {
         let step = (hi - lo) / (GRID as f64 - 1.0);
         // Cost of each grid distance (held still over the recent reads): the model at every
         // grid distance comes from the channel's table (one evaluation per channel and bank,
-        // not one per read and grid point: that made a re-seeding cost ≈ 250 µs).
+        // not one per read and grid point: that made a re-seeding cost ≈ 290 µs at 170 reads/s).
         let newest = (self.recent_next + MAX_WINDOW - 1) % MAX_WINDOW;
         let t_new = self.recent[newest].t_s;
         self.grid_cost.fill(0.0);
