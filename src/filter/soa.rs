@@ -554,13 +554,7 @@ fn ukf_lanes<const PHASE: bool>(lanes: &mut Lanes, k: &Shared) {
             nis_r = nis;
             nis_p = 0.0;
         }
-        // Non-finite results are the reference's error, a covariance needing repair its repair.
-        let finite =
-            (x_new[0].abs() <= f64::MAX) & (x_new[1].abs() <= f64::MAX) & (nis.abs() <= f64::MAX);
-        let pd = (p_new[0] > 0.0)
-            & (p_new[0] * p_new[2] - p_new[1] * p_new[1] > 0.0)
-            & (p_new[2].abs() <= f64::MAX);
-        ok &= finite & pd;
+        ok &= result_ok(x_new, p_new, nis);
         d[j] = if ok { x_new[0] } else { dj };
         v[j] = if ok { x_new[1] } else { vj };
         pdd[j] = if ok { p_new[0] } else { p_dd };
@@ -670,12 +664,7 @@ fn ekf_lanes<const PHASE: bool>(lanes: &mut Lanes, k: &Shared) {
             nis_r = nis;
             nis_p = 0.0;
         }
-        let finite =
-            (x_new[0].abs() <= f64::MAX) & (x_new[1].abs() <= f64::MAX) & (nis.abs() <= f64::MAX);
-        let pd = (p_new[0] > 0.0)
-            & (p_new[0] * p_new[2] - p_new[1] * p_new[1] > 0.0)
-            & (p_new[2].abs() <= f64::MAX);
-        ok &= finite & pd;
+        ok &= result_ok(x_new, p_new, nis);
         d[j] = if ok { x_new[0] } else { dj };
         v[j] = if ok { x_new[1] } else { vj };
         pdd[j] = if ok { p_new[0] } else { p_dd };
@@ -686,6 +675,19 @@ fn ekf_lanes<const PHASE: bool>(lanes: &mut Lanes, k: &Shared) {
         out_p[j] = nis_p;
         done[j] = ok;
     }
+}
+
+/// Whether a lane's new state may be kept: non-finite results are the reference filter's error,
+/// a covariance needing repair its repair (such a lane is left to it). Both comparisons of
+/// each pair evaluated: no branch in the vector loop.
+#[inline(always)]
+fn result_ok(x_new: [f64; 2], p_new: [f64; 3], nis: f64) -> bool {
+    let finite =
+        (x_new[0].abs() <= f64::MAX) & (x_new[1].abs() <= f64::MAX) & (nis.abs() <= f64::MAX);
+    let pd = (p_new[0] > 0.0)
+        & (p_new[0] * p_new[2] - p_new[1] * p_new[1] > 0.0)
+        & (p_new[2].abs() <= f64::MAX);
+    finite & pd
 }
 
 /// The EKF's Joseph form on [dd, dv, vv] (as `ekf::joseph`).
