@@ -34,6 +34,11 @@ impl Object {
         serde_json::to_string(self).expect("output objects always serialise")
     }
 
+    /// [`Object::to_json`] appended to `out` (a buffer kept across objects: no allocation).
+    pub fn write_json(&self, out: &mut Vec<u8>) {
+        serde_json::to_writer(out, self).expect("output objects always serialise")
+    }
+
     /// The class name as it appears on the wire.
     pub fn class(&self) -> &'static str {
         match self {

@@ -4,12 +4,15 @@
 //! - Every client first gets `VERSION`, then by default `DIST`, `PAIR`, `DEVICE` and `STATUS`;
 //!   `READ` and a pair filter on request (`?WATCH=`); `?POLL;` answers with the last `DIST` of
 //!   each pair, `?DEVICES;` with the known readers.
-//! - [`Server::publish`] never waits: it serialises the object once and hands it to a
-//!   `tokio::sync::broadcast` channel. Each client task copies what its client wants into its
-//!   own queue of at most `queue` objects. A client that does not read fills its queue (and the
-//!   kernel's socket buffer); from then on it misses objects, counted exactly, until its queue
-//!   has drained to half; then it gets `LAG {"dropped":n}` and the stream resumes. A client that
-//!   misses more than `max_dropped` objects in a row is disconnected. Nobody else is slowed.
+//! - [`Server::publish`] never waits: it serialises the object once and, for each client that
+//!   wants it and has nothing queued, writes it to the socket there and then (non-blocking:
+//!   the line is readable before `publish` returns, with no task in between; this is the
+//!   latency path of issue 6). What does not fit goes to the client's own queue of at most
+//!   `queue` objects, which the client's task writes as the socket takes it. A client that
+//!   does not read fills the kernel's socket buffer and then its queue; from then on it misses
+//!   objects, counted exactly, until its queue has drained to half; then it gets
+//!   `LAG {"dropped":n}` and the stream resumes. A client that misses more than `max_dropped`
+//!   objects in a row is disconnected. Nobody else is slowed.
 //! - Requests: lines of at most [`MAX_LINE`] bytes. A longer line gets `ERROR` and is skipped up
 //!   to its newline (never buffered); a bad request gets `ERROR`; the client stays. While a
 //!   client's queue is full its requests are not read (so requests cannot grow the queue either).
@@ -27,7 +30,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use tokio::net::{UnixListener, UnixStream};
-use tokio::sync::{broadcast, watch};
+use tokio::sync::{watch, Notify};
 use tokio::task::{JoinHandle, JoinSet};
 
 use super::objects::{Device, Devices, Dist, ErrorObj, Lag, Object, Poll, Version};
@@ -139,11 +142,36 @@ struct State {
 
 struct Shared {
     state: Mutex<State>,
+    /// The connected clients, in the order they connected.
+    peers: Mutex<Vec<Arc<Peer>>>,
     clients: AtomicUsize,
     /// Clients whose policy asks for `READ`: with none, reads are not even serialised.
     readers: AtomicUsize,
     opts: ServerOptions,
-    tx: broadcast::Sender<Arc<Line>>,
+    /// Where [`Server::publish`] serialises (kept: no allocation per object).
+    scratch: Mutex<Vec<u8>>,
+}
+
+impl Shared {
+    fn new(opts: ServerOptions) -> Shared {
+        Shared {
+            state: Mutex::new(State::default()),
+            peers: Mutex::new(Vec::new()),
+            clients: AtomicUsize::new(0),
+            readers: AtomicUsize::new(0),
+            opts,
+            scratch: Mutex::new(Vec::with_capacity(512)),
+        }
+    }
+}
+
+/// One connected client, shared by its task and [`Server::publish`].
+struct Peer {
+    stream: UnixStream,
+    conn: Mutex<Conn>,
+    /// `publish` queued the first line after an empty queue, or the client missed too much:
+    /// the task has something to do. Not signalled when a line went straight out.
+    queued: Notify,
 }
 
 /// The running server. Dropping it stops it too; [`Server::shutdown`] also waits for the tasks.
@@ -201,14 +229,7 @@ impl Server {
     }
 
     fn start(listener: UnixListener, opts: ServerOptions) -> Server {
-        let (tx, _) = broadcast::channel(opts.queue.max(1024));
-        let shared = Arc::new(Shared {
-            state: Mutex::new(State::default()),
-            clients: AtomicUsize::new(0),
-            readers: AtomicUsize::new(0),
-            opts,
-            tx,
-        });
+        let shared = Arc::new(Shared::new(opts));
         let (shutdown, shutdown_rx) = watch::channel(false);
         let accept = tokio::spawn(accept_loop(listener, shared.clone(), shutdown_rx));
         Server {
@@ -227,10 +248,15 @@ impl Server {
             let mut state = self.shared.state.lock().expect("state lock");
             match obj {
                 Object::Dist(d) => {
-                    state.last_dist.insert(d.pair.clone(), d.clone());
-                    (Kind::Dist, Some(d.pair.clone()))
+                    match state.last_dist.get_mut(&d.pair) {
+                        Some(last) => last.clone_from(d),
+                        None => {
+                            state.last_dist.insert(d.pair.clone(), d.clone());
+                        }
+                    }
+                    (Kind::Dist, Some(d.pair.as_str()))
                 }
-                Object::Pair(p) => (Kind::Pair, Some(p.pair.clone())),
+                Object::Pair(p) => (Kind::Pair, Some(p.pair.as_str())),
                 Object::Device(d) => {
                     state.devices.insert(d.path.clone(), d.clone());
                     (Kind::Device, None)
@@ -240,19 +266,42 @@ impl Server {
                 _ => return,
             }
         };
-        if self.shared.tx.receiver_count() == 0
+        if self.shared.clients.load(Ordering::SeqCst) == 0
             || (kind == Kind::Read && self.shared.readers.load(Ordering::SeqCst) == 0)
         {
             return;
         }
-        let mut bytes = obj.to_json().into_bytes();
+        let peers = self.shared.peers.lock().expect("peers lock");
+        let mut bytes = self.shared.scratch.lock().expect("scratch lock");
+        bytes.clear();
+        obj.write_json(&mut bytes);
         bytes.push(b'\n');
-        // Err only when no client is subscribed: nothing to do.
-        let _ = self.shared.tx.send(Arc::new(Line {
-            kind,
-            pair,
-            bytes: bytes.into_boxed_slice(),
-        }));
+        // Made once, for the clients that must queue the line.
+        let mut queued: Option<Arc<Line>> = None;
+        for peer in peers.iter() {
+            let mut c = peer.conn.lock().expect("conn lock");
+            let line = || {
+                queued
+                    .get_or_insert_with(|| {
+                        Arc::new(Line {
+                            kind,
+                            pair: pair.map(str::to_string),
+                            bytes: bytes.as_slice().into(),
+                        })
+                    })
+                    .clone()
+            };
+            if c.deliver(
+                &peer.stream,
+                kind,
+                pair,
+                &bytes,
+                line,
+                self.shared.opts.max_dropped,
+            ) {
+                peer.queued.notify_one();
+            }
+        }
     }
 
     /// Clients connected now.
@@ -385,10 +434,8 @@ async fn accept_loop(
             _ = shutdown.changed() => break,
             r = listener.accept() => match r {
                 Ok((stream, _)) => {
-                    // Subscribe before the banner is queued: the client sees everything published
-                    // after it has read its VERSION line.
-                    let rx = shared.tx.subscribe();
-                    clients.spawn(client(stream, rx, shared.clone(), shutdown.clone()));
+                    let reg = Registered::new(shared.clone(), stream);
+                    clients.spawn(client(reg, shutdown.clone()));
                 }
                 Err(e) => {
                     // E.g. out of descriptors: keep serving the others, try again shortly.
@@ -435,17 +482,46 @@ struct Conn {
     discarding: bool,
     /// False after the client shut down its sending side.
     reading: bool,
+    /// A write from [`Server::publish`] failed (the client is gone): the task ends.
+    broken: bool,
     cap: usize,
 }
 
-/// Keeps `clients` and `readers` right however the client task ends.
-struct ClientCount<'a> {
-    shared: &'a Shared,
+/// A client in the list of peers and counted in `clients` (and in `readers` while it asks for
+/// reads), from its accept until this is dropped, however its task ends (or if it never ran).
+struct Registered {
+    shared: Arc<Shared>,
+    peer: Arc<Peer>,
     reads: bool,
 }
 
-impl Drop for ClientCount<'_> {
+impl Registered {
+    fn new(shared: Arc<Shared>, stream: UnixStream) -> Registered {
+        // The banner first: everything published from now on goes after it.
+        let mut conn = Conn::new(shared.opts.queue);
+        conn.push_own(&Object::Version(Version::current()));
+        let peer = Arc::new(Peer {
+            stream,
+            conn: Mutex::new(conn),
+            queued: Notify::new(),
+        });
+        shared.clients.fetch_add(1, Ordering::SeqCst);
+        shared.peers.lock().expect("peers lock").push(peer.clone());
+        Registered {
+            shared,
+            peer,
+            reads: false,
+        }
+    }
+}
+
+impl Drop for Registered {
     fn drop(&mut self) {
+        self.shared
+            .peers
+            .lock()
+            .expect("peers lock")
+            .retain(|p| !Arc::ptr_eq(p, &self.peer));
         self.shared.clients.fetch_sub(1, Ordering::SeqCst);
         if self.reads {
             self.shared.readers.fetch_sub(1, Ordering::SeqCst);
@@ -453,40 +529,42 @@ impl Drop for ClientCount<'_> {
     }
 }
 
-async fn client(
-    stream: UnixStream,
-    mut rx: broadcast::Receiver<Arc<Line>>,
-    shared: Arc<Shared>,
-    mut shutdown: watch::Receiver<bool>,
-) {
-    shared.clients.fetch_add(1, Ordering::SeqCst);
-    let mut count = ClientCount {
-        shared: &shared,
-        reads: false,
-    };
-    let mut c = Conn::new(shared.opts.queue);
-    c.push_own(&Object::Version(Version::current()));
+/// A client's task: writes what [`Server::publish`] queued for it as the socket takes it,
+/// reads its requests, and hangs up on it when it is gone or misses too much.
+async fn client(mut reg: Registered, mut shutdown: watch::Receiver<bool>) {
+    let shared = reg.shared.clone();
+    let peer = reg.peer.clone();
+    let stream = &peer.stream;
     let mut buf = vec![0u8; MAX_LINE];
     let mut hangup_check: Option<tokio::time::Interval> = None;
     loop {
-        if c.missed > shared.opts.max_dropped {
-            tracing::info!(
-                "socket client missed {} objects in a row: disconnected",
-                c.missed
-            );
-            break;
-        }
+        let (pending, may_read) = {
+            let c = peer.conn.lock().expect("conn lock");
+            if c.broken {
+                break;
+            }
+            if c.missed > shared.opts.max_dropped {
+                tracing::info!(
+                    "socket client missed {} objects in a row: disconnected",
+                    c.missed
+                );
+                break;
+            }
+            (!c.out.is_empty(), c.reading && c.out.len() < c.cap)
+        };
         tokio::select! {
             biased;
             _ = shutdown.changed() => {
                 // Hand over what was published before the stop (the daemon's last DEVICE,
                 // say) if the client takes it within a short while.
-                while let Ok(line) = rx.try_recv() {
-                    c.offer(line);
-                }
                 let _ = tokio::time::timeout(SHUTDOWN_FLUSH, async {
-                    while !c.out.is_empty() {
-                        if stream.writable().await.is_err() || c.flush(&stream).is_err() {
+                    loop {
+                        if peer.conn.lock().expect("conn lock").out.is_empty() {
+                            break;
+                        }
+                        if stream.writable().await.is_err()
+                            || peer.conn.lock().expect("conn lock").flush(stream).is_err()
+                        {
                             break;
                         }
                     }
@@ -494,24 +572,25 @@ async fn client(
                 .await;
                 break;
             }
-            r = stream.writable(), if !c.out.is_empty() => {
-                if r.is_err() || c.flush(&stream).is_err() {
+            r = stream.writable(), if pending => {
+                let mut c = peer.conn.lock().expect("conn lock");
+                if r.is_err() || c.flush(stream).is_err() {
                     break;
                 }
                 c.resume_if_caught_up();
             }
-            r = stream.readable(), if c.reading && c.out.len() < c.cap => {
+            r = stream.readable(), if may_read => {
                 if r.is_err() {
                     break;
                 }
                 match stream.try_read(&mut buf) {
                     Ok(0) => {
-                        c.reading = false;
+                        peer.conn.lock().expect("conn lock").reading = false;
                         // Closed, not only shut for sending (`socat` after its input ends):
                         // hang up now. Otherwise a client with nothing queued (or watching
                         // nothing) would hold its task and descriptor until the next object
                         // it wants fails to write, perhaps never.
-                        if peer_closed(&stream) {
+                        if peer_closed(stream) {
                             break;
                         }
                         // Only its sending side, so far (or the close is on its way: tokio's
@@ -521,27 +600,20 @@ async fn client(
                         hangup_check = Some(tokio::time::interval(HANGUP_CHECK));
                     }
                     Ok(n) => {
+                        let mut c = peer.conn.lock().expect("conn lock");
                         c.on_bytes(&buf[..n], &shared);
-                        count.reads = c.policy.reads;
+                        reg.reads = c.policy.reads;
                     }
                     Err(e) if e.kind() == io::ErrorKind::WouldBlock => {}
                     Err(_) => break,
                 }
             }
             _ = async { hangup_check.as_mut().unwrap().tick().await }, if hangup_check.is_some() => {
-                if peer_closed(&stream) {
+                if peer_closed(stream) {
                     break;
                 }
             }
-            r = rx.recv() => match r {
-                Ok(line) => c.offer(line),
-                Err(broadcast::error::RecvError::Lagged(n)) => {
-                    c.missed += n;
-                    c.lagging = true;
-                    c.resume_if_caught_up();
-                }
-                Err(broadcast::error::RecvError::Closed) => break,
-            },
+            () = peer.queued.notified() => {}
         }
     }
 }
@@ -557,6 +629,7 @@ impl Conn {
             inbuf: Vec::new(),
             discarding: false,
             reading: true,
+            broken: false,
             cap,
         }
     }
@@ -567,18 +640,54 @@ impl Conn {
         self.out.push_back(Out::Own(bytes.into_boxed_slice()));
     }
 
-    fn wants(&self, line: &Line) -> bool {
+    fn wants(&self, kind: Kind, pair: Option<&str>) -> bool {
         let p = &self.policy;
         p.enable
-            && match line.kind {
-                Kind::Dist | Kind::Pair => line.pair.as_deref().map_or(true, |n| p.watches_pair(n)),
+            && match kind {
+                Kind::Dist | Kind::Pair => pair.map_or(true, |n| p.watches_pair(n)),
                 Kind::Device | Kind::Status => true,
                 Kind::Read => p.reads,
             }
     }
 
+    /// A published line, if this client wants it: written to the socket at once when nothing
+    /// is queued before it (a short write queues the rest), else queued ([`Conn::offer`]).
+    /// `line` makes the shared copy to queue. Returns whether the task must be woken: its queue
+    /// was empty and is not, it has missed more than `max_dropped`, or the write failed.
+    fn deliver(
+        &mut self,
+        stream: &UnixStream,
+        kind: Kind,
+        pair: Option<&str>,
+        bytes: &[u8],
+        line: impl FnOnce() -> Arc<Line>,
+        max_dropped: u64,
+    ) -> bool {
+        if self.broken || !self.wants(kind, pair) {
+            return false;
+        }
+        let was_empty = self.out.is_empty();
+        if was_empty && !self.lagging {
+            match stream.try_write(bytes) {
+                Ok(n) if n == bytes.len() => return false,
+                Ok(n) => {
+                    self.out.push_back(Out::Shared(line()));
+                    self.off = n;
+                    return true;
+                }
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => {}
+                Err(_) => {
+                    self.broken = true;
+                    return true;
+                }
+            }
+        }
+        self.offer(line());
+        (was_empty && !self.out.is_empty()) || self.missed > max_dropped
+    }
+
     fn offer(&mut self, line: Arc<Line>) {
-        if !self.wants(&line) {
+        if !self.wants(line.kind, line.pair.as_deref()) {
             return;
         }
         if self.lagging || self.out.len() >= self.cap {
@@ -701,16 +810,10 @@ mod tests {
     use proptest::prelude::*;
 
     fn shared(queue: usize) -> Shared {
-        Shared {
-            state: Mutex::new(State::default()),
-            clients: AtomicUsize::new(0),
-            readers: AtomicUsize::new(0),
-            opts: ServerOptions {
-                queue,
-                max_dropped: u64::MAX,
-            },
-            tx: broadcast::channel(16).0,
-        }
+        Shared::new(ServerOptions {
+            queue,
+            max_dropped: u64::MAX,
+        })
     }
 
     /// The replies queued for `input` fed in pieces cut at `cuts`.
