@@ -2,8 +2,12 @@
 //! pseudo-terminal serial port to the `DIST` line readable on the daemon's socket.
 //!
 //! The fake M6e (`sim::fake_module`) serves the master side of a pty; every write it makes goes
-//! through a wrapper that decodes the bytes and notes the time just after the write holding the
-//! last byte of each tag frame returned. The real binary (`target/release/m6e-track`, or the
+//! through a wrapper that decodes the bytes and notes, for the write holding the last byte of
+//! each tag frame, the time just before the write() call and just after it returned. The last
+//! byte is in the pty somewhere between the two, so the latency is given both ways: from the
+//! call (an upper bound, and the figure the target is judged on) and from the return (a lower
+//! bound; on one core the daemon and the client sometimes run inside the call, when the write
+//! wakes the pty's worker, and such a DIST counts 0). The real binary (`target/release/m6e-track`, or the
 //! path given) runs on the slave side with n_f = 200 and `--socket`; a client thread notes the
 //! time each `DIST` line is read. Every probe read gives exactly one `DIST`, in order, so the
 //! k-th tag frame pairs with the k-th `DIST`; after the last one the fake's writes are dropped
@@ -116,7 +120,8 @@ impl AsyncWrite for Master {
 struct Stamped {
     io: Master,
     decoder: Decoder,
-    frames: Arc<Mutex<Vec<Instant>>>,
+    /// Per tag frame: just before the write() call, just after it returned.
+    frames: Arc<Mutex<Vec<(Instant, Instant)>>>,
     /// Once set, writes are dropped (so no frame is left in flight at the end).
     mute: Arc<AtomicBool>,
 }
@@ -140,14 +145,15 @@ impl AsyncWrite for Stamped {
         if self.mute.load(Ordering::SeqCst) {
             return Poll::Ready(Ok(buf.len()));
         }
+        let called = Instant::now();
         let r = Pin::new(&mut self.io).poll_write(cx, buf);
         if let Poll::Ready(Ok(n)) = r {
-            let now = Instant::now();
+            let returned = Instant::now();
             let this = &mut *self;
             this.decoder.feed(&buf[..n]);
             while let Some(f) = this.decoder.next_frame() {
                 if let Ok(StreamMessage::Tag(_)) = StreamMessage::parse(&f) {
-                    this.frames.lock().unwrap().push(now);
+                    this.frames.lock().unwrap().push((called, returned));
                 }
             }
         }
@@ -380,45 +386,61 @@ hypotheses = {n_f}
         );
         std::process::exit(1);
     }
-    // Signed: a DIST can be read before the fake's write() call has returned (the daemon and
-    // the client run on the other core meanwhile): such a read counts as 0 µs late. A pairing
-    // off by one would make about every DIST early or late by a whole read interval.
-    let signed_us: Vec<f64> = frames
+    let us = |from: &Instant, to: &Instant| {
+        if to >= from {
+            to.duration_since(*from).as_secs_f64() * 1e6
+        } else {
+            -(from.duration_since(*to).as_secs_f64() * 1e6)
+        }
+    };
+    let timed: Vec<((Instant, Instant), Instant)> = frames
         .iter()
-        .zip(&dists)
+        .copied()
+        .zip(dists.iter().copied())
         .skip(WARMUP)
-        .map(|(f, d)| {
-            if d >= f {
-                d.duration_since(*f).as_secs_f64() * 1e6
-            } else {
-                -(f.duration_since(*d).as_secs_f64() * 1e6)
-            }
-        })
         .collect();
-    let early = signed_us.iter().filter(|&&x| x < 0.0).count();
-    let worst_early = signed_us.iter().cloned().fold(0.0f64, f64::min);
-    if early * 100 > signed_us.len() {
+    // A DIST read before its frame's write() was even called can only be a pairing off by one
+    // (which would make about every DIST early or late by a whole read interval).
+    let before_call = timed.iter().filter(|((c, _), d)| d < c).count();
+    if before_call > 0 {
         eprintln!(
-            "bench_latency: {early} of {} DIST lines before their frame: the pairing is wrong",
-            signed_us.len()
+            "bench_latency: {before_call} of {} DIST lines read before their frame was written: \
+             the pairing is wrong",
+            timed.len()
         );
         std::process::exit(1);
     }
     if let Ok(path) = std::env::var("BENCH_LATENCY_DUMP") {
-        dump(&path, &frames[WARMUP..], &dists[WARMUP..]);
+        let calls: Vec<Instant> = frames.iter().map(|f| f.0).collect();
+        dump(&path, &calls[WARMUP..], &dists[WARMUP..]);
     }
-    let mut lat_us: Vec<f64> = signed_us.iter().map(|&x| x.max(0.0)).collect();
-    lat_us.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let sorted = |mut v: Vec<f64>| {
+        v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        v
+    };
+    let from_call = sorted(timed.iter().map(|((c, _), d)| us(c, d)).collect());
+    let from_return_signed: Vec<f64> = timed.iter().map(|((_, r), d)| us(r, d)).collect();
+    let inside_call = from_return_signed.iter().filter(|&&x| x < 0.0).count();
+    let from_return = sorted(from_return_signed.iter().map(|&x| x.max(0.0)).collect());
+    let write_call = sorted(timed.iter().map(|((c, r), _)| us(c, r)).collect());
     println!(
         "added latency, tag frame's last byte into the pty -> DIST line read on the socket \
          (n_f = {n_f}, {rate:.0} reads/s, {} reads timed after {WARMUP} warm-up): \
-         p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs ({early} read before the write returned, \
-         by up to {:.0} µs)",
-        lat_us.len(),
-        percentile(&lat_us, 0.5),
-        percentile(&lat_us, 0.99),
-        lat_us.last().unwrap(),
-        -worst_early
+         p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs, from the fake's write() call (upper bound)",
+        from_call.len(),
+        percentile(&from_call, 0.5),
+        percentile(&from_call, 0.99),
+        from_call.last().unwrap(),
+    );
+    println!(
+        "  from the write()'s return (lower bound): p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; \
+         {inside_call} DIST read inside the write() call (counted 0); the call itself took \
+         p50 {:.0} µs, p99 {:.0} µs",
+        percentile(&from_return, 0.5),
+        percentile(&from_return, 0.99),
+        from_return.last().unwrap(),
+        percentile(&write_call, 0.5),
+        percentile(&write_call, 0.99),
     );
     let harness_cpu_s = self_cpu_s();
     if let Some(cpu) = daemon_cpu_s {

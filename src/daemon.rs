@@ -10,7 +10,9 @@ use std::future::Future;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use tokio::sync::{mpsc, watch};
+use std::cell::RefCell;
+
+use tokio::sync::watch;
 
 use crate::config::{self, Config, ConfigError, Format};
 use crate::output::objects::Object;
@@ -113,66 +115,42 @@ pub async fn run_live<C: Connect>(
         ),
         None => None,
     };
-    let mut pipeline = Pipeline::new(tracker, opts.emit_reads, Some(clock.started_unix_us()));
-    let (tx, mut rx) = mpsc::channel::<ReaderEvent>(1024);
+    let pipeline = Pipeline::new(tracker, opts.emit_reads, Some(clock.started_unix_us()));
+    // The driver's events go through the pipeline inside the driver's own call (see
+    // [`EventSink`]): a DIST is on the socket before the port is read again. The ticker below
+    // shares this state; neither holds the borrow across an await.
+    let live = RefCell::new(Live {
+        pipeline,
+        ready: false,
+        state: String::from("connecting to the reader"),
+        notifier,
+        emit,
+    });
     let (stop_tx, stop_rx) = watch::channel(false);
     let driver = Driver::new(
         connector,
         plan,
         opts.driver.clone(),
         Tap::new(clock, recorder),
-        tx,
+        |ev: ReaderEvent| live.borrow_mut().on_event(ev),
         stop_rx,
     );
 
-    let mut ready = false;
     let watchdog = crate::systemd::watchdog_interval().map(|w| w / 2);
-    let consumer = async {
-        let mut tick = tokio::time::interval(TICK_INTERVAL);
-        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-        let mut shutdown = std::pin::pin!(shutdown);
-        let mut stopping = false;
-        let mut last_watchdog = Instant::now();
-        let mut last_status = Instant::now();
-        let mut reads_at_status = 0u64;
-        let mut state = String::from("connecting to the reader");
+    let mut tick = tokio::time::interval(TICK_INTERVAL);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut shutdown = std::pin::pin!(shutdown);
+    let mut stopping = false;
+    let mut last_watchdog = Instant::now();
+    let mut last_status = Instant::now();
+    let mut reads_at_status = 0u64;
+    let driven = {
+        let mut driving = std::pin::pin!(driver.run());
         loop {
             tokio::select! {
-                ev = rx.recv() => {
-                    let Some(ev) = ev else { break };
-                    match ev {
-                        ReaderEvent::Read(e) => pipeline.on_event(&e, &mut |o| emit(&o)),
-                        ReaderEvent::Attached(d) => {
-                            emit(&Object::Device(d.device_object(true)));
-                            state = format!(
-                                "streaming from {} ({} {})",
-                                d.path,
-                                d.version.model().name(),
-                                d.version.firmware_string()
-                            );
-                            if !ready {
-                                ready = true;
-                                let _ = notifier.ready();
-                            }
-                            let _ = notifier.status(&state);
-                        }
-                        ReaderEvent::Lost { device, reason, .. } => {
-                            emit(&Object::Device(device.device_object(false)));
-                            state = format!("reader lost: {reason}; reconnecting");
-                            let _ = notifier.status(&state);
-                        }
-                        ReaderEvent::Waiting { path, reason } => {
-                            state = format!("waiting for the reader at {path}: {reason}");
-                            // Waiting for an unplugged reader is a healthy state: the daemon
-                            // is up and serves its socket.
-                            if !ready {
-                                ready = true;
-                                let _ = notifier.ready();
-                            }
-                            let _ = notifier.status(&state);
-                        }
-                    }
-                }
+                // The reader first: a wake-up for a tag read does that before anything else.
+                biased;
+                r = &mut driving => break r,
                 _ = tick.tick() => {
                     if let Some(w) = watchdog {
                         if last_watchdog.elapsed() >= w {
@@ -181,12 +159,13 @@ pub async fn run_live<C: Connect>(
                         }
                     }
                     if last_status.elapsed() >= STATUS_INTERVAL {
-                        let reads = pipeline.track_counters().reads;
+                        let live = live.borrow();
+                        let reads = live.pipeline.track_counters().reads;
                         let rate = (reads - reads_at_status) as f64
                             / last_status.elapsed().as_secs_f64();
                         reads_at_status = reads;
                         last_status = Instant::now();
-                        let _ = notifier.status(&format!("{state}; {rate:.0} reads/s"));
+                        let _ = notifier.status(&format!("{}; {rate:.0} reads/s", live.state));
                     }
                 }
                 () = &mut shutdown, if !stopping => {
@@ -198,18 +177,70 @@ pub async fn run_live<C: Connect>(
             }
         }
     };
-    let (driven, ()) = tokio::join!(driver.run(), consumer);
     let driver = driven.map_err(|e| match e {
         ReaderError::Refused(m) => DaemonError::Refused(m),
         other => DaemonError::Runtime(other.to_string()),
     })?;
+    let live = live.into_inner();
     Ok(LiveSummary {
         driver,
-        pipeline: pipeline.counters(),
-        track: pipeline.track_counters(),
-        pairs: pipeline.tracker().summaries(),
-        ready,
+        pipeline: live.pipeline.counters(),
+        track: live.pipeline.track_counters(),
+        pairs: live.pipeline.tracker().summaries(),
+        ready: live.ready,
     })
+}
+
+/// What the driver's events change: the pipeline, and what the service manager is told.
+struct Live<'a> {
+    pipeline: Pipeline,
+    /// `READY=1` was sent.
+    ready: bool,
+    /// The `STATUS=` line, without the read rate.
+    state: String,
+    notifier: &'a Notifier,
+    emit: &'a mut dyn FnMut(&Object),
+}
+
+impl Live<'_> {
+    fn on_event(&mut self, ev: ReaderEvent) {
+        match ev {
+            ReaderEvent::Read(e) => {
+                let emit = &mut *self.emit;
+                self.pipeline.on_event(&e, &mut |o| emit(&o));
+            }
+            ReaderEvent::Attached(d) => {
+                (self.emit)(&Object::Device(d.device_object(true)));
+                self.state = format!(
+                    "streaming from {} ({} {})",
+                    d.path,
+                    d.version.model().name(),
+                    d.version.firmware_string()
+                );
+                self.set_ready();
+                let _ = self.notifier.status(&self.state);
+            }
+            ReaderEvent::Lost { device, reason, .. } => {
+                (self.emit)(&Object::Device(device.device_object(false)));
+                self.state = format!("reader lost: {reason}; reconnecting");
+                let _ = self.notifier.status(&self.state);
+            }
+            ReaderEvent::Waiting { path, reason } => {
+                self.state = format!("waiting for the reader at {path}: {reason}");
+                // Waiting for an unplugged reader is a healthy state: the daemon is up and
+                // serves its socket.
+                self.set_ready();
+                let _ = self.notifier.status(&self.state);
+            }
+        }
+    }
+
+    fn set_ready(&mut self) {
+        if !self.ready {
+            self.ready = true;
+            let _ = self.notifier.ready();
+        }
+    }
 }
 
 /// The command-line flags the live run takes (DESIGN.md "Command line").

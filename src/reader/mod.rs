@@ -25,7 +25,7 @@ use std::future::Future;
 use std::path::PathBuf;
 use std::time::Duration;
 
-use tokio::sync::{mpsc, watch};
+use tokio::sync::watch;
 
 pub use boot::{StartPlan, Started};
 pub use error::{ReaderError, TransportError};
@@ -138,6 +138,19 @@ pub enum ReaderEvent {
     Waiting { path: String, reason: String },
 }
 
+/// Where the driver hands its events, in order, as they happen. Synchronous on purpose: the
+/// daemon's pipeline runs inside it, so a tag read is estimated and its `DIST` published before
+/// the driver reads the port again, with no channel or task switch in between (issue 6).
+pub trait EventSink {
+    fn event(&mut self, e: ReaderEvent);
+}
+
+impl<F: FnMut(ReaderEvent)> EventSink for F {
+    fn event(&mut self, e: ReaderEvent) {
+        self(e)
+    }
+}
+
 /// (Re)opens the line to the module.
 pub trait Connect {
     type Port: Port;
@@ -195,22 +208,22 @@ pub struct DriverSummary {
 
 /// The driver: one [`Tap`] (clock, recording, reads stage) for the whole run, connections come
 /// and go.
-pub struct Driver<C: Connect> {
+pub struct Driver<C: Connect, S: EventSink> {
     connector: C,
     plan: StartPlan,
     opts: DriverOptions,
     tap: Tap,
-    out: mpsc::Sender<ReaderEvent>,
+    out: S,
     shutdown: watch::Receiver<bool>,
 }
 
-impl<C: Connect> Driver<C> {
+impl<C: Connect, S: EventSink> Driver<C, S> {
     pub fn new(
         connector: C,
         plan: StartPlan,
         opts: DriverOptions,
         tap: Tap,
-        out: mpsc::Sender<ReaderEvent>,
+        out: S,
         shutdown: watch::Receiver<bool>,
     ) -> Self {
         Driver {
@@ -248,13 +261,10 @@ impl<C: Connect> Driver<C> {
         }
         let delay = self.opts.retry_delay(*failures_in_a_row);
         *failures_in_a_row += 1;
-        let _ = self
-            .out
-            .send(ReaderEvent::Waiting {
-                path: path.to_string(),
-                reason,
-            })
-            .await;
+        self.out.event(ReaderEvent::Waiting {
+            path: path.to_string(),
+            reason,
+        });
         self.tap.flush_recording();
         Self::pause(&mut self.shutdown, delay).await
     }
@@ -292,7 +302,7 @@ impl<C: Connect> Driver<C> {
                 }
             };
             summary.connections += 1;
-            let mut s = Session::new(port, &mut self.tap, &self.out);
+            let mut s = Session::new(port, &mut self.tap, &mut self.out);
             let started = tokio::select! {
                 biased;
                 () = stream::wait_shutdown(&mut self.shutdown) => Err(ReaderError::Shutdown),
@@ -304,15 +314,15 @@ impl<C: Connect> Driver<C> {
                     if s.start_sent {
                         let _ = s.stop_and_drain(self.opts.stop_timeout).await;
                     }
-                    s.forward_events().await;
+                    s.forward_events();
                     break Ok(());
                 }
                 Err(e) if e.is_fatal() => {
-                    s.forward_events().await;
+                    s.forward_events();
                     break Err(e);
                 }
                 Err(e) => {
-                    s.forward_events().await;
+                    s.forward_events();
                     drop(s);
                     let what = format!("{path}: could not start the reader: {e}");
                     if self
@@ -347,8 +357,8 @@ impl<C: Connect> Driver<C> {
                     ""
                 },
             );
-            s.forward_events().await;
-            let _ = self.out.send(ReaderEvent::Attached(device.clone())).await;
+            s.forward_events();
+            s.event(ReaderEvent::Attached(device.clone()));
             let ended = stream::run(
                 &mut s,
                 self.opts.silence(),
@@ -356,7 +366,7 @@ impl<C: Connect> Driver<C> {
                 &mut self.shutdown,
             )
             .await;
-            s.forward_events().await;
+            s.forward_events();
             let t_us = s.tap().clock().now_us();
             drop(s);
             self.tap.flush_recording();
@@ -371,28 +381,22 @@ impl<C: Connect> Driver<C> {
                             self.opts.stop_timeout
                         );
                     }
-                    let _ = self
-                        .out
-                        .send(ReaderEvent::Lost {
-                            device,
-                            t_us,
-                            reason: "stopped at shutdown".into(),
-                        })
-                        .await;
+                    self.out.event(ReaderEvent::Lost {
+                        device,
+                        t_us,
+                        reason: "stopped at shutdown".into(),
+                    });
                     break Ok(());
                 }
                 Err(e) => {
                     summary.losses += 1;
                     let delay = self.opts.retry_delay(0);
                     tracing::warn!("{path}: lost the reader: {e}; reconnecting in {delay:?}");
-                    let _ = self
-                        .out
-                        .send(ReaderEvent::Lost {
-                            device,
-                            t_us,
-                            reason: e.to_string(),
-                        })
-                        .await;
+                    self.out.event(ReaderEvent::Lost {
+                        device,
+                        t_us,
+                        reason: e.to_string(),
+                    });
                     // A new series of attempts: the next failure waits twice as long.
                     failures_in_a_row = 1;
                     if Self::pause(&mut self.shutdown, delay).await {
@@ -403,7 +407,7 @@ impl<C: Connect> Driver<C> {
         };
         self.tap.finish();
         while let Some(e) = self.tap.next_event() {
-            let _ = self.out.send(ReaderEvent::Read(e)).await;
+            self.out.event(ReaderEvent::Read(e));
         }
         summary.bytes_read = self.tap.bytes_read();
         summary.bytes_written = self.tap.bytes_written();

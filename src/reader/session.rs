@@ -9,12 +9,11 @@
 use std::time::Duration;
 
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::sync::mpsc;
 use tokio::time::Instant;
 
 use super::error::{ReaderError, TransportError};
 use super::link::{Port, Tap};
-use super::ReaderEvent;
+use super::{EventSink, ReaderEvent};
 use crate::mercury::commands::{Command, CONTINUOUS_STOP};
 use crate::mercury::decoder::Decoder;
 use crate::mercury::frame::OwnedFrame;
@@ -65,7 +64,7 @@ pub fn is_stop_ack(frame: &OwnedFrame) -> bool {
 pub struct Session<'a, P: Port> {
     port: P,
     tap: &'a mut Tap,
-    out: &'a mpsc::Sender<ReaderEvent>,
+    out: &'a mut dyn EventSink,
     decoder: Decoder,
     buf: Box<[u8]>,
     last_frame_at: Instant,
@@ -74,7 +73,7 @@ pub struct Session<'a, P: Port> {
 }
 
 impl<'a, P: Port> Session<'a, P> {
-    pub fn new(port: P, tap: &'a mut Tap, out: &'a mpsc::Sender<ReaderEvent>) -> Self {
+    pub fn new(port: P, tap: &'a mut Tap, out: &'a mut dyn EventSink) -> Self {
         Session {
             port,
             tap,
@@ -157,18 +156,16 @@ impl<'a, P: Port> Session<'a, P> {
         }
     }
 
-    /// Hands the reads-stage events to the daemon, oldest first. Cancel-safe: an event leaves
-    /// the tap only with a reserved slot in the channel.
-    pub async fn forward_events(&mut self) {
-        while self.tap.has_events() {
-            match self.out.reserve().await {
-                Ok(permit) => {
-                    let e = self.tap.next_event().expect("has_events");
-                    permit.send(ReaderEvent::Read(e));
-                }
-                // Nobody listens any more: drop them.
-                Err(_) => while self.tap.next_event().is_some() {},
-            }
+    /// Hands an event to the daemon there and then (the sink runs the pipeline: a tag read is
+    /// estimated and published before the port is read again).
+    pub fn event(&mut self, e: ReaderEvent) {
+        self.out.event(e);
+    }
+
+    /// The reads-stage events, oldest first, to the sink (see [`Session::event`]).
+    pub fn forward_events(&mut self) {
+        while let Some(e) = self.tap.next_event() {
+            self.out.event(ReaderEvent::Read(e));
         }
     }
 
@@ -196,7 +193,7 @@ impl<'a, P: Port> Session<'a, P> {
         let deadline = Instant::now() + timeout;
         loop {
             let frame = self.next_frame(deadline).await;
-            self.forward_events().await;
+            self.forward_events();
             let Some(frame) = frame? else {
                 return Err(TransportError::Timeout {
                     what: command_name(cmd),
@@ -236,7 +233,7 @@ impl<'a, P: Port> Session<'a, P> {
         let deadline = Instant::now() + timeout;
         loop {
             let frame = self.next_frame(deadline).await;
-            self.forward_events().await;
+            self.forward_events();
             match frame? {
                 None => return Ok(false),
                 Some(f) if is_stop_ack(&f) => {

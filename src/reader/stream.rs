@@ -41,7 +41,7 @@ pub async fn run<P: Port>(
     shutdown: &mut watch::Receiver<bool>,
 ) -> Result<Stopped, ReaderError> {
     loop {
-        s.forward_events().await;
+        s.forward_events();
         let deadline = s.last_frame_at() + silence;
         let frame = tokio::select! {
             biased;
@@ -59,13 +59,13 @@ pub async fn run<P: Port>(
         };
         match frame.frame().opcode() {
             op::BOOT_FIRMWARE => {
-                s.forward_events().await;
+                s.forward_events();
                 return Err(ReaderError::Reset {
                     during: "while streaming",
                 });
             }
             op::MULTI_PROTOCOL_TAG_OP if is_stop_ack(&frame) => {
-                s.forward_events().await;
+                s.forward_events();
                 return Err(ReaderError::Protocol(
                     "the module stopped streaming on its own".into(),
                 ));
