@@ -21,14 +21,16 @@
 //!   [`Server::from_systemd`] takes a socket-activated listener by its `FileDescriptorName=`.
 
 use std::collections::{BTreeMap, VecDeque};
-use std::io;
-use std::os::fd::{AsRawFd, FromRawFd, RawFd};
+use std::io::{self, Read, Write};
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
 use std::os::unix::fs::{FileTypeExt, MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use tokio::io::unix::AsyncFd;
+use tokio::io::Interest;
 use tokio::net::{UnixListener, UnixStream};
 use tokio::sync::{watch, Notify};
 use tokio::task::{JoinHandle, JoinSet};
@@ -165,9 +167,61 @@ impl Shared {
     }
 }
 
+/// A client's socket. Registered with the reactor for reading only: lines go out from
+/// [`Server::publish`] by a plain non-blocking write, and a registration for writing too would
+/// wake the daemon each time the client has read a line (a writable edge), one wake-up per
+/// object for nothing (issue 6). Only while lines wait in the client's queue does its task
+/// register a second descriptor of the socket for writing ([`ClientSocket::writer`]).
+struct ClientSocket {
+    io: AsyncFd<std::os::unix::net::UnixStream>,
+}
+
+impl ClientSocket {
+    fn new(stream: UnixStream) -> io::Result<ClientSocket> {
+        let std = stream.into_std()?;
+        std.set_nonblocking(true)?;
+        Ok(ClientSocket {
+            // SAFETY: the AsyncFd owns the stream, so the descriptor stays open as long as it
+            // is registered.
+            io: unsafe { AsyncFd::register_with_interest(std, Interest::READABLE) }?,
+        })
+    }
+
+    fn try_write(&self, bytes: &[u8]) -> io::Result<usize> {
+        (&*self.io.get_ref()).write(bytes)
+    }
+
+    /// A request's bytes; `Ok(None)` when there are none after all (readiness cleared).
+    async fn read(&self, buf: &mut [u8]) -> io::Result<Option<usize>> {
+        let mut guard = self.io.readable().await?;
+        match guard.try_io(|s| (&*s.get_ref()).read(buf)) {
+            Ok(r) => r.map(Some),
+            Err(_would_block) => Ok(None),
+        }
+    }
+
+    /// The same socket under a second descriptor, registered for writing only.
+    fn writer(&self) -> io::Result<AsyncFd<OwnedFd>> {
+        // SAFETY: F_DUPFD_CLOEXEC on a descriptor this socket keeps open; the new descriptor
+        // is checked and then owned by the OwnedFd.
+        let fd = unsafe { libc::fcntl(self.raw_fd(), libc::F_DUPFD_CLOEXEC, 0) };
+        if fd < 0 {
+            return Err(io::Error::last_os_error());
+        }
+        // SAFETY: `fd` was just returned by fcntl and nothing else owns it.
+        let fd = unsafe { OwnedFd::from_raw_fd(fd) };
+        // SAFETY: the AsyncFd owns the descriptor: open as long as it is registered.
+        Ok(unsafe { AsyncFd::register_with_interest(fd, Interest::WRITABLE) }?)
+    }
+
+    fn raw_fd(&self) -> RawFd {
+        self.io.get_ref().as_raw_fd()
+    }
+}
+
 /// One connected client, shared by its task and [`Server::publish`].
 struct Peer {
-    stream: UnixStream,
+    stream: ClientSocket,
     conn: Mutex<Conn>,
     /// `publish` queued the first line after an empty queue, or the client missed too much:
     /// the task has something to do. Not signalled when a line went straight out.
@@ -391,9 +445,9 @@ fn prepare_path(path: &Path) -> Result<(), SocketError> {
 /// tokio's cached readiness, which may not have seen the hang-up yet: a client that closed
 /// would then have been kept, its task and descriptor held, until an object it wanted failed
 /// to write (forever if it watched nothing).
-fn peer_closed(stream: &UnixStream) -> bool {
+fn peer_closed(stream: &ClientSocket) -> bool {
     let mut pfd = libc::pollfd {
-        fd: stream.as_raw_fd(),
+        fd: stream.raw_fd(),
         events: libc::POLLOUT,
         revents: 0,
     };
@@ -433,10 +487,13 @@ async fn accept_loop(
         tokio::select! {
             _ = shutdown.changed() => break,
             r = listener.accept() => match r {
-                Ok((stream, _)) => {
-                    let reg = Registered::new(shared.clone(), stream);
-                    clients.spawn(client(reg, shutdown.clone()));
-                }
+                Ok((stream, _)) => match ClientSocket::new(stream) {
+                    Ok(stream) => {
+                        let reg = Registered::new(shared.clone(), stream);
+                        clients.spawn(client(reg, shutdown.clone()));
+                    }
+                    Err(e) => tracing::warn!("socket client not served: {e}"),
+                },
                 Err(e) => {
                     // E.g. out of descriptors: keep serving the others, try again shortly.
                     tracing::warn!("socket accept failed: {e}");
@@ -496,7 +553,7 @@ struct Registered {
 }
 
 impl Registered {
-    fn new(shared: Arc<Shared>, stream: UnixStream) -> Registered {
+    fn new(shared: Arc<Shared>, stream: ClientSocket) -> Registered {
         // The banner first: everything published from now on goes after it.
         let mut conn = Conn::new(shared.opts.queue);
         conn.push_own(&Object::Version(Version::current()));
@@ -537,6 +594,8 @@ async fn client(mut reg: Registered, mut shutdown: watch::Receiver<bool>) {
     let stream = &peer.stream;
     let mut buf = vec![0u8; MAX_LINE];
     let mut hangup_check: Option<tokio::time::Interval> = None;
+    // Registered for writing while lines are queued (see [`ClientSocket`]).
+    let mut writer: Option<AsyncFd<OwnedFd>> = None;
     loop {
         let (pending, may_read) = {
             let c = peer.conn.lock().expect("conn lock");
@@ -552,62 +611,63 @@ async fn client(mut reg: Registered, mut shutdown: watch::Receiver<bool>) {
             }
             (!c.out.is_empty(), c.reading && c.out.len() < c.cap)
         };
+        if !pending {
+            writer = None;
+        } else if writer.is_none() {
+            match stream.writer() {
+                Ok(w) => writer = Some(w),
+                Err(e) => {
+                    tracing::warn!("socket client: {e}: disconnected");
+                    break;
+                }
+            }
+        }
         tokio::select! {
             biased;
             _ = shutdown.changed() => {
                 // Hand over what was published before the stop (the daemon's last DEVICE,
                 // say) if the client takes it within a short while.
-                let _ = tokio::time::timeout(SHUTDOWN_FLUSH, async {
-                    loop {
-                        if peer.conn.lock().expect("conn lock").out.is_empty() {
-                            break;
+                if let Some(w) = &writer {
+                    let _ = tokio::time::timeout(SHUTDOWN_FLUSH, async {
+                        while !peer.conn.lock().expect("conn lock").out.is_empty() {
+                            if !flush_when_writable(w, &peer).await {
+                                break;
+                            }
                         }
-                        if stream.writable().await.is_err()
-                            || peer.conn.lock().expect("conn lock").flush(stream).is_err()
-                        {
-                            break;
-                        }
-                    }
-                })
-                .await;
+                    })
+                    .await;
+                }
                 break;
             }
-            r = stream.writable(), if pending => {
-                let mut c = peer.conn.lock().expect("conn lock");
-                if r.is_err() || c.flush(stream).is_err() {
+            ok = async { flush_when_writable(writer.as_ref().unwrap(), &peer).await }, if pending => {
+                if !ok {
                     break;
                 }
-                c.resume_if_caught_up();
+                peer.conn.lock().expect("conn lock").resume_if_caught_up();
             }
-            r = stream.readable(), if may_read => {
-                if r.is_err() {
-                    break;
-                }
-                match stream.try_read(&mut buf) {
-                    Ok(0) => {
-                        peer.conn.lock().expect("conn lock").reading = false;
-                        // Closed, not only shut for sending (`socat` after its input ends):
-                        // hang up now. Otherwise a client with nothing queued (or watching
-                        // nothing) would hold its task and descriptor until the next object
-                        // it wants fails to write, perhaps never.
-                        if peer_closed(stream) {
-                            break;
-                        }
-                        // Only its sending side, so far (or the close is on its way: tokio's
-                        // write half shuts down before the socket is closed). Look again now
-                        // and then; nothing else would wake this task for a client that
-                        // watches nothing.
-                        hangup_check = Some(tokio::time::interval(HANGUP_CHECK));
+            r = stream.read(&mut buf), if may_read => match r {
+                Ok(None) => {}
+                Ok(Some(0)) => {
+                    peer.conn.lock().expect("conn lock").reading = false;
+                    // Closed, not only shut for sending (`socat` after its input ends): hang
+                    // up now. Otherwise a client with nothing queued (or watching nothing)
+                    // would hold its task and descriptor until the next object it wants
+                    // fails to write, perhaps never.
+                    if peer_closed(stream) {
+                        break;
                     }
-                    Ok(n) => {
-                        let mut c = peer.conn.lock().expect("conn lock");
-                        c.on_bytes(&buf[..n], &shared);
-                        reg.reads = c.policy.reads;
-                    }
-                    Err(e) if e.kind() == io::ErrorKind::WouldBlock => {}
-                    Err(_) => break,
+                    // Only its sending side, so far (or the close is on its way: tokio's write
+                    // half shuts down before the socket is closed). Look again now and then;
+                    // nothing else would wake this task for a client that watches nothing.
+                    hangup_check = Some(tokio::time::interval(HANGUP_CHECK));
                 }
-            }
+                Ok(Some(n)) => {
+                    let mut c = peer.conn.lock().expect("conn lock");
+                    c.on_bytes(&buf[..n], &shared);
+                    reg.reads = c.policy.reads;
+                }
+                Err(_) => break,
+            },
             _ = async { hangup_check.as_mut().unwrap().tick().await }, if hangup_check.is_some() => {
                 if peer_closed(stream) {
                     break;
@@ -616,6 +676,23 @@ async fn client(mut reg: Registered, mut shutdown: watch::Receiver<bool>) {
             () = peer.queued.notified() => {}
         }
     }
+}
+
+/// Waits until the socket takes bytes, then writes what is queued as far as it goes. False
+/// when the client is gone.
+async fn flush_when_writable(writer: &AsyncFd<OwnedFd>, peer: &Peer) -> bool {
+    let Ok(mut guard) = writer.writable().await else {
+        return false;
+    };
+    let mut c = peer.conn.lock().expect("conn lock");
+    if c.flush(&peer.stream).is_err() {
+        return false;
+    }
+    if !c.out.is_empty() {
+        // The socket would block: wait for the next writable edge.
+        guard.clear_ready();
+    }
+    true
 }
 
 impl Conn {
@@ -656,7 +733,7 @@ impl Conn {
     /// was empty and is not, it has missed more than `max_dropped`, or the write failed.
     fn deliver(
         &mut self,
-        stream: &UnixStream,
+        stream: &ClientSocket,
         kind: Kind,
         pair: Option<&str>,
         bytes: &[u8],
@@ -709,7 +786,7 @@ impl Conn {
     }
 
     /// Writes queued lines until the socket would block or the queue is empty.
-    fn flush(&mut self, stream: &UnixStream) -> io::Result<()> {
+    fn flush(&mut self, stream: &ClientSocket) -> io::Result<()> {
         while let Some(front) = self.out.front() {
             let bytes = front.bytes();
             match stream.try_write(&bytes[self.off..]) {

@@ -1,0 +1,141 @@
+//! What a read costs with cold caches, stage by stage: the live daemon sleeps about 6 ms between
+//! two reads, and on this VM the core's caches have lost its working set by then (a wake-up
+//! reads each line back from far away: 500 lines cost 19.7 µs after such a sleep, 0.4 µs hot;
+//! benches/PERFORMANCE.md). So what a read's path costs live is mostly how much code and data
+//! it touches, which the hot benchmarks do not show. This replays a capture record by record,
+//! once hot and once with the core's caches (L1, L2: `EVICT_MB`, default 8) overwritten before
+//! every record, and prints per stage the p50 / p99 µs over the records that gave a `DIST`:
+//!
+//! - `reads`: bytes to reads-stage events (the decoder, [`m6e_track::reads::ReadPipeline`]);
+//! - `pipeline`: events to output objects (the tracker, the bank step, the objects);
+//! - `json`: the objects serialised, as [`m6e_track::output::socket::Server::publish`] does;
+//! - `send`: the line written to a UNIX socket (a socket pair, read back after the timing).
+//!
+//! `cargo run --release --example bench_cold -- [CAPTURE]` (default `fixtures/run1.bin`, with
+//! its header's configuration and n_f = `BENCH_NF`, default 200). Not a CI step; run it pinned
+//! (`taskset -c 1`). Its figures are for comparing builds; the live figure is `bench_latency`'s.
+
+use std::io::{Read, Write};
+use std::os::unix::net::UnixStream;
+use std::path::Path;
+use std::time::Instant;
+
+use m6e_track::output::objects::Object;
+use m6e_track::pipeline::Pipeline;
+use m6e_track::reads::{ReadEvent, ReadPipeline};
+use m6e_track::track::Tracker;
+
+/// Per-record timings, µs: reads, pipeline, json, send.
+type Stages = [f64; 4];
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    sorted[((sorted.len() as f64 - 1.0) * p).round() as usize]
+}
+
+fn main() {
+    let path = std::env::args()
+        .nth(1)
+        .unwrap_or_else(|| "fixtures/run1.bin".into());
+    let n_f: u32 = std::env::var("BENCH_NF").map_or(200, |s| s.parse().expect("BENCH_NF"));
+    let evict_mb: usize = std::env::var("EVICT_MB").map_or(8, |s| s.parse().expect("EVICT_MB"));
+    let mut reader = m6e_track::replay::open(Path::new(&path)).expect("the capture");
+    let header = reader.header().clone();
+    let loaded = m6e_track::config::load_from(
+        None,
+        Some((&path, &header.text)),
+        Path::new("/nonexistent/m6e-track.toml"),
+    )
+    .expect("the capture's configuration");
+    let mut cfg = loaded.config;
+    for p in &mut cfg.pairs {
+        p.filter.hypotheses = n_f;
+    }
+    let mut records = Vec::new();
+    while let Some(r) = reader.next_record().expect("reading the capture") {
+        records.push(r);
+    }
+
+    let mut evict = vec![0u8; evict_mb << 20];
+    let mut results = Vec::new();
+    for cold in [false, true] {
+        let tracker = Tracker::from_config(&cfg).expect("a tracker");
+        let mut pipeline = Pipeline::new(tracker, false, header.started_unix_us);
+        let mut reads = ReadPipeline::new();
+        let (mut tx, mut rx) = UnixStream::pair().expect("a socket pair");
+        rx.set_nonblocking(true).unwrap();
+        let mut events: Vec<ReadEvent> = Vec::new();
+        let mut objects: Vec<Object> = Vec::new();
+        let mut line = Vec::with_capacity(512);
+        let mut sink = [0u8; 1 << 16];
+        let mut timed: Vec<Stages> = Vec::new();
+        for (k, rec) in records.iter().enumerate() {
+            if cold {
+                // Overwrite the core's caches: one write per 64-byte line, a different value
+                // each time so that nothing can be skipped.
+                for i in (0..evict.len()).step_by(64) {
+                    evict[i] = evict[i].wrapping_add(k as u8 | 1);
+                }
+            }
+            events.clear();
+            objects.clear();
+            let t0 = Instant::now();
+            reads.push(rec.dir.frame_direction(), rec.t_us, &rec.bytes, &mut |e| {
+                events.push(e)
+            });
+            let t1 = Instant::now();
+            for e in &events {
+                pipeline.on_event(e, &mut |o| objects.push(o));
+            }
+            let t2 = Instant::now();
+            let mut dists = 0;
+            for o in &objects {
+                line.clear();
+                o.write_json(&mut line);
+                line.push(b'\n');
+                dists += usize::from(matches!(o, Object::Dist(_)));
+            }
+            let t3 = Instant::now();
+            if !objects.is_empty() {
+                tx.write_all(&line).unwrap();
+            }
+            let t4 = Instant::now();
+            while rx.read(&mut sink).is_ok_and(|n| n > 0) {}
+            if dists > 0 {
+                let us = |a: Instant, b: Instant| b.duration_since(a).as_secs_f64() * 1e6;
+                timed.push([us(t0, t1), us(t1, t2), us(t2, t3), us(t3, t4)]);
+            }
+        }
+        results.push((cold, timed));
+    }
+    std::hint::black_box(&evict);
+
+    println!(
+        "cost per read that gave a DIST, µs, p50 / p99 ({path}, n_f = {n_f}, caches overwritten \
+         with {evict_mb} MB before each record when cold)"
+    );
+    println!(
+        "{:<6} {:>6} {:>15} {:>15} {:>15} {:>15} {:>15}",
+        "", "reads", "reads stage", "pipeline", "json", "send", "total"
+    );
+    for (cold, timed) in &results {
+        let mut cols = Vec::new();
+        for s in 0..5 {
+            let mut v: Vec<f64> = timed
+                .iter()
+                .map(|t| if s == 4 { t.iter().sum() } else { t[s] })
+                .collect();
+            v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+            cols.push(format!(
+                "{:>6.2} / {:>6.2}",
+                percentile(&v, 0.5),
+                percentile(&v, 0.99)
+            ));
+        }
+        println!(
+            "{:<6} {:>6} {}",
+            if *cold { "cold" } else { "hot" },
+            timed.len(),
+            cols.join(" ")
+        );
+    }
+}
