@@ -188,13 +188,13 @@ impl ClientSocket {
     }
 
     fn try_write(&self, bytes: &[u8]) -> io::Result<usize> {
-        (&*self.io.get_ref()).write(bytes)
+        self.io.get_ref().write(bytes)
     }
 
     /// A request's bytes; `Ok(None)` when there are none after all (readiness cleared).
     async fn read(&self, buf: &mut [u8]) -> io::Result<Option<usize>> {
         let mut guard = self.io.readable().await?;
-        match guard.try_io(|s| (&*s.get_ref()).read(buf)) {
+        match guard.try_io(|s| s.get_ref().read(buf)) {
             Ok(r) => r.map(Some),
             Err(_would_block) => Ok(None),
         }
