@@ -145,16 +145,38 @@ impl AsyncWrite for Stamped {
         if self.mute.load(Ordering::SeqCst) {
             return Poll::Ready(Ok(buf.len()));
         }
+        // Whether this write ends tag frames is found out before the write, so that the
+        // harness's own decoding is not in the window it measures. (The fake writes whole
+        // frames; a short write, never seen, would be decoded again after it.)
+        let this = &mut *self;
+        let mut probe = this.decoder.clone();
+        probe.feed(buf);
+        let mut tags = 0;
+        while let Some(f) = probe.next_frame() {
+            tags += usize::from(matches!(
+                StreamMessage::parse(&f),
+                Ok(StreamMessage::Tag(_))
+            ));
+        }
         let called = Instant::now();
-        let r = Pin::new(&mut self.io).poll_write(cx, buf);
+        let r = Pin::new(&mut this.io).poll_write(cx, buf);
+        let returned = Instant::now();
         if let Poll::Ready(Ok(n)) = r {
-            let returned = Instant::now();
-            let this = &mut *self;
-            this.decoder.feed(&buf[..n]);
-            while let Some(f) = this.decoder.next_frame() {
-                if let Ok(StreamMessage::Tag(_)) = StreamMessage::parse(&f) {
-                    this.frames.lock().unwrap().push((called, returned));
+            if n == buf.len() {
+                this.decoder = probe;
+            } else {
+                tags = 0;
+                this.decoder.feed(&buf[..n]);
+                while let Some(f) = this.decoder.next_frame() {
+                    tags += usize::from(matches!(
+                        StreamMessage::parse(&f),
+                        Ok(StreamMessage::Tag(_))
+                    ));
                 }
+            }
+            let mut frames = this.frames.lock().unwrap();
+            for _ in 0..tags {
+                frames.push((called, returned));
             }
         }
         r

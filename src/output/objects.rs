@@ -88,7 +88,7 @@ pub enum TrackState {
 }
 
 /// `DIST`: one accepted probe read and the estimate after it.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, PartialEq, Serialize)]
 pub struct Dist {
     pub pair: String,
     /// Seconds on the run's clock.
@@ -112,6 +112,46 @@ pub struct Dist {
     pub phase: i32,
     pub freq: u32,
     pub ant: u8,
+}
+
+impl Clone for Dist {
+    fn clone(&self) -> Dist {
+        let mut d = Dist {
+            pair: String::new(),
+            time: None,
+            ..*self
+        };
+        d.pair.clone_from(&self.pair);
+        d.time.clone_from(&self.time);
+        d
+    }
+
+    /// Reuses `self`'s strings: the socket server keeps each pair's last `DIST` this way, with
+    /// no allocation per object.
+    fn clone_from(&mut self, source: &Dist) {
+        let Dist {
+            pair,
+            t,
+            time,
+            d,
+            d_sd,
+            v,
+            v_sd,
+            state,
+            hyp,
+            hyps,
+            conf,
+            rssi,
+            phase,
+            freq,
+            ant,
+        } = source;
+        self.pair.clone_from(pair);
+        self.time.clone_from(time);
+        (self.t, self.d, self.d_sd, self.v, self.v_sd) = (*t, *d, *d_sd, *v, *v_sd);
+        (self.state, self.hyp, self.hyps, self.conf) = (*state, *hyp, *hyps, *conf);
+        (self.rssi, self.phase, self.freq, self.ant) = (*rssi, *phase, *freq, *ant);
+    }
 }
 
 /// `READ`: one decoded tag read.
@@ -244,12 +284,42 @@ pub fn rfc3339_micros(started_unix_us: i64, t_us: u64) -> String {
     let days = secs.div_euclid(86_400);
     let sod = secs.rem_euclid(86_400);
     let (y, m, d) = civil_from_days(days);
-    format!(
-        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}.{micros:06}Z",
-        sod / 3600,
-        (sod / 60) % 60,
-        sod % 60
-    )
+    if !(0..=9999).contains(&y) {
+        // Not a date this daemon runs at; the general formatter pads the same way.
+        return format!(
+            "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}.{micros:06}Z",
+            sod / 3600,
+            (sod / 60) % 60,
+            sod % 60
+        );
+    }
+    // By hand: one of these per DIST, and `format!` costs several times more.
+    let mut b = [0u8; 27];
+    let mut put = |at: usize, width: usize, mut v: u64| {
+        for k in (at..at + width).rev() {
+            b[k] = b'0' + (v % 10) as u8;
+            v /= 10;
+        }
+    };
+    put(0, 4, y as u64);
+    put(5, 2, u64::from(m));
+    put(8, 2, u64::from(d));
+    put(11, 2, (sod / 3600) as u64);
+    put(14, 2, ((sod / 60) % 60) as u64);
+    put(17, 2, (sod % 60) as u64);
+    put(20, 6, micros as u64);
+    for (at, c) in [
+        (4, b'-'),
+        (7, b'-'),
+        (10, b'T'),
+        (13, b':'),
+        (16, b':'),
+        (19, b'.'),
+        (26, b'Z'),
+    ] {
+        b[at] = c;
+    }
+    String::from_utf8(b.to_vec()).expect("ASCII digits and separators")
 }
 
 /// Days since 1970-01-01 to (year, month, day) in the proleptic Gregorian calendar
@@ -273,6 +343,54 @@ mod tests {
     use crate::reads::{Epc, ReadSource};
 
     #[test]
+    fn dist_clone_from_copies_every_field_and_keeps_the_buffers() {
+        let a = Dist {
+            pair: "gripper".into(),
+            t: 1.5,
+            time: Some("2026-12-14T22:49:56.500000Z".into()),
+            d: 0.12,
+            d_sd: 0.01,
+            v: -0.3,
+            v_sd: 0.02,
+            state: TrackState::Tracking,
+            hyp: 7,
+            hyps: 9,
+            conf: 0.8,
+            rssi: -52,
+            phase: 120,
+            freq: 866_300,
+            ant: 1,
+        };
+        let mut b = Dist {
+            pair: "another pair".into(),
+            t: 0.0,
+            time: Some("1970-01-01T00:00:00.000000Z".into()),
+            d: 0.0,
+            d_sd: 0.0,
+            v: 0.0,
+            v_sd: 0.0,
+            state: TrackState::Lost,
+            hyp: 0,
+            hyps: 0,
+            conf: 0.0,
+            rssi: 0,
+            phase: 0,
+            freq: 0,
+            ant: 0,
+        };
+        let (pair_buf, time_buf) = (b.pair.as_ptr(), b.time.as_ref().unwrap().as_ptr());
+        b.clone_from(&a);
+        assert_eq!(b, a);
+        assert_eq!(a.clone(), a);
+        assert_eq!(b.pair.as_ptr(), pair_buf, "pair's buffer reused");
+        assert_eq!(
+            b.time.as_ref().unwrap().as_ptr(),
+            time_buf,
+            "time's buffer reused"
+        );
+    }
+
+    #[test]
     fn rfc3339_known_instants() {
         assert_eq!(rfc3339_micros(0, 0), "1970-01-01T00:00:00.000000Z");
         // 2000-02-29T12:34:56.789012Z = 951827696.789012 s
@@ -285,6 +403,27 @@ mod tests {
             rfc3339_micros(1_797_288_595_000_000, 1_500_000),
             "2026-12-14T22:49:56.500000Z"
         );
+        // Before 1970, and past year 9999 (the general formatter's path).
+        assert_eq!(rfc3339_micros(-1, 0), "1969-12-31T23:59:59.999999Z");
+        assert_eq!(
+            rfc3339_micros(253_402_300_800_000_000, 0),
+            "10000-01-01T00:00:00.000000Z"
+        );
+        // Every day of four years (a leap day among them) against the general formatter.
+        for day in 0..(4 * 366i64) {
+            let us = (1_704_067_200 + day * 86_400 + day * 37 % 86_400) * 1_000_000 + day * 997;
+            let secs = us.div_euclid(1_000_000);
+            let (y, m, d) = civil_from_days(secs.div_euclid(86_400));
+            let sod = secs.rem_euclid(86_400);
+            let want = format!(
+                "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}.{:06}Z",
+                sod / 3600,
+                (sod / 60) % 60,
+                sod % 60,
+                us.rem_euclid(1_000_000)
+            );
+            assert_eq!(rfc3339_micros(us, 0), want);
+        }
     }
 
     #[test]
