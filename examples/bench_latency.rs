@@ -15,6 +15,7 @@
 //!
 //! `cargo run --release --example bench_latency -- [READS [READS_PER_S [BIN]]]`
 //! (defaults 10000 reads at 170/s: about a minute). Prints p50 / p99 / max.
+//! `BENCH_LATENCY_APPEND=FILE` appends each timed read's two latencies (µs) to FILE.
 
 use std::io::BufRead;
 use std::os::fd::AsRawFd;
@@ -445,6 +446,21 @@ hypotheses = {n_f}
     let inside_call = from_return_signed.iter().filter(|&&x| x < 0.0).count();
     let from_return = sorted(from_return_signed.iter().map(|&x| x.max(0.0)).collect());
     let write_call = sorted(timed.iter().map(|((c, r), _)| us(c, r)).collect());
+    if let Ok(path) = std::env::var("BENCH_LATENCY_APPEND") {
+        // One line per timed read: µs from the write() call, µs from its return (≥ 0), for
+        // percentiles pooled over several runs (scripts/bench.sh with LATENCY_ROUNDS).
+        let mut out = String::new();
+        for ((c, r), d) in &timed {
+            out += &format!("{:.1} {:.1}\n", us(c, d), us(r, d).max(0.0));
+        }
+        use std::io::Write;
+        std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .and_then(|mut f| f.write_all(out.as_bytes()))
+            .expect("appending to BENCH_LATENCY_APPEND");
+    }
     println!(
         "added latency, tag frame's last byte into the pty -> DIST line read on the socket \
          (n_f = {n_f}, {rate:.0} reads/s, {} reads timed after {WARMUP} warm-up): \

@@ -15,7 +15,10 @@
 #     peak RSS, the CPU time per read of the daemon and of the harness, and the floor (the same
 #     path through a trivial relay instead of the daemon). The fake module, the daemon and the
 #     client share LATENCY_CPUS (default: the same one core; e.g. LATENCY_CPUS=0,1 to let the
-#     daemon run beside the other two).
+#     daemon run beside the other two); with LATENCY_ROUNDS=k (and BASE_BIN) the reads are split
+#     into k alternating rounds of each binary;
+#   - a read's path (reads stage, pipeline, JSON, socket write) replayed record by record with the
+#     caches overwritten before each, by stage (bench_cold).
 # Not a CI step (a few minutes). The capture goes to a temporary directory, removed after.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -82,13 +85,40 @@ if [ -n "${BASE_BIN:-}" ]; then
 fi
 
 echo
+echo "== a read's path with cold caches, stage by stage (what the live path pays per read)"
+"${PIN[@]}" target/release/examples/bench_cold
+
+echo
 echo "== added latency (live daemon on a pty, socket client)"
-"${LPIN[@]}" target/release/examples/bench_latency "$READS" 170 2>"$tmp/latency.err" ||
-    { cat "$tmp/latency.err" >&2; exit 1; }
-if [ -n "${BASE_BIN:-}" ]; then
-    echo "the same with BASE_BIN:"
-    "${LPIN[@]}" target/release/examples/bench_latency "$READS" 170 "$BASE_BIN" 2>"$tmp/latency.err" ||
-        { cat "$tmp/latency.err" >&2; exit 1; }
+# With BASE_BIN, the two binaries alternate in rounds of LATENCY_READS/ROUNDS reads: this VM's
+# speed drifts by tens of percent over minutes, so back-to-back runs would compare periods.
+ROUNDS=${LATENCY_ROUNDS:-1}
+for r in $(seq "$ROUNDS"); do
+    [ "$ROUNDS" -gt 1 ] && echo "round $r of $ROUNDS"
+    BENCH_LATENCY_APPEND="$tmp/lat.after" "${LPIN[@]}" target/release/examples/bench_latency \
+        $((READS / ROUNDS)) 170 2>"$tmp/latency.err" || { cat "$tmp/latency.err" >&2; exit 1; }
+    if [ -n "${BASE_BIN:-}" ]; then
+        echo "the same with BASE_BIN:"
+        BENCH_LATENCY_APPEND="$tmp/lat.before" "${LPIN[@]}" target/release/examples/bench_latency \
+            $((READS / ROUNDS)) 170 "$BASE_BIN" 2>"$tmp/latency.err" ||
+            { cat "$tmp/latency.err" >&2; exit 1; }
+    fi
+done
+pooled() { # FILE LABEL: p50/p99/max of both columns over every round
+    local n
+    n=$(wc -l <"$1")
+    for col in 1 2; do
+        sort -g -k"$col","$col" "$1" | awk -v c="$col" -v n="$n" -v l="$2" '
+            { v[NR] = $c }
+            END { i50 = int((n - 1) * 0.5 + 0.5) + 1; i99 = int((n - 1) * 0.99 + 0.5) + 1
+                  printf "%s, %d reads, from the write() %s: p50 %.0f µs, p99 %.0f µs, max %.0f µs\n",
+                      l, n, c == 1 ? "call (upper bound)" : "return (lower bound)", v[i50], v[i99], v[n] }'
+    done
+}
+if [ "$ROUNDS" -gt 1 ]; then
+    echo "pooled over the $ROUNDS rounds:"
+    pooled "$tmp/lat.after" "this build"
+    [ -n "${BASE_BIN:-}" ] && pooled "$tmp/lat.before" "BASE_BIN"
 fi
 echo "the floor: the same pty -> process -> socket path with a trivial relay for the daemon"
 "${LPIN[@]}" target/release/examples/bench_latency_floor "$READS" 170
