@@ -45,6 +45,7 @@
 //! No allocation after [`Bank::new`]: every buffer is sized there.
 
 mod io;
+mod live;
 mod lost;
 mod params;
 mod reseed;
@@ -61,6 +62,7 @@ pub use params::{BankError, BankParams, FilterKind, PhaseMode, MAX_WINDOW, PHASE
 use super::linalg::Cov2;
 use super::{Ekf, Filter, FilterError, Lanes, MeasNoise, Observation, Ukf};
 use crate::model::{wrap_mod_pi, Model, ModelParams};
+use live::LiveSet;
 use lost::{chi2_quantile, NOISE_SCALE_PRIOR_READS};
 use reseed::{GridTables, GRID, RESEED_CANDIDATES, SPAWN_EVERY_S};
 
@@ -77,7 +79,6 @@ struct Slot<F> {
     filter: F,
     /// Log-space weight w̄ (eqs. 12/20), relative to the leader (≤ 0).
     w: f64,
-    alive: bool,
     /// Reads since this slot was (re)seeded.
     age: u32,
     /// Re-seeded or spawned (on probation until `PROBATION_READS` reads), not an initial one.
@@ -104,6 +105,8 @@ pub struct HypothesisBank<F: Filter> {
     model: Model,
     params: BankParams,
     slots: Vec<Slot<F>>,
+    /// Which slots are live.
+    live: LiveSet,
     /// Per slot (same index).
     rings: Vec<NisRing>,
     /// The R the filters use now: `noise_base` times the inferred `noise_scale`.
@@ -249,7 +252,6 @@ impl<F: Filter> HypothesisBank<F> {
         let dummy = Slot {
             filter: F::init(params.d_min_m, 0.0, Cov2::diag(1.0, 1.0)),
             w: 0.0,
-            alive: false,
             age: 0,
             fresh: false,
             reseeded: false,
@@ -274,6 +276,7 @@ impl<F: Filter> HypothesisBank<F> {
             phase_undecided: params.phase == PhaseMode::Auto,
             first_reads: Vec::with_capacity(PHASE_AUTO_READS),
             slots: vec![dummy; n],
+            live: LiveSet::new(n),
             rings: vec![ring; n],
             noise,
             noise_base: noise,
@@ -330,11 +333,11 @@ impl<F: Filter> HypothesisBank<F> {
             let d = p.d_min_m + span * (i as f64 + 0.5) / n as f64;
             s.filter = F::init(d, 0.0, cov);
             s.w = 0.0;
-            s.alive = true;
             s.age = 0;
             s.fresh = false;
             s.reseeded = false;
         }
+        self.live.fill();
         self.t_prev = None;
         self.t_spawn = None;
         self.reads_since_reseed = 0;
@@ -355,7 +358,7 @@ impl<F: Filter> HypothesisBank<F> {
     /// a slot whose `age` restarted was re-seeded and begins a new trajectory).
     pub fn hypothesis(&self, i: usize) -> Option<HypothesisView> {
         let s = self.slots.get(i)?;
-        s.alive.then(|| {
+        self.live.contains(i).then(|| {
             let [d_m, v_mps] = s.filter.mean();
             HypothesisView {
                 d_m,
@@ -463,10 +466,9 @@ impl<F: Filter> HypothesisBank<F> {
         // the model's floor) by the reference filter, one by one.
         let lanes = &mut self.lanes;
         lanes.clear();
-        for (i, s) in self.slots.iter().enumerate() {
-            if s.alive {
-                lanes.push(i as u32, s.filter.mean(), s.filter.cov());
-            }
+        for i in self.live.iter() {
+            let s = &self.slots[i];
+            lanes.push(i as u32, s.filter.mean(), s.filter.cov());
         }
         F::step_lanes(lanes, dt, q_vv, &obs, &ch, &self.noise);
         for j in 0..lanes.len() {
@@ -485,7 +487,7 @@ impl<F: Filter> HypothesisBank<F> {
                     let d = s.filter.mean()[0];
                     // Outside the physical range, or knowing nothing any more.
                     if d < floor || d > ceiling || s.filter.cov().dd > span2 {
-                        s.alive = false;
+                        self.live.set(i, false);
                         self.counters.out_of_range += 1;
                         dropped = true;
                         continue;
@@ -504,7 +506,7 @@ impl<F: Filter> HypothesisBank<F> {
                 Err(FilterError::NotPositiveDefinite)
                 | Err(FilterError::NonFinite)
                 | Err(FilterError::SingularInnovation) => {
-                    s.alive = false;
+                    self.live.set(i, false);
                     self.counters.filter_errors += 1;
                     dropped = true;
                 }
@@ -553,16 +555,16 @@ impl<F: Filter> HypothesisBank<F> {
     }
 
     fn live(&self) -> usize {
-        self.slots.iter().filter(|s| s.alive).count()
+        self.live.count()
     }
 
     /// Weight (relative to `wmax`, unnormalised) of the live hypotheses that put the distance
     /// where the selected one does, within 2σ of the two together: a "motion changed" sibling
     /// that shares the weight at a turn does not make the distance any less certain.
     fn agreement(&self, d_m: f64, var_dd: f64, wmax: f64) -> f64 {
-        self.slots
+        self.live
             .iter()
-            .filter(|h| h.alive)
+            .map(|i| &self.slots[i])
             .filter(|h| {
                 let dd = h.filter.mean()[0] - d_m;
                 dd * dd <= 4.0 * (var_dd + h.filter.cov().dd).max(0.0)
@@ -579,14 +581,13 @@ impl<F: Filter> HypothesisBank<F> {
         // Relative to the largest live weight: after a re-seeding every weight can sit at the
         // floor (-1000 nats), where exp() underflows to 0 and 0/0 made `conf` NaN.
         let wmax = self
-            .slots
+            .live
             .iter()
-            .filter(|s| s.alive)
-            .fold(f64::NEG_INFINITY, |m, s| m.max(s.w));
+            .fold(f64::NEG_INFINITY, |m, i| m.max(self.slots[i].w));
         let mut total = 0.0;
         let mut hyps = 0u32;
-        for h in self.slots.iter().filter(|s| s.alive) {
-            total += (h.w - wmax).exp();
+        for i in self.live.iter() {
+            total += (self.slots[i].w - wmax).exp();
             hyps += 1;
         }
         let conf = ((s.w - wmax).exp() / total).clamp(0.0, 1.0);

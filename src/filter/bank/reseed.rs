@@ -159,13 +159,13 @@ impl<F: Filter> HypothesisBank<F> {
         for ci in 0..self.cands.len() {
             let d = self.cands[ci];
             // Already covered by a live hypothesis?
-            if self.slots.iter().any(|s| {
-                s.alive
-                    && (s.filter.mean()[0] - d).abs() <= 2.0 * s.filter.cov().dd.sqrt().max(step)
+            if self.live.iter().any(|i| {
+                let s = &self.slots[i];
+                (s.filter.mean()[0] - d).abs() <= 2.0 * s.filter.cov().dd.sqrt().max(step)
             }) {
                 continue;
             }
-            let slot = match self.slots.iter().position(|s| !s.alive) {
+            let slot = match self.live.first_dead() {
                 Some(i) => i,
                 None => {
                     let mut wi = None;
@@ -185,7 +185,7 @@ impl<F: Filter> HypothesisBank<F> {
             let s = &mut self.slots[slot];
             s.filter = F::init(d, 0.0, cov);
             s.w = -RESEED_PENALTY_NATS;
-            s.alive = true;
+            self.live.set(slot, true);
             s.age = 0;
             s.fresh = true;
             s.reseeded = true;
@@ -198,7 +198,7 @@ impl<F: Filter> HypothesisBank<F> {
     /// turns, instead of the selection overshooting.
     pub(super) fn spawn(&mut self) {
         let sel = self.selected;
-        let slot = match self.slots.iter().position(|s| !s.alive) {
+        let slot = match self.live.first_dead() {
             Some(i) => i,
             None => {
                 let mut wi = None;
@@ -221,7 +221,7 @@ impl<F: Filter> HypothesisBank<F> {
         let s = &mut self.slots[slot];
         s.filter = F::init(d, 0.0, Cov2::diag(p.dd, sv0 * sv0));
         s.w = -SPAWN_PENALTY_NATS;
-        s.alive = true;
+        self.live.set(slot, true);
         s.age = 0;
         s.fresh = true;
         s.reseeded = false;

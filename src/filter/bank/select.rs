@@ -20,10 +20,12 @@ impl<F: Filter> HypothesisBank<F> {
     /// Bounded log-weights: leader at 0, floor at W_FLOOR; prune the hopeless if asked.
     pub(super) fn rebase_and_prune(&mut self, wmax: f64) {
         let prune = self.params.prune.then_some(-self.params.prune_nats);
-        for s in self.slots.iter_mut().filter(|s| s.alive) {
+        let mut c = self.live.cursor();
+        while let Some(i) = c.next(&self.live) {
+            let s = &mut self.slots[i];
             s.w -= wmax;
             if s.w <= W_FLOOR || prune.is_some_and(|p| s.w < p) {
-                s.alive = false;
+                self.live.set(i, false);
                 self.counters.pruned += 1;
             }
         }
@@ -39,9 +41,10 @@ impl<F: Filter> HypothesisBank<F> {
     pub(super) fn select(&self) -> usize {
         let mut best = None;
         let mut bw = f64::NEG_INFINITY;
-        for (i, s) in self.slots.iter().enumerate() {
+        for i in self.live.iter() {
+            let s = &self.slots[i];
             let eligible = !s.fresh || s.age >= PROBATION_READS;
-            if s.alive && eligible && s.w > bw {
+            if eligible && s.w > bw {
                 bw = s.w;
                 best = Some(i);
             }
@@ -50,7 +53,7 @@ impl<F: Filter> HypothesisBank<F> {
         let cur = self.selected;
         let w = self.params.lost_window;
         let (c, b) = (&self.slots[cur], &self.slots[best]);
-        if best == cur || !b.reseeded || !c.alive || (c.age as usize) < w {
+        if best == cur || !b.reseeded || !self.live.contains(cur) || (c.age as usize) < w {
             return best;
         }
         let (dc, db) = (c.filter.mean()[0], b.filter.mean()[0]);
@@ -72,9 +75,9 @@ impl<F: Filter> HypothesisBank<F> {
     pub fn best_slot(&self) -> usize {
         let mut best = 0;
         let mut bw = f64::NEG_INFINITY;
-        for (i, s) in self.slots.iter().enumerate() {
-            if s.alive && s.w > bw {
-                bw = s.w;
+        for i in self.live.iter() {
+            if self.slots[i].w > bw {
+                bw = self.slots[i].w;
                 best = i;
             }
         }
@@ -89,14 +92,16 @@ impl<F: Filter> HypothesisBank<F> {
         let (tol_d, tol_v) = (MERGE_SDS * p.dd.sqrt(), MERGE_SDS * p.vv.sqrt());
         let w_sel = self.slots[sel].w;
         let mut mass = 1.0; // in units of exp(w_sel)
-        for (i, s) in self.slots.iter_mut().enumerate() {
-            if i == sel || !s.alive {
+        let mut c = self.live.cursor();
+        while let Some(i) = c.next(&self.live) {
+            if i == sel {
                 continue;
             }
+            let s = &self.slots[i];
             let [d, v] = s.filter.mean();
             if (d - d0).abs() <= tol_d && (v - v0).abs() <= tol_v {
                 mass += (s.w - w_sel).exp();
-                s.alive = false;
+                self.live.set(i, false);
                 self.counters.merged += 1;
             }
         }
@@ -105,11 +110,11 @@ impl<F: Filter> HypothesisBank<F> {
             // leader (the selection is not always the leader, see `select`).
             self.slots[sel].w = w_sel + mass.ln();
             let wmax = self
-                .slots
+                .live
                 .iter()
-                .filter(|s| s.alive)
-                .fold(f64::NEG_INFINITY, |m, s| m.max(s.w));
-            for s in self.slots.iter_mut().filter(|s| s.alive) {
+                .fold(f64::NEG_INFINITY, |m, i| m.max(self.slots[i].w));
+            for i in self.live.iter() {
+                let s = &mut self.slots[i];
                 s.w = (s.w - wmax).max(W_FLOOR);
             }
         }
