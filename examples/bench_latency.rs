@@ -15,7 +15,8 @@
 //!
 //! `cargo run --release --example bench_latency -- [READS [READS_PER_S [BIN]]]`
 //! (defaults 10000 reads at 170/s: about a minute). Prints p50 / p99 / max.
-//! `BENCH_LATENCY_APPEND=FILE` appends each timed read's two latencies (µs) to FILE.
+//! `BENCH_LATENCY_APPEND=FILE` appends each timed read's two latencies (µs) to FILE;
+//! `BENCH_FAKE_NICE` (default 19) is the fake module's nice value (see `main`), `BENCH_NF` n_f.
 
 use std::io::BufRead;
 use std::os::fd::AsRawFd;
@@ -371,6 +372,22 @@ hypotheses = {n_f}
         })
     };
 
+    // BENCH_FAKE_NICE (default 19): the nice value of this thread, which runs the fake module
+    // (the client thread and the daemon were started before and keep 0). The fake stands for
+    // the reader, which in a deployment does not share the daemon's core: at 19 the pty's
+    // worker and the daemon take the core as soon as a frame is written, instead of waiting
+    // for the fake's own bookkeeping after the write (its timers and runtime, about 10 µs
+    // here). They then run inside the write() call, so only the upper bound means anything.
+    let fake_nice: i32 = std::env::var("BENCH_FAKE_NICE")
+        .map_or(19, |s| s.parse().expect("BENCH_FAKE_NICE"));
+    if fake_nice != 0 {
+        // SAFETY: setpriority on this thread's own id (Linux: per thread).
+        let r = unsafe {
+            libc::setpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t, fake_nice)
+        };
+        assert_eq!(r, 0, "setpriority: {}", std::io::Error::last_os_error());
+    }
+
     let want = reads + WARMUP;
     let started = Instant::now();
     let limit = Duration::from_secs_f64(want as f64 / rate * 2.0 + 30.0);
@@ -464,7 +481,8 @@ hypotheses = {n_f}
     println!(
         "added latency, tag frame's last byte into the pty -> DIST line read on the socket \
          (n_f = {n_f}, {rate:.0} reads/s, {} reads timed after {WARMUP} warm-up): \
-         p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs, from the fake's write() call (upper bound)",
+         p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs, from the fake's write() call (upper bound; \
+         fake at nice {fake_nice})",
         from_call.len(),
         percentile(&from_call, 0.5),
         percentile(&from_call, 0.99),

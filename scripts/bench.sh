@@ -16,7 +16,8 @@
 #     path through a trivial relay instead of the daemon). The fake module, the daemon and the
 #     client share LATENCY_CPUS (default: the same one core; e.g. LATENCY_CPUS=0,1 to let the
 #     daemon run beside the other two); with LATENCY_ROUNDS=k (and BASE_BIN) the reads are split
-#     into k alternating rounds of each binary;
+#     into k alternating rounds of each binary; the fake module runs at nice BENCH_FAKE_NICE
+#     (default 19: it stands for the reader, which does not share the daemon's core);
 #   - a read's path (reads stage, pipeline, JSON, socket write) replayed record by record with the
 #     caches overwritten before each, by stage (bench_cold).
 # Not a CI step (a few minutes). The capture goes to a temporary directory, removed after.
