@@ -378,8 +378,8 @@ hypotheses = {n_f}
     // worker and the daemon take the core as soon as a frame is written, instead of waiting
     // for the fake's own bookkeeping after the write (its timers and runtime, about 10 µs
     // here). They then run inside the write() call, so only the upper bound means anything.
-    let fake_nice: i32 = std::env::var("BENCH_FAKE_NICE")
-        .map_or(19, |s| s.parse().expect("BENCH_FAKE_NICE"));
+    let fake_nice: i32 =
+        std::env::var("BENCH_FAKE_NICE").map_or(19, |s| s.parse().expect("BENCH_FAKE_NICE"));
     if fake_nice != 0 {
         // SAFETY: setpriority on this thread's own id (Linux: per thread).
         let r = unsafe {

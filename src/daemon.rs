@@ -16,7 +16,7 @@ use tokio::sync::watch;
 
 use crate::config::{self, Config, ConfigError, Format};
 use crate::output::objects::Object;
-use crate::output::socket::{Server, ServerOptions, SocketError, FD_NAME};
+use crate::output::socket::{ReadsWanted, Server, ServerOptions, SocketError, FD_NAME};
 use crate::output::stdout::StdoutWriter;
 use crate::pipeline::{Pipeline, PipelineCounters};
 use crate::reader::{
@@ -69,8 +69,10 @@ impl DaemonError {
 /// Options of one live run beside the configuration.
 #[derive(Debug, Clone, Default)]
 pub struct LiveOptions {
-    /// Make `READ` objects (stdout with `--reads`, or socket clients that ask for them).
+    /// Make `READ` objects for every tag read (stdout with `--reads`).
     pub emit_reads: bool,
+    /// Make them also while a socket client asks for them.
+    pub reads_wanted: Option<ReadsWanted>,
     /// `--record FILE`.
     pub record: Option<PathBuf>,
     pub driver: DriverOptions,
@@ -125,6 +127,8 @@ pub async fn run_live<C: Connect>(
         state: String::from("connecting to the reader"),
         notifier,
         emit,
+        emit_reads: opts.emit_reads,
+        reads_wanted: opts.reads_wanted.clone(),
     });
     let (stop_tx, stop_rx) = watch::channel(false);
     let driver = Driver::new(
@@ -200,12 +204,17 @@ struct Live<'a> {
     state: String,
     notifier: &'a Notifier,
     emit: &'a mut dyn FnMut(&Object),
+    /// Always make `READ` objects (stdout carries them).
+    emit_reads: bool,
+    reads_wanted: Option<ReadsWanted>,
 }
 
 impl Live<'_> {
     fn on_event(&mut self, ev: ReaderEvent) {
         match ev {
             ReaderEvent::Read(e) => {
+                self.pipeline.reads =
+                    self.emit_reads || self.reads_wanted.as_ref().is_some_and(|r| r.now());
                 let emit = &mut *self.emit;
                 self.pipeline.on_event(&e, &mut |o| emit(&o));
             }
@@ -349,8 +358,9 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
         baud: cfg.serial.baud,
     };
     let opts = LiveOptions {
+        emit_reads: stdout_reads,
         // Socket clients may ask for READ objects at any time.
-        emit_reads: stdout_reads || server.is_some(),
+        reads_wanted: server.as_ref().map(Server::reads_wanted),
         record: args.record.clone(),
         driver: DriverOptions::default(),
     };

@@ -21,7 +21,7 @@ pub const EPC_MAX_BYTES: usize = 62;
 
 /// An EPC (the tag's identifier, without PC, XPC or tag CRC), stored inline so a read is `Copy`
 /// and routing it allocates nothing.
-#[derive(Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, PartialEq, Eq)]
 pub struct Epc {
     len: u8,
     bytes: [u8; EPC_MAX_BYTES],
@@ -47,7 +47,26 @@ impl Epc {
 
     /// Upper-case hex, as in the `READ` object's `epc` field.
     pub fn to_hex(&self) -> String {
-        self.to_string()
+        let mut s = String::with_capacity(2 * self.len as usize);
+        self.hex_into(&mut s);
+        s
+    }
+
+    /// By table, not `format!` per byte: this runs for every `READ` object.
+    fn hex_into(&self, s: &mut String) {
+        const HEX: &[u8; 16] = b"0123456789ABCDEF";
+        for &b in self.as_bytes() {
+            s.push(char::from(HEX[usize::from(b >> 4)]));
+            s.push(char::from(HEX[usize::from(b & 0x0F)]));
+        }
+    }
+}
+
+impl std::hash::Hash for Epc {
+    /// The bytes in use only (the rest is always zero, so `Eq` agrees): the tracker looks every
+    /// read's EPC up, and hashing all 62 bytes cost more than the lookup.
+    fn hash<H: std::hash::Hasher>(&self, state: &mut H) {
+        self.as_bytes().hash(state);
     }
 }
 
@@ -63,10 +82,9 @@ impl Default for Epc {
 
 impl fmt::Display for Epc {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        for b in self.as_bytes() {
-            write!(f, "{b:02X}")?;
-        }
-        Ok(())
+        let mut s = String::with_capacity(2 * EPC_MAX_BYTES);
+        self.hex_into(&mut s);
+        f.write_str(&s)
     }
 }
 
@@ -540,6 +558,39 @@ mod tests {
         let epc: Epc = "e28011700000020a0b0c0d01".parse().unwrap();
         assert_eq!(epc.as_bytes().len(), 12);
         assert_eq!(epc.to_hex(), "E28011700000020A0B0C0D01");
+    }
+
+    #[test]
+    fn epc_hex_and_hash_cover_every_byte_value_and_length() {
+        use std::collections::hash_map::DefaultHasher;
+        use std::hash::{Hash, Hasher};
+        let hash = |e: &Epc| {
+            let mut h = DefaultHasher::new();
+            e.hash(&mut h);
+            h.finish()
+        };
+        let all: Vec<u8> = (0..=255).collect();
+        for chunk in all
+            .chunks(EPC_MAX_BYTES)
+            .chain([&[][..], &[0u8; EPC_MAX_BYTES][..]])
+        {
+            let epc = Epc::from_slice(chunk).unwrap();
+            let want: String = chunk.iter().map(|b| format!("{b:02X}")).collect();
+            assert_eq!(epc.to_hex(), want);
+            assert_eq!(epc.to_string(), want);
+            if !chunk.is_empty() {
+                let again: Epc = want.parse().unwrap();
+                assert_eq!(again, epc);
+                assert_eq!(hash(&again), hash(&epc));
+            }
+        }
+        // A shorter EPC that is a prefix of a longer one is another EPC.
+        let (a, b) = (
+            Epc::from_slice(&[1, 2]).unwrap(),
+            Epc::from_slice(&[1, 2, 0]).unwrap(),
+        );
+        assert_ne!(a, b);
+        assert_ne!(hash(&a), hash(&b));
     }
 
     #[test]

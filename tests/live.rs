@@ -110,6 +110,7 @@ async fn run_reader(
         m6e_track::reader::Clock::start(),
         LiveOptions {
             emit_reads: false,
+            reads_wanted: None,
             record: None,
             driver,
         },

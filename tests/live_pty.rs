@@ -387,3 +387,88 @@ async fn a_killed_daemon_leaves_a_readable_recording() {
         "{replayed} vs {live_dists}"
     );
 }
+
+/// A socket client gets `READ` objects exactly while it asks for them: the daemon makes them
+/// only then (it asks the server before each read), not for every read in case someone does.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_socket_client_gets_reads_only_while_it_asks_for_them() {
+    use tokio::io::{AsyncBufReadExt, AsyncWriteExt};
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("m6e");
+    let sock = dir.path().join("m6e.sock");
+    let cfg = dir.path().join("m6e-track.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[serial]\nport = \"{}\"\n[reader]\nregion = \"NA2\"\npower_dbm = 20.0\n\
+             [[pair]]\nname = \"gripper\"\nprobe_epc = \"{PROBE}\"\n",
+            link.display()
+        ),
+    )
+    .unwrap();
+    let fake: Fake = Arc::new(tokio::sync::Mutex::new(FakeModule::new(
+        FakeOptions::stationary(PROBE.parse::<Epc>().unwrap(), 0.1),
+    )));
+    let (task, _slave) = plug(&fake, &link);
+    let mut child = Command::new(BIN)
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--socket")
+        .arg(&sock)
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    let stream = loop {
+        match tokio::net::UnixStream::connect(&sock).await {
+            Ok(s) => break s,
+            Err(_) if start.elapsed() < Duration::from_secs(10) => {
+                tokio::time::sleep(Duration::from_millis(20)).await
+            }
+            Err(e) => panic!("connecting: {e}"),
+        }
+    };
+    let (rd, mut wr) = stream.into_split();
+    let mut lines = tokio::io::BufReader::new(rd).lines();
+    // Classes of the next `n` DIST lines' worth of objects, up to and including the n-th DIST.
+    async fn until_dists(
+        lines: &mut tokio::io::Lines<tokio::io::BufReader<tokio::net::unix::OwnedReadHalf>>,
+        n: usize,
+    ) -> Vec<String> {
+        let mut classes = Vec::new();
+        let mut dists = 0;
+        while dists < n {
+            let line = tokio::time::timeout(Duration::from_secs(10), lines.next_line())
+                .await
+                .expect("an object within 10 s")
+                .unwrap()
+                .expect("the daemon keeps the socket open");
+            let v: serde_json::Value = serde_json::from_str(&line).unwrap();
+            let class = v["class"].as_str().unwrap().to_string();
+            dists += usize::from(class == "DIST");
+            classes.push(class);
+        }
+        classes
+    }
+    let count = |c: &[String], k: &str| c.iter().filter(|x| *x == k).count();
+    let before = until_dists(&mut lines, 20).await;
+    assert_eq!(count(&before, "READ"), 0, "{before:?}");
+    wr.write_all(b"?WATCH={\"reads\":true}\n").await.unwrap();
+    let asked = until_dists(&mut lines, 20).await;
+    let watch = asked
+        .iter()
+        .position(|c| c == "WATCH")
+        .expect("a WATCH reply");
+    // Every probe read is a READ and a DIST; the READ comes first.
+    assert!(count(&asked[watch..], "READ") >= 19, "{asked:?}");
+    wr.write_all(b"?WATCH={\"reads\":false}\n").await.unwrap();
+    let stopped = until_dists(&mut lines, 20).await;
+    let watch = stopped
+        .iter()
+        .position(|c| c == "WATCH")
+        .expect("a WATCH reply");
+    assert_eq!(count(&stopped[watch..], "READ"), 0, "{stopped:?}");
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    child.wait().unwrap();
+    task.abort();
+}

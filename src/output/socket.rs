@@ -147,8 +147,9 @@ struct Shared {
     /// The connected clients, in the order they connected.
     peers: Mutex<Vec<Arc<Peer>>>,
     clients: AtomicUsize,
-    /// Clients whose policy asks for `READ`: with none, reads are not even serialised.
-    readers: AtomicUsize,
+    /// Clients whose policy asks for `READ`: with none, reads are not even serialised (nor
+    /// made, by a daemon that asks [`Server::reads_wanted`]).
+    readers: Arc<AtomicUsize>,
     opts: ServerOptions,
     /// Where [`Server::publish`] serialises (kept: no allocation per object).
     scratch: Mutex<Vec<u8>>,
@@ -160,7 +161,7 @@ impl Shared {
             state: Mutex::new(State::default()),
             peers: Mutex::new(Vec::new()),
             clients: AtomicUsize::new(0),
-            readers: AtomicUsize::new(0),
+            readers: Arc::new(AtomicUsize::new(0)),
             opts,
             scratch: Mutex::new(Vec::with_capacity(512)),
         }
@@ -226,6 +227,16 @@ struct Peer {
     /// `publish` queued the first line after an empty queue, or the client missed too much:
     /// the task has something to do. Not signalled when a line went straight out.
     queued: Notify,
+}
+
+/// See [`Server::reads_wanted`].
+#[derive(Debug, Clone)]
+pub struct ReadsWanted(Arc<AtomicUsize>);
+
+impl ReadsWanted {
+    pub fn now(&self) -> bool {
+        self.0.load(Ordering::SeqCst) > 0
+    }
 }
 
 /// The running server. Dropping it stops it too; [`Server::shutdown`] also waits for the tasks.
@@ -356,6 +367,12 @@ impl Server {
                 peer.queued.notify_one();
             }
         }
+    }
+
+    /// Whether some client asks for `READ` objects now, to ask before making one: every tag
+    /// read would otherwise cost a `READ` object (its EPC in hex, its time) nobody reads.
+    pub fn reads_wanted(&self) -> ReadsWanted {
+        ReadsWanted(self.shared.readers.clone())
     }
 
     /// Clients connected now.
