@@ -8,8 +8,10 @@
 
 use std::time::Duration;
 
+use std::pin::Pin;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::time::Instant;
+
+use tokio::time::{Instant, Sleep};
 
 use super::error::{ReaderError, TransportError};
 use super::link::{Port, Tap};
@@ -60,6 +62,27 @@ pub fn is_stop_ack(frame: &OwnedFrame) -> bool {
             || f.status() == Some(Status::WRONG_DATA_LENGTH))
 }
 
+/// One read(): EOF and I/O errors (EIO when a USB adapter goes away) are transport errors.
+/// Cancel-safe: the bytes are handled after the only await.
+async fn read_chunk<P: Port>(
+    port: &mut P,
+    buf: &mut [u8],
+    tap: &mut Tap,
+    decoder: &mut Decoder,
+) -> Result<(), ReaderError> {
+    let n = port
+        .read(buf)
+        .await
+        .map_err(|source| TransportError::Io { op: "read", source })?;
+    if n == 0 {
+        return Err(TransportError::Eof.into());
+    }
+    let bytes = &buf[..n];
+    tap.on_read(bytes);
+    decoder.feed(bytes);
+    Ok(())
+}
+
 /// One open connection to the module.
 pub struct Session<'a, P: Port> {
     port: P,
@@ -68,13 +91,23 @@ pub struct Session<'a, P: Port> {
     decoder: Decoder,
     buf: Box<[u8]>,
     last_frame_at: Instant,
+    /// One timer for every wait of this session (a reply, the silence, a frame's gap), set
+    /// again only when a wait must end before the time it is set for (`armed`): while
+    /// streaming, the silence deadline moves with every frame, and a timer made and dropped
+    /// per read cost the read path more than decoding it (issue 6).
+    timer: Pin<Box<Sleep>>,
+    armed: Instant,
     /// A start command went out on this connection (a shutdown then sends a stop).
     pub(crate) start_sent: bool,
 }
 
 impl<'a, P: Port> Session<'a, P> {
     pub fn new(port: P, tap: &'a mut Tap, out: &'a mut dyn EventSink) -> Self {
+        // Far enough for any wait; the first wait sets it.
+        let armed = Instant::now() + Duration::from_secs(24 * 3600);
         Session {
+            timer: Box::pin(tokio::time::sleep_until(armed)),
+            armed,
             port,
             tap,
             out,
@@ -116,23 +149,6 @@ impl<'a, P: Port> Session<'a, P> {
         Ok(())
     }
 
-    /// One read(): EOF and I/O errors (EIO when a USB adapter goes away) are transport errors.
-    /// Cancel-safe: the bytes are handled after the only await.
-    async fn read_chunk(&mut self) -> Result<(), ReaderError> {
-        let n = self
-            .port
-            .read(&mut self.buf)
-            .await
-            .map_err(|source| TransportError::Io { op: "read", source })?;
-        if n == 0 {
-            return Err(TransportError::Eof.into());
-        }
-        let bytes = &self.buf[..n];
-        self.tap.on_read(bytes);
-        self.decoder.feed(bytes);
-        Ok(())
-    }
-
     /// The next complete frame, or `None` when `deadline` passes first. Cancel-safe.
     ///
     /// Only this session's framing gives up an incomplete frame after [`FRAME_GAP`]; the reads
@@ -148,10 +164,32 @@ impl<'a, P: Port> Session<'a, P> {
             }
             let gap = (self.decoder.pending() > 0).then(|| Instant::now() + FRAME_GAP);
             let until = gap.map_or(deadline, |g| g.min(deadline));
-            match tokio::time::timeout_at(until, self.read_chunk()).await {
-                Err(_) if gap.is_some_and(|g| g <= deadline) => self.decoder.finish(),
-                Err(_) => return Ok(None),
-                Ok(r) => r?,
+            if self.armed > until {
+                self.timer.as_mut().reset(until);
+                self.armed = until;
+            }
+            let Session {
+                port,
+                tap,
+                decoder,
+                buf,
+                timer,
+                ..
+            } = self;
+            tokio::select! {
+                biased;
+                r = read_chunk(port, buf, tap, decoder) => r?,
+                () = timer.as_mut() => {
+                    if Instant::now() < until {
+                        // Set for an earlier wait: this one goes on.
+                        self.timer.as_mut().reset(until);
+                        self.armed = until;
+                    } else if gap.is_some_and(|g| g <= deadline) {
+                        self.decoder.finish();
+                    } else {
+                        return Ok(None);
+                    }
+                }
             }
         }
     }

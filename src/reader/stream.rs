@@ -40,12 +40,14 @@ pub async fn run<P: Port>(
     stop_timeout: Duration,
     shutdown: &mut watch::Receiver<bool>,
 ) -> Result<Stopped, ReaderError> {
+    // One future for the whole stream (not one per frame, each registering with the channel).
+    let mut stop = std::pin::pin!(wait_shutdown(shutdown));
     loop {
         s.forward_events();
         let deadline = s.last_frame_at() + silence;
         let frame = tokio::select! {
             biased;
-            () = wait_shutdown(shutdown) => {
+            () = &mut stop => {
                 let acked = s.stop_and_drain(stop_timeout).await?;
                 return Ok(Stopped { acked });
             }
