@@ -328,12 +328,9 @@ stale_after_s = 30.0
     }
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_killed_daemon_leaves_a_readable_recording() {
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("m6e");
-    let rec = dir.path().join("crash.bin");
-    let cfg = dir.path().join("m6e-track.toml");
+/// `m6e-track.toml` in `dir`: the reader at `link` (NA2, 20 dBm), one pair on [`PROBE`].
+fn one_pair_config(dir: &Path, link: &Path) -> std::path::PathBuf {
+    let cfg = dir.join("m6e-track.toml");
     std::fs::write(
         &cfg,
         format!(
@@ -343,9 +340,23 @@ async fn a_killed_daemon_leaves_a_readable_recording() {
         ),
     )
     .unwrap();
-    let fake: Fake = Arc::new(tokio::sync::Mutex::new(FakeModule::new(
-        FakeOptions::stationary(PROBE.parse::<Epc>().unwrap(), 0.1),
-    )));
+    cfg
+}
+
+/// A fake module with the probe at `d_m` from its target, still.
+fn stationary_fake(d_m: f64) -> Fake {
+    Arc::new(tokio::sync::Mutex::new(FakeModule::new(
+        FakeOptions::stationary(PROBE.parse::<Epc>().unwrap(), d_m),
+    )))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_killed_daemon_leaves_a_readable_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("m6e");
+    let rec = dir.path().join("crash.bin");
+    let cfg = one_pair_config(dir.path(), &link);
+    let fake = stationary_fake(0.1);
     let (task, _slave) = plug(&fake, &link);
     let mut child = Command::new(BIN)
         .arg("--config")
@@ -396,19 +407,8 @@ async fn a_socket_client_gets_reads_only_while_it_asks_for_them() {
     let dir = tempfile::tempdir().unwrap();
     let link = dir.path().join("m6e");
     let sock = dir.path().join("m6e.sock");
-    let cfg = dir.path().join("m6e-track.toml");
-    std::fs::write(
-        &cfg,
-        format!(
-            "[serial]\nport = \"{}\"\n[reader]\nregion = \"NA2\"\npower_dbm = 20.0\n\
-             [[pair]]\nname = \"gripper\"\nprobe_epc = \"{PROBE}\"\n",
-            link.display()
-        ),
-    )
-    .unwrap();
-    let fake: Fake = Arc::new(tokio::sync::Mutex::new(FakeModule::new(
-        FakeOptions::stationary(PROBE.parse::<Epc>().unwrap(), 0.1),
-    )));
+    let cfg = one_pair_config(dir.path(), &link);
+    let fake = stationary_fake(0.1);
     let (task, _slave) = plug(&fake, &link);
     let mut child = Command::new(BIN)
         .arg("--config")

@@ -1,184 +1,40 @@
-//! The UNIX socket server: NDJSON objects to any number of clients, one-line requests back
-//! (DESIGN.md "Output objects"; requests in [`super::request`]).
-//!
-//! - Every client first gets `VERSION`, then by default `DIST`, `PAIR`, `DEVICE` and `STATUS`;
-//!   `READ` and a pair filter on request (`?WATCH=`); `?POLL;` answers with the last `DIST` of
-//!   each pair, `?DEVICES;` with the known readers.
-//! - [`Server::publish`] never waits: it serialises the object once and, for each client that
-//!   wants it and has nothing queued, writes it to the socket there and then (non-blocking:
-//!   the line is readable before `publish` returns, with no task in between; this is the
-//!   latency path of issue 6). What does not fit goes to the client's own queue of at most
-//!   `queue` objects, which the client's task writes as the socket takes it. A client that
-//!   does not read fills the kernel's socket buffer and then its queue; from then on it misses
-//!   objects, counted exactly, until its queue has drained to half; then it gets
-//!   `LAG {"dropped":n}` and the stream resumes. A client that misses more than `max_dropped`
-//!   objects in a row is disconnected. Nobody else is slowed.
-//! - Requests: lines of at most [`MAX_LINE`] bytes. A longer line gets `ERROR` and is skipped up
-//!   to its newline (never buffered); a bad request gets `ERROR`; the client stays. While a
-//!   client's queue is full its requests are not read (so requests cannot grow the queue either).
-//! - The socket file gets mode 0660. [`Server::bind`] removes a stale socket file (nobody answers
-//!   a connect), refuses one a live daemon serves, and refuses symlinks and non-sockets.
-//!   [`Server::from_systemd`] takes a socket-activated listener by its `FileDescriptorName=`.
+//! One client of the socket server: its socket ([`ClientSocket`], registered for reading only),
+//! its queue of lines and its requests ([`Conn`]), and its task ([`run`]), which writes what
+//! [`Server::publish`](super::Server::publish) could not and reads the client's requests.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::VecDeque;
 use std::io::{self, Read, Write};
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
-use std::os::unix::fs::{FileTypeExt, MetadataExt, PermissionsExt};
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use tokio::io::unix::AsyncFd;
 use tokio::io::Interest;
-use tokio::net::{UnixListener, UnixStream};
+use tokio::net::UnixStream;
 use tokio::sync::{watch, Notify};
-use tokio::task::{JoinHandle, JoinSet};
 
-use super::objects::{Device, Devices, Dist, ErrorObj, Lag, Object, Poll, Version};
-use super::request::{self, Policy, Request, MAX_LINE};
-use crate::config::OutputConfig;
-
-/// Mode of the socket file: the daemon's user and group read and write.
-pub const SOCKET_MODE: u32 = 0o660;
+use super::{Kind, Line, Shared};
+use crate::output::objects::{Devices, ErrorObj, Lag, Object, Poll, Version};
+use crate::output::request::{self, Policy, Request, MAX_LINE};
 
 /// How often a client that shut its sending side is asked whether it has closed.
 const HANGUP_CHECK: Duration = Duration::from_millis(100);
+
 /// At shutdown, how long each client may take to receive what is queued for it.
 const SHUTDOWN_FLUSH: Duration = Duration::from_millis(500);
-
-/// The `FileDescriptorName=` of `systemd/m6e-track.socket`.
-pub const FD_NAME: &str = "m6e-track";
-
-/// Per-client bounds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ServerOptions {
-    /// Objects queued per client before it starts missing objects.
-    pub queue: usize,
-    /// A client that misses more than this many objects in a row is disconnected.
-    pub max_dropped: u64,
-}
-
-impl Default for ServerOptions {
-    fn default() -> Self {
-        ServerOptions::from(&OutputConfig::default())
-    }
-}
-
-impl From<&OutputConfig> for ServerOptions {
-    fn from(o: &OutputConfig) -> Self {
-        ServerOptions {
-            queue: o.client_queue.max(1),
-            max_dropped: o.client_max_dropped,
-        }
-    }
-}
-
-/// Why the socket could not be served.
-#[derive(Debug, thiserror::Error)]
-pub enum SocketError {
-    #[error("{0}: is a symbolic link; refusing to serve a socket there")]
-    Symlink(PathBuf),
-    #[error("{0}: exists and is not a socket; refusing to replace it")]
-    NotSocket(PathBuf),
-    #[error(
-        "{path}: its directory {} is writable by anyone and not sticky (mode {mode:04o}): \
-         anyone could replace the socket; refusing to serve it there (use a directory only \
-         the daemon may write, or one with the sticky bit, as /tmp)", dir.display()
-    )]
-    InsecureDir {
-        path: PathBuf,
-        dir: PathBuf,
-        mode: u32,
-    },
-    #[error("{0}: a live daemon already serves this socket")]
-    InUse(PathBuf),
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: io::Error },
-    #[error("socket activation: {0}")]
-    Activation(String),
-}
-
-impl SocketError {
-    /// The configured path cannot be served as it is: retrying cannot help (the daemon exits
-    /// with status 2, which the service unit does not restart).
-    pub fn is_config(&self) -> bool {
-        matches!(
-            self,
-            SocketError::Symlink(_) | SocketError::NotSocket(_) | SocketError::InsecureDir { .. }
-        )
-    }
-}
-
-fn io_err(path: &Path) -> impl FnOnce(io::Error) -> SocketError + '_ {
-    move |source| SocketError::Io {
-        path: path.to_path_buf(),
-        source,
-    }
-}
-
-/// What the client filter needs to know about a published object.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Kind {
-    Dist,
-    Pair,
-    Device,
-    Status,
-    Read,
-}
-
-/// A published object, serialised once for all clients.
-#[derive(Debug)]
-struct Line {
-    kind: Kind,
-    pair: Option<String>,
-    /// Compact JSON and `\n`.
-    bytes: Box<[u8]>,
-}
-
-#[derive(Default)]
-struct State {
-    last_dist: BTreeMap<String, Dist>,
-    devices: BTreeMap<String, Device>,
-}
-
-struct Shared {
-    state: Mutex<State>,
-    /// The connected clients, in the order they connected.
-    peers: Mutex<Vec<Arc<Peer>>>,
-    clients: AtomicUsize,
-    /// Clients whose policy asks for `READ`: with none, reads are not even serialised (nor
-    /// made, by a daemon that asks [`Server::reads_wanted`]).
-    readers: Arc<AtomicUsize>,
-    opts: ServerOptions,
-    /// Where [`Server::publish`] serialises (kept: no allocation per object).
-    scratch: Mutex<Vec<u8>>,
-}
-
-impl Shared {
-    fn new(opts: ServerOptions) -> Shared {
-        Shared {
-            state: Mutex::new(State::default()),
-            peers: Mutex::new(Vec::new()),
-            clients: AtomicUsize::new(0),
-            readers: Arc::new(AtomicUsize::new(0)),
-            opts,
-            scratch: Mutex::new(Vec::with_capacity(512)),
-        }
-    }
-}
 
 /// A client's socket. Registered with the reactor for reading only: lines go out from
 /// [`Server::publish`] by a plain non-blocking write, and a registration for writing too would
 /// wake the daemon each time the client has read a line (a writable edge), one wake-up per
 /// object for nothing (issue 6). Only while lines wait in the client's queue does its task
 /// register a second descriptor of the socket for writing ([`ClientSocket::writer`]).
-struct ClientSocket {
+pub(super) struct ClientSocket {
     io: AsyncFd<std::os::unix::net::UnixStream>,
 }
 
 impl ClientSocket {
-    fn new(stream: UnixStream) -> io::Result<ClientSocket> {
+    pub(super) fn new(stream: UnixStream) -> io::Result<ClientSocket> {
         let std = stream.into_std()?;
         std.set_nonblocking(true)?;
         Ok(ClientSocket {
@@ -221,240 +77,12 @@ impl ClientSocket {
 }
 
 /// One connected client, shared by its task and [`Server::publish`].
-struct Peer {
-    stream: ClientSocket,
-    conn: Mutex<Conn>,
+pub(super) struct Peer {
+    pub(super) stream: ClientSocket,
+    pub(super) conn: Mutex<Conn>,
     /// `publish` queued the first line after an empty queue, or the client missed too much:
     /// the task has something to do. Not signalled when a line went straight out.
-    queued: Notify,
-}
-
-/// See [`Server::reads_wanted`].
-#[derive(Debug, Clone)]
-pub struct ReadsWanted(Arc<AtomicUsize>);
-
-impl ReadsWanted {
-    pub fn now(&self) -> bool {
-        self.0.load(Ordering::SeqCst) > 0
-    }
-}
-
-/// The running server. Dropping it stops it too; [`Server::shutdown`] also waits for the tasks.
-pub struct Server {
-    shared: Arc<Shared>,
-    shutdown: watch::Sender<bool>,
-    accept: Option<JoinHandle<()>>,
-    /// The socket file we created, with its inode, to remove at shutdown if it is still ours.
-    bound: Option<(PathBuf, u64, u64)>,
-}
-
-impl Server {
-    /// Serves a socket at `path` (mode 0660). Must be called inside a tokio runtime.
-    pub fn bind(path: &Path, opts: ServerOptions) -> Result<Server, SocketError> {
-        prepare_path(path)?;
-        let listener = UnixListener::bind(path).map_err(io_err(path))?;
-        std::fs::set_permissions(path, std::fs::Permissions::from_mode(SOCKET_MODE))
-            .map_err(io_err(path))?;
-        let meta = std::fs::symlink_metadata(path).map_err(io_err(path))?;
-        let mut server = Server::start(listener, opts);
-        server.bound = Some((path.to_path_buf(), meta.dev(), meta.ino()));
-        Ok(server)
-    }
-
-    /// The listener systemd passed under `name` ([`FD_NAME`] for our socket unit); `Ok(None)`
-    /// when the process was not socket-activated. A single unnamed descriptor is accepted too.
-    pub fn from_systemd(name: &str, opts: ServerOptions) -> Result<Option<Server>, SocketError> {
-        let fds = crate::systemd::listen_fds_from_env().map_err(SocketError::Activation)?;
-        if fds.is_empty() {
-            return Ok(None);
-        }
-        let fd = match fds.iter().find(|f| f.name.as_deref() == Some(name)) {
-            Some(f) => f.fd,
-            None if fds.len() == 1 && fds[0].name.is_none() => fds[0].fd,
-            None => {
-                let names: Vec<_> = fds.iter().filter_map(|f| f.name.clone()).collect();
-                return Err(SocketError::Activation(format!(
-                    "no descriptor named {name:?} (passed: {names:?}); set FileDescriptorName={name}"
-                )));
-            }
-        };
-        let listener = listener_from_fd(fd)?;
-        Server::from_listener(listener, opts).map(Some)
-    }
-
-    /// Serves an already bound and listening socket (e.g. passed in by a supervisor).
-    pub fn from_listener(
-        listener: std::os::unix::net::UnixListener,
-        opts: ServerOptions,
-    ) -> Result<Server, SocketError> {
-        let path = PathBuf::from("<listener>");
-        listener.set_nonblocking(true).map_err(io_err(&path))?;
-        let listener = UnixListener::from_std(listener).map_err(io_err(&path))?;
-        Ok(Server::start(listener, opts))
-    }
-
-    fn start(listener: UnixListener, opts: ServerOptions) -> Server {
-        let shared = Arc::new(Shared::new(opts));
-        let (shutdown, shutdown_rx) = watch::channel(false);
-        let accept = tokio::spawn(accept_loop(listener, shared.clone(), shutdown_rx));
-        Server {
-            shared,
-            shutdown,
-            accept: Some(accept),
-            bound: None,
-        }
-    }
-
-    /// Hands `obj` to every client that wants it, without waiting for any. Only the data classes
-    /// are published (`DIST`, `PAIR`, `DEVICE`, `STATUS`, `READ`); others are ignored. The last
-    /// `DIST` of each pair and every `DEVICE` are kept for `?POLL;` and `?DEVICES;`.
-    pub fn publish(&self, obj: &Object) {
-        let (kind, pair) = {
-            let mut state = self.shared.state.lock().expect("state lock");
-            match obj {
-                Object::Dist(d) => {
-                    match state.last_dist.get_mut(&d.pair) {
-                        Some(last) => last.clone_from(d),
-                        None => {
-                            state.last_dist.insert(d.pair.clone(), d.clone());
-                        }
-                    }
-                    (Kind::Dist, Some(d.pair.as_str()))
-                }
-                Object::Pair(p) => (Kind::Pair, Some(p.pair.as_str())),
-                Object::Device(d) => {
-                    state.devices.insert(d.path.clone(), d.clone());
-                    (Kind::Device, None)
-                }
-                Object::Status(_) => (Kind::Status, None),
-                Object::Read(_) => (Kind::Read, None),
-                _ => return,
-            }
-        };
-        if self.shared.clients.load(Ordering::SeqCst) == 0
-            || (kind == Kind::Read && self.shared.readers.load(Ordering::SeqCst) == 0)
-        {
-            return;
-        }
-        let peers = self.shared.peers.lock().expect("peers lock");
-        let mut bytes = self.shared.scratch.lock().expect("scratch lock");
-        bytes.clear();
-        obj.write_json(&mut bytes);
-        bytes.push(b'\n');
-        // Made once, for the clients that must queue the line.
-        let mut queued: Option<Arc<Line>> = None;
-        for peer in peers.iter() {
-            let mut c = peer.conn.lock().expect("conn lock");
-            let line = || {
-                queued
-                    .get_or_insert_with(|| {
-                        Arc::new(Line {
-                            kind,
-                            pair: pair.map(str::to_string),
-                            bytes: bytes.as_slice().into(),
-                        })
-                    })
-                    .clone()
-            };
-            if c.deliver(
-                &peer.stream,
-                kind,
-                pair,
-                &bytes,
-                line,
-                self.shared.opts.max_dropped,
-            ) {
-                peer.queued.notify_one();
-            }
-        }
-    }
-
-    /// Whether some client asks for `READ` objects now, to ask before making one: every tag
-    /// read would otherwise cost a `READ` object (its EPC in hex, its time) nobody reads.
-    pub fn reads_wanted(&self) -> ReadsWanted {
-        ReadsWanted(self.shared.readers.clone())
-    }
-
-    /// Clients connected now.
-    pub fn clients(&self) -> usize {
-        self.shared.clients.load(Ordering::SeqCst)
-    }
-
-    /// The socket file this server created, if it bound one.
-    pub fn path(&self) -> Option<&Path> {
-        self.bound.as_ref().map(|(p, _, _)| p.as_path())
-    }
-
-    /// Stops accepting, hands each client what was published before (as far as it takes it
-    /// within 0.5 s: the daemon's last `DEVICE`), disconnects the clients, waits (at most
-    /// about 1 s) for the tasks, and
-    /// removes the socket file if it created it and it is still the same file.
-    pub async fn shutdown(mut self) {
-        let _ = self.shutdown.send(true);
-        if let Some(accept) = self.accept.take() {
-            let _ = accept.await;
-        }
-        self.remove_socket_file();
-    }
-
-    fn remove_socket_file(&mut self) {
-        if let Some((path, dev, ino)) = self.bound.take() {
-            if let Ok(m) = std::fs::symlink_metadata(&path) {
-                if m.dev() == dev && m.ino() == ino {
-                    let _ = std::fs::remove_file(&path);
-                }
-            }
-        }
-    }
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.shutdown.send(true);
-        self.remove_socket_file();
-    }
-}
-
-/// Refuses a directory anyone may write that is not sticky, symlinks, non-sockets and live
-/// sockets at `path`; removes a stale socket file.
-fn prepare_path(path: &Path) -> Result<(), SocketError> {
-    // In such a directory anyone can swap the socket for a symlink between the checks below
-    // and the chmod after bind (which follows symlinks), or remove it under a running daemon.
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    let mode = std::fs::metadata(dir).map_err(io_err(dir))?.mode();
-    if mode & 0o002 != 0 && mode & 0o1000 == 0 {
-        return Err(SocketError::InsecureDir {
-            path: path.to_path_buf(),
-            dir: dir.to_path_buf(),
-            mode: mode & 0o7777,
-        });
-    }
-    let meta = match std::fs::symlink_metadata(path) {
-        Ok(m) => m,
-        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(()),
-        Err(e) => return Err(io_err(path)(e)),
-    };
-    let ft = meta.file_type();
-    if ft.is_symlink() {
-        return Err(SocketError::Symlink(path.to_path_buf()));
-    }
-    if !ft.is_socket() {
-        return Err(SocketError::NotSocket(path.to_path_buf()));
-    }
-    match std::os::unix::net::UnixStream::connect(path) {
-        Ok(_) => Err(SocketError::InUse(path.to_path_buf())),
-        Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => {
-            tracing::info!("{}: removing a stale socket file", path.display());
-            match std::fs::remove_file(path) {
-                Err(e) if e.kind() != io::ErrorKind::NotFound => Err(io_err(path)(e)),
-                _ => Ok(()),
-            }
-        }
-        Err(e) => Err(io_err(path)(e)),
-    }
+    pub(super) queued: Notify,
 }
 
 /// After reading end of file: did the peer close its socket, not only shut its sending side?
@@ -473,60 +101,6 @@ fn peer_closed(stream: &ClientSocket) -> bool {
     n < 0 || pfd.revents & (libc::POLLHUP | libc::POLLERR) != 0
 }
 
-/// A passed descriptor as a listener, after checking it is a socket.
-fn listener_from_fd(fd: RawFd) -> Result<std::os::unix::net::UnixListener, SocketError> {
-    // SAFETY: fstat and fcntl on a descriptor number only read/modify its flags; a closed or
-    // invalid one makes them fail, which is checked.
-    let is_socket = unsafe {
-        let mut st: libc::stat = std::mem::zeroed();
-        libc::fstat(fd, &mut st) == 0 && (st.st_mode & libc::S_IFMT) == libc::S_IFSOCK
-    };
-    if !is_socket {
-        return Err(SocketError::Activation(format!(
-            "descriptor {fd} is not a socket"
-        )));
-    }
-    unsafe {
-        libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC);
-    }
-    // SAFETY: the service manager passed us this descriptor to own (sd_listen_fds(3)), and it
-    // is taken once: the environment names it only for this process.
-    Ok(unsafe { std::os::unix::net::UnixListener::from_raw_fd(fd) })
-}
-
-async fn accept_loop(
-    listener: UnixListener,
-    shared: Arc<Shared>,
-    mut shutdown: watch::Receiver<bool>,
-) {
-    let mut clients = JoinSet::new();
-    loop {
-        tokio::select! {
-            _ = shutdown.changed() => break,
-            r = listener.accept() => match r {
-                Ok((stream, _)) => match ClientSocket::new(stream) {
-                    Ok(stream) => {
-                        let reg = Registered::new(shared.clone(), stream);
-                        clients.spawn(client(reg, shutdown.clone()));
-                    }
-                    Err(e) => tracing::warn!("socket client not served: {e}"),
-                },
-                Err(e) => {
-                    // E.g. out of descriptors: keep serving the others, try again shortly.
-                    tracing::warn!("socket accept failed: {e}");
-                    tokio::time::sleep(Duration::from_millis(100)).await;
-                }
-            },
-            Some(_) = clients.join_next(), if !clients.is_empty() => {}
-        }
-    }
-    let _ = tokio::time::timeout(Duration::from_secs(1), async {
-        while clients.join_next().await.is_some() {}
-    })
-    .await;
-    clients.abort_all();
-}
-
 /// One queued line: a published object shared by all clients, or this client's own reply.
 enum Out {
     Shared(Arc<Line>),
@@ -542,7 +116,7 @@ impl Out {
     }
 }
 
-struct Conn {
+pub(super) struct Conn {
     out: VecDeque<Out>,
     /// Bytes of `out.front()` already written.
     off: usize,
@@ -563,14 +137,14 @@ struct Conn {
 
 /// A client in the list of peers and counted in `clients` (and in `readers` while it asks for
 /// reads), from its accept until this is dropped, however its task ends (or if it never ran).
-struct Registered {
+pub(super) struct Registered {
     shared: Arc<Shared>,
     peer: Arc<Peer>,
     reads: bool,
 }
 
 impl Registered {
-    fn new(shared: Arc<Shared>, stream: ClientSocket) -> Registered {
+    pub(super) fn new(shared: Arc<Shared>, stream: ClientSocket) -> Registered {
         // The banner first: everything published from now on goes after it.
         let mut conn = Conn::new(shared.opts.queue);
         conn.push_own(&Object::Version(Version::current()));
@@ -605,7 +179,7 @@ impl Drop for Registered {
 
 /// A client's task: writes what [`Server::publish`] queued for it as the socket takes it,
 /// reads its requests, and hangs up on it when it is gone or misses too much.
-async fn client(mut reg: Registered, mut shutdown: watch::Receiver<bool>) {
+pub(super) async fn run(mut reg: Registered, mut shutdown: watch::Receiver<bool>) {
     let shared = reg.shared.clone();
     let peer = reg.peer.clone();
     let stream = &peer.stream;
@@ -748,7 +322,7 @@ impl Conn {
     /// is queued before it (a short write queues the rest), else queued ([`Conn::offer`]).
     /// `line` makes the shared copy to queue. Returns whether the task must be woken: its queue
     /// was empty and is not, it has missed more than `max_dropped`, or the write failed.
-    fn deliver(
+    pub(super) fn deliver(
         &mut self,
         stream: &ClientSocket,
         kind: Kind,
@@ -901,6 +475,7 @@ impl Conn {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::output::socket::ServerOptions;
     use proptest::prelude::*;
 
     fn shared(queue: usize) -> Shared {
