@@ -6,11 +6,10 @@
 //! [`run_live`] is the loop, generic over the line ([`Connect`]) so tests drive it against the
 //! fake module; [`main`] is what `m6e-track` without `--replay` runs.
 
+use std::cell::RefCell;
 use std::future::Future;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
-
-use std::cell::RefCell;
 
 use tokio::sync::watch;
 

@@ -226,11 +226,6 @@ impl Tap {
         t_us
     }
 
-    /// Whether reads-stage events wait to be taken.
-    pub fn has_events(&self) -> bool {
-        !self.pending.is_empty()
-    }
-
     /// The oldest reads-stage event not yet taken.
     pub fn next_event(&mut self) -> Option<ReadEvent> {
         self.pending.pop_front()

@@ -6,11 +6,10 @@
 //! opcode 0x04 frame instead means the module was reset; 0x22 / 0x2F / 0x9D frames instead mean
 //! it is streaming. Anything else is a late reply to an earlier command and is skipped.
 
+use std::pin::Pin;
 use std::time::Duration;
 
-use std::pin::Pin;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
-
 use tokio::time::{Instant, Sleep};
 
 use super::error::{ReaderError, TransportError};
@@ -165,8 +164,7 @@ impl<'a, P: Port> Session<'a, P> {
             let gap = (self.decoder.pending() > 0).then(|| Instant::now() + FRAME_GAP);
             let until = gap.map_or(deadline, |g| g.min(deadline));
             if self.armed > until {
-                self.timer.as_mut().reset(until);
-                self.armed = until;
+                self.arm(until);
             }
             let Session {
                 port,
@@ -182,8 +180,7 @@ impl<'a, P: Port> Session<'a, P> {
                 () = timer.as_mut() => {
                     if Instant::now() < until {
                         // Set for an earlier wait: this one goes on.
-                        self.timer.as_mut().reset(until);
-                        self.armed = until;
+                        self.arm(until);
                     } else if gap.is_some_and(|g| g <= deadline) {
                         self.decoder.finish();
                     } else {
@@ -192,6 +189,11 @@ impl<'a, P: Port> Session<'a, P> {
                 }
             }
         }
+    }
+
+    fn arm(&mut self, at: Instant) {
+        self.timer.as_mut().reset(at);
+        self.armed = at;
     }
 
     /// Hands an event to the daemon there and then (the sink runs the pipeline: a tag read is

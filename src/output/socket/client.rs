@@ -4,7 +4,7 @@
 
 use std::collections::VecDeque;
 use std::io::{self, Read, Write};
-use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
+use std::os::fd::{AsRawFd, RawFd};
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -58,23 +58,19 @@ impl ClientSocket {
     }
 
     /// The same socket under a second descriptor, registered for writing only.
-    fn writer(&self) -> io::Result<AsyncFd<OwnedFd>> {
-        // SAFETY: F_DUPFD_CLOEXEC on a descriptor this socket keeps open; the new descriptor
-        // is checked and then owned by the OwnedFd.
-        let fd = unsafe { libc::fcntl(self.raw_fd(), libc::F_DUPFD_CLOEXEC, 0) };
-        if fd < 0 {
-            return Err(io::Error::last_os_error());
-        }
-        // SAFETY: `fd` was just returned by fcntl and nothing else owns it.
-        let fd = unsafe { OwnedFd::from_raw_fd(fd) };
+    fn writer(&self) -> io::Result<Writer> {
+        let dup = self.io.get_ref().try_clone()?;
         // SAFETY: the AsyncFd owns the descriptor: open as long as it is registered.
-        Ok(unsafe { AsyncFd::register_with_interest(fd, Interest::WRITABLE) }?)
+        Ok(unsafe { AsyncFd::register_with_interest(dup, Interest::WRITABLE) }?)
     }
 
     fn raw_fd(&self) -> RawFd {
         self.io.get_ref().as_raw_fd()
     }
 }
+
+/// A second descriptor of a client's socket, registered for writing only.
+type Writer = AsyncFd<std::os::unix::net::UnixStream>;
 
 /// One connected client, shared by its task and [`Server::publish`].
 pub(super) struct Peer {
@@ -154,7 +150,12 @@ impl Registered {
             queued: Notify::new(),
         });
         shared.clients.fetch_add(1, Ordering::SeqCst);
-        shared.peers.lock().expect("peers lock").push(peer.clone());
+        shared
+            .peers
+            .lock()
+            .expect("peers lock")
+            .list
+            .push(peer.clone());
         Registered {
             shared,
             peer,
@@ -169,6 +170,7 @@ impl Drop for Registered {
             .peers
             .lock()
             .expect("peers lock")
+            .list
             .retain(|p| !Arc::ptr_eq(p, &self.peer));
         self.shared.clients.fetch_sub(1, Ordering::SeqCst);
         if self.reads {
@@ -186,7 +188,7 @@ pub(super) async fn run(mut reg: Registered, mut shutdown: watch::Receiver<bool>
     let mut buf = vec![0u8; MAX_LINE];
     let mut hangup_check: Option<tokio::time::Interval> = None;
     // Registered for writing while lines are queued (see [`ClientSocket`]).
-    let mut writer: Option<AsyncFd<OwnedFd>> = None;
+    let mut writer: Option<Writer> = None;
     loop {
         let (pending, may_read) = {
             let c = peer.conn.lock().expect("conn lock");
@@ -271,7 +273,7 @@ pub(super) async fn run(mut reg: Registered, mut shutdown: watch::Receiver<bool>
 
 /// Waits until the socket takes bytes, then writes what is queued as far as it goes. False
 /// when the client is gone.
-async fn flush_when_writable(writer: &AsyncFd<OwnedFd>, peer: &Peer) -> bool {
+async fn flush_when_writable(writer: &Writer, peer: &Peer) -> bool {
     let Ok(mut guard) = writer.writable().await else {
         return false;
     };

@@ -140,26 +140,31 @@ struct State {
 
 struct Shared {
     state: Mutex<State>,
-    /// The connected clients, in the order they connected.
-    peers: Mutex<Vec<Arc<Peer>>>,
+    /// The connected clients, and where [`Server::publish`] serialises under the same lock.
+    peers: Mutex<Peers>,
     clients: AtomicUsize,
     /// Clients whose policy asks for `READ`: with none, reads are not even serialised (nor
     /// made, by a daemon that asks [`Server::reads_wanted`]).
     readers: Arc<AtomicUsize>,
     opts: ServerOptions,
-    /// Where [`Server::publish`] serialises (kept: no allocation per object).
-    scratch: Mutex<Vec<u8>>,
+}
+
+#[derive(Default)]
+struct Peers {
+    /// In the order they connected.
+    list: Vec<Arc<Peer>>,
+    /// The line being published (kept: no allocation per object).
+    scratch: Vec<u8>,
 }
 
 impl Shared {
     fn new(opts: ServerOptions) -> Shared {
         Shared {
             state: Mutex::new(State::default()),
-            peers: Mutex::new(Vec::new()),
+            peers: Mutex::new(Peers::default()),
             clients: AtomicUsize::new(0),
             readers: Arc::new(AtomicUsize::new(0)),
             opts,
-            scratch: Mutex::new(Vec::with_capacity(512)),
         }
     }
 }
@@ -271,14 +276,18 @@ impl Server {
         {
             return;
         }
-        let peers = self.shared.peers.lock().expect("peers lock");
-        let mut bytes = self.shared.scratch.lock().expect("scratch lock");
+        let mut peers = self.shared.peers.lock().expect("peers lock");
+        let Peers {
+            list,
+            scratch: bytes,
+        } = &mut *peers;
         bytes.clear();
-        obj.write_json(&mut bytes);
+        obj.write_json(bytes);
         bytes.push(b'\n');
+        let bytes: &[u8] = bytes;
         // Made once, for the clients that must queue the line.
         let mut queued: Option<Arc<Line>> = None;
-        for peer in peers.iter() {
+        for peer in list.iter() {
             let mut c = peer.conn.lock().expect("conn lock");
             let line = || {
                 queued
@@ -286,7 +295,7 @@ impl Server {
                         Arc::new(Line {
                             kind,
                             pair: pair.map(str::to_string),
-                            bytes: bytes.as_slice().into(),
+                            bytes: bytes.into(),
                         })
                     })
                     .clone()
@@ -295,7 +304,7 @@ impl Server {
                 &peer.stream,
                 kind,
                 pair,
-                &bytes,
+                bytes,
                 line,
                 self.shared.opts.max_dropped,
             ) {
