@@ -611,3 +611,36 @@ async fn at_shutdown_every_client_gets_what_was_published_before_it() {
     assert!(c.next().await.is_none(), "then EOF");
     stopping.await.unwrap();
 }
+
+/// The same when the objects do not all fit the client's socket buffer, and the server stops
+/// before the client's task has run again: the rest waits in the client's queue, and the task
+/// must still write it out at the stop (not only what it was already writing).
+#[tokio::test(flavor = "current_thread")]
+async fn at_shutdown_a_client_gets_what_waited_in_its_queue_too() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = ServerOptions {
+        queue: 10_000,
+        ..ServerOptions::default()
+    };
+    let (server, path) = serve(dir.path(), opts);
+    let mut c = Client::connect(&path).await;
+    // Let the client's task go idle (banner written, nothing queued).
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    // About 700 kB: more than a UNIX socket buffer holds, so the rest is queued. No await in
+    // between: the client's task does not run until the stop has been signalled (drop).
+    let n = 3000;
+    for i in 0..n {
+        server.publish(&dist("g", f64::from(i)));
+    }
+    server.publish(&device("/dev/m6e", false));
+    drop(server);
+    for i in 0..n {
+        let o = c
+            .next()
+            .await
+            .unwrap_or_else(|| panic!("EOF after {i} objects"));
+        assert_eq!(o["t"].as_f64().unwrap(), f64::from(i));
+    }
+    assert_eq!(c.next().await.unwrap()["activated"], false);
+    assert!(c.next().await.is_none(), "then EOF");
+}

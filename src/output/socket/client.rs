@@ -219,7 +219,11 @@ pub(super) async fn run(mut reg: Registered, mut shutdown: watch::Receiver<bool>
             biased;
             _ = shutdown.changed() => {
                 // Hand over what was published before the stop (the daemon's last DEVICE,
-                // say) if the client takes it within a short while.
+                // say) if the client takes it within a short while. It may have been queued
+                // since the top of the loop, with no writer yet.
+                if writer.is_none() && !peer.conn.lock().expect("conn lock").out.is_empty() {
+                    writer = stream.writer().ok();
+                }
                 if let Some(w) = &writer {
                     let _ = tokio::time::timeout(SHUTDOWN_FLUSH, async {
                         while !peer.conn.lock().expect("conn lock").out.is_empty() {
