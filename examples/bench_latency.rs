@@ -18,7 +18,7 @@
 //! `BENCH_LATENCY_APPEND=FILE` appends each timed read's two latencies (µs) to FILE;
 //! `BENCH_FAKE_NICE` (default 19) is the fake module's nice value (see `main`), `BENCH_NF` n_f.
 
-use std::io::BufRead;
+use std::io::{BufRead, Read, Write};
 use std::os::fd::AsRawFd;
 use std::pin::Pin;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -44,7 +44,7 @@ const WARMUP: usize = 200;
 /// makes on the slave would wake this process for nothing: on one core, in the middle of the
 /// daemon's work on the frame being timed.)
 struct Master {
-    fd: AsyncFd<OwnedFd>,
+    fd: AsyncFd<std::fs::File>,
 }
 
 impl AsyncRead for Master {
@@ -56,21 +56,7 @@ impl AsyncRead for Master {
         loop {
             let mut guard = std::task::ready!(self.fd.poll_read_ready(cx))?;
             let unfilled = buf.initialize_unfilled();
-            let r = guard.try_io(|fd| {
-                // SAFETY: read into the unfilled part of the buffer, at most its length.
-                let n = unsafe {
-                    libc::read(
-                        fd.get_ref().as_raw_fd(),
-                        unfilled.as_mut_ptr().cast(),
-                        unfilled.len(),
-                    )
-                };
-                if n < 0 {
-                    Err(std::io::Error::last_os_error())
-                } else {
-                    Ok(n as usize)
-                }
-            });
+            let r = guard.try_io(|f| f.get_ref().read(unfilled));
             match r {
                 Ok(Ok(n)) => {
                     buf.advance(n);
@@ -89,24 +75,14 @@ impl AsyncWrite for Master {
         cx: &mut Context<'_>,
         buf: &[u8],
     ) -> Poll<std::io::Result<usize>> {
-        // SAFETY: write from a valid slice, at most its length.
-        let n = unsafe {
-            libc::write(
-                self.fd.get_ref().as_raw_fd(),
-                buf.as_ptr().cast(),
-                buf.len(),
-            )
-        };
-        if n >= 0 {
-            return Poll::Ready(Ok(n as usize));
+        match self.fd.get_ref().write(buf) {
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                // The pty's buffer is full (the daemon stalled): try again on the next turn.
+                cx.waker().wake_by_ref();
+                Poll::Pending
+            }
+            r => Poll::Ready(r),
         }
-        let e = std::io::Error::last_os_error();
-        if e.kind() == std::io::ErrorKind::WouldBlock {
-            // The pty's buffer is full (the daemon stalled): try again on the next turn.
-            cx.waker().wake_by_ref();
-            return Poll::Pending;
-        }
-        Poll::Ready(Err(e))
     }
 
     fn poll_flush(self: Pin<&mut Self>, _: &mut Context<'_>) -> Poll<std::io::Result<()>> {
@@ -312,9 +288,11 @@ hypotheses = {n_f}
     };
     drop(master);
     let master = Master {
-        // SAFETY: the OwnedFd stays open inside the AsyncFd.
-        fd: unsafe { AsyncFd::register_with_interest(master_fd, Interest::READABLE) }
-            .expect("registering the master"),
+        // SAFETY: the File stays open inside the AsyncFd.
+        fd: unsafe {
+            AsyncFd::register_with_interest(std::fs::File::from(master_fd), Interest::READABLE)
+        }
+        .expect("registering the master"),
     };
     let stamped = Stamped {
         io: master,
@@ -470,7 +448,6 @@ hypotheses = {n_f}
         for ((c, r), d) in &timed {
             out += &format!("{:.1} {:.1}\n", us(c, d), us(r, d).max(0.0));
         }
-        use std::io::Write;
         std::fs::OpenOptions::new()
             .create(true)
             .append(true)
