@@ -262,20 +262,28 @@ pub struct DaemonArgs {
     pub record: Option<PathBuf>,
 }
 
-/// Resolves on SIGINT or SIGTERM.
-async fn signals() {
+/// Resolves on SIGINT or SIGTERM. The handlers are installed when this is called, not when the
+/// future is first polled: from the moment the socket exists a SIGTERM must stop the daemon
+/// cleanly (removing the socket), not kill it with the default action.
+fn signals() -> impl Future<Output = ()> {
     use tokio::signal::unix::{signal, SignalKind};
-    let mut term = match signal(SignalKind::terminate()) {
-        Ok(s) => s,
-        Err(e) => {
-            tracing::warn!("cannot watch SIGTERM: {e}");
-            let _ = tokio::signal::ctrl_c().await;
-            return;
+    let term = signal(SignalKind::terminate());
+    let int = signal(SignalKind::interrupt());
+    async move {
+        match (term, int) {
+            (Ok(mut term), Ok(mut int)) => {
+                tokio::select! {
+                    _ = term.recv() => {}
+                    _ = int.recv() => {}
+                }
+            }
+            (term, int) => {
+                for e in [term.err(), int.err()].into_iter().flatten() {
+                    tracing::warn!("cannot watch SIGTERM or SIGINT: {e}");
+                }
+                let _ = tokio::signal::ctrl_c().await;
+            }
         }
-    };
-    tokio::select! {
-        _ = term.recv() => {}
-        _ = tokio::signal::ctrl_c() => {}
     }
 }
 
@@ -328,6 +336,8 @@ pub fn main(args: DaemonArgs) -> u8 {
 }
 
 async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
+    // Before anything another process can see (the socket).
+    let stop = signals();
     let server_opts = ServerOptions::from(&cfg.output);
     // Socket activation first; else the configured path (or --socket); --no-socket: none.
     let server = if args.no_socket {
@@ -377,16 +387,7 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
             }
         }
     };
-    let result = run_live(
-        &cfg,
-        connector,
-        clock,
-        opts,
-        &notifier,
-        signals(),
-        &mut emit,
-    )
-    .await;
+    let result = run_live(&cfg, connector, clock, opts, &notifier, stop, &mut emit).await;
     if let Some(s) = server {
         s.shutdown().await;
     }
