@@ -64,12 +64,54 @@ fn relay(slave: &str, sock: &str) {
     }
 }
 
+/// The relay through tokio: `bench_latency_floor relay-tokio SLAVE_PATH SOCKET_PATH`. The port
+/// is opened as the daemon opens it (tokio-serial, raw 8N1), the client written with a
+/// non-blocking write as the daemon's socket does.
+fn relay_tokio(slave: &str, sock: &str) {
+    use tokio::io::AsyncReadExt;
+    use tokio_serial::SerialPortBuilderExt;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    rt.block_on(async {
+        let mut port = tokio_serial::new(slave, 115_200)
+            .open_native_async()
+            .expect("the pty's slave");
+        let listener = tokio::net::UnixListener::bind(sock).expect("the socket");
+        let (client, _) = listener.accept().await.expect("a client");
+        let client = client.into_std().unwrap();
+        let mut line = vec![b'x'; 199];
+        line.push(b'\n');
+        let mut buf = [0u8; 4096];
+        let mut pending = 0usize;
+        loop {
+            match AsyncReadExt::read(&mut port, &mut buf).await {
+                Ok(0) | Err(_) => return,
+                Ok(n) => {
+                    pending += n;
+                    while pending >= FRAME_BYTES {
+                        pending -= FRAME_BYTES;
+                        if (&client).write_all(&line).is_err() {
+                            return;
+                        }
+                    }
+                }
+            }
+        }
+    });
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    if args.first().map(String::as_str) == Some("relay") {
-        relay(&args[1], &args[2]);
-        return;
+    match args.first().map(String::as_str) {
+        Some("relay") => return relay(&args[1], &args[2]),
+        Some("relay-tokio") => return relay_tokio(&args[1], &args[2]),
+        _ => {}
     }
+    // FLOOR_RELAY=tokio: the relay reads the pty through tokio-serial on a current-thread
+    // runtime, as the daemon does: what the runtime's dispatch adds to the floor.
+    let tokio_relay = std::env::var("FLOOR_RELAY").is_ok_and(|v| v == "tokio");
     let writes: usize = args.first().map_or(10_000, |s| s.parse().expect("WRITES"));
     let rate: f64 = args
         .get(1)
@@ -107,7 +149,7 @@ fn main() {
         Err(_) => std::process::Command::new(std::env::current_exe().unwrap()),
     };
     let mut child = relay_cmd
-        .arg("relay")
+        .arg(if tokio_relay { "relay-tokio" } else { "relay" })
         .arg(&slave_path)
         .arg(&sock)
         .spawn()
@@ -145,25 +187,37 @@ fn main() {
         if let Some(wait) = due.checked_duration_since(Instant::now()) {
             std::thread::sleep(wait);
         }
+        let call = Instant::now();
         master.write_all(&frame).expect("writing the pty");
-        sent.push(Instant::now());
+        sent.push((call, Instant::now()));
     }
     let got = reader.join().unwrap();
     let _ = child.kill();
     let _ = child.wait();
     assert_eq!(got.len(), sent.len(), "every write gives one line");
-    let mut lat: Vec<f64> = sent
-        .iter()
-        .zip(&got)
-        .skip(WARMUP)
-        .map(|(s, g)| g.saturating_duration_since(*s).as_secs_f64() * 1e6)
-        .collect();
-    lat.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let latencies = |from_call: bool| {
+        let mut lat: Vec<f64> = sent
+            .iter()
+            .zip(&got)
+            .skip(WARMUP)
+            .map(|((c, r), g)| {
+                let s = if from_call { c } else { r };
+                g.saturating_duration_since(*s).as_secs_f64() * 1e6
+            })
+            .collect();
+        lat.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        lat
+    };
+    let (call, ret) = (latencies(true), latencies(false));
     println!(
-        "floor: pty write -> relay process -> UNIX socket line read ({writes} writes at \
-         {rate:.0}/s): p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs",
-        percentile(&lat, 0.5),
-        percentile(&lat, 0.99),
-        lat.last().unwrap()
+        "floor{}: pty write -> relay process -> UNIX socket line read ({writes} writes at \
+         {rate:.0}/s): p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs from the write() call (as \
+         bench_latency's upper bound); from its return p50 {:.0} µs, p99 {:.0} µs",
+        if tokio_relay { " (tokio relay)" } else { "" },
+        percentile(&call, 0.5),
+        percentile(&call, 0.99),
+        call.last().unwrap(),
+        percentile(&ret, 0.5),
+        percentile(&ret, 0.99),
     );
 }

@@ -12,8 +12,6 @@
 //! make the probe stale, so its filter state survives the outage; and a replay of a recording
 //! decides exactly as the live run did.
 
-use std::collections::HashMap;
-
 use crate::config::{self, PairConfig};
 use crate::filter::bank::{self, Bank, BankError, BankParams, BankState, Estimate, PhaseMode};
 use crate::model::{Model, ModelError, ModelParams};
@@ -165,19 +163,44 @@ struct PairTrack {
     resets: u64,
 }
 
+/// EPC -> pair index, sorted by the EPC's bytes: every read is looked up here, and a binary
+/// search over a handful of EPCs beats hashing one (SipHash was 2 % of the daemon's time per
+/// read, issue 6).
+#[derive(Debug, Default)]
+struct EpcIndex(Vec<(Epc, usize)>);
+
+impl EpcIndex {
+    fn find(&self, epc: &Epc) -> Result<usize, usize> {
+        self.0
+            .binary_search_by(|(e, _)| e.as_bytes().cmp(epc.as_bytes()))
+    }
+
+    fn get(&self, epc: &Epc) -> Option<usize> {
+        self.find(epc).ok().map(|k| self.0[k].1)
+    }
+
+    /// Maps `epc` to `pair`, replacing an earlier mapping.
+    fn insert(&mut self, epc: Epc, pair: usize) {
+        match self.find(&epc) {
+            Ok(k) => self.0[k].1 = pair,
+            Err(k) => self.0.insert(k, (epc, pair)),
+        }
+    }
+}
+
 /// Routes reads to pairs and runs one bank per pair.
 pub struct Tracker {
     pairs: Vec<PairTrack>,
-    probes: HashMap<Epc, usize>,
-    targets: HashMap<Epc, usize>,
+    probes: EpcIndex,
+    targets: EpcIndex,
     counters: TrackCounters,
 }
 
 impl Tracker {
     pub fn new(specs: Vec<PairSpec>) -> Result<Tracker, TrackError> {
         let mut pairs = Vec::with_capacity(specs.len());
-        let mut probes = HashMap::new();
-        let mut targets = HashMap::new();
+        let mut probes = EpcIndex::default();
+        let mut targets = EpcIndex::default();
         for (i, spec) in specs.into_iter().enumerate() {
             let model = Model::new(spec.model.clone()).map_err(|error| TrackError::Model {
                 pair: spec.name.clone(),
@@ -188,7 +211,7 @@ impl Tracker {
                     pair: spec.name.clone(),
                     error,
                 })?;
-            if let Some(&j) = probes.get(&spec.probe_epc) {
+            if let Some(j) = probes.get(&spec.probe_epc) {
                 let other: &PairTrack = &pairs[j];
                 return Err(TrackError::SharedProbe(other.spec.name.clone(), spec.name));
             }
@@ -308,8 +331,8 @@ impl Tracker {
     pub fn on_read(&mut self, read: &TagRead, sink: &mut impl FnMut(TrackEvent)) {
         self.counters.reads += 1;
         self.tick(read.t_us, sink);
-        let Some(&i) = self.probes.get(&read.epc) else {
-            if self.targets.contains_key(&read.epc) {
+        let Some(i) = self.probes.get(&read.epc) else {
+            if self.targets.get(&read.epc).is_some() {
                 self.counters.target += 1;
             } else {
                 self.counters.other += 1;
@@ -489,6 +512,32 @@ mod tests {
             tracker.on_read(r, &mut |e| events.push(e));
         }
         events
+    }
+
+    proptest::proptest! {
+        /// The sorted index answers as a map does, for EPCs of any length, in any order,
+        /// inserted again or not (prefixes of one another included: short EPCs of few values).
+        #[test]
+        fn the_epc_index_answers_as_a_hash_map_does(
+            ops in proptest::collection::vec(
+                (proptest::collection::vec(0u8..3, 0..4), 0usize..10, proptest::bool::ANY),
+                0..60,
+            )
+        ) {
+            let mut index = EpcIndex::default();
+            let mut want = std::collections::HashMap::new();
+            for (bytes, pair, insert) in ops {
+                let epc = Epc::from_slice(&bytes).unwrap();
+                if insert {
+                    index.insert(epc, pair);
+                    want.insert(bytes.clone(), pair);
+                }
+                proptest::prop_assert_eq!(index.get(&epc), want.get(&bytes).copied());
+            }
+            for (bytes, pair) in &want {
+                proptest::prop_assert_eq!(index.get(&Epc::from_slice(bytes).unwrap()), Some(*pair));
+            }
+        }
     }
 
     #[test]

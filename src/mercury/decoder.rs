@@ -139,7 +139,7 @@ impl Decoder {
             self.pos += total;
             self.stats.frames += 1;
             let bytes = &self.buf[start..start + total];
-            return Some(Frame::parse(self.dir, bytes).expect("checked above"));
+            return Some(Frame::checked(self.dir, bytes));
         }
     }
 

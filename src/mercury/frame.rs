@@ -161,6 +161,13 @@ impl<'a> Frame<'a> {
         Ok(Frame { dir, bytes })
     }
 
+    /// A frame the [`Decoder`](super::decoder::Decoder) has just checked (its header, LEN and
+    /// CRC): not checked a second time, the CRC pass being the dearest part of framing.
+    pub(super) fn checked(dir: Direction, bytes: &'a [u8]) -> Frame<'a> {
+        debug_assert_eq!(Frame::parse(dir, bytes), Ok(Frame { dir, bytes }));
+        Frame { dir, bytes }
+    }
+
     pub fn direction(&self) -> Direction {
         self.dir
     }

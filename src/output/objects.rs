@@ -31,12 +31,17 @@ pub enum Object {
 impl Object {
     /// Compact JSON, no trailing newline.
     pub fn to_json(&self) -> String {
-        serde_json::to_string(self).expect("output objects always serialise")
+        let mut out = Vec::with_capacity(256);
+        self.write_json(&mut out);
+        String::from_utf8(out).expect("JSON is UTF-8")
     }
 
     /// [`Object::to_json`] appended to `out` (a buffer kept across objects: no allocation).
     pub fn write_json(&self, out: &mut Vec<u8>) {
-        serde_json::to_writer(out, self).expect("output objects always serialise")
+        match self {
+            Object::Dist(d) => d.write_json(out),
+            _ => serde_json::to_writer(out, self).expect("output objects always serialise"),
+        }
     }
 
     /// The class name as it appears on the wire.
@@ -151,6 +156,38 @@ impl Clone for Dist {
         (self.t, self.d, self.d_sd, self.v, self.v_sd) = (*t, *d, *d_sd, *v, *v_sd);
         (self.state, self.hyp, self.hyps, self.conf) = (*state, *hyp, *hyps, *conf);
         (self.rssi, self.phase, self.freq, self.ant) = (*rssi, *phase, *freq, *ant);
+    }
+}
+
+impl Dist {
+    /// The object as [`Object::to_json`] gives it, written field by field: the same bytes as
+    /// the derived serialisation (tested), without serde escaping each of the 16 keys, which
+    /// was a quarter of the cost of serialising a `DIST` (issue 6; one is made per probe read).
+    /// Values still go through serde_json's own formatters (floats, escaping, non-finite as
+    /// `null`).
+    fn write_json(&self, out: &mut Vec<u8>) {
+        fn value(out: &mut Vec<u8>, key: &[u8], v: &impl Serialize) {
+            out.extend_from_slice(key);
+            serde_json::to_writer(&mut *out, v).expect("numbers and strings always serialise");
+        }
+        value(out, b"{\"class\":\"DIST\",\"pair\":", &self.pair);
+        value(out, b",\"t\":", &self.t);
+        if let Some(time) = &self.time {
+            value(out, b",\"time\":", time);
+        }
+        value(out, b",\"d\":", &self.d);
+        value(out, b",\"d_sd\":", &self.d_sd);
+        value(out, b",\"v\":", &self.v);
+        value(out, b",\"v_sd\":", &self.v_sd);
+        value(out, b",\"state\":", &self.state);
+        value(out, b",\"hyp\":", &self.hyp);
+        value(out, b",\"hyps\":", &self.hyps);
+        value(out, b",\"conf\":", &self.conf);
+        value(out, b",\"rssi\":", &self.rssi);
+        value(out, b",\"phase\":", &self.phase);
+        value(out, b",\"freq\":", &self.freq);
+        value(out, b",\"ant\":", &self.ant);
+        out.push(b'}');
     }
 }
 
@@ -341,6 +378,40 @@ fn civil_from_days(z: i64) -> (i64, u32, u32) {
 mod tests {
     use super::*;
     use crate::reads::{Epc, ReadSource};
+
+    fn any_f64() -> impl proptest::strategy::Strategy<Value = f64> {
+        use proptest::prelude::*;
+        prop_oneof![
+            proptest::num::f64::ANY,
+            Just(f64::NAN),
+            Just(f64::INFINITY),
+            Just(-0.0),
+            -10.0..10.0f64,
+        ]
+    }
+
+    proptest::proptest! {
+        /// The hand-written DIST gives the derived serialisation's bytes, for any values:
+        /// non-finite numbers, pair names that need escaping, with and without `time`.
+        #[test]
+        fn a_dist_writes_the_bytes_serde_would(
+            pair in "\\PC{0,12}|[\"\\\\\u{0}-\u{1f}a]{0,6}",
+            time in proptest::option::of("[0-9T:.Z-]{0,27}"),
+            (t, d, d_sd, v, v_sd, conf) in (any_f64(), any_f64(), any_f64(), any_f64(), any_f64(), any_f64()),
+            state in proptest::sample::select(vec![
+                TrackState::Converging, TrackState::Tracking, TrackState::Lost, TrackState::Stale,
+            ]),
+            (hyp, hyps, rssi, phase, freq, ant) in
+                (proptest::num::u32::ANY, proptest::num::u32::ANY, proptest::num::i32::ANY,
+                 proptest::num::i32::ANY, proptest::num::u32::ANY, proptest::num::u8::ANY),
+        ) {
+            let obj = Object::Dist(Dist {
+                pair, t, time, d, d_sd, v, v_sd, state, hyp, hyps, conf, rssi, phase, freq, ant,
+            });
+            let derived = serde_json::to_string(&obj).unwrap();
+            proptest::prop_assert_eq!(obj.to_json(), derived);
+        }
+    }
 
     #[test]
     fn dist_clone_from_copies_every_field_and_keeps_the_buffers() {
