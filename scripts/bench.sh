@@ -20,6 +20,7 @@
 #     (default 19: it stands for the reader, which does not share the daemon's core);
 #   - a read's path (reads stage, pipeline, JSON, socket write) replayed record by record with the
 #     caches overwritten before each, by stage (bench_cold).
+# BENCH_ONLY=latency runs the added latency (and its floor) only.
 # Not a CI step (a few minutes). The capture goes to a temporary directory, removed after.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -42,6 +43,10 @@ echo "load before: $(cut -d' ' -f1-3 /proc/loadavg)"
 cargo build --release --locked --quiet --bin m6e-track --examples
 cargo bench --locked --quiet --bench estimator --no-run 2>/dev/null
 
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+
+if [ "${BENCH_ONLY:-}" != latency ]; then
 echo
 echo "== decoder"
 "${PIN[@]}" target/release/examples/bench_decoder
@@ -50,8 +55,6 @@ echo
 echo "== estimator"
 "${PIN[@]}" cargo bench --locked --quiet --bench estimator
 
-tmp=$(mktemp -d)
-trap 'rm -rf "$tmp"' EXIT
 echo
 echo "== end to end: replay of a simulated one-hour capture (n_f = 200)"
 target/release/examples/bench_capture "$tmp/hour.bin"
@@ -88,21 +91,40 @@ fi
 echo
 echo "== a read's path with cold caches, stage by stage (what the live path pays per read)"
 "${PIN[@]}" target/release/examples/bench_cold
+fi
 
 echo
 echo "== added latency (live daemon on a pty, socket client)"
 # With BASE_BIN, the two binaries alternate in rounds of LATENCY_READS/ROUNDS reads: this VM's
 # speed drifts by tens of percent over minutes, so back-to-back runs would compare periods.
 ROUNDS=${LATENCY_ROUNDS:-1}
-for r in $(seq "$ROUNDS"); do
-    [ "$ROUNDS" -gt 1 ] && echo "round $r of $ROUNDS"
+lat_this() {
     BENCH_LATENCY_APPEND="$tmp/lat.after" "${LPIN[@]}" target/release/examples/bench_latency \
         $((READS / ROUNDS)) 170 2>"$tmp/latency.err" || { cat "$tmp/latency.err" >&2; exit 1; }
-    if [ -n "${BASE_BIN:-}" ]; then
-        echo "the same with BASE_BIN:"
-        BENCH_LATENCY_APPEND="$tmp/lat.before" "${LPIN[@]}" target/release/examples/bench_latency \
-            $((READS / ROUNDS)) 170 "$BASE_BIN" 2>"$tmp/latency.err" ||
-            { cat "$tmp/latency.err" >&2; exit 1; }
+}
+lat_base() {
+    echo "the same with BASE_BIN:"
+    BENCH_LATENCY_APPEND="$tmp/lat.before" "${LPIN[@]}" target/release/examples/bench_latency \
+        $((READS / ROUNDS)) 170 "$BASE_BIN" 2>"$tmp/latency.err" ||
+        { cat "$tmp/latency.err" >&2; exit 1; }
+}
+lat_floor() {
+    echo "the floor: the same pty -> process -> socket path with a trivial relay for the daemon"
+    BENCH_LATENCY_APPEND="$tmp/lat.floor" "${LPIN[@]}" target/release/examples/bench_latency_floor \
+        $((READS / ROUNDS)) 170
+}
+for r in $(seq "$ROUNDS"); do
+    [ "$ROUNDS" -gt 1 ] && echo "round $r of $ROUNDS"
+    # Which runs first changes from round to round: within a round, later runs were seen to
+    # fare differently from the first.
+    if [ $((r % 2)) = 1 ]; then
+        lat_this
+        [ -n "${BASE_BIN:-}" ] && lat_base
+        lat_floor
+    else
+        lat_floor
+        [ -n "${BASE_BIN:-}" ] && lat_base
+        lat_this
     fi
 done
 pooled() { # FILE LABEL: p50/p99/max of both columns over every round
@@ -120,7 +142,6 @@ if [ "$ROUNDS" -gt 1 ]; then
     echo "pooled over the $ROUNDS rounds:"
     pooled "$tmp/lat.after" "this build"
     [ -n "${BASE_BIN:-}" ] && pooled "$tmp/lat.before" "BASE_BIN"
+    pooled "$tmp/lat.floor" "the floor"
 fi
-echo "the floor: the same pty -> process -> socket path with a trivial relay for the daemon"
-"${LPIN[@]}" target/release/examples/bench_latency_floor "$READS" 170
 echo "load after: $(cut -d' ' -f1-3 /proc/loadavg)"

@@ -335,24 +335,73 @@ pub fn main(args: DaemonArgs) -> u8 {
     }
 }
 
+/// The socket server's own runtime, on a thread of its own: while streaming, the reader waits
+/// on and reads the serial port on the main thread, outside the main runtime
+/// ([`DriverOptions::read_in_place`]), and clients (accepting, their requests, lines queued
+/// for slow readers) are served meanwhile. Publishing stays on the reader's thread: the first
+/// write of each line to each client is made there, with no hand-over between threads.
+struct SocketThread {
+    handle: tokio::runtime::Handle,
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl SocketThread {
+    fn start() -> Result<SocketThread, DaemonError> {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .map_err(|e| DaemonError::Runtime(format!("cannot start the socket's runtime: {e}")))?;
+        let handle = rt.handle().clone();
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let thread = std::thread::Builder::new()
+            .name("m6e-socket".into())
+            .spawn(move || {
+                let _ = rt.block_on(stopped);
+            })
+            .map_err(|e| DaemonError::Runtime(format!("cannot start the socket's thread: {e}")))?;
+        Ok(SocketThread {
+            handle,
+            stop: Some(stop),
+            thread: Some(thread),
+        })
+    }
+}
+
+impl Drop for SocketThread {
+    fn drop(&mut self) {
+        if let Some(stop) = self.stop.take() {
+            let _ = stop.send(());
+        }
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
 async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
     // Before anything another process can see (the socket).
     let stop = signals();
     let server_opts = ServerOptions::from(&cfg.output);
+    let socket_thread = SocketThread::start()?;
     // Socket activation first; else the configured path (or --socket); --no-socket: none.
-    let server = if args.no_socket {
-        None
-    } else if let Some(s) = Server::from_systemd(FD_NAME, server_opts)? {
-        tracing::info!("serving the socket passed by the service manager");
-        Some(s)
-    } else {
-        let path = args
-            .socket
-            .clone()
-            .unwrap_or_else(|| cfg.output.socket.clone());
-        let s = Server::bind(&path, server_opts)?;
-        tracing::info!("serving {}", path.display());
-        Some(s)
+    let server = {
+        // The server's tasks go to the socket's runtime.
+        let _in_socket_runtime = socket_thread.handle.enter();
+        if args.no_socket {
+            None
+        } else if let Some(s) = Server::from_systemd(FD_NAME, server_opts)? {
+            tracing::info!("serving the socket passed by the service manager");
+            Some(s)
+        } else {
+            let path = args
+                .socket
+                .clone()
+                .unwrap_or_else(|| cfg.output.socket.clone());
+            let s = Server::bind(&path, server_opts)?;
+            tracing::info!("serving {}", path.display());
+            Some(s)
+        }
     };
     let format = args.format.unwrap_or(cfg.output.format);
     let stdout_reads = args.reads || cfg.output.reads;
@@ -371,7 +420,12 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
         // Socket clients may ask for READ objects at any time.
         reads_wanted: server.as_ref().map(Server::reads_wanted),
         record: args.record.clone(),
-        driver: DriverOptions::default(),
+        driver: DriverOptions {
+            // Nothing else on this thread's runtime must answer within a slice: the socket
+            // has its own (above); the timer and the signals wait at most a slice.
+            read_in_place: true,
+            ..DriverOptions::default()
+        },
     };
     let clock = Clock::start();
     let mut emit = |obj: &Object| {
@@ -391,6 +445,7 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
     if let Some(s) = server {
         s.shutdown().await;
     }
+    drop(socket_thread);
     let summary = result?;
     eprintln!(
         "live: {} connections, {} starts, {} losses, stop {}; {} bytes read, {} written; \

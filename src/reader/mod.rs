@@ -63,6 +63,12 @@ pub struct DriverOptions {
     pub probe_bauds: Vec<u32>,
     /// Metadata asked for in each record (0x01FF: what URA requests and modules send).
     pub metadata_flags: u16,
+    /// While streaming, wait on and read the port on the driver's thread, outside the runtime
+    /// (a serial port; others are read through the runtime anyway): a frame reaches the sink
+    /// without the runtime's wake-up and dispatch (issue 6). The thread is then given back to
+    /// the runtime only every [`stream::IN_PLACE_SLICE`], so nothing else that must answer
+    /// quickly may share it: the daemon runs its socket server on a thread of its own.
+    pub read_in_place: bool,
 }
 
 impl Default for DriverOptions {
@@ -79,6 +85,7 @@ impl Default for DriverOptions {
             silence_margin: Duration::from_millis(500),
             probe_bauds: boot::PROBE_BAUDS.to_vec(),
             metadata_flags: ContinuousRead::default().metadata_flags,
+            read_in_place: false,
         }
     }
 }
@@ -364,6 +371,7 @@ impl<C: Connect, S: EventSink> Driver<C, S> {
                 self.opts.silence(),
                 self.opts.stop_timeout,
                 &mut self.shutdown,
+                self.opts.read_in_place,
             )
             .await;
             s.forward_events();

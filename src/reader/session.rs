@@ -13,7 +13,7 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::time::{Instant, Sleep};
 
 use super::error::{ReaderError, TransportError};
-use super::link::{Port, Tap};
+use super::link::{wait_readable, Port, Tap};
 use super::{EventSink, ReaderEvent};
 use crate::mercury::commands::{Command, CONTINUOUS_STOP};
 use crate::mercury::decoder::Decoder;
@@ -82,6 +82,16 @@ async fn read_chunk<P: Port>(
     Ok(())
 }
 
+/// How a wait of [`Session::next_frame_in_place`] ended.
+#[derive(Debug)]
+pub enum InPlace {
+    Frame(OwnedFrame),
+    /// The deadline passed with no complete frame.
+    Silence,
+    /// Time to hand the thread back to the runtime; no frame yet.
+    Yield,
+}
+
 /// One open connection to the module.
 pub struct Session<'a, P: Port> {
     port: P,
@@ -96,6 +106,9 @@ pub struct Session<'a, P: Port> {
     /// per read cost the read path more than decoding it (issue 6).
     timer: Pin<Box<Sleep>>,
     armed: Instant,
+    /// Reading in place: when the incomplete frame in the decoder is given up (FRAME_GAP after
+    /// the read that brought its last byte).
+    gap_until: Option<Instant>,
     /// A start command went out on this connection (a shutdown then sends a stop).
     pub(crate) start_sent: bool,
 }
@@ -113,6 +126,7 @@ impl<'a, P: Port> Session<'a, P> {
             decoder: Decoder::module_to_host(),
             buf: vec![0; READ_BUF_BYTES].into_boxed_slice(),
             last_frame_at: Instant::now(),
+            gap_until: None,
             start_sent: false,
         }
     }
@@ -188,6 +202,79 @@ impl<'a, P: Port> Session<'a, P> {
                     }
                 }
             }
+        }
+    }
+
+    /// Whether [`Session::next_frame_in_place`] can read this port.
+    pub fn can_read_in_place(&self) -> bool {
+        self.port.poll_fd().is_some()
+    }
+
+    /// [`Session::next_frame`] outside the runtime: waits in poll(2) on the port's own
+    /// descriptor and reads it there, so that a frame goes from the kernel to the sink with no
+    /// event loop in between (issue 6: tokio's wake-up and dispatch were a fifth of the
+    /// daemon's time per read). Blocks the calling thread until a frame, `deadline` (silence)
+    /// or `yield_at`, whichever comes first: the caller hands the thread back to its runtime
+    /// then. Same framing as `next_frame`, [`FRAME_GAP`] included. Needs
+    /// [`Session::can_read_in_place`].
+    pub fn next_frame_in_place(
+        &mut self,
+        deadline: Instant,
+        yield_at: Instant,
+    ) -> Result<InPlace, ReaderError> {
+        let fd = self.port.poll_fd().expect("a port with a descriptor");
+        // Until when an incomplete frame may still complete: from the read of its last byte,
+        // across calls (a slice is shorter than the gap).
+        let mut gap = match self.gap_until {
+            _ if self.decoder.pending() == 0 => None,
+            Some(g) => Some(g),
+            None => Some(Instant::now() + FRAME_GAP),
+        };
+        let r = self.wait_in_place(fd, &mut gap, deadline, yield_at);
+        self.gap_until = gap;
+        r
+    }
+
+    fn wait_in_place(
+        &mut self,
+        fd: std::os::fd::RawFd,
+        gap: &mut Option<Instant>,
+        deadline: Instant,
+        yield_at: Instant,
+    ) -> Result<InPlace, ReaderError> {
+        loop {
+            if let Some(f) = self.decoder.next_frame() {
+                self.last_frame_at = Instant::now();
+                return Ok(InPlace::Frame(f.to_owned_frame()));
+            }
+            let now = Instant::now();
+            if gap.is_some_and(|g| now >= g && g <= deadline) {
+                self.decoder.finish();
+                *gap = None;
+                continue;
+            }
+            if now >= deadline {
+                return Ok(InPlace::Silence);
+            }
+            if now >= yield_at {
+                return Ok(InPlace::Yield);
+            }
+            let wake = gap.map_or(deadline, |g| g.min(deadline)).min(yield_at);
+            let ready = wait_readable(fd, wake - now)
+                .map_err(|source| TransportError::Io { op: "poll", source })?;
+            if !ready {
+                continue;
+            }
+            let n = match self.port.read_now(&mut self.buf) {
+                Ok(0) => return Err(TransportError::Eof.into()),
+                Ok(n) => n,
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => continue,
+                Err(source) => return Err(TransportError::Io { op: "read", source }.into()),
+            };
+            let bytes = &self.buf[..n];
+            self.tap.on_read(bytes);
+            self.decoder.feed(bytes);
+            *gap = (self.decoder.pending() > 0).then(|| Instant::now() + FRAME_GAP);
         }
     }
 
