@@ -274,6 +274,9 @@ impl<'a, P: Port> Session<'a, P> {
             let bytes = &self.buf[..n];
             self.tap.on_read(bytes);
             self.decoder.feed(bytes);
+            // The reads stage's events (a tag read: its DIST) go out before this session
+            // frames the same bytes for itself: its framing only steers the stream.
+            self.forward_events();
             *gap = (self.decoder.pending() > 0).then(|| Instant::now() + FRAME_GAP);
         }
     }
