@@ -5,6 +5,13 @@
 //!
 //! [`run_live`] is the loop, generic over the line ([`Connect`]) so tests drive it against the
 //! fake module; [`main`] is what `m6e-track` without `--replay` runs.
+//!
+//! Threads of the daemon: the main one runs the reader, the pipeline, stdout, the timer and the
+//! signals on a current-thread runtime, and while streaming waits on and reads the serial port
+//! itself, outside the runtime ([`DriverOptions::read_in_place`]): a tag read goes from the
+//! kernel to its `DIST` on the socket with no event loop in between (issue 6). The socket
+//! server (accepting, client requests, lines queued for slow clients) runs on a runtime of its
+//! own thread, so clients are served while the main thread waits on the port.
 
 use std::cell::RefCell;
 use std::future::Future;
