@@ -212,8 +212,9 @@ impl<'a, P: Port> Session<'a, P> {
 
     /// [`Session::next_frame`] outside the runtime: waits in poll(2) on the port's own
     /// descriptor and reads it there, so that a frame goes from the kernel to the sink with no
-    /// event loop in between (issue 6: tokio's wake-up and dispatch were a fifth of the
-    /// daemon's time per read). Blocks the calling thread until a frame, `deadline` (silence)
+    /// event loop in between (issue 6: from `epoll_wait` returning to the frame's `read`, tokio's
+    /// wake-up and dispatch took 12 of a read's 66 µs at p50, 59 at p99, in a trace). Blocks
+    /// the calling thread until a frame, `deadline` (silence)
     /// or `yield_at`, whichever comes first: the caller hands the thread back to its runtime
     /// then. Same framing as `next_frame`, [`FRAME_GAP`] included. Needs
     /// [`Session::can_read_in_place`].
