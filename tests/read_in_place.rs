@@ -106,3 +106,67 @@ async fn silence_at_the_deadline_and_a_hang_up_is_an_error() {
     }
     assert!(t1.elapsed() < Duration::from_secs(1));
 }
+
+/// A stream that never pauses (a frame every 5 ms, shorter than a slice) still hands the
+/// thread back to the runtime every slice: the shutdown, set by another task of the same
+/// runtime, is seen and the stop sent while the frames keep coming.
+#[tokio::test]
+async fn a_stream_that_never_pauses_still_lets_the_runtime_run() {
+    let (mut master, slave) = pair();
+    let streaming = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let writer = {
+        let streaming = streaming.clone();
+        std::thread::spawn(move || {
+            let frame = end_of_cycle();
+            let t0 = std::time::Instant::now();
+            while streaming.load(std::sync::atomic::Ordering::SeqCst)
+                && t0.elapsed() < Duration::from_secs(5)
+            {
+                if master.write_all(&frame).is_err() {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            master
+        })
+    };
+    let (stop_tx, mut stop_rx) = tokio::sync::watch::channel(false);
+    tokio::spawn(async move {
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        let _ = stop_tx.send(true);
+        // Kept until the end: a dropped sender reads as "never".
+        std::future::pending::<()>().await;
+    });
+    let mut tap = Tap::new(Clock::start(), None);
+    let mut frames = 0usize;
+    let mut sink = |e: ReaderEvent| {
+        if matches!(e, ReaderEvent::Read(ReadEvent::CycleEnd { .. })) {
+            frames += 1;
+        }
+    };
+    let t0 = Instant::now();
+    let stopped = {
+        let mut s = Session::new(slave, &mut tap, &mut sink);
+        m6e_track::reader::stream::run(
+            &mut s,
+            Duration::from_secs(3),
+            Duration::from_millis(100),
+            &mut stop_rx,
+            true,
+        )
+        .await
+    };
+    let took = t0.elapsed();
+    streaming.store(false, std::sync::atomic::Ordering::SeqCst);
+    drop(writer.join().unwrap());
+    // No stop acknowledgement from this writer: the stop's wait ends after its timeout.
+    assert!(
+        matches!(
+            stopped,
+            Ok(m6e_track::reader::stream::Stopped { acked: false })
+        ),
+        "{stopped:?}"
+    );
+    assert!(took < Duration::from_secs(1), "{took:?}");
+    assert!(frames >= 10, "{frames} frames before the stop");
+}

@@ -53,6 +53,9 @@ pub async fn run<P: Port>(
     let in_place = in_place && s.can_read_in_place();
     // One future for the whole stream (not one per frame, each registering with the channel).
     let mut stop = std::pin::pin!(wait_shutdown(shutdown));
+    // When the thread goes back to the runtime: a slice from when it last did, however many
+    // frames come meanwhile (frames every few ms must not keep it away for good).
+    let mut slice_end = Instant::now() + IN_PLACE_SLICE;
     loop {
         s.forward_events();
         let deadline = s.last_frame_at() + silence;
@@ -66,11 +69,12 @@ pub async fn run<P: Port>(
                 }
                 () = std::future::ready(()) => {}
             }
-            match s.next_frame_in_place(deadline, Instant::now() + IN_PLACE_SLICE)? {
+            match s.next_frame_in_place(deadline, slice_end)? {
                 InPlace::Frame(f) => Some(f),
                 InPlace::Silence => None,
                 InPlace::Yield => {
                     tokio::task::yield_now().await;
+                    slice_end = Instant::now() + IN_PLACE_SLICE;
                     continue;
                 }
             }
