@@ -1,13 +1,17 @@
 //! Reading the serial port in place (`Session::next_frame_in_place`, what the live daemon does
 //! while streaming) on a real pseudo-terminal pair: the same framing as the runtime's path, the
 //! frame gap kept across the slices the thread is handed back in, the reads stage's events out
-//! before the frame, and silence and hang-up told apart.
+//! before the frame, silence and hang-up told apart, and the runtime given the thread back
+//! every slice however often frames come.
 
 use std::io::Write;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 
 use m6e_track::mercury::frame::encode_response;
 use m6e_track::reader::session::{InPlace, Session, FRAME_GAP};
+use m6e_track::reader::stream::{self, Stopped};
 use m6e_track::reader::{Clock, ReaderError, ReaderEvent, Tap, TransportError};
 use m6e_track::reads::ReadEvent;
 use tokio::time::Instant;
@@ -113,15 +117,13 @@ async fn silence_at_the_deadline_and_a_hang_up_is_an_error() {
 #[tokio::test]
 async fn a_stream_that_never_pauses_still_lets_the_runtime_run() {
     let (mut master, slave) = pair();
-    let streaming = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let streaming = Arc::new(AtomicBool::new(true));
     let writer = {
         let streaming = streaming.clone();
         std::thread::spawn(move || {
             let frame = end_of_cycle();
             let t0 = std::time::Instant::now();
-            while streaming.load(std::sync::atomic::Ordering::SeqCst)
-                && t0.elapsed() < Duration::from_secs(5)
-            {
+            while streaming.load(Ordering::SeqCst) && t0.elapsed() < Duration::from_secs(5) {
                 if master.write_all(&frame).is_err() {
                     break;
                 }
@@ -147,7 +149,7 @@ async fn a_stream_that_never_pauses_still_lets_the_runtime_run() {
     let t0 = Instant::now();
     let stopped = {
         let mut s = Session::new(slave, &mut tap, &mut sink);
-        m6e_track::reader::stream::run(
+        stream::run(
             &mut s,
             Duration::from_secs(3),
             Duration::from_millis(100),
@@ -157,14 +159,11 @@ async fn a_stream_that_never_pauses_still_lets_the_runtime_run() {
         .await
     };
     let took = t0.elapsed();
-    streaming.store(false, std::sync::atomic::Ordering::SeqCst);
+    streaming.store(false, Ordering::SeqCst);
     drop(writer.join().unwrap());
     // No stop acknowledgement from this writer: the stop's wait ends after its timeout.
     assert!(
-        matches!(
-            stopped,
-            Ok(m6e_track::reader::stream::Stopped { acked: false })
-        ),
+        matches!(stopped, Ok(Stopped { acked: false })),
         "{stopped:?}"
     );
     assert!(took < Duration::from_secs(1), "{took:?}");
