@@ -472,3 +472,65 @@ async fn a_socket_client_gets_reads_only_while_it_asks_for_them() {
     child.wait().unwrap();
     task.abort();
 }
+
+/// While streaming, the main thread waits on the port outside its runtime: it must still give
+/// the runtime its turn, so the watchdog keeps being pinged (a stream with a frame every
+/// 17 ms, shorter than a slice, once starved it until the stream paused).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_watchdog_is_pinged_while_streaming() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("m6e");
+    let cfg = one_pair_config(dir.path(), &link);
+    let notify_path = dir.path().join("notify");
+    let notify = std::os::unix::net::UnixDatagram::bind(&notify_path).unwrap();
+    notify
+        .set_read_timeout(Some(Duration::from_millis(100)))
+        .unwrap();
+    let fake = stationary_fake(0.1);
+    let (task, _slave) = plug(&fake, &link);
+    let mut child = Command::new(BIN)
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--no-socket")
+        .env("NOTIFY_SOCKET", &notify_path)
+        // Pinged every 200 ms (half of it).
+        .env("WATCHDOG_USEC", "400000")
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut out = Lines::of(&mut child);
+    out.until("DIST lines", Duration::from_secs(20), |l| {
+        count(l, r#""class":"DIST""#) >= 5
+    })
+    .await;
+    // Two seconds of streaming: the pings in them, and the DIST lines to show it streamed.
+    let pings = tokio::task::spawn_blocking(move || {
+        let start = Instant::now();
+        let mut pings = 0;
+        let mut buf = [0u8; 256];
+        while start.elapsed() < Duration::from_secs(2) {
+            if let Ok(n) = notify.recv(&mut buf) {
+                pings += usize::from(&buf[..n] == b"WATCHDOG=1");
+            }
+        }
+        pings
+    })
+    .await
+    .unwrap();
+    let dists_before = count(&out.seen, r#""class":"DIST""#);
+    out.until("DIST lines after the pings", Duration::from_secs(5), |l| {
+        count(l, r#""class":"DIST""#) > dists_before
+    })
+    .await;
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    assert!(child.wait().unwrap().success());
+    task.abort();
+    out.rest();
+    let dists = count(&out.seen, r#""class":"DIST""#);
+    // About 10; at 60 reads/s about 120 DIST came meanwhile.
+    assert!(
+        pings >= 6,
+        "{pings} WATCHDOG=1 in 2 s of streaming ({dists} DIST in all)"
+    );
+    assert!(dists >= 100, "{dists} DIST: the stream did not go on");
+}
