@@ -527,7 +527,7 @@ async fn the_watchdog_is_pinged_while_streaming() {
     task.abort();
     out.rest();
     let dists = count(&out.seen, r#""class":"DIST""#);
-    // About 10; at 60 reads/s about 120 DIST came meanwhile.
+    // 8 in two runs (every 200 ms, seen by a 100 ms timer); at 60 reads/s about 130 DIST.
     assert!(
         pings >= 6,
         "{pings} WATCHDOG=1 in 2 s of streaming ({dists} DIST in all)"
