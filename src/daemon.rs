@@ -390,24 +390,30 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
     // Before anything another process can see (the socket).
     let stop = signals();
     let server_opts = ServerOptions::from(&cfg.output);
-    let socket_thread = SocketThread::start()?;
-    // Socket activation first; else the configured path (or --socket); --no-socket: none.
-    let server = {
-        // The server's tasks go to the socket's runtime.
-        let _in_socket_runtime = socket_thread.handle.enter();
-        if args.no_socket {
-            None
-        } else if let Some(s) = Server::from_systemd(FD_NAME, server_opts)? {
-            tracing::info!("serving the socket passed by the service manager");
-            Some(s)
-        } else {
-            let path = args
-                .socket
-                .clone()
-                .unwrap_or_else(|| cfg.output.socket.clone());
-            let s = Server::bind(&path, server_opts)?;
-            tracing::info!("serving {}", path.display());
-            Some(s)
+    // Socket activation first; else the configured path (or --socket); --no-socket: none
+    // (and no thread for it).
+    let socket_thread = if args.no_socket {
+        None
+    } else {
+        Some(SocketThread::start()?)
+    };
+    let server = match &socket_thread {
+        None => None,
+        Some(t) => {
+            // The server's tasks go to the socket's runtime.
+            let _in_socket_runtime = t.handle.enter();
+            if let Some(s) = Server::from_systemd(FD_NAME, server_opts)? {
+                tracing::info!("serving the socket passed by the service manager");
+                Some(s)
+            } else {
+                let path = args
+                    .socket
+                    .clone()
+                    .unwrap_or_else(|| cfg.output.socket.clone());
+                let s = Server::bind(&path, server_opts)?;
+                tracing::info!("serving {}", path.display());
+                Some(s)
+            }
         }
     };
     let format = args.format.unwrap_or(cfg.output.format);
