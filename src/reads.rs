@@ -21,7 +21,7 @@ pub const EPC_MAX_BYTES: usize = 62;
 
 /// An EPC (the tag's identifier, without PC, XPC or tag CRC), stored inline so a read is `Copy`
 /// and routing it allocates nothing.
-#[derive(Clone, Copy, PartialEq, Eq)]
+#[derive(Clone, Copy, PartialEq, Eq, Hash)]
 pub struct Epc {
     len: u8,
     bytes: [u8; EPC_MAX_BYTES],
@@ -47,26 +47,18 @@ impl Epc {
 
     /// Upper-case hex, as in the `READ` object's `epc` field.
     pub fn to_hex(&self) -> String {
-        let mut s = String::with_capacity(2 * self.len as usize);
-        self.hex_into(&mut s);
-        s
+        self.hex(&mut [0; 2 * EPC_MAX_BYTES]).to_string()
     }
 
-    /// By table, not `format!` per byte: this runs for every `READ` object.
-    fn hex_into(&self, s: &mut String) {
+    /// The hex in `buf`, by table, not `format!` per byte: this runs for every `READ` object.
+    fn hex<'b>(&self, buf: &'b mut [u8; 2 * EPC_MAX_BYTES]) -> &'b str {
         const HEX: &[u8; 16] = b"0123456789ABCDEF";
-        for &b in self.as_bytes() {
-            s.push(char::from(HEX[usize::from(b >> 4)]));
-            s.push(char::from(HEX[usize::from(b & 0x0F)]));
+        let bytes = self.as_bytes();
+        for (pair, &b) in buf.chunks_exact_mut(2).zip(bytes) {
+            pair[0] = HEX[usize::from(b >> 4)];
+            pair[1] = HEX[usize::from(b & 0x0F)];
         }
-    }
-}
-
-impl std::hash::Hash for Epc {
-    /// The bytes in use only (the rest is always zero, so `Eq` agrees): the tracker looks every
-    /// read's EPC up, and hashing all 62 bytes cost more than the lookup.
-    fn hash<H: std::hash::Hasher>(&self, state: &mut H) {
-        self.as_bytes().hash(state);
+        std::str::from_utf8(&buf[..2 * bytes.len()]).expect("hex digits")
     }
 }
 
@@ -82,9 +74,7 @@ impl Default for Epc {
 
 impl fmt::Display for Epc {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let mut s = String::with_capacity(2 * EPC_MAX_BYTES);
-        self.hex_into(&mut s);
-        f.write_str(&s)
+        f.write_str(self.hex(&mut [0; 2 * EPC_MAX_BYTES]))
     }
 }
 

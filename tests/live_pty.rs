@@ -350,17 +350,47 @@ fn stationary_fake(d_m: f64) -> Fake {
     )))
 }
 
+/// What the tests below start from: a fresh directory, the stationary fake (probe 0.1 m from
+/// its target) plugged in at a link there, and a one-pair configuration for that link.
+struct Rig {
+    dir: tempfile::TempDir,
+    cfg: std::path::PathBuf,
+    fake_task: tokio::task::JoinHandle<()>,
+    _slave: SerialStream,
+}
+
+impl Rig {
+    fn stationary() -> Rig {
+        let dir = tempfile::tempdir().unwrap();
+        let link = dir.path().join("m6e");
+        let cfg = one_pair_config(dir.path(), &link);
+        let (fake_task, _slave) = plug(&stationary_fake(0.1), &link);
+        Rig {
+            dir,
+            cfg,
+            fake_task,
+            _slave,
+        }
+    }
+
+    fn path(&self, name: &str) -> std::path::PathBuf {
+        self.dir.path().join(name)
+    }
+
+    /// The daemon's command, with `--config` for the link.
+    fn daemon(&self) -> Command {
+        let mut c = Command::new(BIN);
+        c.arg("--config").arg(&self.cfg);
+        c
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_killed_daemon_leaves_a_readable_recording() {
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("m6e");
-    let rec = dir.path().join("crash.bin");
-    let cfg = one_pair_config(dir.path(), &link);
-    let fake = stationary_fake(0.1);
-    let (task, _slave) = plug(&fake, &link);
-    let mut child = Command::new(BIN)
-        .arg("--config")
-        .arg(&cfg)
+    let rig = Rig::stationary();
+    let rec = rig.path("crash.bin");
+    let mut child = rig
+        .daemon()
         .args(["--no-socket", "--record"])
         .arg(&rec)
         .stdout(Stdio::piped())
@@ -374,7 +404,7 @@ async fn a_killed_daemon_leaves_a_readable_recording() {
     // No goodbye: SIGKILL. What was flushed (at most ~100 ms old) must read back.
     child.kill().unwrap();
     child.wait().unwrap();
-    task.abort();
+    rig.fake_task.abort();
     let live_dists = count(&out.seen, r#""class":"DIST""#);
     let replay = Command::new(BIN)
         .arg("--replay")
@@ -404,15 +434,10 @@ async fn a_killed_daemon_leaves_a_readable_recording() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_socket_client_gets_reads_only_while_it_asks_for_them() {
     use tokio::io::{AsyncBufReadExt, AsyncWriteExt};
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("m6e");
-    let sock = dir.path().join("m6e.sock");
-    let cfg = one_pair_config(dir.path(), &link);
-    let fake = stationary_fake(0.1);
-    let (task, _slave) = plug(&fake, &link);
-    let mut child = Command::new(BIN)
-        .arg("--config")
-        .arg(&cfg)
+    let rig = Rig::stationary();
+    let sock = rig.path("m6e.sock");
+    let mut child = rig
+        .daemon()
         .arg("--socket")
         .arg(&sock)
         .stdout(Stdio::null())
@@ -470,7 +495,7 @@ async fn a_socket_client_gets_reads_only_while_it_asks_for_them() {
     assert_eq!(count(&stopped[watch..], "READ"), 0, "{stopped:?}");
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
     child.wait().unwrap();
-    task.abort();
+    rig.fake_task.abort();
 }
 
 /// While streaming, the main thread waits on the port outside its runtime: it must still give
@@ -478,19 +503,14 @@ async fn a_socket_client_gets_reads_only_while_it_asks_for_them() {
 /// 17 ms, shorter than a slice, once starved it until the stream paused).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_watchdog_is_pinged_while_streaming() {
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("m6e");
-    let cfg = one_pair_config(dir.path(), &link);
-    let notify_path = dir.path().join("notify");
+    let rig = Rig::stationary();
+    let notify_path = rig.path("notify");
     let notify = std::os::unix::net::UnixDatagram::bind(&notify_path).unwrap();
     notify
         .set_read_timeout(Some(Duration::from_millis(100)))
         .unwrap();
-    let fake = stationary_fake(0.1);
-    let (task, _slave) = plug(&fake, &link);
-    let mut child = Command::new(BIN)
-        .arg("--config")
-        .arg(&cfg)
+    let mut child = rig
+        .daemon()
         .arg("--no-socket")
         .env("NOTIFY_SOCKET", &notify_path)
         // Pinged every 200 ms (half of it).
@@ -524,7 +544,7 @@ async fn the_watchdog_is_pinged_while_streaming() {
     .await;
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
     assert!(child.wait().unwrap().success());
-    task.abort();
+    rig.fake_task.abort();
     out.rest();
     let dists = count(&out.seen, r#""class":"DIST""#);
     // 8 in two runs (every 200 ms, seen by a 100 ms timer); at 60 reads/s about 130 DIST.

@@ -600,15 +600,7 @@ async fn at_shutdown_every_client_gets_what_was_published_before_it() {
     server.publish(&device("/dev/m6e", false));
     // The client reads while the server stops (what fits its socket buffer would go anyway).
     let stopping = tokio::spawn(server.shutdown());
-    for i in 0..300 {
-        let o = c
-            .next()
-            .await
-            .unwrap_or_else(|| panic!("EOF after {i} objects"));
-        assert_eq!(o["t"].as_f64().unwrap(), f64::from(i));
-    }
-    assert_eq!(c.next().await.unwrap()["activated"], false);
-    assert!(c.next().await.is_none(), "then EOF");
+    dists_then_the_last_device_then_eof(&mut c, 300).await;
     stopping.await.unwrap();
 }
 
@@ -634,6 +626,12 @@ async fn at_shutdown_a_client_gets_what_waited_in_its_queue_too() {
     }
     server.publish(&device("/dev/m6e", false));
     drop(server);
+    dists_then_the_last_device_then_eof(&mut c, n).await;
+}
+
+/// What the two shutdown tests publish before the stop, read back: DIST objects with t = 0..n in
+/// order, then the DEVICE with `activated: false`, then end of file.
+async fn dists_then_the_last_device_then_eof(c: &mut Client, n: u32) {
     for i in 0..n {
         let o = c
             .next()

@@ -121,14 +121,11 @@ pub struct Dist {
 
 impl Clone for Dist {
     fn clone(&self) -> Dist {
-        let mut d = Dist {
-            pair: String::new(),
-            time: None,
+        Dist {
+            pair: self.pair.clone(),
+            time: self.time.clone(),
             ..*self
-        };
-        d.pair.clone_from(&self.pair);
-        d.time.clone_from(&self.time);
-        d
+        }
     }
 
     /// Reuses `self`'s strings: the socket server keeps each pair's last `DIST` this way, with

@@ -226,32 +226,21 @@ impl<'a, P: Port> Session<'a, P> {
         let fd = self.port.poll_fd().expect("a port with a descriptor");
         // Until when an incomplete frame may still complete: from the read of its last byte,
         // across calls (a slice is shorter than the gap).
-        let mut gap = match self.gap_until {
-            _ if self.decoder.pending() == 0 => None,
-            Some(g) => Some(g),
-            None => Some(Instant::now() + FRAME_GAP),
-        };
-        let r = self.wait_in_place(fd, &mut gap, deadline, yield_at);
-        self.gap_until = gap;
-        r
-    }
-
-    fn wait_in_place(
-        &mut self,
-        fd: std::os::fd::RawFd,
-        gap: &mut Option<Instant>,
-        deadline: Instant,
-        yield_at: Instant,
-    ) -> Result<InPlace, ReaderError> {
+        if self.decoder.pending() == 0 {
+            self.gap_until = None;
+        } else if self.gap_until.is_none() {
+            self.gap_until = Some(Instant::now() + FRAME_GAP);
+        }
         loop {
             if let Some(f) = self.decoder.next_frame() {
                 self.last_frame_at = Instant::now();
                 return Ok(InPlace::Frame(f.to_owned_frame()));
             }
             let now = Instant::now();
+            let gap = self.gap_until;
             if gap.is_some_and(|g| now >= g && g <= deadline) {
                 self.decoder.finish();
-                *gap = None;
+                self.gap_until = None;
                 continue;
             }
             if now >= deadline {
@@ -278,7 +267,7 @@ impl<'a, P: Port> Session<'a, P> {
             // The reads stage's events (a tag read: its DIST) go out before this session
             // frames the same bytes for itself: its framing only steers the stream.
             self.forward_events();
-            *gap = (self.decoder.pending() > 0).then(|| Instant::now() + FRAME_GAP);
+            self.gap_until = (self.decoder.pending() > 0).then(|| Instant::now() + FRAME_GAP);
         }
     }
 
