@@ -28,6 +28,38 @@ use m6e_track::track::Tracker;
 /// Per-record timings, µs: reads, pipeline, json, send.
 type Stages = [f64; 4];
 
+#[derive(Clone, Copy, PartialEq)]
+enum Mode {
+    /// Back to back.
+    Hot,
+    /// The caches overwritten before each record.
+    Cold,
+    /// SLEEP_US asleep before each record, as the live daemon between reads.
+    Slept,
+}
+
+impl Mode {
+    fn name(self) -> &'static str {
+        match self {
+            Mode::Hot => "hot",
+            Mode::Cold => "cold",
+            Mode::Slept => "slept",
+        }
+    }
+}
+
+/// This thread's CPU time, µs (which on this VM leaves out time the host took the vCPU).
+fn thread_cpu_us() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: a valid timespec to write into.
+    let r = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    assert_eq!(r, 0);
+    ts.tv_sec as f64 * 1e6 + ts.tv_nsec as f64 * 1e-3
+}
+
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[((sorted.len() as f64 - 1.0) * p).round() as usize]
 }
@@ -55,9 +87,10 @@ fn main() {
         records.push(r);
     }
 
+    let sleep_us: u64 = std::env::var("SLEEP_US").map_or(5900, |s| s.parse().expect("SLEEP_US"));
     let mut evict = vec![0u8; evict_mb << 20];
     let mut results = Vec::new();
-    for cold in [false, true] {
+    for mode in [Mode::Hot, Mode::Cold, Mode::Slept] {
         let tracker = Tracker::from_config(&cfg).expect("a tracker");
         let mut pipeline = Pipeline::new(tracker, false, header.started_unix_us);
         let mut reads = ReadPipeline::new();
@@ -68,8 +101,13 @@ fn main() {
         let mut line = Vec::with_capacity(512);
         let mut sink = [0u8; 1 << 16];
         let mut timed: Vec<Stages> = Vec::new();
+        // Per timed record: wall time minus this thread's CPU time over the four stages, µs.
+        let mut off_cpu: Vec<f64> = Vec::new();
         for (k, rec) in records.iter().enumerate() {
-            if cold {
+            if mode == Mode::Slept {
+                std::thread::sleep(std::time::Duration::from_micros(sleep_us));
+            }
+            if mode == Mode::Cold {
                 // Overwrite the core's caches: one write per 64-byte line, a different value
                 // each time so that nothing can be skipped.
                 for i in (0..evict.len()).step_by(64) {
@@ -78,6 +116,7 @@ fn main() {
             }
             events.clear();
             objects.clear();
+            let cpu0 = thread_cpu_us();
             let t0 = Instant::now();
             reads.push(rec.dir.frame_direction(), rec.t_us, &rec.bytes, &mut |e| {
                 events.push(e)
@@ -99,13 +138,15 @@ fn main() {
                 tx.write_all(&line).unwrap();
             }
             let t4 = Instant::now();
+            let cpu4 = thread_cpu_us();
             while rx.read(&mut sink).is_ok_and(|n| n > 0) {}
             if dists > 0 {
                 let us = |a: Instant, b: Instant| b.duration_since(a).as_secs_f64() * 1e6;
                 timed.push([us(t0, t1), us(t1, t2), us(t2, t3), us(t3, t4)]);
+                off_cpu.push((us(t0, t4) - (cpu4 - cpu0)).max(0.0));
             }
         }
-        results.push((cold, timed));
+        results.push((mode, timed, off_cpu));
     }
     std::hint::black_box(&evict);
 
@@ -117,7 +158,7 @@ fn main() {
         "{:<6} {:>6} {:>15} {:>15} {:>15} {:>15} {:>15}",
         "", "reads", "reads stage", "pipeline", "json", "send", "total"
     );
-    for (cold, timed) in &results {
+    for (mode, timed, off_cpu) in &results {
         let mut cols = Vec::new();
         for s in 0..5 {
             let mut v: Vec<f64> = timed
@@ -131,11 +172,20 @@ fn main() {
                 percentile(&v, 0.99)
             ));
         }
+        println!("{:<6} {:>6} {}", mode.name(), timed.len(), cols.join(" "));
+        let mut off = off_cpu.clone();
+        off.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        let slow = timed
+            .iter()
+            .filter(|t| t.iter().sum::<f64>() > 100.0)
+            .count();
         println!(
-            "{:<6} {:>6} {}",
-            if *cold { "cold" } else { "hot" },
-            timed.len(),
-            cols.join(" ")
+            "{:<6} {:>6} over 100 µs: {slow} ({:.2} %); not on the CPU (wall minus the thread's CPU time): p99 {:.1} µs, max {:.1} µs",
+            "",
+            "",
+            100.0 * slow as f64 / timed.len().max(1) as f64,
+            percentile(&off, 0.99),
+            off.last().copied().unwrap_or(0.0)
         );
     }
 }

@@ -48,6 +48,8 @@ pub struct Lanes {
     dim: u8,
     /// Which build of the kernels runs (decided once, at construction).
     width: Width,
+    /// Lanes a caller may push; the arrays have room for [`Lanes::padded_len`] beyond it.
+    capacity: usize,
 }
 
 /// Fewest lanes stepped with the AVX-512 build ([`Lanes::width_for_len`]).
@@ -64,7 +66,21 @@ pub enum Width {
     Avx512,
 }
 
+/// The most lanes a build's vector loop takes at a time (AVX-512's: 8 f64).
+const MAX_VECTOR_LANES: usize = 8;
+
 impl Width {
+    /// Lanes per iteration of this build's vector loop in the kernels: what LLVM chose for
+    /// them (one vector of f64, no interleaving; see the disassembly of `ukf_avx2`: it takes
+    /// the vector loop from 4 lanes on). A step runs a multiple of it ([`Lanes::padded_len`]).
+    fn vector_lanes(self) -> usize {
+        match self {
+            Width::Baseline => 2,
+            Width::Avx2 => 4,
+            Width::Avx512 => MAX_VECTOR_LANES,
+        }
+    }
+
     /// The widest build this CPU runs, unless the environment asks for less:
     /// `M6E_TRACK_NO_AVX512` stops at AVX2, `M6E_TRACK_NO_AVX2` at the baseline (for tools that
     /// do not decode every such instruction, e.g. valgrind 3.19).
@@ -98,23 +114,56 @@ impl Width {
 }
 
 impl Lanes {
-    /// Room for `n` lanes (the only allocation).
+    /// Room for `n` lanes (the only allocation), and for the padding of a step.
     pub fn with_capacity(n: usize) -> Lanes {
+        let room = n.next_multiple_of(MAX_VECTOR_LANES);
         Lanes {
             len: 0,
-            tag: vec![0; n],
-            d: vec![0.0; n],
-            v: vec![0.0; n],
-            pdd: vec![0.0; n],
-            pdv: vec![0.0; n],
-            pvv: vec![0.0; n],
-            nis: vec![0.0; n],
-            nis_rssi: vec![0.0; n],
-            nis_phase: vec![0.0; n],
-            done: vec![false; n],
+            tag: vec![0; room],
+            d: vec![0.0; room],
+            v: vec![0.0; room],
+            pdd: vec![0.0; room],
+            pdv: vec![0.0; room],
+            pvv: vec![0.0; room],
+            nis: vec![0.0; room],
+            nis_rssi: vec![0.0; room],
+            nis_phase: vec![0.0; room],
+            done: vec![false; room],
             dim: 0,
             width: Width::detect(),
+            capacity: n,
         }
+    }
+
+    /// The lanes a step of `width` runs: `len` rounded up to a whole number of its vector
+    /// loop's iterations, so that the kernel's scalar remainder loop never runs. That loop is
+    /// a second copy of the whole step, as large as the vector one (about 11 KB of code each
+    /// in the AVX2 UKF build); a bank merged down to a few hypotheses ran both at every read,
+    /// and the live daemon, its caches cold after the idle between reads, paid for fetching
+    /// both. A padding lane costs about a tenth of a microsecond.
+    fn padded_len(&self, width: Width) -> usize {
+        self.len.next_multiple_of(width.vector_lanes())
+    }
+
+    /// Runs `kernel` over the lanes in use and the padding ([`Lanes::padded_len`]): copies of
+    /// the last lane, whose results are not looked at.
+    #[inline(always)]
+    fn step_padded(&mut self, width: Width, kernel: impl FnOnce(&mut Lanes)) {
+        let n = self.len;
+        if n == 0 {
+            return;
+        }
+        let padded = self.padded_len(width);
+        for j in n..padded {
+            self.d[j] = self.d[n - 1];
+            self.v[j] = self.v[n - 1];
+            self.pdd[j] = self.pdd[n - 1];
+            self.pdv[j] = self.pdv[n - 1];
+            self.pvv[j] = self.pvv[n - 1];
+        }
+        self.len = padded;
+        kernel(self);
+        self.len = n;
     }
 
     /// The build for a step of the lanes in use: AVX-512 only from [`AVX512_MIN_LANES`]. Its
@@ -155,9 +204,9 @@ impl Lanes {
     pub fn push(&mut self, tag: u32, mean: [f64; 2], p: Cov2) {
         let j = self.len;
         assert!(
-            j < self.tag.len(),
+            j < self.capacity,
             "Lanes: capacity {} used up",
-            self.tag.len()
+            self.capacity
         );
         self.tag[j] = tag;
         self.d[j] = mean[0];
@@ -320,20 +369,23 @@ pub fn ukf_step_lanes(
     let k = Shared::new(dt_s, q_vv, obs, ch, noise);
     let phase = obs.phase_rad.is_some();
     lanes.dim = if phase { 2 } else { 1 };
-    // SAFETY: the CPU has the build's features (checked when the width was set).
-    #[cfg(target_arch = "x86_64")]
-    match (lanes.width_for_len(), phase) {
-        (Width::Avx512, true) => return unsafe { ukf_avx512::<true>(lanes, &k) },
-        (Width::Avx512, false) => return unsafe { ukf_avx512::<false>(lanes, &k) },
-        (Width::Avx2, true) => return unsafe { ukf_avx2::<true>(lanes, &k) },
-        (Width::Avx2, false) => return unsafe { ukf_avx2::<false>(lanes, &k) },
-        (Width::Baseline, _) => {}
-    }
-    if phase {
-        ukf_lanes::<true>(lanes, &k)
-    } else {
-        ukf_lanes::<false>(lanes, &k)
-    }
+    let width = lanes.width_for_len();
+    lanes.step_padded(width, |lanes| {
+        // SAFETY: the CPU has the build's features (checked when the width was set).
+        #[cfg(target_arch = "x86_64")]
+        match (width, phase) {
+            (Width::Avx512, true) => return unsafe { ukf_avx512::<true>(lanes, &k) },
+            (Width::Avx512, false) => return unsafe { ukf_avx512::<false>(lanes, &k) },
+            (Width::Avx2, true) => return unsafe { ukf_avx2::<true>(lanes, &k) },
+            (Width::Avx2, false) => return unsafe { ukf_avx2::<false>(lanes, &k) },
+            (Width::Baseline, _) => {}
+        }
+        if phase {
+            ukf_lanes::<true>(lanes, &k)
+        } else {
+            ukf_lanes::<false>(lanes, &k)
+        }
+    });
 }
 
 /// One step of every lane with the EKF ([`super::Ekf`]'s arithmetic).
@@ -348,20 +400,23 @@ pub fn ekf_step_lanes(
     let k = Shared::new(dt_s, q_vv, obs, ch, noise);
     let phase = obs.phase_rad.is_some();
     lanes.dim = if phase { 2 } else { 1 };
-    // SAFETY: the CPU has the build's features (checked when the width was set).
-    #[cfg(target_arch = "x86_64")]
-    match (lanes.width_for_len(), phase) {
-        (Width::Avx512, true) => return unsafe { ekf_avx512::<true>(lanes, &k) },
-        (Width::Avx512, false) => return unsafe { ekf_avx512::<false>(lanes, &k) },
-        (Width::Avx2, true) => return unsafe { ekf_avx2::<true>(lanes, &k) },
-        (Width::Avx2, false) => return unsafe { ekf_avx2::<false>(lanes, &k) },
-        (Width::Baseline, _) => {}
-    }
-    if phase {
-        ekf_lanes::<true>(lanes, &k)
-    } else {
-        ekf_lanes::<false>(lanes, &k)
-    }
+    let width = lanes.width_for_len();
+    lanes.step_padded(width, |lanes| {
+        // SAFETY: the CPU has the build's features (checked when the width was set).
+        #[cfg(target_arch = "x86_64")]
+        match (width, phase) {
+            (Width::Avx512, true) => return unsafe { ekf_avx512::<true>(lanes, &k) },
+            (Width::Avx512, false) => return unsafe { ekf_avx512::<false>(lanes, &k) },
+            (Width::Avx2, true) => return unsafe { ekf_avx2::<true>(lanes, &k) },
+            (Width::Avx2, false) => return unsafe { ekf_avx2::<false>(lanes, &k) },
+            (Width::Baseline, _) => {}
+        }
+        if phase {
+            ekf_lanes::<true>(lanes, &k)
+        } else {
+            ekf_lanes::<false>(lanes, &k)
+        }
+    });
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -896,6 +951,62 @@ mod tests {
         assert!(lanes.done(0).is_none());
     }
 
+    /// A step of any number of lanes, on every build: the padding (copies of the last lane,
+    /// up to a whole vector) leaves the count as it was, and each lane gets the bits it gets
+    /// stepped alone.
+    #[test]
+    fn padding_changes_no_lane_and_not_the_count() {
+        let m = wrapped_model();
+        let noise = MeasNoise {
+            var_rssi: 0.25,
+            var_phase: 0.002,
+        };
+        let obs = Observation {
+            rssi_dbm: -58.0,
+            phase_rad: Some(1.2),
+        };
+        let ch = m.channel(866_900);
+        let state = |i: usize| ([0.02 + 0.031 * i as f64, 0.01], Cov2::diag(1e-5, 1e-4));
+        let bits = |x: ([f64; 2], Cov2)| [x.0[0], x.0[1], x.1.dd, x.1.dv, x.1.vv].map(f64::to_bits);
+        for w in Width::available() {
+            for ekf in [false, true] {
+                let step = if ekf { ekf_step_lanes } else { ukf_step_lanes };
+                for n in 1..=17 {
+                    let mut lanes = Lanes::with_capacity(n);
+                    lanes.set_width(w);
+                    for i in 0..n {
+                        let (x, p) = state(i);
+                        lanes.push(i as u32, x, p);
+                    }
+                    step(&mut lanes, 0.05, 1e-7, &obs, &ch, &noise);
+                    assert_eq!(lanes.len(), n);
+                    for i in 0..n {
+                        let mut alone = Lanes::with_capacity(1);
+                        alone.set_width(w);
+                        let (x, p) = state(i);
+                        alone.push(0, x, p);
+                        step(&mut alone, 0.05, 1e-7, &obs, &ch, &noise);
+                        assert!(lanes.done(i).is_some(), "{w:?} n={n} lane {i}");
+                        assert_eq!(bits(lanes.state(i)), bits(alone.state(0)), "{w:?} n={n}");
+                        assert_eq!(
+                            lanes.done(i).map(|inn| inn.nis.to_bits()),
+                            alone.done(0).map(|inn| inn.nis.to_bits())
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "capacity 3 used up")]
+    fn the_capacity_is_what_was_asked_for_not_the_padding() {
+        let mut lanes = Lanes::with_capacity(3);
+        for i in 0..4 {
+            lanes.push(i, [0.1, 0.0], Cov2::diag(1e-5, 1e-4));
+        }
+    }
+
     /// Every build of the kernels this CPU runs (AVX2, AVX-512) gives the baseline's bits (no
     /// fused multiply-add, no library calls): the results do not depend on the CPU.
     #[test]
@@ -910,7 +1021,7 @@ mod tests {
             var_rssi: 0.25,
             var_phase: 0.002,
         };
-        // Not a multiple of 8 or 4: the loops' remainders run too.
+        // Not a multiple of 8 or 4: the padding runs too.
         let n = 203;
         let mut base = Lanes::with_capacity(n);
         base.set_width(Width::Baseline);
