@@ -66,11 +66,21 @@ pub enum Width {
     Avx512,
 }
 
-/// Lanes a kernel steps at a time: a whole number of vectors on every build (2, 4 or 8 f64).
-/// A step runs whole blocks ([`Lanes::padded_len`]).
-const BLOCK: usize = 8;
+/// The most lanes a build's vector loop takes at a time (AVX-512's: 8 f64).
+const MAX_VECTOR_LANES: usize = 8;
 
 impl Width {
+    /// Lanes per iteration of this build's vector loop in the kernels: what LLVM chose for
+    /// them (one vector of f64, no interleaving; see the disassembly of `ukf_avx2`: it takes
+    /// the vector loop from 4 lanes on). A step runs a multiple of it ([`Lanes::padded_len`]).
+    fn vector_lanes(self) -> usize {
+        match self {
+            Width::Baseline => 2,
+            Width::Avx2 => 4,
+            Width::Avx512 => MAX_VECTOR_LANES,
+        }
+    }
+
     /// The widest build this CPU runs, unless the environment asks for less:
     /// `M6E_TRACK_NO_AVX512` stops at AVX2, `M6E_TRACK_NO_AVX2` at the baseline (for tools that
     /// do not decode every such instruction, e.g. valgrind 3.19).
@@ -106,7 +116,7 @@ impl Width {
 impl Lanes {
     /// Room for `n` lanes (the only allocation), and for the padding of a step.
     pub fn with_capacity(n: usize) -> Lanes {
-        let room = n.next_multiple_of(BLOCK);
+        let room = n.next_multiple_of(MAX_VECTOR_LANES);
         Lanes {
             len: 0,
             tag: vec![0; room],
@@ -125,26 +135,25 @@ impl Lanes {
         }
     }
 
-    /// The lanes a step runs: `len` rounded up to whole blocks ([`BLOCK`]), so that every loop
-    /// of a kernel runs whole vectors and their scalar remainder loops never run. Such a loop
-    /// is another copy of the step's code (in the single-pass UKF it was as large as the
-    /// vector one, about 11 KB in the AVX2 build), and a bank merged down to a few
-    /// hypotheses ran both at every read: the live daemon, its caches cold after the idle
-    /// between reads, paid for fetching both. A padding lane costs about a tenth of a
-    /// microsecond.
-    fn padded_len(&self) -> usize {
-        self.len.next_multiple_of(BLOCK)
+    /// The lanes a step of `width` runs: `len` rounded up to a whole number of its vector
+    /// loop's iterations, so that the kernel's scalar remainder loop never runs. That loop is
+    /// a second copy of the whole step, as large as the vector one (about 11 KB of code each
+    /// in the AVX2 UKF build); a bank merged down to a few hypotheses ran both at every read,
+    /// and the live daemon, its caches cold after the idle between reads, paid for fetching
+    /// both. A padding lane costs about a tenth of a microsecond.
+    fn padded_len(&self, width: Width) -> usize {
+        self.len.next_multiple_of(width.vector_lanes())
     }
 
     /// Runs `kernel` over the lanes in use and the padding ([`Lanes::padded_len`]): copies of
     /// the last lane, whose results are not looked at.
     #[inline(always)]
-    fn step_padded(&mut self, kernel: impl FnOnce(&mut Lanes)) {
+    fn step_padded(&mut self, width: Width, kernel: impl FnOnce(&mut Lanes)) {
         let n = self.len;
         if n == 0 {
             return;
         }
-        let padded = self.padded_len();
+        let padded = self.padded_len(width);
         for j in n..padded {
             self.d[j] = self.d[n - 1];
             self.v[j] = self.v[n - 1];
@@ -361,7 +370,7 @@ pub fn ukf_step_lanes(
     let phase = obs.phase_rad.is_some();
     lanes.dim = if phase { 2 } else { 1 };
     let width = lanes.width_for_len();
-    lanes.step_padded(|lanes| {
+    lanes.step_padded(width, |lanes| {
         // SAFETY: the CPU has the build's features (checked when the width was set).
         #[cfg(target_arch = "x86_64")]
         match (width, phase) {
@@ -392,7 +401,7 @@ pub fn ekf_step_lanes(
     let phase = obs.phase_rad.is_some();
     lanes.dim = if phase { 2 } else { 1 };
     let width = lanes.width_for_len();
-    lanes.step_padded(|lanes| {
+    lanes.step_padded(width, |lanes| {
         // SAFETY: the CPU has the build's features (checked when the width was set).
         #[cfg(target_arch = "x86_64")]
         match (width, phase) {
@@ -450,55 +459,11 @@ const W0: f64 = KAPPA / (N_A as f64 + KAPPA);
 const WI: f64 = 0.5 / (N_A as f64 + KAPPA);
 const W: [f64; N_SIGMA] = [W0, WI, WI, WI, WI, WI, WI];
 
-/// The UKF's sigma points for one lane (eqs. 13-14): the Cholesky factor of P (whether it
-/// exists without repair: the reference repairs a failing one, so such a lane is deferred), the
-/// predicted centre and the offsets. The passes of [`ukf_lanes`] recompute them rather than
-/// keep them: the same operations give the same bits.
-#[inline(always)]
-fn sigma_offsets(
-    k: &Shared,
-    c: f64,
-    sn: f64,
-    x: [f64; 2],
-    p: [f64; 3],
-) -> (bool, [f64; 2], [[f64; 2]; N_A]) {
-    let [p_dd, p_dv, p_vv] = p;
-    let l11 = p_dd.sqrt();
-    let l21 = p_dv / l11;
-    let s22 = p_vv - l21 * l21;
-    let l22 = s22.sqrt();
-    let ok = (p_dd > 0.0) & (s22 > 0.0);
-    let cols = [[l11, l21, 0.0], [0.0, l22, 0.0], [0.0, 0.0, sn]];
-    let dt = k.dt;
-    let centre = [x[0] + dt * x[1], x[1]];
-    let mut offs = [[0.0f64; 2]; N_A];
-    unrolled!(a in [0, 1, 2] {
-        let col = cols[a];
-        offs[a] = [c * (col[0] + dt * col[1]), c * (col[1] + col[2])];
-    });
-    (ok, centre, offs)
-}
-
-/// The model's evaluations per lane: at the centre and at the centre ± the first two offsets
-/// (the third offset is in v alone: its points see the centre's d). `MODEL_AT[i]`: the
-/// evaluation sigma point i sees.
-const N_MODEL: usize = 5;
-const MODEL_AT: [usize; N_SIGMA] = [0, 1, 2, 0, 3, 4, 0];
-/// sin/cos per lane: θ at the centre and the angles of the first two offsets.
-const N_ANGLE: usize = 3;
-
 /// The UKF step (eqs. 13-18) of each lane; see [`super::ukf`] for the derivation, which this
 /// follows operation for operation.
-///
-/// Block by block of lanes, in passes, so that the model (a logarithm and an arctangent) and
-/// the sines are written once in the code, each run over all its points in one loop, where a
-/// single pass had them written out five and three times per lane: what a read costs live is
-/// mostly the code it fetches with cold caches (benches/PERFORMANCE.md, fifth round). Each
-/// lane's arithmetic is the single pass's, operation for operation (the same bits).
 #[inline(always)]
 fn ukf_lanes<const PHASE: bool>(lanes: &mut Lanes, k: &Shared) {
     let n = lanes.len;
-    debug_assert_eq!(n % BLOCK, 0, "padded to whole blocks");
     let d = &mut lanes.d[..n];
     let v = &mut lanes.v[..n];
     let pdd = &mut lanes.pdd[..n];
@@ -508,219 +473,153 @@ fn ukf_lanes<const PHASE: bool>(lanes: &mut Lanes, k: &Shared) {
     let out_r = &mut lanes.nis_rssi[..n];
     let out_p = &mut lanes.nis_phase[..n];
     let done = &mut lanes.done[..n];
+    let dt = k.dt;
     let sn = k.q_vv.max(0.0).sqrt();
     let c = (N_A as f64 + KAPPA).sqrt();
-    // A block's points, on the stack: the compiler sees that they overlap no lane's arrays.
-    let mut md = [[0.0f64; BLOCK]; N_MODEL];
-    let (mut ms, mut mc) = ([[0.0f64; BLOCK]; N_MODEL], [[0.0f64; BLOCK]; N_MODEL]);
-    let (mut zr, mut zp) = ([[0.0f64; BLOCK]; N_MODEL], [[0.0f64; BLOCK]; N_MODEL]);
-    let mut zok = [[false; BLOCK]; N_MODEL];
-    let mut ang = [[0.0f64; BLOCK]; N_ANGLE];
-    let (mut sin, mut cos) = ([[0.0f64; BLOCK]; N_ANGLE], [[0.0f64; BLOCK]; N_ANGLE]);
-    for b0 in (0..n).step_by(BLOCK) {
-        // A whole block (the lanes are padded to whole blocks): every loop below has the
-        // constant trip count BLOCK, a whole number of vectors on every build. The block's
-        // state is copied to the stack and back: on lanes' arrays, which the compiler cannot
-        // tell apart, the passes would need overlap checks, which LLVM's cost model judged not
-        // worth vectorising for eight iterations.
-        let blk = b0..b0 + BLOCK;
-        let mut x = [[0.0f64; BLOCK]; 5];
-        for (to, from) in x.iter_mut().zip([&*d, &*v, &*pdd, &*pdv, &*pvv]) {
-            to.copy_from_slice(&from[blk.clone()]);
-        }
-        let [xd, xv, xpdd, xpdv, xpvv] = &mut x;
-        let (mut nis_b, mut nis_r_b, mut nis_p_b) = ([0.0; BLOCK], [0.0; BLOCK], [0.0; BLOCK]);
-        let mut done_b = [false; BLOCK];
-        // 1. Where the model is needed: d at its points, and the angles.
-        for j in 0..BLOCK {
-            let (_, centre, offs) =
-                sigma_offsets(k, c, sn, [xd[j], xv[j]], [xpdd[j], xpdv[j], xpvv[j]]);
-            let d_c = centre[0];
-            md[0][j] = d_c;
-            ang[0][j] = k.phi_g0 - 2.0 * k.beta * d_c;
-            unrolled!(a in [0, 1] {
-                let delta = offs[a][0];
-                md[1 + a][j] = d_c + delta;
-                md[3 + a][j] = d_c - delta;
-                ang[1 + a][j] = 2.0 * k.beta * delta;
-            });
-        }
-        // 2. sin and cos of every angle.
-        for e in 0..N_ANGLE {
-            for j in 0..BLOCK {
-                (sin[e][j], cos[e][j]) = vmath::sin_cos(ang[e][j]);
-            }
-        }
-        // 3. θ at each point by angle addition (`Channel::predict_around`), then the model.
-        for j in 0..BLOCK {
-            let (sc, cc) = (sin[0][j], cos[0][j]);
-            ms[0][j] = sc;
-            mc[0][j] = cc;
-            unrolled!(a in [0, 1] {
-                let (sd, cd) = (sin[1 + a][j], cos[1 + a][j]);
-                ms[1 + a][j] = sc * cd - cc * sd;
-                mc[1 + a][j] = cc * cd + sc * sd;
-                ms[3 + a][j] = sc * cd + cc * sd;
-                mc[3 + a][j] = cc * cd - sc * sd;
-            });
-        }
-        for e in 0..N_MODEL {
-            for j in 0..BLOCK {
-                ((zr[e][j], zp[e][j]), zok[e][j]) = k.at_trig(md[e][j], ms[e][j], mc[e][j]);
-            }
-        }
-        // 4. The moments, the update and the new state.
-        for j in 0..BLOCK {
-            let (p_dd, p_dv, p_vv) = (xpdd[j], xpdv[j], xpvv[j]);
-            let (dj, vj) = (xd[j], xv[j]);
-            // Whether P had a factor, the sines were in range and the model applied at every
-            // point.
-            let (chol_ok, centre, offs) = sigma_offsets(k, c, sn, [dj, vj], [p_dd, p_dv, p_vv]);
-            let mut ok = chol_ok;
-            unrolled!(e in [0, 1, 2] {
-                ok &= ang[e][j].abs() <= vmath::SIN_COS_MAX;
-            });
-            unrolled!(e in [0, 1, 2, 3, 4] {
-                ok &= zok[e][j];
-            });
-            let mut z = [(0.0f64, 0.0f64); N_SIGMA];
+    for j in 0..n {
+        // Eq. 13: Cholesky factor of P (the reference repairs a failing one: deferred).
+        let (p_dd, p_dv, p_vv) = (pdd[j], pdv[j], pvv[j]);
+        let l11 = p_dd.sqrt();
+        let l21 = p_dv / l11;
+        let s22 = p_vv - l21 * l21;
+        let l22 = s22.sqrt();
+        let mut ok = (p_dd > 0.0) & (s22 > 0.0);
+        let cols = [[l11, l21, 0.0], [0.0, l22, 0.0], [0.0, 0.0, sn]];
+        // Eq. 14: the linear dynamics on the centre and the offsets.
+        let (dj, vj) = (d[j], v[j]);
+        let centre = [dj + dt * vj, vj];
+        let mut offs = [[0.0f64; 2]; N_A];
+        unrolled!(a in [0, 1, 2] {
+            let col = cols[a];
+            offs[a] = [c * (col[0] + dt * col[1]), c * (col[1] + col[2])];
+        });
+        let mut xi = [[0.0f64; 2]; N_SIGMA];
+        xi[0] = centre;
+        unrolled!(a in [0, 1, 2] {
+            xi[1 + a] = [centre[0] + offs[a][0], centre[1] + offs[a][1]];
+            xi[1 + N_A + a] = [centre[0] - offs[a][0], centre[1] - offs[a][1]];
+        });
+        // Eqs. 15-16.
+        let mut xm = [0.0; 2];
+        unrolled!(i in [0, 1, 2, 3, 4, 5, 6] {
+            xm[0] += W[i] * xi[i][0];
+            xm[1] += W[i] * xi[i][1];
+        });
+        let (mut pp_dd, mut pp_dv, mut pp_vv) = (0.0, 0.0, 0.0);
+        unrolled!(i in [0, 1, 2, 3, 4, 5, 6] {
+            let (a, b) = (xi[i][0] - xm[0], xi[i][1] - xm[1]);
+            pp_dd += W[i] * a * a;
+            pp_dv += W[i] * a * b;
+            pp_vv += W[i] * b * b;
+        });
+        // The model at the centre and centre ± the first two offsets (`Channel::predict_around`:
+        // θ(d_c ± δ) by angle addition).
+        let d_c = centre[0];
+        let theta_c = k.phi_g0 - 2.0 * k.beta * d_c;
+        ok &= theta_c.abs() <= vmath::SIN_COS_MAX;
+        let (sc, cc) = vmath::sin_cos(theta_c);
+        let (zc, okc) = k.at_trig(d_c, sc, cc);
+        ok &= okc;
+        let mut z = [zc; N_SIGMA];
+        unrolled!(a in [0, 1] {
+            let delta = offs[a][0];
+            let (dp, dm) = (d_c + delta, d_c - delta);
+            let ang = 2.0 * k.beta * delta;
+            // The same bits as the model's Taylor series up to π/4 (no reduction needed), an
+            // ulp or so from the library's beyond 0.8 (the model's switch to it).
+            ok &= ang.abs() <= vmath::SIN_COS_MAX;
+            let (sd, cd) = vmath::sin_cos(ang);
+            let (plus, okp) = k.at_trig(dp, sc * cd - cc * sd, cc * cd + sc * sd);
+            let (minus, okm) = k.at_trig(dm, sc * cd + cc * sd, cc * cd - sc * sd);
+            ok &= okp & okm;
+            z[1 + a] = plus;
+            z[1 + N_A + a] = minus;
+        });
+        let mut zr_mean = 0.0;
+        let mut zp_dev = 0.0;
+        unrolled!(i in [0, 1, 2, 3, 4, 5, 6] {
+            zr_mean += W[i] * z[i].0;
+            zp_dev += W[i] * vmath::wrap_phase_residual(z[i].1 - zc.1);
+        });
+        let zp_mean = zc.1 + zp_dev;
+        ok &= zp_mean.abs() <= vmath::WRAP_MAX;
+
+        let (x_new, p_new, nis, nis_r, nis_p);
+        if PHASE {
+            let (mut srr, mut srp, mut spp) = (k.var_r, 0.0, k.var_p);
+            let (mut xd_r, mut xd_p, mut xv_r, mut xv_p) = (0.0, 0.0, 0.0, 0.0);
             unrolled!(i in [0, 1, 2, 3, 4, 5, 6] {
-                let e = MODEL_AT[i];
-                z[i] = (zr[e][j], zp[e][j]);
+                let w = W[i];
+                let er = z[i].0 - zr_mean;
+                let ep = vmath::wrap_phase_residual(z[i].1 - zp_mean);
+                let (ed, ev) = (xi[i][0] - xm[0], xi[i][1] - xm[1]);
+                srr += w * er * er;
+                srp += w * er * ep;
+                spp += w * ep * ep;
+                xd_r += w * ed * er;
+                xd_p += w * ed * ep;
+                xv_r += w * ev * er;
+                xv_p += w * ev * ep;
             });
-            let (update_ok, x_new, p_new, nis, nis_r, nis_p) =
-                ukf_update::<PHASE>(k, centre, offs, &z);
-            ok &= update_ok;
-            xd[j] = if ok { x_new[0] } else { dj };
-            xv[j] = if ok { x_new[1] } else { vj };
-            xpdd[j] = if ok { p_new[0] } else { p_dd };
-            xpdv[j] = if ok { p_new[1] } else { p_dv };
-            xpvv[j] = if ok { p_new[2] } else { p_vv };
-            nis_b[j] = nis;
-            nis_r_b[j] = nis_r;
-            nis_p_b[j] = nis_p;
-            done_b[j] = ok;
+            // `inv_sym2`, its failure deferred.
+            let det = srr * spp - srp * srp;
+            ok &= (det > 0.0) & (srr > 0.0) & (det.abs() <= f64::MAX);
+            let kd = 1.0 / det;
+            let (ia, ib, ic) = (spp * kd, -srp * kd, srr * kd);
+            let dr = k.rssi - zr_mean;
+            let dpr = k.phase - zp_mean;
+            ok &= dpr.abs() <= vmath::WRAP_MAX;
+            let dp = vmath::wrap_phase_residual(dpr);
+            let g = [
+                [xd_r * ia + xd_p * ib, xd_r * ib + xd_p * ic],
+                [xv_r * ia + xv_p * ib, xv_r * ib + xv_p * ic],
+            ];
+            x_new = [
+                xm[0] + g[0][0] * dr + g[0][1] * dp,
+                xm[1] + g[1][0] * dr + g[1][1] * dp,
+            ];
+            p_new = [
+                pp_dd - (g[0][0] * xd_r + g[0][1] * xd_p),
+                pp_dv - 0.5 * (g[0][0] * xv_r + g[0][1] * xv_p + g[1][0] * xd_r + g[1][1] * xd_p),
+                pp_vv - (g[1][0] * xv_r + g[1][1] * xv_p),
+            ];
+            nis = dr * (ia * dr + ib * dp) + dp * (ib * dr + ic * dp);
+            nis_r = dr * dr / srr;
+            nis_p = dp * dp / spp;
+        } else {
+            let mut srr = k.var_r;
+            let (mut xd_r, mut xv_r) = (0.0, 0.0);
+            unrolled!(i in [0, 1, 2, 3, 4, 5, 6] {
+                let w = W[i];
+                let er = z[i].0 - zr_mean;
+                srr += w * er * er;
+                xd_r += w * (xi[i][0] - xm[0]) * er;
+                xv_r += w * (xi[i][1] - xm[1]) * er;
+            });
+            ok &= srr > 0.0;
+            let dr = k.rssi - zr_mean;
+            let (k0, k1) = (xd_r / srr, xv_r / srr);
+            x_new = [xm[0] + k0 * dr, xm[1] + k1 * dr];
+            p_new = [
+                pp_dd - k0 * xd_r,
+                pp_dv - 0.5 * (k0 * xv_r + k1 * xd_r),
+                pp_vv - k1 * xv_r,
+            ];
+            nis = dr * dr / srr;
+            nis_r = nis;
+            nis_p = 0.0;
         }
-        for (from, to) in x
-            .iter()
-            .zip([&mut *d, &mut *v, &mut *pdd, &mut *pdv, &mut *pvv])
-        {
-            to[blk.clone()].copy_from_slice(from);
-        }
-        out_nis[blk.clone()].copy_from_slice(&nis_b);
-        out_r[blk.clone()].copy_from_slice(&nis_r_b);
-        out_p[blk.clone()].copy_from_slice(&nis_p_b);
-        done[blk].copy_from_slice(&done_b);
+        ok &= result_ok(x_new, p_new, nis);
+        d[j] = if ok { x_new[0] } else { dj };
+        v[j] = if ok { x_new[1] } else { vj };
+        pdd[j] = if ok { p_new[0] } else { p_dd };
+        pdv[j] = if ok { p_new[1] } else { p_dv };
+        pvv[j] = if ok { p_new[2] } else { p_vv };
+        out_nis[j] = nis;
+        out_r[j] = nis_r;
+        out_p[j] = nis_p;
+        done[j] = ok;
     }
-}
-
-/// One lane's UKF moments and update (eqs. 15-18) from its sigma points (`centre`, `offs`) and
-/// the model at them (`z`): whether it holds without repair, the new mean and [dd, dv, vv],
-/// the NIS and its RSSI and phase parts.
-#[inline(always)]
-fn ukf_update<const PHASE: bool>(
-    k: &Shared,
-    centre: [f64; 2],
-    offs: [[f64; 2]; N_A],
-    z: &[(f64, f64); N_SIGMA],
-) -> (bool, [f64; 2], [f64; 3], f64, f64, f64) {
-    let mut ok = true;
-    let mut xi = [[0.0f64; 2]; N_SIGMA];
-    xi[0] = centre;
-    unrolled!(a in [0, 1, 2] {
-        xi[1 + a] = [centre[0] + offs[a][0], centre[1] + offs[a][1]];
-        xi[1 + N_A + a] = [centre[0] - offs[a][0], centre[1] - offs[a][1]];
-    });
-    // Eqs. 15-16.
-    let mut xm = [0.0; 2];
-    unrolled!(i in [0, 1, 2, 3, 4, 5, 6] {
-        xm[0] += W[i] * xi[i][0];
-        xm[1] += W[i] * xi[i][1];
-    });
-    let (mut pp_dd, mut pp_dv, mut pp_vv) = (0.0, 0.0, 0.0);
-    unrolled!(i in [0, 1, 2, 3, 4, 5, 6] {
-        let (a, b) = (xi[i][0] - xm[0], xi[i][1] - xm[1]);
-        pp_dd += W[i] * a * a;
-        pp_dv += W[i] * a * b;
-        pp_vv += W[i] * b * b;
-    });
-    let zc = z[0];
-    let mut zr_mean = 0.0;
-    let mut zp_dev = 0.0;
-    unrolled!(i in [0, 1, 2, 3, 4, 5, 6] {
-        zr_mean += W[i] * z[i].0;
-        zp_dev += W[i] * vmath::wrap_phase_residual(z[i].1 - zc.1);
-    });
-    let zp_mean = zc.1 + zp_dev;
-    ok &= zp_mean.abs() <= vmath::WRAP_MAX;
-
-    let (x_new, p_new, nis, nis_r, nis_p);
-    if PHASE {
-        let (mut srr, mut srp, mut spp) = (k.var_r, 0.0, k.var_p);
-        let (mut xd_r, mut xd_p, mut xv_r, mut xv_p) = (0.0, 0.0, 0.0, 0.0);
-        unrolled!(i in [0, 1, 2, 3, 4, 5, 6] {
-            let w = W[i];
-            let er = z[i].0 - zr_mean;
-            let ep = vmath::wrap_phase_residual(z[i].1 - zp_mean);
-            let (ed, ev) = (xi[i][0] - xm[0], xi[i][1] - xm[1]);
-            srr += w * er * er;
-            srp += w * er * ep;
-            spp += w * ep * ep;
-            xd_r += w * ed * er;
-            xd_p += w * ed * ep;
-            xv_r += w * ev * er;
-            xv_p += w * ev * ep;
-        });
-        // `inv_sym2`, its failure deferred.
-        let det = srr * spp - srp * srp;
-        ok &= (det > 0.0) & (srr > 0.0) & (det.abs() <= f64::MAX);
-        let kd = 1.0 / det;
-        let (ia, ib, ic) = (spp * kd, -srp * kd, srr * kd);
-        let dr = k.rssi - zr_mean;
-        let dpr = k.phase - zp_mean;
-        ok &= dpr.abs() <= vmath::WRAP_MAX;
-        let dp = vmath::wrap_phase_residual(dpr);
-        let g = [
-            [xd_r * ia + xd_p * ib, xd_r * ib + xd_p * ic],
-            [xv_r * ia + xv_p * ib, xv_r * ib + xv_p * ic],
-        ];
-        x_new = [
-            xm[0] + g[0][0] * dr + g[0][1] * dp,
-            xm[1] + g[1][0] * dr + g[1][1] * dp,
-        ];
-        p_new = [
-            pp_dd - (g[0][0] * xd_r + g[0][1] * xd_p),
-            pp_dv - 0.5 * (g[0][0] * xv_r + g[0][1] * xv_p + g[1][0] * xd_r + g[1][1] * xd_p),
-            pp_vv - (g[1][0] * xv_r + g[1][1] * xv_p),
-        ];
-        nis = dr * (ia * dr + ib * dp) + dp * (ib * dr + ic * dp);
-        nis_r = dr * dr / srr;
-        nis_p = dp * dp / spp;
-    } else {
-        let mut srr = k.var_r;
-        let (mut xd_r, mut xv_r) = (0.0, 0.0);
-        unrolled!(i in [0, 1, 2, 3, 4, 5, 6] {
-            let w = W[i];
-            let er = z[i].0 - zr_mean;
-            srr += w * er * er;
-            xd_r += w * (xi[i][0] - xm[0]) * er;
-            xv_r += w * (xi[i][1] - xm[1]) * er;
-        });
-        ok &= srr > 0.0;
-        let dr = k.rssi - zr_mean;
-        let (k0, k1) = (xd_r / srr, xv_r / srr);
-        x_new = [xm[0] + k0 * dr, xm[1] + k1 * dr];
-        p_new = [
-            pp_dd - k0 * xd_r,
-            pp_dv - 0.5 * (k0 * xv_r + k1 * xd_r),
-            pp_vv - k1 * xv_r,
-        ];
-        nis = dr * dr / srr;
-        nis_r = nis;
-        nis_p = 0.0;
-    }
-    ok &= result_ok(x_new, p_new, nis);
-    (ok, x_new, p_new, nis, nis_r, nis_p)
 }
 
 /// The EKF step (eqs. 5-10, Joseph form) of each lane; see [`super::ekf`], which this follows
