@@ -2,9 +2,13 @@
 //! two reads, and on this VM the core's caches have lost its working set by then (a wake-up
 //! reads each line back from far away: 500 lines cost 19.7 µs after such a sleep, 0.4 µs hot;
 //! benches/PERFORMANCE.md). So what a read's path costs live is mostly how much code and data
-//! it touches, which the hot benchmarks do not show. This replays a capture record by record,
-//! once hot and once with the core's caches (L1, L2: `EVICT_MB`, default 8) overwritten before
-//! every record, and prints per stage the p50 / p99 µs over the records that gave a `DIST`:
+//! it touches, which the hot benchmarks do not show. This replays a capture record by record
+//! three times: hot; with the core's caches (L1, L2: `EVICT_MB`, default 8) overwritten before
+//! every record; and asleep `SLEEP_US` (default 5900, the gap at 170 reads/s) before every
+//! record, as the live daemon is. It prints per stage the p50 / p99 µs over the records that
+//! gave a `DIST`, how many took over 100 µs, and how much of the time the thread was not on the
+//! CPU (wall time minus its CPU time: what the host took). The slept figures move with the
+//! machine's hour as the live ones do (benches/PERFORMANCE.md, fifth round):
 //!
 //! - `reads`: bytes to reads-stage events (the decoder, [`m6e_track::reads::ReadPipeline`]);
 //! - `pipeline`: events to output objects (the tracker, the bank step, the objects);

@@ -18,8 +18,9 @@
 #     daemon run beside the other two); with LATENCY_ROUNDS=k (and BASE_BIN) the reads are split
 #     into k alternating rounds of each binary; the fake module runs at nice BENCH_FAKE_NICE
 #     (default 19: it stands for the reader, which does not share the daemon's core);
-#   - a read's path (reads stage, pipeline, JSON, socket write) replayed record by record with the
-#     caches overwritten before each, by stage (bench_cold).
+#   - a read's path (reads stage, pipeline, JSON, socket write) replayed record by record hot,
+#     with the caches overwritten before each, and asleep 5.9 ms before each, by stage
+#     (bench_cold).
 # BENCH_ONLY=latency runs the added latency (and its floor) only.
 # Not a CI step (a few minutes). The capture goes to a temporary directory, removed after.
 set -euo pipefail
