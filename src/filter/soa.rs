@@ -66,21 +66,12 @@ pub enum Width {
     Avx512,
 }
 
-/// The most lanes a build's vector loop takes at a time (AVX-512's: 8 f64).
-const MAX_VECTOR_LANES: usize = 8;
+/// A step runs a multiple of this many lanes ([`Lanes::padded_len`]): a whole number of
+/// iterations of every build's vector loop. In the disassembly those take 2 or 4 lanes
+/// (baseline), 4 or 8 (AVX2: the EKF's loop is interleaved twice) and 8 (AVX-512).
+const PAD_LANES: usize = 8;
 
 impl Width {
-    /// Lanes per iteration of this build's vector loop in the kernels: what LLVM chose for
-    /// them (one vector of f64, no interleaving; see the disassembly of `ukf_avx2`: it takes
-    /// the vector loop from 4 lanes on). A step runs a multiple of it ([`Lanes::padded_len`]).
-    fn vector_lanes(self) -> usize {
-        match self {
-            Width::Baseline => 2,
-            Width::Avx2 => 4,
-            Width::Avx512 => MAX_VECTOR_LANES,
-        }
-    }
-
     /// The widest build this CPU runs, unless the environment asks for less:
     /// `M6E_TRACK_NO_AVX512` stops at AVX2, `M6E_TRACK_NO_AVX2` at the baseline (for tools that
     /// do not decode every such instruction, e.g. valgrind 3.19).
@@ -116,7 +107,7 @@ impl Width {
 impl Lanes {
     /// Room for `n` lanes (the only allocation), and for the padding of a step.
     pub fn with_capacity(n: usize) -> Lanes {
-        let room = n.next_multiple_of(MAX_VECTOR_LANES);
+        let room = n.next_multiple_of(PAD_LANES);
         Lanes {
             len: 0,
             tag: vec![0; room],
@@ -135,25 +126,25 @@ impl Lanes {
         }
     }
 
-    /// The lanes a step of `width` runs: `len` rounded up to a whole number of its vector
-    /// loop's iterations, so that the kernel's scalar remainder loop never runs. That loop is
-    /// a second copy of the whole step, as large as the vector one (about 11 KB of code each
-    /// in the AVX2 UKF build); a bank merged down to a few hypotheses ran both at every read,
-    /// and the live daemon, its caches cold after the idle between reads, paid for fetching
-    /// both. A padding lane costs about a tenth of a microsecond.
-    fn padded_len(&self, width: Width) -> usize {
-        self.len.next_multiple_of(width.vector_lanes())
+    /// The lanes a step runs: `len` rounded up to [`PAD_LANES`], so that the kernels' scalar
+    /// remainder loops never run. Such a loop is a second copy of the whole step, as large as
+    /// the vector one (about 11 KB of code in each AVX2 UKF build); a bank merged down to a few
+    /// hypotheses ran both at every read, and the live daemon, its caches cold after the idle
+    /// between reads, paid for fetching both. A padding lane costs under a tenth of a
+    /// microsecond.
+    fn padded_len(&self) -> usize {
+        self.len.next_multiple_of(PAD_LANES)
     }
 
     /// Runs `kernel` over the lanes in use and the padding ([`Lanes::padded_len`]): copies of
     /// the last lane, whose results are not looked at.
     #[inline(always)]
-    fn step_padded(&mut self, width: Width, kernel: impl FnOnce(&mut Lanes)) {
+    fn step_padded(&mut self, kernel: impl FnOnce(&mut Lanes)) {
         let n = self.len;
         if n == 0 {
             return;
         }
-        let padded = self.padded_len(width);
+        let padded = self.padded_len();
         for j in n..padded {
             self.d[j] = self.d[n - 1];
             self.v[j] = self.v[n - 1];
@@ -370,7 +361,7 @@ pub fn ukf_step_lanes(
     let phase = obs.phase_rad.is_some();
     lanes.dim = if phase { 2 } else { 1 };
     let width = lanes.width_for_len();
-    lanes.step_padded(width, |lanes| {
+    lanes.step_padded(|lanes| {
         // SAFETY: the CPU has the build's features (checked when the width was set).
         #[cfg(target_arch = "x86_64")]
         match (width, phase) {
@@ -401,7 +392,7 @@ pub fn ekf_step_lanes(
     let phase = obs.phase_rad.is_some();
     lanes.dim = if phase { 2 } else { 1 };
     let width = lanes.width_for_len();
-    lanes.step_padded(width, |lanes| {
+    lanes.step_padded(|lanes| {
         // SAFETY: the CPU has the build's features (checked when the width was set).
         #[cfg(target_arch = "x86_64")]
         match (width, phase) {
