@@ -19,9 +19,11 @@
 //! its header's configuration and n_f = `BENCH_NF`, default 200). Not a CI step; run it pinned
 //! (`taskset -c 1`). Its figures are for comparing builds; the live figure is `bench_latency`'s.
 
+#[path = "common/capture.rs"]
+mod capture;
+
 use std::io::{Read, Write};
 use std::os::unix::net::UnixStream;
-use std::path::Path;
 use std::time::Instant;
 
 use m6e_track::output::objects::Object;
@@ -74,22 +76,7 @@ fn main() {
         .unwrap_or_else(|| "fixtures/run1.bin".into());
     let n_f: u32 = std::env::var("BENCH_NF").map_or(200, |s| s.parse().expect("BENCH_NF"));
     let evict_mb: usize = std::env::var("EVICT_MB").map_or(8, |s| s.parse().expect("EVICT_MB"));
-    let mut reader = m6e_track::replay::open(Path::new(&path)).expect("the capture");
-    let header = reader.header().clone();
-    let loaded = m6e_track::config::load_from(
-        None,
-        Some((&path, &header.text)),
-        Path::new("/nonexistent/m6e-track.toml"),
-    )
-    .expect("the capture's configuration");
-    let mut cfg = loaded.config;
-    for p in &mut cfg.pairs {
-        p.filter.hypotheses = n_f;
-    }
-    let mut records = Vec::new();
-    while let Some(r) = reader.next_record().expect("reading the capture") {
-        records.push(r);
-    }
+    let (header, cfg, records) = capture::load(&path, n_f);
 
     let sleep_us: u64 = std::env::var("SLEEP_US").map_or(5900, |s| s.parse().expect("SLEEP_US"));
     let mut evict = vec![0u8; evict_mb << 20];

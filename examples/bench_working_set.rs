@@ -11,9 +11,11 @@
 //! the record gave a `DIST`), which the script finds in the trace. Under valgrind the kernels
 //! run their baseline build (`M6E_TRACK_NO_AVX2`: valgrind 3.19 does not decode all of AVX2).
 
+#[path = "common/capture.rs"]
+mod capture;
+
 use std::io::{Read, Write};
 use std::os::unix::net::UnixStream;
-use std::path::Path;
 
 use m6e_track::output::objects::Object;
 use m6e_track::pipeline::Pipeline;
@@ -36,22 +38,7 @@ fn main() {
     let path = args.next().unwrap_or_else(|| "fixtures/run1.bin".into());
     let records_max: usize = args.next().map_or(700, |s| s.parse().expect("RECORDS"));
     let n_f: u32 = std::env::var("BENCH_NF").map_or(200, |s| s.parse().expect("BENCH_NF"));
-    let mut reader = m6e_track::replay::open(Path::new(&path)).expect("the capture");
-    let header = reader.header().clone();
-    let loaded = m6e_track::config::load_from(
-        None,
-        Some((&path, &header.text)),
-        Path::new("/nonexistent/m6e-track.toml"),
-    )
-    .expect("the capture's configuration");
-    let mut cfg = loaded.config;
-    for p in &mut cfg.pairs {
-        p.filter.hypotheses = n_f;
-    }
-    let mut records = Vec::new();
-    while let Some(r) = reader.next_record().expect("reading the capture") {
-        records.push(r);
-    }
+    let (header, cfg, records) = capture::load(&path, n_f);
     let tracker = Tracker::from_config(&cfg).expect("a tracker");
     let mut pipeline = Pipeline::new(tracker, false, header.started_unix_us);
     let mut reads = ReadPipeline::new();
