@@ -130,8 +130,8 @@ impl Lanes {
     /// remainder loops never run. Such a loop is a second copy of the whole step, as large as
     /// the vector one (about 11 KB of code in each AVX2 UKF build); a bank merged down to a few
     /// hypotheses ran both at every read, and the live daemon, its caches cold after the idle
-    /// between reads, paid for fetching both. A padding lane costs under a tenth of a
-    /// microsecond.
+    /// between reads, paid for fetching both (benches/PERFORMANCE.md, fifth round). A padding
+    /// lane costs under a tenth of a microsecond.
     fn padded_len(&self) -> usize {
         self.len.next_multiple_of(PAD_LANES)
     }
@@ -943,7 +943,7 @@ mod tests {
     }
 
     /// A step of any number of lanes, on every build: the padding (copies of the last lane,
-    /// up to a whole vector) leaves the count as it was, and each lane gets the bits it gets
+    /// up to a multiple of 8) leaves the count as it was, and each lane gets the bits it gets
     /// stepped alone.
     #[test]
     fn padding_changes_no_lane_and_not_the_count() {
