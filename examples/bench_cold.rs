@@ -22,14 +22,7 @@
 #[path = "common/capture.rs"]
 mod capture;
 
-use std::io::{Read, Write};
-use std::os::unix::net::UnixStream;
 use std::time::Instant;
-
-use m6e_track::output::objects::Object;
-use m6e_track::pipeline::Pipeline;
-use m6e_track::reads::{ReadEvent, ReadPipeline};
-use m6e_track::track::Tracker;
 
 /// Per-record timings, µs: reads, pipeline, json, send.
 type Stages = [f64; 4];
@@ -82,15 +75,7 @@ fn main() {
     let mut evict = vec![0u8; evict_mb << 20];
     let mut results = Vec::new();
     for mode in [Mode::Hot, Mode::Cold, Mode::Slept] {
-        let tracker = Tracker::from_config(&cfg).expect("a tracker");
-        let mut pipeline = Pipeline::new(tracker, false, header.started_unix_us);
-        let mut reads = ReadPipeline::new();
-        let (mut tx, mut rx) = UnixStream::pair().expect("a socket pair");
-        rx.set_nonblocking(true).unwrap();
-        let mut events: Vec<ReadEvent> = Vec::new();
-        let mut objects: Vec<Object> = Vec::new();
-        let mut line = Vec::with_capacity(512);
-        let mut sink = [0u8; 1 << 16];
+        let mut read_path = capture::ReadPath::new(&header, &cfg);
         let mut timed: Vec<Stages> = Vec::new();
         // Per timed record: wall time minus this thread's CPU time over the four stages, µs.
         let mut off_cpu: Vec<f64> = Vec::new();
@@ -105,33 +90,19 @@ fn main() {
                     evict[i] = evict[i].wrapping_add(k as u8 | 1);
                 }
             }
-            events.clear();
-            objects.clear();
             let cpu0 = thread_cpu_us();
             let t0 = Instant::now();
-            reads.push(rec.dir.frame_direction(), rec.t_us, &rec.bytes, &mut |e| {
-                events.push(e)
-            });
+            read_path.reads(rec);
             let t1 = Instant::now();
-            for e in &events {
-                pipeline.on_event(e, &mut |o| objects.push(o));
-            }
+            read_path.pipeline();
             let t2 = Instant::now();
-            let mut dists = 0;
-            for o in &objects {
-                line.clear();
-                o.write_json(&mut line);
-                line.push(b'\n');
-                dists += usize::from(matches!(o, Object::Dist(_)));
-            }
+            let dist = read_path.json();
             let t3 = Instant::now();
-            if !objects.is_empty() {
-                tx.write_all(&line).unwrap();
-            }
+            read_path.send();
             let t4 = Instant::now();
             let cpu4 = thread_cpu_us();
-            while rx.read(&mut sink).is_ok_and(|n| n > 0) {}
-            if dists > 0 {
+            read_path.drain();
+            if dist {
                 let us = |a: Instant, b: Instant| b.duration_since(a).as_secs_f64() * 1e6;
                 timed.push([us(t0, t1), us(t1, t2), us(t2, t3), us(t3, t4)]);
                 off_cpu.push((us(t0, t4) - (cpu4 - cpu0)).max(0.0));

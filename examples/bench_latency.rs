@@ -18,6 +18,9 @@
 //! `BENCH_LATENCY_APPEND=FILE` appends each timed read's two latencies (µs) to FILE;
 //! `BENCH_FAKE_NICE` (default 19) is the fake module's nice value (see `main`), `BENCH_NF` n_f.
 
+#[path = "common/latency_append.rs"]
+mod latency_append;
+
 use std::io::{BufRead, Read, Write};
 use std::os::fd::AsRawFd;
 use std::pin::Pin;
@@ -441,20 +444,11 @@ hypotheses = {n_f}
     let inside_call = from_return_signed.iter().filter(|&&x| x < 0.0).count();
     let from_return = sorted(from_return_signed.iter().map(|&x| x.max(0.0)).collect());
     let write_call = sorted(timed.iter().map(|((c, r), _)| us(c, r)).collect());
-    if let Ok(path) = std::env::var("BENCH_LATENCY_APPEND") {
-        // One line per timed read: µs from the write() call, µs from its return (≥ 0), for
-        // percentiles pooled over several runs (scripts/bench.sh with LATENCY_ROUNDS).
-        let mut out = String::new();
-        for ((c, r), d) in &timed {
-            out += &format!("{:.1} {:.1}\n", us(c, d), us(r, d).max(0.0));
-        }
-        std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&path)
-            .and_then(|mut f| f.write_all(out.as_bytes()))
-            .expect("appending to BENCH_LATENCY_APPEND");
-    }
+    latency_append::append(
+        timed
+            .iter()
+            .map(|((c, r), d)| (us(c, d), us(r, d).max(0.0))),
+    );
     println!(
         "added latency, tag frame's last byte into the pty -> DIST line read on the socket \
          (n_f = {n_f}, {rate:.0} reads/s, {} reads timed after {WARMUP} warm-up): \

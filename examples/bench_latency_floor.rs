@@ -11,6 +11,9 @@
 //! tokio-serial on a current-thread runtime instead (what the runtime's dispatch adds);
 //! `BENCH_LATENCY_APPEND=FILE` appends each write's two latencies (µs) to FILE.
 
+#[path = "common/latency_append.rs"]
+mod latency_append;
+
 use std::io::{BufRead, Read, Write};
 use std::os::fd::{FromRawFd, OwnedFd};
 use std::os::unix::net::{UnixListener, UnixStream};
@@ -212,20 +215,14 @@ fn main() {
         lat
     };
     let (call, ret) = (latencies(true), latencies(false));
-    if let Ok(path) = std::env::var("BENCH_LATENCY_APPEND") {
-        // As bench_latency's: per write, µs from the call and from the return (≥ 0).
-        let mut out = String::new();
-        for ((c, r), g) in sent.iter().zip(&got).skip(WARMUP) {
-            let us = |s: &Instant| g.saturating_duration_since(*s).as_secs_f64() * 1e6;
-            out += &format!("{:.1} {:.1}\n", us(c), us(r));
-        }
-        std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&path)
-            .and_then(|mut f| f.write_all(out.as_bytes()))
-            .expect("appending to BENCH_LATENCY_APPEND");
-    }
+    // As bench_latency's: per write, µs from the call and from the return (≥ 0).
+    let us = |s: &Instant, g: &Instant| g.saturating_duration_since(*s).as_secs_f64() * 1e6;
+    latency_append::append(
+        sent.iter()
+            .zip(&got)
+            .skip(WARMUP)
+            .map(|((c, r), g)| (us(c, g), us(r, g))),
+    );
     println!(
         "floor{}: pty write -> relay process -> UNIX socket line read ({writes} writes at \
          {rate:.0}/s): p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs from the write() call (as \

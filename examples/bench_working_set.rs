@@ -14,14 +14,6 @@
 #[path = "common/capture.rs"]
 mod capture;
 
-use std::io::{Read, Write};
-use std::os::unix::net::UnixStream;
-
-use m6e_track::output::objects::Object;
-use m6e_track::pipeline::Pipeline;
-use m6e_track::reads::{ReadEvent, ReadPipeline};
-use m6e_track::track::Tracker;
-
 /// [0]: a store at each stage border; [1]: a store when the record gave a `DIST`.
 #[no_mangle]
 static mut M6E_WS_MARKER: [u64; 2] = [0; 2];
@@ -39,41 +31,21 @@ fn main() {
     let records_max: usize = args.next().map_or(700, |s| s.parse().expect("RECORDS"));
     let n_f: u32 = std::env::var("BENCH_NF").map_or(200, |s| s.parse().expect("BENCH_NF"));
     let (header, cfg, records) = capture::load(&path, n_f);
-    let tracker = Tracker::from_config(&cfg).expect("a tracker");
-    let mut pipeline = Pipeline::new(tracker, false, header.started_unix_us);
-    let mut reads = ReadPipeline::new();
-    let (mut tx, mut rx) = UnixStream::pair().expect("a socket pair");
-    rx.set_nonblocking(true).unwrap();
-    let mut events: Vec<ReadEvent> = Vec::new();
-    let mut objects: Vec<Object> = Vec::new();
-    let mut line = Vec::with_capacity(512);
-    let mut sink = [0u8; 1 << 16];
+    let mut read_path = capture::ReadPath::new(&header, &cfg);
     for (k, rec) in records.iter().take(records_max).enumerate() {
         let k = k as u64;
-        events.clear();
-        objects.clear();
         mark(0, 4 * k);
-        reads.push(rec.dir.frame_direction(), rec.t_us, &rec.bytes, &mut |e| {
-            events.push(e)
-        });
+        read_path.reads(rec);
         mark(0, 4 * k + 1);
-        for e in &events {
-            pipeline.on_event(e, &mut |o| objects.push(o));
-        }
+        read_path.pipeline();
         mark(0, 4 * k + 2);
-        for o in &objects {
-            line.clear();
-            o.write_json(&mut line);
-            line.push(b'\n');
-        }
+        let dist = read_path.json();
         mark(0, 4 * k + 3);
-        if !objects.is_empty() {
-            tx.write_all(&line).unwrap();
-        }
-        if objects.iter().any(|o| matches!(o, Object::Dist(_))) {
+        read_path.send();
+        if dist {
             mark(1, k);
         }
-        while rx.read(&mut sink).is_ok_and(|n| n > 0) {}
+        read_path.drain();
     }
     mark(0, u64::MAX);
 }

@@ -1,10 +1,16 @@
 //! A capture replayed record by record in the benchmarks (`bench_cold`, `bench_working_set`):
-//! its records, its header and its configuration with n_f set.
+//! its records, its header and its configuration with n_f set, and the read's path they time.
 
+use std::io::{Read, Write};
+use std::os::unix::net::UnixStream;
 use std::path::Path;
 
 use m6e_track::capture::{Header, Record};
 use m6e_track::config::Config;
+use m6e_track::output::objects::Object;
+use m6e_track::pipeline::Pipeline;
+use m6e_track::reads::{ReadEvent, ReadPipeline};
+use m6e_track::track::Tracker;
 
 /// The capture at `path`, whole, with the configuration its header carries and every pair's
 /// n_f set to `n_f`.
@@ -26,4 +32,80 @@ pub fn load(path: &str, n_f: u32) -> (Header, Config, Vec<Record>) {
         records.push(r);
     }
     (header, cfg, records)
+}
+
+/// A read's path as the live daemon runs it, stage by stage, so that a benchmark can stamp or
+/// mark between the stages: [`ReadPath::reads`], [`ReadPath::pipeline`], [`ReadPath::json`],
+/// [`ReadPath::send`], then [`ReadPath::drain`] outside the timing.
+pub struct ReadPath {
+    reads: ReadPipeline,
+    pipeline: Pipeline,
+    events: Vec<ReadEvent>,
+    objects: Vec<Object>,
+    line: Vec<u8>,
+    tx: UnixStream,
+    rx: UnixStream,
+    sink: Box<[u8; 1 << 16]>,
+}
+
+impl ReadPath {
+    pub fn new(header: &Header, cfg: &Config) -> ReadPath {
+        let tracker = Tracker::from_config(cfg).expect("a tracker");
+        let (tx, rx) = UnixStream::pair().expect("a socket pair");
+        rx.set_nonblocking(true).unwrap();
+        ReadPath {
+            reads: ReadPipeline::new(),
+            pipeline: Pipeline::new(tracker, false, header.started_unix_us),
+            events: Vec::new(),
+            objects: Vec::new(),
+            line: Vec::with_capacity(512),
+            tx,
+            rx,
+            sink: Box::new([0; 1 << 16]),
+        }
+    }
+
+    /// Bytes to reads-stage events (the decoder, [`ReadPipeline`]).
+    pub fn reads(&mut self, rec: &Record) {
+        let events = &mut self.events;
+        self.reads
+            .push(rec.dir.frame_direction(), rec.t_us, &rec.bytes, &mut |e| {
+                events.push(e)
+            });
+    }
+
+    /// Events to output objects (the tracker, the bank step, the objects).
+    pub fn pipeline(&mut self) {
+        let objects = &mut self.objects;
+        for e in &self.events {
+            self.pipeline.on_event(e, &mut |o| objects.push(o));
+        }
+    }
+
+    /// The objects serialised, one line each into the same buffer, as
+    /// `Server::publish` does; whether one of them is a `DIST`.
+    pub fn json(&mut self) -> bool {
+        for o in &self.objects {
+            self.line.clear();
+            o.write_json(&mut self.line);
+            self.line.push(b'\n');
+        }
+        self.objects.iter().any(|o| matches!(o, Object::Dist(_)))
+    }
+
+    /// One write to a UNIX socket (a socket pair): the last object's line, if any (almost
+    /// every record gives one object).
+    pub fn send(&mut self) {
+        if !self.objects.is_empty() {
+            self.tx.write_all(&self.line).unwrap();
+        }
+    }
+
+    /// After the timing: reads the socket pair's other end empty, and drops the record's
+    /// events and objects.
+    pub fn drain(&mut self) {
+        while self.rx.read(&mut self.sink[..]).is_ok_and(|n| n > 0) {}
+        self.events.clear();
+        self.objects.clear();
+    }
 }

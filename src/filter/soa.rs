@@ -67,8 +67,9 @@ pub enum Width {
 }
 
 /// A step runs a multiple of this many lanes ([`Lanes::padded_len`]): a whole number of
-/// iterations of every build's vector loop. In the disassembly those take 2 or 4 lanes
-/// (baseline), 4 or 8 (AVX2: the EKF's loop is interleaved twice) and 8 (AVX-512).
+/// iterations of every build's vector loop. In the disassembly, the loops' entry checks ask
+/// for 4 lanes (both AVX2 UKF builds, one AVX2 EKF build, the baseline EKF) or 8 (the other
+/// AVX2 EKF build, interleaved twice, and every AVX-512 build).
 const PAD_LANES: usize = 8;
 
 impl Width {
