@@ -323,10 +323,6 @@ pub fn main(args: DaemonArgs) -> u8 {
         return EXIT_USAGE;
     }
     tracing::info!("configuration: {source}");
-    match crate::huge_text::remap() {
-        Ok(bytes) => tracing::info!("code on huge pages: {} MiB", bytes >> 20),
-        Err(why) => tracing::info!("code left on 4 KiB pages: {why}"),
-    }
     let runtime = match tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()

@@ -21,7 +21,6 @@ pub mod config;
 pub mod daemon;
 pub mod eval;
 pub mod filter;
-pub mod huge_text;
 pub mod logging;
 pub mod mercury;
 pub mod model;
