@@ -3,9 +3,11 @@
 //! reads each line back from far away: 500 lines cost 19.7 µs after such a sleep, 0.4 µs hot;
 //! benches/PERFORMANCE.md). So what a read's path costs live is mostly how much code and data
 //! it touches, which the hot benchmarks do not show. This replays a capture record by record
-//! three times: hot; with the core's caches (L1, L2: `EVICT_MB`, default 8) overwritten before
+//! four times: hot; with the core's caches (L1, L2: `EVICT_MB`, default 8) overwritten before
 //! every record; and asleep `SLEEP_US` (default 5900, the gap at 170 reads/s) before every
-//! record, as the live daemon is. It prints per stage the p50 / p99 µs over the records that
+//! record, as the live daemon is; and asleep as long but woken every `REHEARSE_US` (default
+//! 1000) to rehearse the last read ([`m6e_track::pipeline::Rehearsal`], the daemon's
+//! `serial.keep_warm_us`). It prints per stage the p50 / p99 µs over the records that
 //! gave a `DIST`, how many took over 100 µs, and how much of the time the thread was not on the
 //! CPU (wall time minus its CPU time: what the host took). The slept figures move with the
 //! machine's hour as the live ones do (benches/PERFORMANCE.md, fifth round):
@@ -35,6 +37,9 @@ enum Mode {
     Cold,
     /// SLEEP_US asleep before each record, as the live daemon between reads.
     Slept,
+    /// The same time asleep, but woken every REHEARSE_US (default 1000) to rehearse the last
+    /// read ([`m6e_track::pipeline::Rehearsal`]), as the live daemon does while streaming.
+    Rehearsed,
 }
 
 impl Mode {
@@ -43,6 +48,7 @@ impl Mode {
             Mode::Hot => "hot",
             Mode::Cold => "cold",
             Mode::Slept => "slept",
+            Mode::Rehearsed => "rehrsd",
         }
     }
 }
@@ -74,7 +80,11 @@ fn main() {
     let sleep_us: u64 = std::env::var("SLEEP_US").map_or(5900, |s| s.parse().expect("SLEEP_US"));
     let mut evict = vec![0u8; evict_mb << 20];
     let mut results = Vec::new();
-    for mode in [Mode::Hot, Mode::Cold, Mode::Slept] {
+    let rehearse_us: u64 =
+        std::env::var("REHEARSE_US").map_or(1000, |s| s.parse().expect("REHEARSE_US"));
+    // The rehearsals' own cost (rehearsed mode): µs in all, and how many.
+    let mut rehearsals = (0.0f64, 0u64);
+    for mode in [Mode::Hot, Mode::Cold, Mode::Slept, Mode::Rehearsed] {
         let mut read_path = capture::ReadPath::new(&header, &cfg);
         let mut timed: Vec<Stages> = Vec::new();
         // Per timed record: wall time minus this thread's CPU time over the four stages, µs.
@@ -82,6 +92,18 @@ fn main() {
         for (k, rec) in records.iter().enumerate() {
             if mode == Mode::Slept {
                 std::thread::sleep(std::time::Duration::from_micros(sleep_us));
+            }
+            if mode == Mode::Rehearsed {
+                let mut left = sleep_us;
+                while left > 0 {
+                    let step = left.min(rehearse_us);
+                    std::thread::sleep(std::time::Duration::from_micros(step));
+                    left -= step;
+                    let t = Instant::now();
+                    read_path.rehearse();
+                    rehearsals.0 += t.elapsed().as_secs_f64() * 1e6;
+                    rehearsals.1 += 1;
+                }
             }
             if mode == Mode::Cold {
                 // Overwrite the core's caches: one write per 64-byte line, a different value
@@ -150,4 +172,9 @@ fn main() {
             off.last().copied().unwrap_or(0.0)
         );
     }
+    println!(
+        "rehearsed: one every {rehearse_us} µs asleep, {} in all, {:.2} µs each (mean)",
+        rehearsals.1,
+        rehearsals.0 / rehearsals.1.max(1) as f64
+    );
 }

@@ -16,7 +16,8 @@
 //! `cargo run --release --example bench_latency -- [READS [READS_PER_S [BIN]]]`
 //! (defaults 10000 reads at 170/s: about a minute). Prints p50 / p99 / max.
 //! `BENCH_LATENCY_APPEND=FILE` appends each timed read's two latencies (µs) to FILE;
-//! `BENCH_FAKE_NICE` (default 19) is the fake module's nice value (see `main`), `BENCH_NF` n_f.
+//! `BENCH_FAKE_NICE` (default 19) is the fake module's nice value (see `main`), `BENCH_NF` n_f,
+//! `BENCH_KEEP_WARM_US` the daemon's `serial.keep_warm_us` (0: no rehearsals).
 
 #[path = "common/latency_append.rs"]
 mod latency_append;
@@ -246,6 +247,10 @@ async fn main() {
         );
     }
     let port = slave.name().expect("the slave's path");
+    // BENCH_KEEP_WARM_US: the daemon's serial.keep_warm_us (unset: its default).
+    let keep_warm = std::env::var("BENCH_KEEP_WARM_US")
+        .map(|us| format!("keep_warm_us = {us}"))
+        .unwrap_or_default();
     let cfg = dir.path().join("m6e-track.toml");
     std::fs::write(
         &cfg,
@@ -254,6 +259,7 @@ async fn main() {
 [serial]
 port = "{port}"
 baud = 115200
+{keep_warm}
 [reader]
 region = "EU3"
 power_dbm = 27.0

@@ -24,11 +24,12 @@ use crate::config::{self, Config, ConfigError, Format};
 use crate::output::objects::Object;
 use crate::output::socket::{ReadsWanted, Server, ServerOptions, SocketError, FD_NAME};
 use crate::output::stdout::StdoutWriter;
-use crate::pipeline::{Pipeline, PipelineCounters};
+use crate::pipeline::{Pipeline, PipelineCounters, Rehearsal};
 use crate::reader::{
-    Clock, Connect, Driver, DriverOptions, DriverSummary, ReaderError, ReaderEvent, Recorder,
-    SerialConnector, StartPlan, Tap,
+    Clock, Connect, Driver, DriverOptions, DriverSummary, EventSink, ReaderError, ReaderEvent,
+    Recorder, SerialConnector, StartPlan, Tap,
 };
+use crate::reads::ReadEvent;
 use crate::systemd::Notifier;
 use crate::track::{PairSummary, TrackCounters, Tracker};
 
@@ -135,6 +136,8 @@ pub async fn run_live<C: Connect>(
         emit,
         emit_reads: opts.emit_reads,
         reads_wanted: opts.reads_wanted.clone(),
+        rehearsal: Rehearsal::default(),
+        last_read_at: None,
     });
     let (stop_tx, stop_rx) = watch::channel(false);
     let driver = Driver::new(
@@ -142,7 +145,7 @@ pub async fn run_live<C: Connect>(
         plan,
         opts.driver.clone(),
         Tap::new(clock, recorder),
-        |ev: ReaderEvent| live.borrow_mut().on_event(ev),
+        LiveSink(&live),
         stop_rx,
     );
 
@@ -213,9 +216,42 @@ struct Live<'a> {
     /// Always make `READ` objects (stdout carries them).
     emit_reads: bool,
     reads_wanted: Option<ReadsWanted>,
+    /// The last tag read, gone through again between reads ([`DriverOptions::keep_warm`]).
+    rehearsal: Rehearsal,
+    /// When the last tag read came (host clock).
+    last_read_at: Option<Instant>,
 }
 
+/// The driver's sink: the events into [`Live`], and the rehearsals between reads.
+struct LiveSink<'l, 'a>(&'l RefCell<Live<'a>>);
+
+impl EventSink for LiveSink<'_, '_> {
+    fn event(&mut self, e: ReaderEvent) {
+        self.0.borrow_mut().on_event(e);
+    }
+
+    fn between_reads(&mut self) -> bool {
+        self.0.borrow_mut().rehearse()
+    }
+}
+
+/// How long after the last tag read the read path is still rehearsed: gaps between reads are
+/// a few ms while a tag is in the field; after this the stream has paused.
+const KEEP_WARM_FOR: Duration = Duration::from_millis(250);
+
 impl Live<'_> {
+    /// The last tag read through a copy of the pipeline, if it is recent; whether it was.
+    fn rehearse(&mut self) -> bool {
+        let Some(since) = self.last_read_at.map(|t| t.elapsed()) else {
+            return false;
+        };
+        if since > KEEP_WARM_FOR {
+            return false;
+        }
+        self.rehearsal.run(&self.pipeline);
+        true
+    }
+
     fn on_event(&mut self, ev: ReaderEvent) {
         match ev {
             ReaderEvent::Read(e) => {
@@ -223,6 +259,10 @@ impl Live<'_> {
                     self.emit_reads || self.reads_wanted.as_ref().is_some_and(|r| r.now());
                 let emit = &mut *self.emit;
                 self.pipeline.on_event(&e, &mut |o| emit(&o));
+                if matches!(e, ReadEvent::Read(_)) {
+                    self.rehearsal.note(&e);
+                    self.last_read_at = Some(Instant::now());
+                }
             }
             ReaderEvent::Attached(d) => {
                 (self.emit)(&Object::Device(d.device_object(true)));
@@ -437,6 +477,7 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
             // Nothing else on this thread's runtime must answer within a slice: the socket
             // has its own (above); the timer and the signals wait at most a slice.
             read_in_place: true,
+            keep_warm: cfg.serial.keep_warm(),
             ..DriverOptions::default()
         },
     };

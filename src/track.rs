@@ -146,6 +146,7 @@ pub enum TrackEvent {
     },
 }
 
+#[derive(Clone)]
 struct PairTrack {
     spec: PairSpec,
     bank: Bank,
@@ -166,7 +167,7 @@ struct PairTrack {
 /// EPC -> pair index, sorted by the EPC's bytes: every read is looked up here, and a binary
 /// search over a handful of EPCs beats hashing one (SipHash was 2 % of the daemon's time per
 /// read, issue 6).
-#[derive(Debug, Default)]
+#[derive(Debug, Clone, Default)]
 struct EpcIndex(Vec<(Epc, usize)>);
 
 impl EpcIndex {
@@ -189,6 +190,7 @@ impl EpcIndex {
 }
 
 /// Routes reads to pairs and runs one bank per pair.
+#[derive(Clone)]
 pub struct Tracker {
     pairs: Vec<PairTrack>,
     probes: EpcIndex,

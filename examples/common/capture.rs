@@ -46,6 +46,7 @@ pub struct ReadPath {
     tx: UnixStream,
     rx: UnixStream,
     sink: Box<[u8; 1 << 16]>,
+    rehearsal: m6e_track::pipeline::Rehearsal,
 }
 
 impl ReadPath {
@@ -62,6 +63,7 @@ impl ReadPath {
             tx,
             rx,
             sink: Box::new([0; 1 << 16]),
+            rehearsal: Default::default(),
         }
     }
 
@@ -78,6 +80,7 @@ impl ReadPath {
     pub fn pipeline(&mut self) {
         let objects = &mut self.objects;
         for e in &self.events {
+            self.rehearsal.note(e);
             self.pipeline.on_event(e, &mut |o| objects.push(o));
         }
     }
@@ -99,6 +102,13 @@ impl ReadPath {
         if !self.objects.is_empty() {
             self.tx.write_all(&self.line).unwrap();
         }
+    }
+
+    /// The last read through a copy of the pipeline ([`m6e_track::pipeline::Rehearsal`]; not
+    /// timed; `bench_cold` only).
+    #[allow(dead_code)]
+    pub fn rehearse(&mut self) {
+        self.rehearsal.run(&self.pipeline);
     }
 
     /// After the timing: reads the socket pair's other end empty, and drops the record's

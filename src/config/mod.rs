@@ -46,6 +46,9 @@ pub struct SerialConfig {
     pub port: PathBuf,
     /// The host baud rate to run at (the driver probes the module's current one first).
     pub baud: u32,
+    /// While tag reads arrive, rehearse a read's path this often, µs (0, the default: never);
+    /// see [`crate::reader::DriverOptions::keep_warm`].
+    pub keep_warm_us: u32,
 }
 
 impl Default for SerialConfig {
@@ -53,7 +56,19 @@ impl Default for SerialConfig {
         SerialConfig {
             port: PathBuf::from("/dev/m6e"),
             baud: 115_200,
+            keep_warm_us: 0,
         }
+    }
+}
+
+/// The range `serial.keep_warm_us` takes besides 0: shorter costs CPU for nothing, and the
+/// caches lose a read's path within a few milliseconds (PERFORMANCE.md, sixth round).
+pub const KEEP_WARM_US: std::ops::RangeInclusive<u32> = 100..=100_000;
+
+impl SerialConfig {
+    /// `keep_warm_us` as the driver takes it.
+    pub fn keep_warm(&self) -> Option<std::time::Duration> {
+        (self.keep_warm_us > 0).then(|| std::time::Duration::from_micros(self.keep_warm_us.into()))
     }
 }
 

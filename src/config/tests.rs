@@ -163,6 +163,7 @@ fn bad_files_are_refused_with_line_and_reason() {
         // Ranges and cross-field rules (validation).
         ("[serial]\nbaud = 12345\n".into(), 2, "serial.baud: expected one of [9600"),
         ("[serial]\nport = \"\"\n".into(), 2, "serial.port: expected a device path"),
+        ("[serial]\nkeep_warm_us = 10\n".into(), 2, "serial.keep_warm_us: expected 0 (off) or 100..=100000 µs, got 10"),
         ("[reader]\nregion = \"EU9\"\n".into(), 2, "unknown region \"EU9\", expected one of NA, EU"),
         ("[reader]\npower_dbm = 40.0\n".into(), 2, "reader.power_dbm: expected 0..=31.5 dBm, got 40"),
         ("[reader]\npower_dbm = nan\n".into(), 2, "expected a finite number"),

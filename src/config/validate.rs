@@ -71,6 +71,17 @@ fn serial(c: &mut Check, s: &SerialConfig) {
             ),
         );
     }
+    if s.keep_warm_us != 0 && !KEEP_WARM_US.contains(&s.keep_warm_us) {
+        c.push(
+            &[Key("serial"), Key("keep_warm_us")],
+            format!(
+                "expected 0 (off) or {}..={} µs, got {}",
+                KEEP_WARM_US.start(),
+                KEEP_WARM_US.end(),
+                s.keep_warm_us
+            ),
+        );
+    }
 }
 
 fn reader(c: &mut Check, r: &ReaderConfig) {

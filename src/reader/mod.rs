@@ -69,6 +69,12 @@ pub struct DriverOptions {
     /// the runtime only every [`stream::IN_PLACE_SLICE`], so nothing else that must answer
     /// quickly may share it: the daemon runs its socket server on a thread of its own.
     pub read_in_place: bool,
+    /// Reading in place: after a tag read, wake this often while no frame comes and call
+    /// [`EventSink::between_reads`] (`None`: never). Between two reads the machine's other
+    /// work evicts the read path's code and data from the caches within milliseconds; going
+    /// through it again every millisecond keeps it there (the daemon's `serial.keep_warm_us`;
+    /// PERFORMANCE.md, sixth round).
+    pub keep_warm: Option<Duration>,
 }
 
 impl Default for DriverOptions {
@@ -86,6 +92,7 @@ impl Default for DriverOptions {
             probe_bauds: boot::PROBE_BAUDS.to_vec(),
             metadata_flags: ContinuousRead::default().metadata_flags,
             read_in_place: false,
+            keep_warm: None,
         }
     }
 }
@@ -150,6 +157,14 @@ pub enum ReaderEvent {
 /// the driver reads the port again, with no channel or task switch in between (issue 6).
 pub trait EventSink {
     fn event(&mut self, e: ReaderEvent);
+
+    /// While streaming in place with [`DriverOptions::keep_warm`]: called that often after a
+    /// tag read while no frame comes. The daemon rehearses its read path here
+    /// ([`crate::pipeline::Rehearsal`]). Returns whether to be called again; `false`: not
+    /// before the next tag read.
+    fn between_reads(&mut self) -> bool {
+        false
+    }
 }
 
 impl<F: FnMut(ReaderEvent)> EventSink for F {
@@ -366,6 +381,7 @@ impl<C: Connect, S: EventSink> Driver<C, S> {
             );
             s.forward_events();
             s.event(ReaderEvent::Attached(device.clone()));
+            s.set_keep_warm(self.opts.keep_warm);
             let ended = stream::run(
                 &mut s,
                 self.opts.silence(),

@@ -111,6 +111,10 @@ pub struct Session<'a, P: Port> {
     gap_until: Option<Instant>,
     /// A start command went out on this connection (a shutdown then sends a stop).
     pub(crate) start_sent: bool,
+    /// Reading in place: how often to call the sink's `between_reads` after a tag read.
+    keep_warm: Option<Duration>,
+    /// A tag read went to the sink since `between_reads` last returned false.
+    warm: bool,
 }
 
 impl<'a, P: Port> Session<'a, P> {
@@ -128,7 +132,14 @@ impl<'a, P: Port> Session<'a, P> {
             last_frame_at: Instant::now(),
             gap_until: None,
             start_sent: false,
+            keep_warm: None,
+            warm: false,
         }
+    }
+
+    /// See [`crate::reader::DriverOptions::keep_warm`].
+    pub fn set_keep_warm(&mut self, every: Option<Duration>) {
+        self.keep_warm = every.filter(|d| !d.is_zero());
     }
 
     pub fn port_mut(&mut self) -> &mut P {
@@ -249,10 +260,20 @@ impl<'a, P: Port> Session<'a, P> {
             if now >= yield_at {
                 return Ok(InPlace::Yield);
             }
-            let wake = gap.map_or(deadline, |g| g.min(deadline)).min(yield_at);
+            let mut wake = gap.map_or(deadline, |g| g.min(deadline)).min(yield_at);
+            let rehearse_at = self
+                .keep_warm
+                .filter(|_| self.warm)
+                .map(|every| now + every);
+            if let Some(r) = rehearse_at {
+                wake = wake.min(r);
+            }
             let ready = wait_readable(fd, wake - now)
                 .map_err(|source| TransportError::Io { op: "poll", source })?;
             if !ready {
+                if rehearse_at.is_some_and(|r| Instant::now() >= r) {
+                    self.warm = self.out.between_reads();
+                }
                 continue;
             }
             let n = match self.port.read_now(&mut self.buf) {
@@ -285,6 +306,7 @@ impl<'a, P: Port> Session<'a, P> {
     /// The reads-stage events, oldest first, to the sink (see [`Session::event`]).
     pub fn forward_events(&mut self) {
         while let Some(e) = self.tap.next_event() {
+            self.warm |= matches!(e, crate::reads::ReadEvent::Read(_));
             self.out.event(ReaderEvent::Read(e));
         }
     }

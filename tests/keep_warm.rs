@@ -1,0 +1,197 @@
+//! Keeping a read's path warm between reads (`serial.keep_warm_us`, issue 6): the rehearsal
+//! sends nothing and changes nothing the pipeline sends, and the session calls the sink's
+//! `between_reads` at the configured rate after a tag read, until the sink says it is done.
+
+use std::io::Write;
+use std::path::Path;
+use std::time::Duration;
+
+use m6e_track::mercury::stream::{StreamedTag, OPTION_METADATA};
+use m6e_track::mercury::tag::TagRecord;
+use m6e_track::pipeline::{Pipeline, Rehearsal};
+use m6e_track::reader::session::{InPlace, Session};
+use m6e_track::reader::{Clock, EventSink, ReaderEvent, Tap};
+use m6e_track::reads::{Epc, ReadEvent, ReadPipeline};
+use m6e_track::track::Tracker;
+use tokio::time::Instant;
+use tokio_serial::SerialStream;
+
+/// `fixtures/run1.bin`'s reads-stage events and its configuration's pipeline.
+fn run1() -> (Vec<ReadEvent>, Pipeline) {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/run1.bin");
+    let mut reader = m6e_track::replay::open(Path::new(path)).unwrap();
+    let header = reader.header().clone();
+    let cfg = m6e_track::config::load_from(
+        None,
+        Some((path, &header.text)),
+        Path::new("/nonexistent/m6e-track.toml"),
+    )
+    .unwrap()
+    .config;
+    let mut reads = ReadPipeline::new();
+    let mut events = Vec::new();
+    while let Some(rec) = reader.next_record().unwrap() {
+        reads.push(rec.dir.frame_direction(), rec.t_us, &rec.bytes, &mut |e| {
+            events.push(e)
+        });
+    }
+    reads.finish(&mut |e| events.push(e));
+    let tracker = Tracker::from_config(&cfg).unwrap();
+    (
+        events,
+        Pipeline::new(tracker, false, header.started_unix_us),
+    )
+}
+
+#[test]
+fn rehearsals_between_reads_change_nothing_the_pipeline_sends() {
+    let (events, mut plain) = run1();
+    let (_, mut rehearsed) = run1();
+    let mut rehearsal = Rehearsal::default();
+    let (mut want, mut got) = (Vec::new(), Vec::new());
+    let mut tag_reads = 0;
+    // Before any read there is nothing to rehearse.
+    rehearsal.run(&rehearsed);
+    assert_eq!(rehearsal.runs, 0);
+    for e in &events {
+        plain.on_event(e, &mut |o| want.push(o));
+        rehearsed.on_event(e, &mut |o| got.push(o));
+        rehearsal.note(e);
+        if matches!(e, ReadEvent::Read(_)) {
+            tag_reads += 1;
+            // As live at 170 reads/s with a rehearsal every millisecond.
+            for _ in 0..5 {
+                rehearsal.run(&rehearsed);
+            }
+        }
+    }
+    assert!(tag_reads > 1000, "{tag_reads} tag reads");
+    assert_eq!(rehearsal.runs, 5 * tag_reads);
+    assert_eq!(got.len(), want.len());
+    assert!(got == want, "the objects differ");
+    assert_eq!(plain.counters(), rehearsed.counters());
+    assert_eq!(plain.track_counters(), rehearsed.track_counters());
+    // The rehearsal went the whole way: its last object was a DIST, serialised.
+    let line = std::str::from_utf8(rehearsal.last_line()).unwrap();
+    assert!(line.starts_with(r#"{"class":"DIST""#), "{line}");
+}
+
+/// Counts `between_reads` calls; wants `wanted` of them after each tag read.
+struct Counting {
+    events: Vec<ReaderEvent>,
+    calls: u32,
+    since_read: u32,
+    wanted: u32,
+}
+
+impl EventSink for Counting {
+    fn event(&mut self, e: ReaderEvent) {
+        if matches!(e, ReaderEvent::Read(ReadEvent::Read(_))) {
+            self.since_read = 0;
+        }
+        self.events.push(e);
+    }
+
+    fn between_reads(&mut self) -> bool {
+        self.calls += 1;
+        self.since_read += 1;
+        self.since_read < self.wanted
+    }
+}
+
+fn tag_frame() -> Vec<u8> {
+    let epc: Epc = "E28011700000020A0B0C0D01".parse().unwrap();
+    let mut record = TagRecord::streamed(epc, -50, 0x11, 867_500, 10, 90, 0);
+    record.tag_crc = m6e_track::sim::stream::gen2_tag_crc(record.pc, &epc);
+    let mut frame = Vec::new();
+    StreamedTag {
+        option: OPTION_METADATA,
+        search_flags: 0,
+        record,
+    }
+    .encode(&mut frame)
+    .unwrap();
+    frame
+}
+
+fn end_of_cycle() -> Vec<u8> {
+    let mut out = Vec::new();
+    m6e_track::mercury::frame::encode_response(0x22, 0x0400, &[], &mut out).unwrap();
+    out
+}
+
+/// Waits in place until `for_ms` have passed (the slice ends then), expecting no frame.
+fn idle(s: &mut Session<'_, SerialStream>, for_ms: u64) {
+    let far = Instant::now() + Duration::from_secs(5);
+    let got = s
+        .next_frame_in_place(far, Instant::now() + Duration::from_millis(for_ms))
+        .unwrap();
+    assert!(matches!(got, InPlace::Yield), "{got:?}");
+}
+
+fn next_frame(s: &mut Session<'_, SerialStream>) {
+    let far = Instant::now() + Duration::from_secs(5);
+    let got = s.next_frame_in_place(far, far).unwrap();
+    assert!(matches!(got, InPlace::Frame(_)), "{got:?}");
+}
+
+#[tokio::test]
+async fn the_session_calls_between_reads_after_a_tag_read_until_the_sink_is_done() {
+    let (mut master, slave) = SerialStream::pair().unwrap();
+    let mut tap = Tap::new(Clock::start(), None);
+    let mut sink = Counting {
+        events: Vec::new(),
+        calls: 0,
+        since_read: 0,
+        wanted: 4,
+    };
+    {
+        let mut s = Session::new(slave, &mut tap, &mut sink);
+        s.set_keep_warm(Some(Duration::from_millis(1)));
+        // A frame that is not a tag read arms nothing.
+        master.write_all(&end_of_cycle()).unwrap();
+        next_frame(&mut s);
+        idle(&mut s, 30);
+        // A tag read: four calls, one a millisecond, then none however long the wait.
+        master.write_all(&tag_frame()).unwrap();
+        next_frame(&mut s);
+        let t0 = std::time::Instant::now();
+        idle(&mut s, 60);
+        assert!(t0.elapsed() >= Duration::from_millis(60));
+        // The next tag read arms it again.
+        master.write_all(&tag_frame()).unwrap();
+        next_frame(&mut s);
+        idle(&mut s, 60);
+    }
+    let reads = sink
+        .events
+        .iter()
+        .filter(|e| matches!(e, ReaderEvent::Read(ReadEvent::Read(_))))
+        .count();
+    assert_eq!(reads, 2, "{:?}", sink.events);
+    assert_eq!(sink.calls, 8);
+}
+
+#[tokio::test]
+async fn without_keep_warm_the_sink_is_never_called_between_reads() {
+    let (mut master, slave) = SerialStream::pair().unwrap();
+    let mut tap = Tap::new(Clock::start(), None);
+    let mut sink = Counting {
+        events: Vec::new(),
+        calls: 0,
+        since_read: 0,
+        wanted: u32::MAX,
+    };
+    {
+        let mut s = Session::new(slave, &mut tap, &mut sink);
+        s.set_keep_warm(Some(Duration::ZERO));
+        master.write_all(&tag_frame()).unwrap();
+        next_frame(&mut s);
+        idle(&mut s, 30);
+    }
+    assert_eq!(sink.calls, 0);
+    assert!(sink
+        .events
+        .iter()
+        .any(|e| matches!(e, ReaderEvent::Read(ReadEvent::Read(_)))));
+}
