@@ -136,7 +136,7 @@ pub async fn run_live<C: Connect>(
         emit,
         emit_reads: opts.emit_reads,
         reads_wanted: opts.reads_wanted.clone(),
-        rehearsal: Rehearsal::default(),
+        rehearsal: opts.driver.keep_warm.map(|_| Rehearsal::default()),
         last_read_at: None,
     });
     let (stop_tx, stop_rx) = watch::channel(false);
@@ -216,9 +216,9 @@ struct Live<'a> {
     /// Always make `READ` objects (stdout carries them).
     emit_reads: bool,
     reads_wanted: Option<ReadsWanted>,
-    /// The last tag read, gone through again between reads ([`DriverOptions::keep_warm`]).
-    rehearsal: Rehearsal,
-    /// When the last tag read came (host clock).
+    /// The last tag read, gone through again between reads, with [`DriverOptions::keep_warm`].
+    rehearsal: Option<Rehearsal>,
+    /// When the last tag read came (host clock), with `rehearsal`.
     last_read_at: Option<Instant>,
 }
 
@@ -242,13 +242,13 @@ const KEEP_WARM_FOR: Duration = Duration::from_millis(250);
 impl Live<'_> {
     /// The last tag read through a copy of the pipeline, if it is recent; whether it was.
     fn rehearse(&mut self) -> bool {
-        let Some(since) = self.last_read_at.map(|t| t.elapsed()) else {
+        let (Some(rehearsal), Some(at)) = (&mut self.rehearsal, self.last_read_at) else {
             return false;
         };
-        if since > KEEP_WARM_FOR {
+        if at.elapsed() > KEEP_WARM_FOR {
             return false;
         }
-        self.rehearsal.run(&self.pipeline);
+        rehearsal.run(&self.pipeline);
         true
     }
 
@@ -259,8 +259,12 @@ impl Live<'_> {
                     self.emit_reads || self.reads_wanted.as_ref().is_some_and(|r| r.now());
                 let emit = &mut *self.emit;
                 self.pipeline.on_event(&e, &mut |o| emit(&o));
-                if matches!(e, ReadEvent::Read(_)) {
-                    self.rehearsal.note(&e);
+                if let Some(r) = self
+                    .rehearsal
+                    .as_mut()
+                    .filter(|_| matches!(e, ReadEvent::Read(_)))
+                {
+                    r.note(&e);
                     self.last_read_at = Some(Instant::now());
                 }
             }

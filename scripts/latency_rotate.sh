@@ -1,0 +1,71 @@
+#!/usr/bin/env bash
+# Added latency of several settings or builds, compared in rotated rounds: each round runs
+# bench_latency once per side, the order shifted by one from round to round (this VM's speed
+# drifts by tens of percent within minutes, so back-to-back runs would compare periods). Prints
+# each run's figures and, per side, the pooled percentiles of the latency from the write() call
+# and the mean CPU per read of the daemon and of the harness.
+#
+# Usage: scripts/latency_rotate.sh SIDE... where a SIDE is LABEL or LABEL:ASSIGNMENTS, the
+# assignments separated by commas: environment for bench_latency (BENCH_KEEP_WARM_US=1000,
+# BENCH_NF=50, ...), BIN=path (the daemon binary; default target/release/m6e-track) or
+# PROG=bench_latency_floor (the trivial relay instead of a daemon). Examples:
+#   scripts/latency_rotate.sh off:BENCH_KEEP_WARM_US=0 on:BENCH_KEEP_WARM_US=1000
+#   scripts/latency_rotate.sh now base:BIN=/tmp/m6e-old floor:PROG=bench_latency_floor
+# LATENCY_ROUNDS (default 4) rounds of LATENCY_READS (default 2000) reads per side, pinned to
+# BENCH_CPU (default 1). Not a CI step: about (READS / 170 + 3) s per run.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+[ $# -ge 1 ] || { sed -n '2,16p' "$0" >&2; exit 2; }
+rounds=${LATENCY_ROUNDS:-4}
+reads=${LATENCY_READS:-2000}
+cpu=${BENCH_CPU:-1}
+cargo build --release --locked --quiet --bin m6e-track --example bench_latency --example bench_latency_floor
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+sides=("$@")
+n=${#sides[@]}
+run_side() { # SIDE ROUND
+    local label=${1%%:*} spec="" prog=bench_latency bin=target/release/m6e-track
+    local -a envs=()
+    [[ $1 == *:* ]] && spec=${1#*:}
+    local IFS=,
+    for a in $spec; do
+        case $a in
+            BIN=*) bin=${a#BIN=} ;;
+            PROG=*) prog=${a#PROG=} ;;
+            *=*) envs+=("$a") ;;
+            *) echo "latency_rotate.sh: '$a' in side '$1' is not NAME=value" >&2; exit 2 ;;
+        esac
+    done
+    unset IFS
+    local args=("$reads" 170)
+    [ "$prog" = bench_latency ] && args+=("$bin")
+    env "${envs[@]}" BENCH_LATENCY_APPEND="$tmp/lat.$label" taskset -c "$cpu" \
+        "target/release/examples/$prog" "${args[@]}" >"$tmp/out" 2>"$tmp/err" ||
+        { cat "$tmp/err" >&2; exit 1; }
+    local line cpu_line
+    line=$(grep -m1 -o 'p50 [0-9]* µs, p99 [0-9]* µs, max [0-9]* µs' "$tmp/out" || true)
+    cpu_line=$(grep -m1 -o 'daemon [0-9.]* µs, this harness[^:]*: *[0-9.]* µs\|daemon [0-9.]* µs, this harness (fake module + client) [0-9.]* µs' "$tmp/out" || true)
+    echo "round $2, $label: $line${cpu_line:+; CPU per read: $cpu_line}"
+    if [ -n "$cpu_line" ]; then
+        echo "$cpu_line" | grep -o '[0-9.]* µs' | tr -d ' µs' | paste -sd' ' >>"$tmp/cpu.$label"
+    fi
+}
+for r in $(seq 0 $((rounds - 1))); do
+    for k in $(seq 0 $((n - 1))); do
+        run_side "${sides[$(((k + r) % n))]}" $((r + 1))
+    done
+done
+echo "pooled over $rounds rounds, µs from the write() call:"
+for s in "${sides[@]}"; do
+    label=${s%%:*}
+    sort -g -k1,1 "$tmp/lat.$label" | awk -v l="$label" '
+        { v[NR] = $1 }
+        function q(p) { i = int((NR - 1) * p + 0.5) + 1; return v[i] }
+        END { printf "%-10s %6d reads: p10 %.0f p50 %.0f p90 %.0f p99 %.0f p99.9 %.0f max %.0f", l, NR,
+              q(0.1), q(0.5), q(0.9), q(0.99), q(0.999), v[NR] }'
+    if [ -f "$tmp/cpu.$label" ]; then
+        awk '{ d += $1; h += $2 } END { printf "; CPU per read: daemon %.1f, harness %.1f", d / NR, h / NR }' "$tmp/cpu.$label"
+    fi
+    echo
+done
