@@ -29,7 +29,6 @@ use crate::reader::{
     Clock, Connect, Driver, DriverOptions, DriverSummary, EventSink, ReaderError, ReaderEvent,
     Recorder, SerialConnector, StartPlan, Tap,
 };
-use crate::reads::ReadEvent;
 use crate::systemd::Notifier;
 use crate::track::{PairSummary, TrackCounters, Tracker};
 
@@ -94,6 +93,8 @@ pub struct LiveSummary {
     pub pairs: Vec<PairSummary>,
     /// `READY=1` was sent.
     pub ready: bool,
+    /// Rehearsals of the read path between reads, with [`DriverOptions::keep_warm`].
+    pub rehearsals: Option<u64>,
 }
 
 /// Runs live until `shutdown` resolves (then the reader is stopped, its acknowledgement
@@ -201,6 +202,7 @@ pub async fn run_live<C: Connect>(
         track: live.pipeline.track_counters(),
         pairs: live.pipeline.tracker().summaries(),
         ready: live.ready,
+        rehearsals: live.rehearsal.as_ref().map(|r| r.runs),
     })
 }
 
@@ -258,14 +260,15 @@ impl Live<'_> {
                 self.pipeline.reads =
                     self.emit_reads || self.reads_wanted.as_ref().is_some_and(|r| r.now());
                 let emit = &mut *self.emit;
+                let dists = self.pipeline.counters().dists;
                 self.pipeline.on_event(&e, &mut |o| emit(&o));
-                if let Some(r) = self
-                    .rehearsal
-                    .as_mut()
-                    .filter(|_| matches!(e, ReadEvent::Read(_)))
-                {
-                    r.note(&e);
-                    self.last_read_at = Some(Instant::now());
+                // What is rehearsed: the last read that gave a DIST (not a stray tag's, nor a
+                // refused one).
+                if let Some(r) = self.rehearsal.as_mut() {
+                    if self.pipeline.counters().dists > dists {
+                        r.note(&e);
+                        self.last_read_at = Some(Instant::now());
+                    }
                 }
             }
             ReaderEvent::Attached(d) => {
@@ -527,5 +530,8 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
         summary.pipeline.status_objects,
         summary.pipeline.status_repeats,
     );
+    if let Some(n) = summary.rehearsals {
+        eprintln!("live: {n} rehearsals of the read path between reads (serial.keep_warm_us)");
+    }
     Ok(())
 }

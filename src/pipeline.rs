@@ -437,8 +437,8 @@ pub struct Rehearsal {
 const REHEARSAL_STEP_US: u64 = 1000;
 
 impl Rehearsal {
-    /// The reads stage's event, as the pipeline gets it: its last tag read is what is
-    /// rehearsed.
+    /// A reads-stage event the pipeline was given: if it is a tag read, the one rehearsed from
+    /// now on (the daemon notes those that gave a `DIST`).
     pub fn note(&mut self, event: &ReadEvent) {
         if let ReadEvent::Read(r) = event {
             self.last = Some(*r);

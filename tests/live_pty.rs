@@ -328,14 +328,15 @@ stale_after_s = 30.0
     }
 }
 
-/// `m6e-track.toml` in `dir`: the reader at `link` (NA2, 20 dBm), one pair on [`PROBE`].
-fn one_pair_config(dir: &Path, link: &Path) -> std::path::PathBuf {
+/// `m6e-track.toml` in `dir`: the reader at `link` (NA2, 20 dBm), one pair on [`PROBE`];
+/// `serial_extra`: more lines for `[serial]`.
+fn one_pair_config(dir: &Path, link: &Path, serial_extra: &str) -> std::path::PathBuf {
     let cfg = dir.join("m6e-track.toml");
     std::fs::write(
         &cfg,
         format!(
-            "[serial]\nport = \"{}\"\n[reader]\nregion = \"NA2\"\npower_dbm = 20.0\n\
-             [[pair]]\nname = \"gripper\"\nprobe_epc = \"{PROBE}\"\n",
+            "[serial]\nport = \"{}\"\n{serial_extra}\n[reader]\nregion = \"NA2\"\n\
+             power_dbm = 20.0\n[[pair]]\nname = \"gripper\"\nprobe_epc = \"{PROBE}\"\n",
             link.display()
         ),
     )
@@ -361,9 +362,14 @@ struct Rig {
 
 impl Rig {
     fn stationary() -> Rig {
+        Rig::stationary_with("")
+    }
+
+    /// The same with more lines for the configuration's `[serial]`.
+    fn stationary_with(serial_extra: &str) -> Rig {
         let dir = tempfile::tempdir().unwrap();
         let link = dir.path().join("m6e");
-        let cfg = one_pair_config(dir.path(), &link);
+        let cfg = one_pair_config(dir.path(), &link, serial_extra);
         let (fake_task, _slave) = plug(&stationary_fake(0.1), &link);
         Rig {
             dir,
@@ -503,7 +509,18 @@ async fn a_socket_client_gets_reads_only_while_it_asks_for_them() {
 /// 17 ms, shorter than a slice, once starved it until the stream paused).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_watchdog_is_pinged_while_streaming() {
-    let rig = Rig::stationary();
+    watchdog_pinged_while_streaming(Rig::stationary(), false).await;
+}
+
+/// The same with the read path rehearsed every millisecond between reads
+/// (`serial.keep_warm_us`): the rehearsals' wake-ups still hand the runtime its turn, the
+/// stream and the shutdown go on as without them.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_watchdog_is_pinged_while_streaming_kept_warm() {
+    watchdog_pinged_while_streaming(Rig::stationary_with("keep_warm_us = 1000"), true).await;
+}
+
+async fn watchdog_pinged_while_streaming(rig: Rig, kept_warm: bool) {
     let notify_path = rig.path("notify");
     let notify = std::os::unix::net::UnixDatagram::bind(&notify_path).unwrap();
     notify
@@ -516,8 +533,15 @@ async fn the_watchdog_is_pinged_while_streaming() {
         // Pinged every 200 ms (half of it).
         .env("WATCHDOG_USEC", "400000")
         .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
         .spawn()
         .unwrap();
+    let mut stderr = child.stderr.take().unwrap();
+    let stderr = std::thread::spawn(move || {
+        let mut text = String::new();
+        std::io::Read::read_to_string(&mut stderr, &mut text).unwrap();
+        text
+    });
     let mut out = Lines::of(&mut child);
     out.until("DIST lines", Duration::from_secs(20), |l| {
         count(l, r#""class":"DIST""#) >= 5
@@ -553,4 +577,20 @@ async fn the_watchdog_is_pinged_while_streaming() {
         "{pings} WATCHDOG=1 in 2 s of streaming ({dists} DIST in all)"
     );
     assert!(dists >= 100, "{dists} DIST: the stream did not go on");
+    let stderr = stderr.join().unwrap();
+    let rehearsals = stderr
+        .lines()
+        .find_map(|l| {
+            l.strip_prefix("live: ")?
+                .split_once(" rehearsals of the read path")
+        })
+        .map(|(n, _)| n.parse::<u64>().unwrap());
+    if kept_warm {
+        // A frame every 17 ms: up to 16 rehearsals a millisecond apart after each (3 leaves
+        // room for a loaded machine's late wake-ups).
+        let n = rehearsals.unwrap_or_else(|| panic!("no rehearsals in:\n{stderr}"));
+        assert!(n >= 3 * dists as u64, "{n} rehearsals for {dists} DIST");
+    } else {
+        assert_eq!(rehearsals, None, "{stderr}");
+    }
 }
