@@ -203,6 +203,56 @@ pub fn status_object(t_us: u64, status: StatusWord) -> objects::Status {
     }
 }
 
+/// Keeps a read's path in the caches between reads: a copy of the pipeline, made once, steps
+/// the last tag read again, a millisecond later on its own clock each time, and its objects
+/// are serialised to a scratch buffer. Nothing of it goes out, and the pipeline itself is not
+/// touched. The copy's state drifts from the pipeline's; only the code it runs and the shape
+/// of its data matter (PERFORMANCE.md, sixth round).
+#[derive(Default)]
+pub struct Rehearsal {
+    shadow: Option<Pipeline>,
+    /// The time of the copy's last read, µs.
+    shadow_t_us: u64,
+    last: Option<TagRead>,
+    line: Vec<u8>,
+    /// Rehearsals run.
+    pub runs: u64,
+}
+
+/// How far the copy's clock moves per rehearsal.
+const REHEARSAL_STEP_US: u64 = 1000;
+
+impl Rehearsal {
+    /// A reads-stage event the pipeline was given: if it is a tag read, the one rehearsed from
+    /// now on (the daemon notes those that gave a `DIST`).
+    pub fn note(&mut self, event: &ReadEvent) {
+        if let ReadEvent::Read(r) = event {
+            self.last = Some(*r);
+        }
+    }
+
+    /// The last tag read through the copy of `pipeline` (made now if there is none).
+    pub fn run(&mut self, pipeline: &Pipeline) {
+        let Some(mut read) = self.last else {
+            return;
+        };
+        let shadow = self.shadow.get_or_insert_with(|| pipeline.clone());
+        self.shadow_t_us = self.shadow_t_us.max(read.t_us) + REHEARSAL_STEP_US;
+        read.t_us = self.shadow_t_us;
+        let line = &mut self.line;
+        shadow.on_read(&read, &mut |o| {
+            line.clear();
+            o.write_json(line);
+        });
+        self.runs += 1;
+    }
+
+    /// The JSON line of the last object the last rehearsal made (for tests).
+    pub fn last_line(&self) -> &[u8] {
+        &self.line
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -414,55 +464,5 @@ mod tests {
         assert_eq!(codes, [(1.0, 0x0504), (4.0, 0x0505), (6.0, 0x0504)]);
         assert_eq!(p.counters().status_objects, 3);
         assert_eq!(p.counters().status_repeats, 2);
-    }
-}
-
-/// Keeps a read's path in the caches between reads: a copy of the pipeline, made once, steps
-/// the last tag read again, a millisecond later on its own clock each time, and its objects
-/// are serialised to a scratch buffer. Nothing of it goes out, the pipeline itself is not
-/// touched, and nothing is logged. The copy's state drifts from the pipeline's; only the code
-/// it runs and the shape of its data matter (PERFORMANCE.md, sixth round).
-#[derive(Default)]
-pub struct Rehearsal {
-    shadow: Option<Pipeline>,
-    /// The time of the copy's last read, µs.
-    shadow_t_us: u64,
-    last: Option<TagRead>,
-    line: Vec<u8>,
-    /// Rehearsals run.
-    pub runs: u64,
-}
-
-/// How far the copy's clock moves per rehearsal.
-const REHEARSAL_STEP_US: u64 = 1000;
-
-impl Rehearsal {
-    /// A reads-stage event the pipeline was given: if it is a tag read, the one rehearsed from
-    /// now on (the daemon notes those that gave a `DIST`).
-    pub fn note(&mut self, event: &ReadEvent) {
-        if let ReadEvent::Read(r) = event {
-            self.last = Some(*r);
-        }
-    }
-
-    /// The last tag read through the copy of `pipeline` (made now if there is none).
-    pub fn run(&mut self, pipeline: &Pipeline) {
-        let Some(mut read) = self.last else {
-            return;
-        };
-        let shadow = self.shadow.get_or_insert_with(|| pipeline.clone());
-        self.shadow_t_us = self.shadow_t_us.max(read.t_us) + REHEARSAL_STEP_US;
-        read.t_us = self.shadow_t_us;
-        let line = &mut self.line;
-        shadow.on_read(&read, &mut |o| {
-            line.clear();
-            o.write_json(line);
-        });
-        self.runs += 1;
-    }
-
-    /// The JSON line of the last object the last rehearsal made (for tests).
-    pub fn last_line(&self) -> &[u8] {
-        &self.line
     }
 }

@@ -84,6 +84,24 @@ struct Counting {
     wanted: u32,
 }
 
+impl Counting {
+    fn wanting(wanted: u32) -> Counting {
+        Counting {
+            events: Vec::new(),
+            calls: 0,
+            since_read: 0,
+            wanted,
+        }
+    }
+
+    fn tag_reads(&self) -> usize {
+        self.events
+            .iter()
+            .filter(|e| matches!(e, ReaderEvent::Read(ReadEvent::Read(_))))
+            .count()
+    }
+}
+
 impl EventSink for Counting {
     fn event(&mut self, e: ReaderEvent) {
         if matches!(e, ReaderEvent::Read(ReadEvent::Read(_))) {
@@ -139,12 +157,7 @@ fn next_frame(s: &mut Session<'_, SerialStream>) {
 async fn the_session_calls_between_reads_after_a_tag_read_until_the_sink_is_done() {
     let (mut master, slave) = SerialStream::pair().unwrap();
     let mut tap = Tap::new(Clock::start(), None);
-    let mut sink = Counting {
-        events: Vec::new(),
-        calls: 0,
-        since_read: 0,
-        wanted: 4,
-    };
+    let mut sink = Counting::wanting(4);
     {
         let mut s = Session::new(slave, &mut tap, &mut sink);
         s.set_keep_warm(Some(Duration::from_millis(1)));
@@ -163,35 +176,27 @@ async fn the_session_calls_between_reads_after_a_tag_read_until_the_sink_is_done
         next_frame(&mut s);
         idle(&mut s, 60);
     }
-    let reads = sink
-        .events
-        .iter()
-        .filter(|e| matches!(e, ReaderEvent::Read(ReadEvent::Read(_))))
-        .count();
-    assert_eq!(reads, 2, "{:?}", sink.events);
+    assert_eq!(sink.tag_reads(), 2, "{:?}", sink.events);
     assert_eq!(sink.calls, 8);
 }
 
 #[tokio::test]
 async fn without_keep_warm_the_sink_is_never_called_between_reads() {
-    let (mut master, slave) = SerialStream::pair().unwrap();
-    let mut tap = Tap::new(Clock::start(), None);
-    let mut sink = Counting {
-        events: Vec::new(),
-        calls: 0,
-        since_read: 0,
-        wanted: u32::MAX,
-    };
-    {
-        let mut s = Session::new(slave, &mut tap, &mut sink);
-        s.set_keep_warm(Some(Duration::ZERO));
-        master.write_all(&tag_frame()).unwrap();
-        next_frame(&mut s);
-        idle(&mut s, 30);
+    // Not set (the default), and set to zero (as `keep_warm_us = 0` gives).
+    for every in [None, Some(Duration::ZERO)] {
+        let (mut master, slave) = SerialStream::pair().unwrap();
+        let mut tap = Tap::new(Clock::start(), None);
+        let mut sink = Counting::wanting(u32::MAX);
+        {
+            let mut s = Session::new(slave, &mut tap, &mut sink);
+            if let Some(d) = every {
+                s.set_keep_warm(Some(d));
+            }
+            master.write_all(&tag_frame()).unwrap();
+            next_frame(&mut s);
+            idle(&mut s, 30);
+        }
+        assert_eq!(sink.tag_reads(), 1, "{every:?}: {:?}", sink.events);
+        assert_eq!(sink.calls, 0, "{every:?}");
     }
-    assert_eq!(sink.calls, 0);
-    assert!(sink
-        .events
-        .iter()
-        .any(|e| matches!(e, ReaderEvent::Read(ReadEvent::Read(_)))));
 }
