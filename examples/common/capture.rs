@@ -47,6 +47,8 @@ pub struct ReadPath {
     rx: UnixStream,
     sink: Box<[u8; 1 << 16]>,
     rehearsal: m6e_track::pipeline::Rehearsal,
+    /// [`ReadPath::rehearse`] was called: [`ReadPath::drain`] notes the reads for it.
+    rehearsing: bool,
 }
 
 impl ReadPath {
@@ -64,6 +66,7 @@ impl ReadPath {
             rx,
             sink: Box::new([0; 1 << 16]),
             rehearsal: Default::default(),
+            rehearsing: false,
         }
     }
 
@@ -80,7 +83,6 @@ impl ReadPath {
     pub fn pipeline(&mut self) {
         let objects = &mut self.objects;
         for e in &self.events {
-            self.rehearsal.note(e);
             self.pipeline.on_event(e, &mut |o| objects.push(o));
         }
     }
@@ -108,12 +110,19 @@ impl ReadPath {
     /// timed; `bench_cold` only).
     #[allow(dead_code)]
     pub fn rehearse(&mut self) {
+        self.rehearsing = true;
         self.rehearsal.run(&self.pipeline);
     }
 
     /// After the timing: reads the socket pair's other end empty, and drops the record's
     /// events and objects.
     pub fn drain(&mut self) {
+        // As the daemon: the reads that gave a DIST are the ones rehearsed.
+        if self.rehearsing && self.objects.iter().any(|o| matches!(o, Object::Dist(_))) {
+            for e in &self.events {
+                self.rehearsal.note(e);
+            }
+        }
         while self.rx.read(&mut self.sink[..]).is_ok_and(|n| n > 0) {}
         self.events.clear();
         self.objects.clear();
