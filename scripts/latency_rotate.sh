@@ -12,13 +12,19 @@
 #   scripts/latency_rotate.sh off:BENCH_KEEP_WARM_US=0 on:BENCH_KEEP_WARM_US=1000
 #   scripts/latency_rotate.sh now base:BIN=/tmp/m6e-old floor:PROG=bench_latency_floor
 # LATENCY_ROUNDS (default 4) rounds of LATENCY_READS (default 2000) reads per side, pinned to
-# BENCH_CPU (default 1). Not a CI step: about (READS / 170 + 3) s per run.
+# BENCH_CPU (default 1) when taskset is there. Not a CI step: about (READS / 170 + 3) s per run.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ $# -ge 1 ] || { sed -n '2,16p' "$0" >&2; exit 2; }
 rounds=${LATENCY_ROUNDS:-4}
 reads=${LATENCY_READS:-2000}
 cpu=${BENCH_CPU:-1}
+pin=()
+if command -v taskset >/dev/null; then
+    pin=(taskset -c "$cpu")
+else
+    echo "latency_rotate.sh: no taskset: not pinned" >&2
+fi
 cargo build --release --locked --quiet --bin m6e-track --example bench_latency --example bench_latency_floor
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
@@ -40,7 +46,7 @@ run_side() { # SIDE ROUND
     unset IFS
     local args=("$reads" 170)
     [ "$prog" = bench_latency ] && args+=("$bin")
-    env "${envs[@]}" BENCH_LATENCY_APPEND="$tmp/lat.$label" taskset -c "$cpu" \
+    env "${envs[@]}" BENCH_LATENCY_APPEND="$tmp/lat.$label" "${pin[@]}" \
         "target/release/examples/$prog" "${args[@]}" >"$tmp/out" 2>"$tmp/err" ||
         { cat "$tmp/err" >&2; exit 1; }
     local line cpu_line
