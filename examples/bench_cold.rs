@@ -94,11 +94,17 @@ fn main() {
                 std::thread::sleep(std::time::Duration::from_micros(sleep_us));
             }
             if mode == Mode::Rehearsed {
+                // A rehearsal after each REHEARSE_US asleep but the last stretch: the read
+                // comes up to REHEARSE_US after the last rehearsal, as live (5900 = 5 x 1000 +
+                // 900: 900 µs here), not right after one.
                 let mut left = sleep_us;
                 while left > 0 {
                     let step = left.min(rehearse_us);
                     std::thread::sleep(std::time::Duration::from_micros(step));
                     left -= step;
+                    if left == 0 {
+                        break;
+                    }
                     let t = Instant::now();
                     read_path.rehearse();
                     rehearsals.0 += t.elapsed().as_secs_f64() * 1e6;

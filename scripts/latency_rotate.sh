@@ -51,7 +51,7 @@ run_side() { # SIDE ROUND
         { cat "$tmp/err" >&2; exit 1; }
     local line cpu_line
     line=$(grep -m1 -o 'p50 [0-9]* µs, p99 [0-9]* µs, max [0-9]* µs' "$tmp/out" || true)
-    cpu_line=$(grep -m1 -o 'daemon [0-9.]* µs, this harness[^:]*: *[0-9.]* µs\|daemon [0-9.]* µs, this harness (fake module + client) [0-9.]* µs' "$tmp/out" || true)
+    cpu_line=$(grep -m1 -o 'daemon [0-9.]* µs, this harness (fake module + client) [0-9.]* µs' "$tmp/out" || true)
     echo "round $2, $label: $line${cpu_line:+; CPU per read: $cpu_line}"
     if [ -n "$cpu_line" ]; then
         echo "$cpu_line" | grep -o '[0-9.]* µs' | tr -d ' µs' | paste -sd' ' >>"$tmp/cpu.$label"
