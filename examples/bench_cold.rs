@@ -40,6 +40,9 @@ enum Mode {
     /// The same time asleep, but woken every REHEARSE_US (default 1000) to rehearse the last
     /// read ([`m6e_track::pipeline::Rehearsal`]), as the live daemon does while streaming.
     Rehearsed,
+    /// SLEEP_US asleep, then the read's working set asked for at once before the read
+    /// ([`m6e_track::prefetch`]), as the live daemon does when the line becomes readable.
+    Prefetched,
 }
 
 impl Mode {
@@ -49,6 +52,7 @@ impl Mode {
             Mode::Cold => "cold",
             Mode::Slept => "slept",
             Mode::Rehearsed => "rehrsd",
+            Mode::Prefetched => "prefch",
         }
     }
 }
@@ -84,13 +88,19 @@ fn main() {
         std::env::var("REHEARSE_US").map_or(1000, |s| s.parse().expect("REHEARSE_US"));
     // The rehearsals' own cost (rehearsed mode): µs in all, and how many.
     let mut rehearsals = (0.0f64, 0u64);
-    for mode in [Mode::Hot, Mode::Cold, Mode::Slept, Mode::Rehearsed] {
+    for mode in [
+        Mode::Hot,
+        Mode::Cold,
+        Mode::Slept,
+        Mode::Rehearsed,
+        Mode::Prefetched,
+    ] {
         let mut read_path = capture::ReadPath::new(&header, &cfg);
         let mut timed: Vec<Stages> = Vec::new();
         // Per timed record: wall time minus this thread's CPU time over the four stages, µs.
         let mut off_cpu: Vec<f64> = Vec::new();
         for (k, rec) in records.iter().enumerate() {
-            if mode == Mode::Slept {
+            if mode == Mode::Slept || mode == Mode::Prefetched {
                 std::thread::sleep(std::time::Duration::from_micros(sleep_us));
             }
             if mode == Mode::Rehearsed {
@@ -120,6 +130,9 @@ fn main() {
             }
             let cpu0 = thread_cpu_us();
             let t0 = Instant::now();
+            if mode == Mode::Prefetched {
+                read_path.prefetch();
+            }
             read_path.reads(rec);
             let t1 = Instant::now();
             read_path.pipeline();

@@ -26,6 +26,7 @@ struct Chain {
     buf: Vec<usize>,
     start: usize,
     lines: usize,
+    per_page: usize,
 }
 
 impl Chain {
@@ -50,6 +51,19 @@ impl Chain {
             start: slot(order[0]),
             buf,
             lines,
+            per_page,
+        }
+    }
+
+    /// Asks for every line of the chain at once, in address order, without waiting for any:
+    /// the misses overlap, where the walk's are one after another.
+    fn prefetch(&self) {
+        const WORDS_PER_LINE: usize = 64 / std::mem::size_of::<usize>();
+        const WORDS_PER_PAGE: usize = 4096 / std::mem::size_of::<usize>();
+        for i in 0..self.lines {
+            let slot =
+                (i / self.per_page) * 3 * WORDS_PER_PAGE + (i % self.per_page) * WORDS_PER_LINE;
+            prefetch_line(self.buf[slot..].as_ptr().cast());
         }
     }
 
@@ -60,6 +74,18 @@ impl Chain {
         }
         std::hint::black_box(i)
     }
+}
+
+/// A hint that the line at `p` will be read soon; it does not wait, and it cannot fault.
+#[inline(always)]
+fn prefetch_line(p: *const i8) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch is a hint: it reads nothing into the program and never faults.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch(p, std::arch::x86_64::_MM_HINT_T0)
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = p;
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -118,18 +144,26 @@ fn main() {
         v.sort_by(|a, b| a.partial_cmp(b).unwrap());
         percentile(&v, 0.5)
     });
-    for (name, wait) in modes {
+    let asleep = || std::thread::sleep(gap);
+    let runs = modes
+        .iter()
+        .map(|&(name, wait)| (name, wait, false))
+        .chain([("asleep, prefetched", &asleep as &dyn Fn(), true)]);
+    for (name, wait, prefetched) in runs {
         let mut v: Vec<f64> = (0..trials)
             .map(|_| {
                 wait();
                 let t = Instant::now();
+                if prefetched {
+                    chain.prefetch();
+                }
                 chain.walk();
                 t.elapsed().as_secs_f64() * 1e6
             })
             .collect();
         v.sort_by(|a, b| a.partial_cmp(b).unwrap());
         println!(
-            "{name:<15} p10 {:>7.1}  p50 {:>7.1}  p90 {:>7.1}  p99 {:>7.1}",
+            "{name:<19} p10 {:>7.1}  p50 {:>7.1}  p90 {:>7.1}  p99 {:>7.1}",
             percentile(&v, 0.1),
             percentile(&v, 0.5),
             percentile(&v, 0.9),

@@ -17,7 +17,8 @@
 //! (defaults 10000 reads at 170/s: about a minute). Prints p50 / p99 / max.
 //! `BENCH_LATENCY_APPEND=FILE` appends each timed read's two latencies (µs) to FILE;
 //! `BENCH_FAKE_NICE` (default 19) is the fake module's nice value (see `main`), `BENCH_NF` n_f,
-//! `BENCH_KEEP_WARM_US` the daemon's `serial.keep_warm_us` (0: no rehearsals).
+//! `BENCH_KEEP_WARM_US` the daemon's `serial.keep_warm_us` (0: no rehearsals), `BENCH_PREFETCH`
+//! its `serial.prefetch` (`true` or `false`).
 
 #[path = "common/latency_append.rs"]
 mod latency_append;
@@ -251,6 +252,10 @@ async fn main() {
     let keep_warm = std::env::var("BENCH_KEEP_WARM_US")
         .map(|us| format!("keep_warm_us = {us}"))
         .unwrap_or_default();
+    // BENCH_PREFETCH: the daemon's serial.prefetch (true or false; unset: its default).
+    let prefetch = std::env::var("BENCH_PREFETCH")
+        .map(|on| format!("prefetch = {on}"))
+        .unwrap_or_default();
     let cfg = dir.path().join("m6e-track.toml");
     std::fs::write(
         &cfg,
@@ -260,6 +265,7 @@ async fn main() {
 port = "{port}"
 baud = 115200
 {keep_warm}
+{prefetch}
 [reader]
 region = "EU3"
 power_dbm = 27.0

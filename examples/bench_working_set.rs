@@ -26,21 +26,55 @@ fn mark(word: usize, value: u64) {
 fn main() {
     // The script reads the marker's address from here.
     println!("marker {:p}", std::ptr::addr_of!(M6E_WS_MARKER));
+    // With WS_PREFETCH set, a first stage asks for the read's working set as the daemon does
+    // when the line becomes readable; the script then says how much of what the other stages
+    // touched it asked for.
+    let prefetch = std::env::var_os("WS_PREFETCH").is_some();
+    let stages: &[&str] = if prefetch {
+        &["prefetch", "reads stage", "pipeline", "json", "send"]
+    } else {
+        &["reads stage", "pipeline", "json", "send"]
+    };
+    println!("stages {}", stages.join(","));
     let mut args = std::env::args().skip(1);
     let path = args.next().unwrap_or_else(|| "fixtures/run1.bin".into());
     let records_max: usize = args.next().map_or(700, |s| s.parse().expect("RECORDS"));
     let n_f: u32 = std::env::var("BENCH_NF").map_or(200, |s| s.parse().expect("BENCH_NF"));
     let (header, cfg, records) = capture::load(&path, n_f);
     let mut read_path = capture::ReadPath::new(&header, &cfg);
+    for r in read_path.hot_code().ranges() {
+        println!("hot code {:#x} {:#x}", r.start, r.end);
+    }
+    let n = stages.len() as u64;
+    // Feature prefetch-trace: per record, its index, how many lines the prefetch stage asked
+    // for, and those lines; written to WS_PREFETCH_OUT at the end in one write, since what
+    // the program does after the last marker is traced too, and formatting it line by line
+    // would swell the trace a hundredfold.
+    #[cfg(feature = "prefetch-trace")]
+    let mut asked: Vec<u64> = Vec::new();
     for (k, rec) in records.iter().take(records_max).enumerate() {
         let k = k as u64;
-        mark(0, 4 * k);
+        let mut border = n * k;
+        if prefetch {
+            mark(0, border);
+            border += 1;
+            read_path.prefetch();
+            #[cfg(feature = "prefetch-trace")]
+            {
+                asked.push(k);
+                asked.push(0);
+                let at = asked.len();
+                asked.extend(m6e_track::prefetch::take_trace().iter().map(|&l| l as u64));
+                asked[at - 1] = (asked.len() - at) as u64;
+            }
+        }
+        mark(0, border);
         read_path.reads(rec);
-        mark(0, 4 * k + 1);
+        mark(0, border + 1);
         read_path.pipeline();
-        mark(0, 4 * k + 2);
+        mark(0, border + 2);
         let dist = read_path.json();
-        mark(0, 4 * k + 3);
+        mark(0, border + 3);
         read_path.send();
         if dist {
             mark(1, k);
@@ -48,4 +82,9 @@ fn main() {
         read_path.drain();
     }
     mark(0, u64::MAX);
+    #[cfg(feature = "prefetch-trace")]
+    if let Some(path) = std::env::var_os("WS_PREFETCH_OUT") {
+        let bytes: Vec<u8> = asked.iter().flat_map(|w| w.to_le_bytes()).collect();
+        std::fs::write(path, bytes).expect("WS_PREFETCH_OUT");
+    }
 }

@@ -25,10 +25,14 @@ use crate::output::objects::Object;
 use crate::output::socket::{ReadsWanted, Server, ServerOptions, SocketError, FD_NAME};
 use crate::output::stdout::StdoutWriter;
 use crate::pipeline::{Pipeline, PipelineCounters, Rehearsal};
+use crate::prefetch::HotCode;
+use crate::reader::link::Port;
+use crate::reader::session::Session;
 use crate::reader::{
     Clock, Connect, Driver, DriverOptions, DriverSummary, EventSink, ReaderError, ReaderEvent,
     Recorder, SerialConnector, StartPlan, Tap,
 };
+use crate::reads::ReadPipeline;
 use crate::systemd::Notifier;
 use crate::track::{PairSummary, TrackCounters, Tracker};
 
@@ -82,6 +86,9 @@ pub struct LiveOptions {
     /// `--record FILE`.
     pub record: Option<PathBuf>,
     pub driver: DriverOptions,
+    /// The functions `emit` runs through, for the prefetch before each read
+    /// ([`DriverOptions::prefetch`]; [`crate::prefetch::HotCode`]).
+    pub emit_functions: Vec<usize>,
 }
 
 /// What a live run did.
@@ -126,6 +133,10 @@ pub async fn run_live<C: Connect>(
         None => None,
     };
     let pipeline = Pipeline::new(tracker, opts.emit_reads, Some(clock.started_unix_us()));
+    let hot_code = opts
+        .driver
+        .prefetch
+        .then(|| hot_code::<C::Port>(&pipeline, &opts.emit_functions));
     // The driver's events go through the pipeline inside the driver's own call (see
     // [`EventSink`]): a DIST is on the socket before the port is read again. The ticker below
     // shares this state; neither holds the borrow across an await.
@@ -139,6 +150,7 @@ pub async fn run_live<C: Connect>(
         reads_wanted: opts.reads_wanted.clone(),
         rehearsal: opts.driver.keep_warm.map(|_| Rehearsal::default()),
         last_read_at: None,
+        hot_code,
     });
     let (stop_tx, stop_rx) = watch::channel(false);
     let driver = Driver::new(
@@ -222,6 +234,35 @@ struct Live<'a> {
     rehearsal: Option<Rehearsal>,
     /// When the last tag read came (host clock), with `rehearsal`.
     last_read_at: Option<Instant>,
+    /// The read path's functions, with [`DriverOptions::prefetch`].
+    hot_code: Option<HotCode>,
+}
+
+/// Stack asked for below the sink's frame before a read: what the read path's calls use.
+const PREFETCH_STACK_BYTES: usize = 8 << 10;
+
+/// The functions a tag read runs through in the live daemon, from the port to `emit`, found in
+/// the executable's symbols ([`crate::prefetch`]).
+fn hot_code<P: Port>(pipeline: &Pipeline, emit_functions: &[usize]) -> HotCode {
+    let mut f = emit_functions.to_vec();
+    Session::<P>::hot_functions(&mut f);
+    ReadPipeline::hot_functions(&mut f);
+    pipeline.hot_functions(&mut f);
+    // Lifetimes do not change the code: any will name the function.
+    type Sink = LiveSink<'static, 'static>;
+    f.extend([
+        <Sink as EventSink>::event as fn(&mut Sink, ReaderEvent) as usize,
+        Live::on_event as fn(&mut Live<'static>, ReaderEvent) as usize,
+    ]);
+    let hot = HotCode::of_functions(&f);
+    tracing::debug!(
+        "prefetch before each read: {} lines of code in {} ranges ({} of {} functions not found)",
+        hot.lines(),
+        hot.ranges().len(),
+        hot.missing(),
+        f.len()
+    );
+    hot
 }
 
 /// The driver's sink: the events into [`Live`], and the rehearsals between reads.
@@ -235,6 +276,10 @@ impl EventSink for LiveSink<'_, '_> {
     fn between_reads(&mut self) -> bool {
         self.0.borrow_mut().rehearse()
     }
+
+    fn before_read(&mut self) {
+        self.0.borrow().prefetch();
+    }
 }
 
 /// How long after the last tag read the read path is still rehearsed: gaps between reads are
@@ -242,6 +287,15 @@ impl EventSink for LiveSink<'_, '_> {
 const KEEP_WARM_FOR: Duration = Duration::from_millis(250);
 
 impl Live<'_> {
+    /// Asks for the read path's code and data ([`LiveSink::before_read`]).
+    fn prefetch(&self) {
+        if let Some(hot) = &self.hot_code {
+            crate::prefetch::stack(PREFETCH_STACK_BYTES);
+            hot.prefetch();
+            self.pipeline.prefetch();
+        }
+    }
+
     /// The last tag read through a copy of the pipeline, if it is recent; whether it was.
     fn rehearse(&mut self) -> bool {
         let (Some(rehearsal), Some(at)) = (&mut self.rehearsal, self.last_read_at) else {
@@ -485,7 +539,14 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
             // has its own (above); the timer and the signals wait at most a slice.
             read_in_place: true,
             keep_warm: cfg.serial.keep_warm(),
+            prefetch: cfg.serial.prefetch,
             ..DriverOptions::default()
+        },
+        emit_functions: {
+            let mut f = Vec::new();
+            Server::hot_functions(&mut f);
+            StdoutWriter::hot_functions(&mut f);
+            f
         },
     };
     let clock = Clock::start();

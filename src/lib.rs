@@ -27,6 +27,7 @@ pub mod model;
 pub mod output;
 pub mod pipeline;
 pub mod plot;
+pub mod prefetch;
 pub mod reader;
 pub mod reads;
 pub mod replay;

@@ -63,8 +63,32 @@ impl Pipeline {
         self.tracker.counters()
     }
 
+    /// Asks for what the next tag read touches here, the tracker's and its banks' share
+    /// included ([`crate::prefetch`]).
+    pub fn prefetch(&self) {
+        crate::prefetch::value(self);
+        crate::prefetch::bytes(
+            self.scratch.as_ptr() as usize,
+            self.scratch.capacity() * std::mem::size_of::<TrackEvent>(),
+        );
+        self.tracker.prefetch();
+    }
+
+    /// The functions a probe's read runs through from the reads stage's event to its `DIST`
+    /// line ([`crate::prefetch::HotCode`]).
+    pub fn hot_functions(&self, out: &mut Vec<usize>) {
+        type Out<'a> = &'a mut dyn FnMut(Object);
+        out.extend([
+            Pipeline::on_event as fn(&mut Pipeline, &ReadEvent, Out) as usize,
+            Pipeline::on_read as fn(&mut Pipeline, &TagRead, Out) as usize,
+            Pipeline::emit_all as fn(&mut Pipeline, &mut Vec<TrackEvent>, Out) as usize,
+        ]);
+        self.tracker.hot_functions(out);
+        objects::hot_functions(out);
+    }
+
     /// One event of the reads stage; every object it yields goes to `out`, in order.
-    pub fn on_event(&mut self, event: &ReadEvent, out: &mut impl FnMut(Object)) {
+    pub fn on_event(&mut self, event: &ReadEvent, out: &mut dyn FnMut(Object)) {
         match event {
             ReadEvent::Read(read) => self.on_read(read, out),
             // The host is (re)connecting: the time it was away from the reader is not time
@@ -113,7 +137,7 @@ impl Pipeline {
     /// here, from the bytes, so that a replay of a recording does what the live run did.
     /// Either way the reader is (back) here: its staleness clock restarts, and a status of a
     /// cycle before the reset is not the condition of the next one.
-    fn on_version(&mut self, t_us: u64, version: &VersionInfo, out: &mut impl FnMut(Object)) {
+    fn on_version(&mut self, t_us: u64, version: &VersionInfo, out: &mut dyn FnMut(Object)) {
         self.tracker.on_reader_attached(t_us);
         self.cycle_status = None;
         let model = version.model();
@@ -135,13 +159,13 @@ impl Pipeline {
     }
 
     /// The reader's time moved without a read (an end of cycle): staleness.
-    fn tick(&mut self, now_us: u64, out: &mut impl FnMut(Object)) {
+    fn tick(&mut self, now_us: u64, out: &mut dyn FnMut(Object)) {
         let mut events = std::mem::take(&mut self.scratch);
         self.tracker.tick(now_us, &mut |e| events.push(e));
         self.emit_all(&mut events, out);
     }
 
-    fn on_read(&mut self, read: &TagRead, out: &mut impl FnMut(Object)) {
+    fn on_read(&mut self, read: &TagRead, out: &mut dyn FnMut(Object)) {
         if self.reads {
             out(Object::Read(Read::from_tag_read(
                 read,
@@ -155,7 +179,7 @@ impl Pipeline {
 
     /// Emits and drains `events`, then keeps the buffer for the next call (no allocation per
     /// read once it has grown).
-    fn emit_all(&mut self, events: &mut Vec<TrackEvent>, out: &mut impl FnMut(Object)) {
+    fn emit_all(&mut self, events: &mut Vec<TrackEvent>, out: &mut dyn FnMut(Object)) {
         for e in events.drain(..) {
             match e {
                 TrackEvent::Dist { .. } => self.counters.dists += 1,

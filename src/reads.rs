@@ -282,7 +282,7 @@ impl ReadBuilder {
     /// A host -> module frame the host sent at `t_us` (time of the record carrying its last
     /// byte). Synchronous 0x22 commands are the 0x29 reads' time base; a Get Version is the
     /// host (re)connecting, an event.
-    pub fn host_frame(&mut self, frame: &Frame<'_>, t_us: u64, sink: &mut impl FnMut(ReadEvent)) {
+    pub fn host_frame(&mut self, frame: &Frame<'_>, t_us: u64, sink: &mut dyn FnMut(ReadEvent)) {
         match frame.opcode() {
             opcode::READ_TAG_MULTIPLE => self.sync_command_us = Some(t_us),
             opcode::GET_TAG_BUFFER => self.buffer_count_request = frame.data().is_empty(),
@@ -298,7 +298,7 @@ impl ReadBuilder {
     }
 
     /// A module -> host frame completed at `t_us`; events go to `sink` in order.
-    pub fn module_frame(&mut self, frame: &Frame<'_>, t_us: u64, sink: &mut impl FnMut(ReadEvent)) {
+    pub fn module_frame(&mut self, frame: &Frame<'_>, t_us: u64, sink: &mut dyn FnMut(ReadEvent)) {
         if frame.opcode() == opcode::GET_TAG_BUFFER {
             self.tag_buffer(frame, t_us, sink);
             return;
@@ -384,7 +384,7 @@ impl ReadBuilder {
         }
     }
 
-    fn tag_buffer(&mut self, frame: &Frame<'_>, t_us: u64, sink: &mut impl FnMut(ReadEvent)) {
+    fn tag_buffer(&mut self, frame: &Frame<'_>, t_us: u64, sink: &mut dyn FnMut(ReadEvent)) {
         if !frame.status().is_some_and(|s| s.is_success()) {
             return;
         }
@@ -416,7 +416,7 @@ impl ReadBuilder {
         self.last_stream_ms = None;
     }
 
-    fn bad(&mut self, t_us: u64, error: BadRead, sink: &mut impl FnMut(ReadEvent)) {
+    fn bad(&mut self, t_us: u64, error: BadRead, sink: &mut dyn FnMut(ReadEvent)) {
         self.stats.bad_records += 1;
         sink(ReadEvent::BadRecord { t_us, error });
     }
@@ -450,13 +450,33 @@ impl ReadPipeline {
         }
     }
 
+    /// Asks for what the next module-to-host chunk touches ([`crate::prefetch`]).
+    pub fn prefetch(&self) {
+        crate::prefetch::value(self);
+        self.rx.prefetch();
+    }
+
+    /// The functions a chunk holding a tag read runs through here ([`crate::prefetch::HotCode`]).
+    pub fn hot_functions(out: &mut Vec<usize>) {
+        type Sink<'a> = &'a mut dyn FnMut(ReadEvent);
+        out.extend([
+            ReadPipeline::push as fn(&mut ReadPipeline, Direction, u64, &[u8], Sink) as usize,
+            ReadPipeline::drain_rx as fn(&mut ReadPipeline, u64, Sink) as usize,
+            ReadBuilder::module_frame as fn(&mut ReadBuilder, &Frame<'_>, u64, Sink) as usize,
+            ReadBuilder::tag_buffer as fn(&mut ReadBuilder, &Frame<'_>, u64, Sink) as usize,
+            tag_read as *const () as usize,
+        ]);
+        crate::mercury::stream::hot_functions(out);
+        Decoder::hot_functions(out);
+    }
+
     /// Feeds one chunk travelling in `dir`, taken at host time `t_us`.
     pub fn push(
         &mut self,
         dir: Direction,
         t_us: u64,
         bytes: &[u8],
-        sink: &mut impl FnMut(ReadEvent),
+        sink: &mut dyn FnMut(ReadEvent),
     ) {
         self.last_t_us = t_us;
         match dir {
@@ -473,7 +493,7 @@ impl ReadPipeline {
 
     /// End of input: incomplete tails are resolved (frames behind a false start come out with
     /// the last chunk's time).
-    pub fn finish(&mut self, sink: &mut impl FnMut(ReadEvent)) {
+    pub fn finish(&mut self, sink: &mut dyn FnMut(ReadEvent)) {
         let t = self.last_t_us;
         self.tx.finish();
         self.drain_tx(t, sink);
@@ -481,13 +501,13 @@ impl ReadPipeline {
         self.drain_rx(t, sink);
     }
 
-    fn drain_rx(&mut self, t_us: u64, sink: &mut impl FnMut(ReadEvent)) {
+    fn drain_rx(&mut self, t_us: u64, sink: &mut dyn FnMut(ReadEvent)) {
         while let Some(f) = self.rx.next_frame() {
             self.builder.module_frame(&f, t_us, sink);
         }
     }
 
-    fn drain_tx(&mut self, t_us: u64, sink: &mut impl FnMut(ReadEvent)) {
+    fn drain_tx(&mut self, t_us: u64, sink: &mut dyn FnMut(ReadEvent)) {
         while let Some(f) = self.tx.next_frame() {
             self.builder.host_frame(&f, t_us, sink);
         }

@@ -277,7 +277,7 @@ impl Tracker {
 
     /// Runs every pair on RSSI alone from now on (the reader reports no phase: an M6e Nano).
     /// Banks restart, since what they learnt from the phase was junk.
-    pub fn set_phase_less(&mut self, t_us: u64, reason: &str, sink: &mut impl FnMut(TrackEvent)) {
+    pub fn set_phase_less(&mut self, t_us: u64, reason: &str, sink: &mut dyn FnMut(TrackEvent)) {
         for (i, p) in self.pairs.iter_mut().enumerate() {
             if p.spec.filter.phase == PhaseMode::Off {
                 continue;
@@ -300,7 +300,7 @@ impl Tracker {
     /// Time passes without probe reads: pairs whose probe has not been seen for `stale_after_s`
     /// go stale. Called before every read and at every end of a search cycle, with the reader's
     /// time.
-    pub fn tick(&mut self, now_us: u64, sink: &mut impl FnMut(TrackEvent)) {
+    pub fn tick(&mut self, now_us: u64, sink: &mut dyn FnMut(TrackEvent)) {
         for (i, p) in self.pairs.iter_mut().enumerate() {
             let Some(seen) = p.last_seen_us else { continue };
             if !p.stale && now_us.saturating_sub(seen) >= p.spec.stale_after_us {
@@ -329,8 +329,37 @@ impl Tracker {
         }
     }
 
+    /// Asks for what the next tag read touches here ([`crate::prefetch`]): the EPC indexes,
+    /// the pairs, and every pair's bank (the probe's pair is not known before the read).
+    pub fn prefetch(&self) {
+        use crate::prefetch::value;
+        value(self);
+        value(&self.probes.0[..]);
+        value(&self.targets.0[..]);
+        value(&self.pairs[..]);
+        for p in &self.pairs {
+            p.bank.prefetch();
+        }
+    }
+
+    /// The functions a probe's read runs through from here to its `DIST` object
+    /// ([`crate::prefetch::HotCode`]).
+    pub fn hot_functions(&self, out: &mut Vec<usize>) {
+        type Sink<'a> = &'a mut dyn FnMut(TrackEvent);
+        out.extend([
+            Tracker::on_read as fn(&mut Tracker, &TagRead, Sink) as usize,
+            Tracker::tick as fn(&mut Tracker, u64, Sink) as usize,
+            Tracker::to_object as fn(&Tracker, &TrackEvent, Option<i64>) -> Object as usize,
+            EpcIndex::get as fn(&EpcIndex, &Epc) -> Option<usize> as usize,
+            EpcIndex::find as fn(&EpcIndex, &Epc) -> Result<usize, usize> as usize,
+        ]);
+        for p in &self.pairs {
+            p.bank.hot_functions(out);
+        }
+    }
+
     /// One decoded tag read (any tag).
-    pub fn on_read(&mut self, read: &TagRead, sink: &mut impl FnMut(TrackEvent)) {
+    pub fn on_read(&mut self, read: &TagRead, sink: &mut dyn FnMut(TrackEvent)) {
         self.counters.reads += 1;
         self.tick(read.t_us, sink);
         let Some(i) = self.probes.get(&read.epc) else {

@@ -113,6 +113,7 @@ async fn run_reader(
             reads_wanted: None,
             record: None,
             driver,
+            emit_functions: Vec::new(),
         },
         &Notifier::none(),
         shutdown,

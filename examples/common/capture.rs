@@ -9,8 +9,12 @@ use m6e_track::capture::{Header, Record};
 use m6e_track::config::Config;
 use m6e_track::output::objects::Object;
 use m6e_track::pipeline::Pipeline;
+use m6e_track::prefetch::HotCode;
 use m6e_track::reads::{ReadEvent, ReadPipeline};
 use m6e_track::track::Tracker;
+
+/// Stack asked for below the caller's frame (as the daemon).
+const STACK_PREFETCH_BYTES: usize = 8 << 10;
 
 /// The capture at `path`, whole, with the configuration its header carries and every pair's
 /// n_f set to `n_f`.
@@ -49,6 +53,8 @@ pub struct ReadPath {
     rehearsal: m6e_track::pipeline::Rehearsal,
     /// [`ReadPath::rehearse`] was called: [`ReadPath::drain`] notes the reads for it.
     rehearsing: bool,
+    /// The functions of the path, for [`ReadPath::prefetch`].
+    hot: HotCode,
 }
 
 impl ReadPath {
@@ -56,9 +62,14 @@ impl ReadPath {
         let tracker = Tracker::from_config(cfg).expect("a tracker");
         let (tx, rx) = UnixStream::pair().expect("a socket pair");
         rx.set_nonblocking(true).unwrap();
+        let pipeline = Pipeline::new(tracker, false, header.started_unix_us);
+        let mut functions = Vec::new();
+        ReadPipeline::hot_functions(&mut functions);
+        pipeline.hot_functions(&mut functions);
         ReadPath {
+            hot: HotCode::of_functions(&functions),
             reads: ReadPipeline::new(),
-            pipeline: Pipeline::new(tracker, false, header.started_unix_us),
+            pipeline,
             events: Vec::new(),
             objects: Vec::new(),
             line: Vec::with_capacity(512),
@@ -68,6 +79,22 @@ impl ReadPath {
             rehearsal: Default::default(),
             rehearsing: false,
         }
+    }
+
+    /// What the daemon asks for when the line becomes readable ([`m6e_track::prefetch`]).
+    #[allow(dead_code)]
+    pub fn prefetch(&self) {
+        m6e_track::prefetch::stack(STACK_PREFETCH_BYTES);
+        self.hot.prefetch();
+        self.reads.prefetch();
+        self.pipeline.prefetch();
+        m6e_track::prefetch::bytes(self.line.as_ptr() as usize, self.line.capacity());
+    }
+
+    /// The path's functions, as [`ReadPath::prefetch`] asks for them.
+    #[allow(dead_code)]
+    pub fn hot_code(&self) -> &HotCode {
+        &self.hot
     }
 
     /// Bytes to reads-stage events (the decoder, [`ReadPipeline`]).

@@ -49,6 +49,9 @@ pub struct SerialConfig {
     /// While tag reads arrive, rehearse a read's path this often, µs (0, the default: never);
     /// see [`crate::reader::DriverOptions::keep_warm`].
     pub keep_warm_us: u32,
+    /// When the port becomes readable, ask for the read path's code and data before reading
+    /// it (default on); see [`crate::reader::DriverOptions::prefetch`].
+    pub prefetch: bool,
 }
 
 impl Default for SerialConfig {
@@ -57,6 +60,7 @@ impl Default for SerialConfig {
             port: PathBuf::from("/dev/m6e"),
             baud: 115_200,
             keep_warm_us: 0,
+            prefetch: true,
         }
     }
 }

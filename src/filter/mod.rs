@@ -142,4 +142,10 @@ pub trait Filter: Clone {
     ) {
         lanes.defer_all();
     }
+
+    /// The code [`Filter::step_lanes`] runs for `n` lanes of build `width`, with or without
+    /// phase ([`crate::prefetch`]). This default: none.
+    fn lanes_code(_width: Width, _n: usize, _phase: bool) -> crate::prefetch::CodeRange {
+        crate::prefetch::CodeRange::default()
+    }
 }

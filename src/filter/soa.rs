@@ -22,7 +22,9 @@ use super::{Filter, FilterError, Innovation, MeasNoise, Observation};
 use crate::filter::linalg::Cov2;
 use crate::filter::ukf::{KAPPA, N_A, N_SIGMA};
 use crate::model::Channel;
+use crate::prefetch::CodeRange;
 use std::f64::consts::LN_10;
+use std::sync::OnceLock;
 
 /// 20 log10(x) = K_DB · ln(x) (as the model's).
 const K_DB: f64 = 20.0 / LN_10;
@@ -166,10 +168,29 @@ impl Lanes {
     /// VM could not measure.
     #[inline]
     fn width_for_len(&self) -> Width {
-        match self.width {
-            Width::Avx512 if self.len < AVX512_MIN_LANES => Width::Avx2,
-            w => w,
+        width_for(self.width, self.len)
+    }
+
+    /// Asks for what a step of `n` lanes touches here ([`crate::prefetch`]): the arrays' first
+    /// `n` lanes and their padding.
+    pub fn prefetch(&self, n: usize) {
+        use crate::prefetch::first;
+        crate::prefetch::value(self);
+        let m = n.next_multiple_of(PAD_LANES);
+        first(&self.tag, m);
+        for a in [
+            &self.d,
+            &self.v,
+            &self.pdd,
+            &self.pdv,
+            &self.pvv,
+            &self.nis,
+            &self.nis_rssi,
+            &self.nis_phase,
+        ] {
+            first(a, m);
         }
+        first(&self.done, m);
     }
 
     /// The build of the kernels these lanes run.
@@ -346,6 +367,71 @@ impl Shared {
             ),
             ok,
         )
+    }
+}
+
+/// See [`Lanes::width_for_len`].
+#[inline]
+fn width_for(width: Width, n: usize) -> Width {
+    match width {
+        Width::Avx512 if n < AVX512_MIN_LANES => Width::Avx2,
+        w => w,
+    }
+}
+
+/// The UKF's kernels or the EKF's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kernel {
+    Ukf,
+    Ekf,
+}
+
+/// The code of the kernel a step of `n` lanes of build `width` runs, with or without phase
+/// ([`crate::prefetch`]; looked up in the executable's symbols once per process).
+pub fn kernel_code(kernel: Kernel, width: Width, n: usize, phase: bool) -> CodeRange {
+    static CODE: OnceLock<[[[CodeRange; 2]; 3]; 2]> = OnceLock::new();
+    let table = CODE.get_or_init(|| {
+        let mut t = [[[CodeRange::default(); 2]; 3]; 2];
+        for (k, kernel) in [Kernel::Ukf, Kernel::Ekf].into_iter().enumerate() {
+            for (w, width) in [Width::Baseline, Width::Avx2, Width::Avx512]
+                .into_iter()
+                .enumerate()
+            {
+                for (p, phase) in [false, true].into_iter().enumerate() {
+                    t[k][w][p] = CodeRange::of_function(kernel_entry(kernel, width, phase));
+                }
+            }
+        }
+        t
+    });
+    table[kernel as usize][width_for(width, n) as usize][usize::from(phase)]
+}
+
+/// The function a step runs: a build's kernel, or for the baseline its dispatcher (the baseline
+/// kernels are inlined there).
+fn kernel_entry(kernel: Kernel, width: Width, phase: bool) -> usize {
+    #[cfg(target_arch = "x86_64")]
+    {
+        type K = unsafe fn(&mut Lanes, &Shared);
+        let k: Option<K> = match (kernel, width, phase) {
+            (Kernel::Ukf, Width::Avx512, true) => Some(ukf_avx512::<true>),
+            (Kernel::Ukf, Width::Avx512, false) => Some(ukf_avx512::<false>),
+            (Kernel::Ukf, Width::Avx2, true) => Some(ukf_avx2::<true>),
+            (Kernel::Ukf, Width::Avx2, false) => Some(ukf_avx2::<false>),
+            (Kernel::Ekf, Width::Avx512, true) => Some(ekf_avx512::<true>),
+            (Kernel::Ekf, Width::Avx512, false) => Some(ekf_avx512::<false>),
+            (Kernel::Ekf, Width::Avx2, true) => Some(ekf_avx2::<true>),
+            (Kernel::Ekf, Width::Avx2, false) => Some(ekf_avx2::<false>),
+            (_, Width::Baseline, _) => None,
+        };
+        if let Some(k) = k {
+            return k as usize;
+        }
+    }
+    let _ = (width, phase);
+    match kernel {
+        Kernel::Ukf => ukf_step_lanes as *const () as usize,
+        Kernel::Ekf => ekf_step_lanes as *const () as usize,
     }
 }
 
@@ -987,6 +1073,33 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    #[test]
+    fn every_kernel_is_found_whole_in_the_executable() {
+        for kernel in [Kernel::Ukf, Kernel::Ekf] {
+            for &width in &Width::available() {
+                for phase in [false, true] {
+                    for n in [1, 8, 200] {
+                        let r = kernel_code(kernel, width, n, phase);
+                        let entry = kernel_entry(kernel, width_for(width, n), phase);
+                        assert!(
+                            r.start <= entry && entry < r.end,
+                            "{kernel:?} {width:?} n={n} phase {phase}: {r:?}, entry {entry:#x}"
+                        );
+                        // A kernel is kilobytes of code (the baseline's dispatcher, with both
+                        // kernels inlined, tens of them), not the executable.
+                        assert!((1 << 10..128 << 10).contains(&r.len()), "{r:?}");
+                    }
+                }
+            }
+        }
+        // Below AVX512_MIN_LANES the AVX-512 build steps with the AVX2 kernel.
+        if Width::available().contains(&Width::Avx512) {
+            let small = kernel_code(Kernel::Ukf, Width::Avx512, 8, true);
+            assert_eq!(small, kernel_code(Kernel::Ukf, Width::Avx2, 8, true));
+            assert_ne!(small, kernel_code(Kernel::Ukf, Width::Avx512, 200, true));
         }
     }
 

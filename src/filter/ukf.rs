@@ -224,6 +224,10 @@ impl Filter for Ukf {
     ) {
         super::soa::ukf_step_lanes(lanes, dt_s, q_vv, obs, ch, noise)
     }
+
+    fn lanes_code(width: super::Width, n: usize, phase: bool) -> crate::prefetch::CodeRange {
+        super::soa::kernel_code(super::soa::Kernel::Ukf, width, n, phase)
+    }
 }
 
 #[cfg(test)]

@@ -244,6 +244,12 @@ impl Tap {
         &self.clock
     }
 
+    /// Asks for what the next read's bytes touch here ([`crate::prefetch`]).
+    pub fn prefetch(&self) {
+        crate::prefetch::value(self);
+        self.pipeline.prefetch();
+    }
+
     /// Bytes a read() returned, stamped when it returned.
     pub fn on_read(&mut self, bytes: &[u8]) -> u64 {
         let t_us = self.clock.now_us();

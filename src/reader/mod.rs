@@ -75,6 +75,10 @@ pub struct DriverOptions {
     /// through it again every millisecond keeps it there (the daemon's `serial.keep_warm_us`;
     /// PERFORMANCE.md, sixth round).
     pub keep_warm: Option<Duration>,
+    /// Reading in place: when the port becomes readable, before reading it, ask for the
+    /// lines the read is about to touch ([`crate::prefetch`]): the session's and the reads
+    /// stage's, then the sink's ([`EventSink::before_read`]). The daemon's `serial.prefetch`.
+    pub prefetch: bool,
 }
 
 impl Default for DriverOptions {
@@ -93,6 +97,7 @@ impl Default for DriverOptions {
             metadata_flags: ContinuousRead::default().metadata_flags,
             read_in_place: false,
             keep_warm: None,
+            prefetch: false,
         }
     }
 }
@@ -165,6 +170,11 @@ pub trait EventSink {
     fn between_reads(&mut self) -> bool {
         false
     }
+
+    /// Reading in place with [`DriverOptions::prefetch`]: the port became readable and is
+    /// about to be read. The daemon asks for its read path's code and data here
+    /// ([`crate::prefetch`]), so that their misses overlap the read(2) and each other.
+    fn before_read(&mut self) {}
 }
 
 impl<F: FnMut(ReaderEvent)> EventSink for F {
@@ -382,6 +392,7 @@ impl<C: Connect, S: EventSink> Driver<C, S> {
             s.forward_events();
             s.event(ReaderEvent::Attached(device.clone()));
             s.set_keep_warm(self.opts.keep_warm);
+            s.set_prefetch(self.opts.prefetch);
             let ended = stream::run(
                 &mut s,
                 self.opts.silence(),

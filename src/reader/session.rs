@@ -115,6 +115,8 @@ pub struct Session<'a, P: Port> {
     keep_warm: Option<Duration>,
     /// A tag read went to the sink since `between_reads` last returned false.
     warm: bool,
+    /// Reading in place: prefetch before each read of the port.
+    prefetch: bool,
 }
 
 impl<'a, P: Port> Session<'a, P> {
@@ -134,7 +136,35 @@ impl<'a, P: Port> Session<'a, P> {
             start_sent: false,
             keep_warm: None,
             warm: false,
+            prefetch: false,
         }
+    }
+
+    /// See [`crate::reader::DriverOptions::prefetch`].
+    pub fn set_prefetch(&mut self, on: bool) {
+        self.prefetch = on;
+    }
+
+    /// Asks for what reading and framing the next chunk touches here: the read buffer's head,
+    /// this session's decoder, the tap's reads stage; then the sink's share.
+    fn prefetch(&mut self) {
+        crate::prefetch::value(self);
+        crate::prefetch::first(&self.buf, 2 * crate::mercury::frame::MAX_FRAME_BYTES);
+        self.tap.prefetch();
+        self.decoder.prefetch();
+        self.out.before_read();
+    }
+
+    /// The functions a tag read's bytes run through in this session, from the port becoming
+    /// readable to the sink ([`crate::prefetch::HotCode`]; the reads stage's are
+    /// [`crate::reads::ReadPipeline::hot_functions`]).
+    pub fn hot_functions(out: &mut Vec<usize>) {
+        type NextInPlace<S> = fn(&mut S, Instant, Instant) -> Result<InPlace, ReaderError>;
+        out.extend([
+            Self::next_frame_in_place as NextInPlace<Self> as usize,
+            Self::forward_events as fn(&mut Self) as usize,
+            Tap::on_read as fn(&mut Tap, &[u8]) -> u64 as usize,
+        ]);
     }
 
     /// See [`crate::reader::DriverOptions::keep_warm`].
@@ -275,6 +305,9 @@ impl<'a, P: Port> Session<'a, P> {
                     self.warm = self.out.between_reads();
                 }
                 continue;
+            }
+            if self.prefetch {
+                self.prefetch();
             }
             let n = match self.port.read_now(&mut self.buf) {
                 Ok(0) => return Err(TransportError::Eof.into()),

@@ -19,6 +19,12 @@ impl LiveSet {
         }
     }
 
+    /// Asks for the set's words ([`crate::prefetch`]).
+    pub(super) fn prefetch(&self) {
+        crate::prefetch::value(self);
+        crate::prefetch::value(&self.words[..]);
+    }
+
     pub(super) fn contains(&self, i: usize) -> bool {
         i < self.n && self.words[i / 64] & (1 << (i % 64)) != 0
     }

@@ -48,6 +48,7 @@ mod io;
 mod live;
 mod lost;
 mod params;
+mod prefetch;
 mod reseed;
 mod select;
 #[cfg(test)]

@@ -1,0 +1,64 @@
+//! What the bank's next step touches, asked for ahead of the read ([`crate::prefetch`]): the
+//! bank's own fields, the live slots and their innovation rings, the lanes they are stepped in,
+//! and the code of the kernel that steps them.
+
+use super::{Bank, HypothesisBank, Read, ReadError};
+use crate::filter::{Estimate, Filter};
+use crate::prefetch;
+
+impl<F: Filter> HypothesisBank<F> {
+    /// Asks for what [`HypothesisBank::step`] touches at the next read, but for the model's
+    /// channel (which depends on the read).
+    pub fn prefetch(&self) {
+        prefetch::value(self);
+        self.live.prefetch();
+        let mut n = 0;
+        for i in self.live.iter() {
+            prefetch::value(&self.slots[i]);
+            prefetch::value(&self.rings[i]);
+            n += 1;
+        }
+        self.lanes.prefetch(n);
+        prefetch::value(&self.chi2_bound[..]);
+        if let Some(r) = self.recent.get(self.recent_next) {
+            prefetch::value(r);
+        }
+        F::lanes_code(self.lanes.width(), n, self.phase_on).prefetch();
+    }
+
+    /// The functions a step runs through but for the kernel ([`crate::prefetch::HotCode`]).
+    fn hot_functions(out: &mut Vec<usize>) {
+        type Step<F> = fn(&mut HypothesisBank<F>, &Read) -> Result<Estimate, ReadError>;
+        out.extend([
+            HypothesisBank::<F>::step as Step<F> as usize,
+            HypothesisBank::<F>::step_inner as Step<F> as usize,
+            HypothesisBank::<F>::update_noise_scale as fn(&mut HypothesisBank<F>) as usize,
+            HypothesisBank::<F>::window_ok as fn(&HypothesisBank<F>, usize) -> Option<bool>
+                as usize,
+            HypothesisBank::<F>::rebase_and_prune as fn(&mut HypothesisBank<F>, f64) as usize,
+            HypothesisBank::<F>::select as fn(&HypothesisBank<F>) -> usize as usize,
+            HypothesisBank::<F>::merge_duplicates as fn(&mut HypothesisBank<F>) as usize,
+            HypothesisBank::<F>::push_recent as fn(&mut HypothesisBank<F>, &Read) as usize,
+        ]);
+    }
+}
+
+impl Bank {
+    /// See [`HypothesisBank::prefetch`].
+    pub fn prefetch(&self) {
+        match self {
+            Bank::Ukf(b) => b.prefetch(),
+            Bank::Ekf(b) => b.prefetch(),
+        }
+    }
+
+    /// The functions a step of this bank runs through, but for the kernel, whose build and
+    /// variant [`Bank::prefetch`] picks at each read ([`crate::prefetch::HotCode`]).
+    pub fn hot_functions(&self, out: &mut Vec<usize>) {
+        out.push(Bank::step as fn(&mut Bank, &Read) -> Result<Estimate, ReadError> as usize);
+        match self {
+            Bank::Ukf(_) => HypothesisBank::<crate::filter::Ukf>::hot_functions(out),
+            Bank::Ekf(_) => HypothesisBank::<crate::filter::Ekf>::hot_functions(out),
+        }
+    }
+}
