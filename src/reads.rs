@@ -461,7 +461,6 @@ impl ReadPipeline {
         type Sink<'a> = &'a mut dyn FnMut(ReadEvent);
         out.extend([
             ReadPipeline::push as fn(&mut ReadPipeline, Direction, u64, &[u8], Sink) as usize,
-            ReadPipeline::drain_rx as fn(&mut ReadPipeline, u64, Sink) as usize,
             ReadBuilder::module_frame as fn(&mut ReadBuilder, &Frame<'_>, u64, Sink) as usize,
             ReadBuilder::tag_buffer as fn(&mut ReadBuilder, &Frame<'_>, u64, Sink) as usize,
             tag_read as *const () as usize,

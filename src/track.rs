@@ -350,7 +350,6 @@ impl Tracker {
             Tracker::on_read as fn(&mut Tracker, &TagRead, Sink) as usize,
             Tracker::tick as fn(&mut Tracker, u64, Sink) as usize,
             Tracker::to_object as fn(&Tracker, &TrackEvent, Option<i64>) -> Object as usize,
-            EpcIndex::get as fn(&EpcIndex, &Epc) -> Option<usize> as usize,
             EpcIndex::find as fn(&EpcIndex, &Epc) -> Result<usize, usize> as usize,
         ]);
         for p in &self.pairs {

@@ -53,10 +53,7 @@ impl Decoder {
 
     /// The functions decoding a frame runs through ([`crate::prefetch::HotCode`]).
     pub fn hot_functions(out: &mut Vec<usize>) {
-        out.extend([
-            Decoder::feed as fn(&mut Decoder, &[u8]) as usize,
-            Decoder::next_frame as fn(&mut Decoder) -> Option<Frame<'_>> as usize,
-        ]);
+        out.push(Decoder::next_frame as fn(&mut Decoder) -> Option<Frame<'_>> as usize);
     }
 
     /// A decoder for frames travelling in `dir`.

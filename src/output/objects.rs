@@ -30,10 +30,7 @@ pub enum Object {
 
 /// The functions a `DIST` object's line is written by ([`crate::prefetch::HotCode`]).
 pub fn hot_functions(out: &mut Vec<usize>) {
-    out.extend([
-        Object::write_json as fn(&Object, &mut Vec<u8>) as usize,
-        <Dist as Clone>::clone as fn(&Dist) -> Dist as usize,
-    ]);
+    out.push(Object::write_json as fn(&Object, &mut Vec<u8>) as usize);
 }
 
 impl Object {

@@ -84,12 +84,12 @@ pub fn first<T>(s: &[T], n: usize) {
 }
 
 /// Asks for the `below` bytes of stack under the caller's frame, where the calls it is about
-/// to make will keep their locals.
+/// to make will keep their locals, and the `above` bytes over it, its callers' frames.
 #[inline(never)]
-pub fn stack(below: usize) {
+pub fn stack(below: usize, above: usize) {
     let here = 0u8;
     let sp = std::hint::black_box(&here) as *const u8 as usize;
-    bytes(sp.saturating_sub(below), below + LINE_BYTES)
+    bytes(sp.saturating_sub(below), below.saturating_add(above))
 }
 
 /// A function's code, `[start, end)` as loaded; empty where it could not be found.
@@ -261,7 +261,7 @@ mod tests {
         bytes(v.as_ptr() as usize, v.len());
         first(&v, 10_000);
         value(&v[..]);
-        stack(8 << 10);
+        stack(8 << 10, 1 << 10);
         // Unmapped and kernel addresses: a hint, never a fault.
         bytes(0, 4096);
         bytes(usize::MAX - 100, 1000);
