@@ -24,7 +24,7 @@ use std::sync::OnceLock;
 /// The cache line the CPU fetches (x86-64).
 pub const LINE_BYTES: usize = 64;
 
-/// Asks for the line holding `addr` (into every cache level). Any address will do.
+/// Asks for the line holding `addr`, data, into every cache level. Any address will do.
 #[inline(always)]
 pub fn line(addr: usize) {
     #[cfg(feature = "prefetch-trace")]
@@ -34,6 +34,22 @@ pub fn line(addr: usize) {
     // address, and SSE is in the x86-64 baseline.
     unsafe {
         std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(addr as *const i8)
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = addr;
+}
+
+/// Asks for the line holding `addr`, code, into the second-level cache but not the first:
+/// a read's code is twice the first-level data cache (48 KiB here), and brought there it would
+/// evict the data asked for with it, while instruction fetches take it from L2.
+#[inline(always)]
+pub fn code_line(addr: usize) {
+    #[cfg(feature = "prefetch-trace")]
+    TRACE.with(|t| t.borrow_mut().push(addr / LINE_BYTES));
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: as `line`.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T1 }>(addr as *const i8)
     };
     #[cfg(not(target_arch = "x86_64"))]
     let _ = addr;
@@ -51,16 +67,21 @@ pub fn take_trace() -> Vec<usize> {
     TRACE.with(|t| std::mem::take(&mut *t.borrow_mut()))
 }
 
-/// Asks for every line of `[start, start + len)`.
+/// Asks for every line of `[start, start + len)`, data.
 #[inline]
 pub fn bytes(start: usize, len: usize) {
+    each_line(start, len, line)
+}
+
+#[inline(always)]
+fn each_line(start: usize, len: usize, ask: impl Fn(usize)) {
     if len == 0 {
         return;
     }
     let end = start.saturating_add(len);
     let mut a = start & !(LINE_BYTES - 1);
     while a < end {
-        line(a);
+        ask(a);
         let Some(next) = a.checked_add(LINE_BYTES) else {
             break;
         };
@@ -115,10 +136,10 @@ impl CodeRange {
         self.end <= self.start
     }
 
-    /// Asks for every line of the function.
+    /// Asks for every line of the function ([`code_line`]).
     #[inline]
     pub fn prefetch(&self) {
-        bytes(self.start, self.len())
+        each_line(self.start, self.len(), code_line)
     }
 }
 
@@ -266,6 +287,8 @@ mod tests {
         bytes(0, 4096);
         bytes(usize::MAX - 100, 1000);
         line(0xffff_8000_0000_0000);
+        code_line(0);
+        CodeRange { start: 0, end: 1 << 20 }.prefetch();
         assert!(v.iter().all(|&b| b == 7));
     }
 }
