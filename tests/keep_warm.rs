@@ -2,16 +2,17 @@
 //! sends nothing and changes nothing the pipeline sends, and the session calls the sink's
 //! `between_reads` at the configured rate after a tag read, until the sink says it is done.
 
+#[path = "common/frames.rs"]
+mod frames;
+
 use std::io::Write;
 use std::path::Path;
 use std::time::Duration;
 
-use m6e_track::mercury::stream::{StreamedTag, OPTION_METADATA};
-use m6e_track::mercury::tag::TagRecord;
 use m6e_track::pipeline::{Pipeline, Rehearsal};
 use m6e_track::reader::session::{InPlace, Session};
 use m6e_track::reader::{Clock, EventSink, ReaderEvent, Tap};
-use m6e_track::reads::{Epc, ReadEvent, ReadPipeline};
+use m6e_track::reads::{ReadEvent, ReadPipeline};
 use m6e_track::track::Tracker;
 use tokio::time::Instant;
 use tokio_serial::SerialStream;
@@ -117,21 +118,6 @@ impl EventSink for Counting {
     }
 }
 
-fn tag_frame() -> Vec<u8> {
-    let epc: Epc = "E28011700000020A0B0C0D01".parse().unwrap();
-    let mut record = TagRecord::streamed(epc, -50, 0x11, 867_500, 10, 90, 0);
-    record.tag_crc = m6e_track::sim::stream::gen2_tag_crc(record.pc, &epc);
-    let mut frame = Vec::new();
-    StreamedTag {
-        option: OPTION_METADATA,
-        search_flags: 0,
-        record,
-    }
-    .encode(&mut frame)
-    .unwrap();
-    frame
-}
-
 fn end_of_cycle() -> Vec<u8> {
     let mut out = Vec::new();
     m6e_track::mercury::frame::encode_response(0x22, 0x0400, &[], &mut out).unwrap();
@@ -166,13 +152,13 @@ async fn the_session_calls_between_reads_after_a_tag_read_until_the_sink_is_done
         next_frame(&mut s);
         idle(&mut s, 30);
         // A tag read: four calls, one a millisecond, then none however long the wait.
-        master.write_all(&tag_frame()).unwrap();
+        master.write_all(&frames::tag_frame()).unwrap();
         next_frame(&mut s);
         let t0 = std::time::Instant::now();
         idle(&mut s, 60);
         assert!(t0.elapsed() >= Duration::from_millis(60));
         // The next tag read arms it again.
-        master.write_all(&tag_frame()).unwrap();
+        master.write_all(&frames::tag_frame()).unwrap();
         next_frame(&mut s);
         idle(&mut s, 60);
     }
@@ -192,7 +178,7 @@ async fn without_keep_warm_the_sink_is_never_called_between_reads() {
             if let Some(d) = every {
                 s.set_keep_warm(Some(d));
             }
-            master.write_all(&tag_frame()).unwrap();
+            master.write_all(&frames::tag_frame()).unwrap();
             next_frame(&mut s);
             idle(&mut s, 30);
         }

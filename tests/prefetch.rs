@@ -2,19 +2,20 @@
 //! of the read path are found in the executable, asking changes nothing the pipeline sends, and
 //! the session asks the sink before each read of the port, only when told to.
 
+#[path = "common/frames.rs"]
+mod frames;
+
 use std::io::Write;
 use std::path::Path;
 use std::time::Duration;
 
-use m6e_track::mercury::stream::{StreamedTag, OPTION_METADATA};
-use m6e_track::mercury::tag::TagRecord;
 use m6e_track::output::socket::Server;
 use m6e_track::output::stdout::StdoutWriter;
 use m6e_track::pipeline::Pipeline;
 use m6e_track::prefetch::HotCode;
 use m6e_track::reader::session::{InPlace, Session};
 use m6e_track::reader::{Clock, EventSink, ReaderEvent, Tap};
-use m6e_track::reads::{Epc, ReadPipeline};
+use m6e_track::reads::ReadPipeline;
 use m6e_track::replay::open;
 use m6e_track::track::Tracker;
 use tokio::time::Instant;
@@ -118,21 +119,6 @@ impl EventSink for Counting {
     }
 }
 
-fn tag_frame() -> Vec<u8> {
-    let epc: Epc = "E28011700000020A0B0C0D01".parse().unwrap();
-    let mut record = TagRecord::streamed(epc, -50, 0x11, 867_500, 10, 90, 0);
-    record.tag_crc = m6e_track::sim::stream::gen2_tag_crc(record.pc, &epc);
-    let mut frame = Vec::new();
-    StreamedTag {
-        option: OPTION_METADATA,
-        search_flags: 0,
-        record,
-    }
-    .encode(&mut frame)
-    .unwrap();
-    frame
-}
-
 #[tokio::test]
 async fn the_session_asks_the_sink_before_reading_the_port_only_when_told_to() {
     for on in [true, false] {
@@ -143,7 +129,7 @@ async fn the_session_asks_the_sink_before_reading_the_port_only_when_told_to() {
             let mut s = Session::new(slave, &mut tap, &mut sink);
             s.set_prefetch(on);
             for _ in 0..3 {
-                master.write_all(&tag_frame()).unwrap();
+                master.write_all(&frames::tag_frame()).unwrap();
                 let far = Instant::now() + Duration::from_secs(5);
                 let got = s.next_frame_in_place(far, far).unwrap();
                 assert!(matches!(got, InPlace::Frame(_)), "{got:?}");
@@ -159,11 +145,11 @@ async fn the_session_asks_the_sink_before_reading_the_port_only_when_told_to() {
         }
         // Each frame's bytes came in one read or more: one call per read.
         let reads = tap.pipeline().rx_stats().bytes;
-        assert_eq!(reads, 3 * tag_frame().len() as u64);
+        assert_eq!(reads, 3 * frames::tag_frame().len() as u64);
         assert_eq!(sink.events, 3, "prefetch {on}");
         if on {
             assert!(
-                (3..=3 * tag_frame().len()).contains(&sink.before_reads),
+                (3..=3 * frames::tag_frame().len()).contains(&sink.before_reads),
                 "{} calls",
                 sink.before_reads
             );

@@ -288,7 +288,11 @@ mod tests {
         bytes(usize::MAX - 100, 1000);
         line(0xffff_8000_0000_0000);
         code_line(0);
-        CodeRange { start: 0, end: 1 << 20 }.prefetch();
+        CodeRange {
+            start: 0,
+            end: 1 << 20,
+        }
+        .prefetch();
         assert!(v.iter().all(|&b| b == 7));
     }
 }
