@@ -6,7 +6,7 @@
 //! one miss after another spends most of its time waiting for them (benches/PERFORMANCE.md,
 //! sixth and seventh rounds). Asked for together, the misses overlap: `examples/bench_gap`'s
 //! chain of 1,100 lines, walked after a 5.9 ms sleep, took 42-72 µs at p50 and 94-151 µs at p99
-//! one miss at a time, and 10-12 / 25-32 µs with every line asked for first.
+//! one miss at a time, and 10-12 / 15-32 µs with every line asked for first (5 µs hot).
 //!
 //! So when the serial line becomes readable, before its `read(2)`, the daemon asks for the
 //! lines: each stage says where its own hot data is (the `prefetch` methods of the pipeline,
