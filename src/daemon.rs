@@ -316,7 +316,7 @@ impl Live<'_> {
                     self.emit_reads || self.reads_wanted.as_ref().is_some_and(|r| r.now());
                 let emit = &mut *self.emit;
                 let dists = self.pipeline.counters().dists;
-                self.pipeline.on_event(&e, &mut |o| emit(&o));
+                self.pipeline.on_event(&e, &mut |o| emit(o));
                 // What is rehearsed: the last read that gave a DIST (not a stray tag's, nor a
                 // refused one).
                 if let Some(r) = self.rehearsal.as_mut() {

@@ -227,15 +227,15 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
         },
         &mut |ev| {
             pipeline.on_event(&ev, &mut |obj| {
-                if let (Some(c), m6e_track::output::objects::Object::Dist(d)) = (&mut plotted, &obj)
+                if let (Some(c), m6e_track::output::objects::Object::Dist(d)) = (&mut plotted, obj)
                 {
                     c.push(d);
                 }
                 if let Some(s) = &socket {
-                    s.server.publish(&obj);
+                    s.server.publish(obj);
                 }
                 if write_failed.is_none() {
-                    if let Err(e) = out.write(&obj) {
+                    if let Err(e) = out.write(obj) {
                         write_failed = Some(e);
                     }
                 }

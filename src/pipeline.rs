@@ -36,6 +36,10 @@ pub struct Pipeline {
     /// The status of the last end-of-cycle frame, if not 0x0400: a condition that lasts is
     /// reported once, not once per search cycle.
     cycle_status: Option<StatusWord>,
+    /// The tracker's objects are written here and lent to `out`: a `DIST` reuses the last
+    /// one's strings, so that a read allocates nothing (issue 6: malloc and free brought their
+    /// code and libc's arena into every read's working set).
+    object: Object,
 }
 
 impl Pipeline {
@@ -48,6 +52,7 @@ impl Pipeline {
             scratch: Vec::with_capacity(4),
             phase_less_announced: false,
             cycle_status: None,
+            object: Object::Dist(objects::Dist::blank()),
         }
     }
 
@@ -77,7 +82,7 @@ impl Pipeline {
     /// The functions a probe's read runs through from the reads stage's event to its `DIST`
     /// line ([`crate::prefetch::HotCode`]).
     pub fn hot_functions(&self, out: &mut Vec<usize>) {
-        type Out<'a> = &'a mut dyn FnMut(Object);
+        type Out<'a> = &'a mut dyn FnMut(&Object);
         out.extend([
             Pipeline::on_event as fn(&mut Pipeline, &ReadEvent, Out) as usize,
             Pipeline::on_read as fn(&mut Pipeline, &TagRead, Out) as usize,
@@ -88,7 +93,7 @@ impl Pipeline {
     }
 
     /// One event of the reads stage; every object it yields goes to `out`, in order.
-    pub fn on_event(&mut self, event: &ReadEvent, out: &mut dyn FnMut(Object)) {
+    pub fn on_event(&mut self, event: &ReadEvent, out: &mut dyn FnMut(&Object)) {
         match event {
             ReadEvent::Read(read) => self.on_read(read, out),
             // The host is (re)connecting: the time it was away from the reader is not time
@@ -104,7 +109,7 @@ impl Pipeline {
                 } else {
                     self.cycle_status = Some(*status);
                     self.counters.status_objects += 1;
-                    out(Object::Status(status_object(*t_us, *status)));
+                    out(&Object::Status(status_object(*t_us, *status)));
                 }
                 self.tick(*t_us, out);
             }
@@ -137,7 +142,7 @@ impl Pipeline {
     /// here, from the bytes, so that a replay of a recording does what the live run did.
     /// Either way the reader is (back) here: its staleness clock restarts, and a status of a
     /// cycle before the reset is not the condition of the next one.
-    fn on_version(&mut self, t_us: u64, version: &VersionInfo, out: &mut dyn FnMut(Object)) {
+    fn on_version(&mut self, t_us: u64, version: &VersionInfo, out: &mut dyn FnMut(&Object)) {
         self.tracker.on_reader_attached(t_us);
         self.cycle_status = None;
         let model = version.model();
@@ -151,7 +156,7 @@ impl Pipeline {
             version.hardware[0]
         );
         self.counters.status_objects += 1;
-        out(Object::Status(phase_less_status(t_us, &reason)));
+        out(&Object::Status(phase_less_status(t_us, &reason)));
         let mut events = std::mem::take(&mut self.scratch);
         self.tracker
             .set_phase_less(t_us, &reason, &mut |e| events.push(e));
@@ -159,15 +164,15 @@ impl Pipeline {
     }
 
     /// The reader's time moved without a read (an end of cycle): staleness.
-    fn tick(&mut self, now_us: u64, out: &mut dyn FnMut(Object)) {
+    fn tick(&mut self, now_us: u64, out: &mut dyn FnMut(&Object)) {
         let mut events = std::mem::take(&mut self.scratch);
         self.tracker.tick(now_us, &mut |e| events.push(e));
         self.emit_all(&mut events, out);
     }
 
-    fn on_read(&mut self, read: &TagRead, out: &mut dyn FnMut(Object)) {
+    fn on_read(&mut self, read: &TagRead, out: &mut dyn FnMut(&Object)) {
         if self.reads {
-            out(Object::Read(Read::from_tag_read(
+            out(&Object::Read(Read::from_tag_read(
                 read,
                 self.started_unix_us,
             )));
@@ -179,13 +184,15 @@ impl Pipeline {
 
     /// Emits and drains `events`, then keeps the buffer for the next call (no allocation per
     /// read once it has grown).
-    fn emit_all(&mut self, events: &mut Vec<TrackEvent>, out: &mut dyn FnMut(Object)) {
+    fn emit_all(&mut self, events: &mut Vec<TrackEvent>, out: &mut dyn FnMut(&Object)) {
         for e in events.drain(..) {
             match e {
                 TrackEvent::Dist { .. } => self.counters.dists += 1,
                 TrackEvent::Pair { .. } => self.counters.pair_objects += 1,
             }
-            out(self.tracker.to_object(&e, self.started_unix_us));
+            self.tracker
+                .write_object(&e, self.started_unix_us, &mut self.object);
+            out(&self.object);
         }
         self.scratch = std::mem::take(events);
     }
@@ -264,7 +271,7 @@ impl Rehearsal {
         self.shadow_t_us = self.shadow_t_us.max(read.t_us) + REHEARSAL_STEP_US;
         read.t_us = self.shadow_t_us;
         let line = &mut self.line;
-        shadow.on_read(&read, &mut |o| {
+        shadow.on_read(&read, &mut |o: &Object| {
             line.clear();
             o.write_json(line);
         });
@@ -304,7 +311,7 @@ mod tests {
     fn run(p: &mut Pipeline, events: &[ReadEvent]) -> Vec<Object> {
         let mut out = Vec::new();
         for e in events {
-            p.on_event(e, &mut |o| out.push(o));
+            p.on_event(e, &mut |o| out.push(o.clone()));
         }
         out
     }

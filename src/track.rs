@@ -349,7 +349,7 @@ impl Tracker {
         out.extend([
             Tracker::on_read as fn(&mut Tracker, &TagRead, Sink) as usize,
             Tracker::tick as fn(&mut Tracker, u64, Sink) as usize,
-            Tracker::to_object as fn(&Tracker, &TrackEvent, Option<i64>) -> Object as usize,
+            Tracker::write_object as fn(&Tracker, &TrackEvent, Option<i64>, &mut Object) as usize,
             EpcIndex::find as fn(&EpcIndex, &Epc) -> Result<usize, usize> as usize,
         ]);
         for p in &self.pairs {
@@ -449,40 +449,68 @@ impl Tracker {
 
     /// The output object of an event; `started_unix_us` is the wall clock at `t = 0`, if known.
     pub fn to_object(&self, event: &TrackEvent, started_unix_us: Option<i64>) -> Object {
+        let mut object = Object::Dist(Dist::blank());
+        self.write_object(event, started_unix_us, &mut object);
+        object
+    }
+
+    /// [`Tracker::to_object`] into `slot`. A `DIST` written over a `DIST` keeps its strings'
+    /// buffers (the pair's name, the time), so that the read path allocates nothing.
+    pub fn write_object(
+        &self,
+        event: &TrackEvent,
+        started_unix_us: Option<i64>,
+        slot: &mut Object,
+    ) {
         match event {
             TrackEvent::Dist {
                 pair,
                 t_us,
                 read,
                 estimate: e,
-            } => Object::Dist(Dist {
-                pair: self.pairs[*pair].spec.name.clone(),
-                t: objects::seconds(*t_us),
-                time: started_unix_us.map(|s| objects::rfc3339_micros(s, *t_us)),
-                d: round6(e.d_m),
-                d_sd: round6(e.d_sd_m),
-                v: round6(e.v_mps),
-                v_sd: round6(e.v_sd_mps),
-                state: track_state(e.state),
-                hyp: e.hyp,
-                hyps: e.hyps,
-                conf: round6(e.conf),
-                rssi: i32::from(read.rssi_dbm),
-                phase: i32::from(read.phase_deg),
-                freq: read.freq_khz,
-                ant: read.antenna,
-            }),
+            } => {
+                if !matches!(slot, Object::Dist(_)) {
+                    *slot = Object::Dist(Dist::blank());
+                }
+                let Object::Dist(d) = slot else {
+                    unreachable!("made a DIST above")
+                };
+                d.pair.clone_from(&self.pairs[*pair].spec.name);
+                match started_unix_us {
+                    Some(s) => objects::write_rfc3339_micros(
+                        s,
+                        *t_us,
+                        d.time.get_or_insert_with(String::new),
+                    ),
+                    None => d.time = None,
+                }
+                d.t = objects::seconds(*t_us);
+                d.d = round6(e.d_m);
+                d.d_sd = round6(e.d_sd_m);
+                d.v = round6(e.v_mps);
+                d.v_sd = round6(e.v_sd_mps);
+                d.state = track_state(e.state);
+                d.hyp = e.hyp;
+                d.hyps = e.hyps;
+                d.conf = round6(e.conf);
+                d.rssi = i32::from(read.rssi_dbm);
+                d.phase = i32::from(read.phase_deg);
+                d.freq = read.freq_khz;
+                d.ant = read.antenna;
+            }
             TrackEvent::Pair {
                 pair,
                 t_us,
                 state,
                 reason,
-            } => Object::Pair(objects::Pair {
-                pair: self.pairs[*pair].spec.name.clone(),
-                t: objects::seconds(*t_us),
-                state: *state,
-                reason: reason.clone(),
-            }),
+            } => {
+                *slot = Object::Pair(objects::Pair {
+                    pair: self.pairs[*pair].spec.name.clone(),
+                    t: objects::seconds(*t_us),
+                    state: *state,
+                    reason: reason.clone(),
+                })
+            }
         }
     }
 }

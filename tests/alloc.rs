@@ -135,3 +135,68 @@ fn bank_steps_allocate_nothing() {
         }
     }
 }
+
+/// A read's path from the reads stage's event to its `DIST` line, as the daemon runs it (the
+/// pipeline's object serialised into a kept buffer): no allocation per `DIST` once warm, the
+/// wall-clock `time` field included (issue 6: malloc and free put their code and libc's arena
+/// into every read's working set).
+#[test]
+fn a_read_that_gives_only_a_dist_allocates_nothing() {
+    use m6e_track::output::objects::Object;
+    use m6e_track::pipeline::Pipeline;
+    use m6e_track::reads::{ReadEvent, ReadPipeline};
+    use std::path::Path;
+
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/run1.bin");
+    let mut reader = m6e_track::replay::open(Path::new(path)).unwrap();
+    let header = reader.header().clone();
+    let cfg = m6e_track::config::load_from(
+        None,
+        Some((path, &header.text)),
+        Path::new("/nonexistent/m6e-track.toml"),
+    )
+    .unwrap()
+    .config;
+    let mut reads = ReadPipeline::new();
+    let mut events = Vec::new();
+    while let Some(rec) = reader.next_record().unwrap() {
+        reads.push(rec.dir.frame_direction(), rec.t_us, &rec.bytes, &mut |e| {
+            events.push(e)
+        });
+    }
+    let tracker = m6e_track::track::Tracker::from_config(&cfg).unwrap();
+    // A start time, so that every DIST carries the RFC 3339 `time` as live.
+    let mut pipeline = Pipeline::new(tracker, false, Some(1_797_288_595_000_000));
+    let mut line = Vec::with_capacity(512);
+    let (mut only_dist, mut allocating) = (0, Vec::new());
+    for (k, e) in events.iter().enumerate() {
+        let (mut dists, mut others) = (0, 0);
+        let before = allocs();
+        COUNTING.with(|c| c.set(true));
+        pipeline.on_event(e, &mut |o| {
+            line.clear();
+            o.write_json(&mut line);
+            line.push(b'\n');
+            match o {
+                Object::Dist(_) => dists += 1,
+                _ => others += 1,
+            }
+        });
+        COUNTING.with(|c| c.set(false));
+        let n = allocs() - before;
+        // The first DIST makes the kept object's strings; later ones reuse them.
+        if k > 50 && matches!(e, ReadEvent::Read(_)) && dists == 1 && others == 0 {
+            only_dist += 1;
+            if n > 0 {
+                allocating.push((k, n));
+            }
+        }
+    }
+    assert!(only_dist > 1000, "{only_dist} reads gave only a DIST");
+    assert!(
+        allocating.is_empty(),
+        "{} of {only_dist} such reads allocated (event, allocations): {:?}",
+        allocating.len(),
+        &allocating[..allocating.len().min(10)]
+    );
+}

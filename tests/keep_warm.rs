@@ -55,8 +55,8 @@ fn rehearsals_between_reads_change_nothing_the_pipeline_sends() {
     rehearsal.run(&rehearsed);
     assert_eq!(rehearsal.runs, 0);
     for e in &events {
-        plain.on_event(e, &mut |o| want.push(o));
-        rehearsed.on_event(e, &mut |o| got.push(o));
+        plain.on_event(e, &mut |o| want.push(o.clone()));
+        rehearsed.on_event(e, &mut |o| got.push(o.clone()));
         rehearsal.note(e);
         if matches!(e, ReadEvent::Read(_)) {
             tag_reads += 1;

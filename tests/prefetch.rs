@@ -84,7 +84,7 @@ fn asking_before_every_chunk_changes_nothing_the_pipeline_sends() {
         let mut events = Vec::new();
         reads_plain.push(dir, rec.t_us, &rec.bytes, &mut |e| events.push(e));
         for e in &events {
-            plain.on_event(e, &mut |o| want.push(o));
+            plain.on_event(e, &mut |o| want.push(o.clone()));
         }
         reads_asked.prefetch();
         asked.prefetch();
@@ -92,7 +92,7 @@ fn asking_before_every_chunk_changes_nothing_the_pipeline_sends() {
         reads_asked.push(dir, rec.t_us, &rec.bytes, &mut |e| events.push(e));
         for e in &events {
             asked.prefetch();
-            asked.on_event(e, &mut |o| got.push(o));
+            asked.on_event(e, &mut |o| got.push(o.clone()));
         }
     }
     assert!(plain.counters().dists > 1000, "{:?}", plain.counters());

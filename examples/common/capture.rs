@@ -45,7 +45,9 @@ pub struct ReadPath {
     reads: ReadPipeline,
     pipeline: Pipeline,
     events: Vec<ReadEvent>,
+    /// The record's objects: the first `n_objects`, the rest kept for their buffers.
     objects: Vec<Object>,
+    n_objects: usize,
     line: Vec<u8>,
     tx: UnixStream,
     rx: UnixStream,
@@ -72,6 +74,7 @@ impl ReadPath {
             pipeline,
             events: Vec::new(),
             objects: Vec::new(),
+            n_objects: 0,
             line: Vec::with_capacity(512),
             tx,
             rx,
@@ -108,27 +111,41 @@ impl ReadPath {
 
     /// Events to output objects (the tracker, the bank step, the objects).
     pub fn pipeline(&mut self) {
-        let objects = &mut self.objects;
+        let (objects, n) = (&mut self.objects, &mut self.n_objects);
         for e in &self.events {
-            self.pipeline.on_event(e, &mut |o| objects.push(o));
+            self.pipeline.on_event(e, &mut |o| {
+                // Written over the objects kept, as the socket server keeps each pair's last
+                // DIST: no allocation per read, as live.
+                match (objects.get_mut(*n), o) {
+                    (Some(Object::Dist(kept)), Object::Dist(d)) => kept.clone_from(d),
+                    (Some(kept), _) => *kept = o.clone(),
+                    (None, _) => objects.push(o.clone()),
+                }
+                *n += 1;
+            });
         }
+    }
+
+    /// The record's objects.
+    fn objects(&self) -> &[Object] {
+        &self.objects[..self.n_objects]
     }
 
     /// The objects serialised, one line each into the same buffer, as
     /// `Server::publish` does; whether one of them is a `DIST`.
     pub fn json(&mut self) -> bool {
-        for o in &self.objects {
+        for o in &self.objects[..self.n_objects] {
             self.line.clear();
             o.write_json(&mut self.line);
             self.line.push(b'\n');
         }
-        self.objects.iter().any(|o| matches!(o, Object::Dist(_)))
+        self.objects().iter().any(|o| matches!(o, Object::Dist(_)))
     }
 
     /// One write to a UNIX socket (a socket pair): the last object's line, if any (almost
     /// every record gives one object).
     pub fn send(&mut self) {
-        if !self.objects.is_empty() {
+        if self.n_objects > 0 {
             self.tx.write_all(&self.line).unwrap();
         }
     }
@@ -145,13 +162,13 @@ impl ReadPath {
     /// events and objects.
     pub fn drain(&mut self) {
         // As the daemon: the reads that gave a DIST are the ones rehearsed.
-        if self.rehearsing && self.objects.iter().any(|o| matches!(o, Object::Dist(_))) {
+        if self.rehearsing && self.objects().iter().any(|o| matches!(o, Object::Dist(_))) {
             for e in &self.events {
                 self.rehearsal.note(e);
             }
         }
         while self.rx.read(&mut self.sink[..]).is_ok_and(|n| n > 0) {}
         self.events.clear();
-        self.objects.clear();
+        self.n_objects = 0;
     }
 }

@@ -18,7 +18,7 @@ pub fn run_estimator(capture: &Path, config: &Config) -> Result<Collector, Input
     replay::replay_file(capture, replay::ReplayOptions::default(), &mut |ev| {
         pipeline.on_event(&ev, &mut |obj| {
             if let Object::Dist(d) = obj {
-                out.push(&d);
+                out.push(d);
             }
         })
     })

@@ -162,6 +162,28 @@ impl Clone for Dist {
 }
 
 impl Dist {
+    /// A `DIST` with empty strings and zeros, to be written over
+    /// ([`crate::track::Tracker::write_object`]).
+    pub fn blank() -> Dist {
+        Dist {
+            pair: String::new(),
+            t: 0.0,
+            time: None,
+            d: 0.0,
+            d_sd: 0.0,
+            v: 0.0,
+            v_sd: 0.0,
+            state: TrackState::Converging,
+            hyp: 0,
+            hyps: 0,
+            conf: 0.0,
+            rssi: 0,
+            phase: 0,
+            freq: 0,
+            ant: 0,
+        }
+    }
+
     /// The object as [`Object::to_json`] gives it, written field by field: the same bytes as
     /// the derived serialisation (tested), without serde escaping each of the 16 keys, which
     /// was a quarter of the cost of serialising a `DIST` (issue 6; one is made per probe read).
@@ -317,6 +339,15 @@ pub fn seconds(t_us: u64) -> f64 {
 
 /// UTC RFC 3339 with microseconds and `Z`, e.g. `2026-12-14T22:49:55.123456Z`.
 pub fn rfc3339_micros(started_unix_us: i64, t_us: u64) -> String {
+    let mut s = String::new();
+    write_rfc3339_micros(started_unix_us, t_us, &mut s);
+    s
+}
+
+/// [`rfc3339_micros`] into `out`, which is cleared first (its buffer reused: no allocation
+/// per `DIST` once it has grown).
+pub fn write_rfc3339_micros(started_unix_us: i64, t_us: u64, out: &mut String) {
+    out.clear();
     let total_us = started_unix_us.saturating_add(t_us as i64);
     let secs = total_us.div_euclid(1_000_000);
     let micros = total_us.rem_euclid(1_000_000);
@@ -325,12 +356,15 @@ pub fn rfc3339_micros(started_unix_us: i64, t_us: u64) -> String {
     let (y, m, d) = civil_from_days(days);
     if !(0..=9999).contains(&y) {
         // Not a date this daemon runs at; the general formatter pads the same way.
-        return format!(
+        use std::fmt::Write;
+        let _ = write!(
+            out,
             "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}.{micros:06}Z",
             sod / 3600,
             (sod / 60) % 60,
             sod % 60
         );
+        return;
     }
     // By hand: one of these per DIST, and `format!` costs several times more.
     let mut b = [0u8; 27];
@@ -358,7 +392,7 @@ pub fn rfc3339_micros(started_unix_us: i64, t_us: u64) -> String {
     ] {
         b[at] = c;
     }
-    String::from_utf8(b.to_vec()).expect("ASCII digits and separators")
+    out.push_str(std::str::from_utf8(&b).expect("ASCII digits and separators"));
 }
 
 /// Days since 1970-01-01 to (year, month, day) in the proleptic Gregorian calendar
