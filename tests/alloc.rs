@@ -3,6 +3,8 @@
 //! test harness's own threads may allocate meanwhile).
 
 mod common;
+#[path = "common/run1.rs"]
+mod run1;
 
 use common::*;
 use m6e_track::filter::{Bank, BankParams, FilterKind, PhaseMode, Read};
@@ -143,30 +145,12 @@ fn bank_steps_allocate_nothing() {
 #[test]
 fn a_read_that_gives_only_a_dist_allocates_nothing() {
     use m6e_track::output::objects::Object;
-    use m6e_track::pipeline::Pipeline;
-    use m6e_track::reads::{ReadEvent, ReadPipeline};
-    use std::path::Path;
+    use m6e_track::reads::ReadEvent;
 
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/run1.bin");
-    let mut reader = m6e_track::replay::open(Path::new(path)).unwrap();
-    let header = reader.header().clone();
-    let cfg = m6e_track::config::load_from(
-        None,
-        Some((path, &header.text)),
-        Path::new("/nonexistent/m6e-track.toml"),
-    )
-    .unwrap()
-    .config;
-    let mut reads = ReadPipeline::new();
-    let mut events = Vec::new();
-    while let Some(rec) = reader.next_record().unwrap() {
-        reads.push(rec.dir.frame_direction(), rec.t_us, &rec.bytes, &mut |e| {
-            events.push(e)
-        });
-    }
-    let tracker = m6e_track::track::Tracker::from_config(&cfg).unwrap();
+    let run1 = run1::load();
+    let events = run1.events();
     // A start time, so that every DIST carries the RFC 3339 `time` as live.
-    let mut pipeline = Pipeline::new(tracker, false, Some(1_797_288_595_000_000));
+    let mut pipeline = run1.pipeline_started(Some(1_797_288_595_000_000));
     let mut line = Vec::with_capacity(512);
     let (mut only_dist, mut allocating) = (0, Vec::new());
     for (k, e) in events.iter().enumerate() {

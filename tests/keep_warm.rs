@@ -4,44 +4,23 @@
 
 #[path = "common/frames.rs"]
 mod frames;
+#[path = "common/run1.rs"]
+mod run1;
 
 use std::io::Write;
-use std::path::Path;
 use std::time::Duration;
 
 use m6e_track::pipeline::{Pipeline, Rehearsal};
 use m6e_track::reader::session::{InPlace, Session};
 use m6e_track::reader::{Clock, EventSink, ReaderEvent, Tap};
-use m6e_track::reads::{ReadEvent, ReadPipeline};
-use m6e_track::track::Tracker;
+use m6e_track::reads::ReadEvent;
 use tokio::time::Instant;
 use tokio_serial::SerialStream;
 
 /// `fixtures/run1.bin`'s reads-stage events and its configuration's pipeline.
 fn run1() -> (Vec<ReadEvent>, Pipeline) {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/run1.bin");
-    let mut reader = m6e_track::replay::open(Path::new(path)).unwrap();
-    let header = reader.header().clone();
-    let cfg = m6e_track::config::load_from(
-        None,
-        Some((path, &header.text)),
-        Path::new("/nonexistent/m6e-track.toml"),
-    )
-    .unwrap()
-    .config;
-    let mut reads = ReadPipeline::new();
-    let mut events = Vec::new();
-    while let Some(rec) = reader.next_record().unwrap() {
-        reads.push(rec.dir.frame_direction(), rec.t_us, &rec.bytes, &mut |e| {
-            events.push(e)
-        });
-    }
-    reads.finish(&mut |e| events.push(e));
-    let tracker = Tracker::from_config(&cfg).unwrap();
-    (
-        events,
-        Pipeline::new(tracker, false, header.started_unix_us),
-    )
+    let r = run1::load();
+    (r.events(), r.pipeline())
 }
 
 #[test]

@@ -4,9 +4,10 @@
 
 #[path = "common/frames.rs"]
 mod frames;
+#[path = "common/run1.rs"]
+mod run1;
 
 use std::io::Write;
-use std::path::Path;
 use std::time::Duration;
 
 use m6e_track::output::socket::Server;
@@ -16,33 +17,13 @@ use m6e_track::prefetch::HotCode;
 use m6e_track::reader::session::{InPlace, Session};
 use m6e_track::reader::{Clock, EventSink, ReaderEvent, Tap};
 use m6e_track::reads::ReadPipeline;
-use m6e_track::replay::open;
-use m6e_track::track::Tracker;
 use tokio::time::Instant;
 use tokio_serial::SerialStream;
 
-const RUN1: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/run1.bin");
-
 /// `fixtures/run1.bin`'s configuration's pipeline, and its records.
 fn run1() -> (Pipeline, Vec<m6e_track::capture::Record>) {
-    let mut reader = open(Path::new(RUN1)).unwrap();
-    let header = reader.header().clone();
-    let cfg = m6e_track::config::load_from(
-        None,
-        Some((RUN1, &header.text)),
-        Path::new("/nonexistent/m6e-track.toml"),
-    )
-    .unwrap()
-    .config;
-    let mut records = Vec::new();
-    while let Some(rec) = reader.next_record().unwrap() {
-        records.push(rec);
-    }
-    let tracker = Tracker::from_config(&cfg).unwrap();
-    (
-        Pipeline::new(tracker, false, header.started_unix_us),
-        records,
-    )
+    let r = run1::load();
+    (r.pipeline(), r.records)
 }
 
 #[test]

@@ -470,20 +470,9 @@ mod tests {
         };
         let mut b = Dist {
             pair: "another pair".into(),
-            t: 0.0,
             time: Some("1970-01-01T00:00:00.000000Z".into()),
-            d: 0.0,
-            d_sd: 0.0,
-            v: 0.0,
-            v_sd: 0.0,
             state: TrackState::Lost,
-            hyp: 0,
-            hyps: 0,
-            conf: 0.0,
-            rssi: 0,
-            phase: 0,
-            freq: 0,
-            ant: 0,
+            ..Dist::blank()
         };
         let (pair_buf, time_buf) = (b.pair.as_ptr(), b.time.as_ref().unwrap().as_ptr());
         b.clone_from(&a);
