@@ -27,16 +27,7 @@ pub const LINE_BYTES: usize = 64;
 /// Asks for the line holding `addr`, data, into every cache level. Any address will do.
 #[inline(always)]
 pub fn line(addr: usize) {
-    #[cfg(feature = "prefetch-trace")]
-    TRACE.with(|t| t.borrow_mut().push(addr / LINE_BYTES));
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: PREFETCHT0 is a hint: it reads nothing into the program, cannot fault on any
-    // address, and SSE is in the x86-64 baseline.
-    unsafe {
-        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(addr as *const i8)
-    };
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = addr;
+    ask::<{ HINT_ALL_LEVELS }>(addr)
 }
 
 /// Asks for the line holding `addr`, code, into the second-level cache but not the first:
@@ -44,12 +35,27 @@ pub fn line(addr: usize) {
 /// evict the data asked for with it, while instruction fetches take it from L2.
 #[inline(always)]
 pub fn code_line(addr: usize) {
+    ask::<{ HINT_L2 }>(addr)
+}
+
+#[cfg(target_arch = "x86_64")]
+const HINT_ALL_LEVELS: i32 = std::arch::x86_64::_MM_HINT_T0;
+#[cfg(target_arch = "x86_64")]
+const HINT_L2: i32 = std::arch::x86_64::_MM_HINT_T1;
+#[cfg(not(target_arch = "x86_64"))]
+const HINT_ALL_LEVELS: i32 = 0;
+#[cfg(not(target_arch = "x86_64"))]
+const HINT_L2: i32 = 0;
+
+#[inline(always)]
+fn ask<const HINT: i32>(addr: usize) {
     #[cfg(feature = "prefetch-trace")]
     TRACE.with(|t| t.borrow_mut().push(addr / LINE_BYTES));
     #[cfg(target_arch = "x86_64")]
-    // SAFETY: as `line`.
+    // SAFETY: PREFETCHT0/T1 are hints: they read nothing into the program, cannot fault on
+    // any address, and SSE is in the x86-64 baseline.
     unsafe {
-        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T1 }>(addr as *const i8)
+        std::arch::x86_64::_mm_prefetch::<HINT>(addr as *const i8)
     };
     #[cfg(not(target_arch = "x86_64"))]
     let _ = addr;
