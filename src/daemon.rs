@@ -238,10 +238,6 @@ struct Live<'a> {
     hot_code: Option<HotCode>,
 }
 
-/// Stack asked for below the sink's frame before a read, what the read path's calls use, and
-/// above it, the session's and the driver's frames.
-const PREFETCH_STACK_BYTES: (usize, usize) = (8 << 10, 2 << 10);
-
 /// The functions a tag read runs through in the live daemon, from the port to `emit`, found in
 /// the executable's symbols ([`crate::prefetch`]).
 fn hot_code<P: Port>(pipeline: &Pipeline, emit_functions: &[usize]) -> HotCode {
@@ -291,7 +287,7 @@ impl Live<'_> {
     /// Asks for the read path's code and data ([`LiveSink::before_read`]).
     fn prefetch(&self) {
         if let Some(hot) = &self.hot_code {
-            crate::prefetch::stack(PREFETCH_STACK_BYTES.0, PREFETCH_STACK_BYTES.1);
+            crate::prefetch::stack();
             hot.prefetch();
             self.pipeline.prefetch();
         }

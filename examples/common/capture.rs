@@ -13,9 +13,6 @@ use m6e_track::prefetch::HotCode;
 use m6e_track::reads::{ReadEvent, ReadPipeline};
 use m6e_track::track::Tracker;
 
-/// Stack asked for below and above the caller's frame (as the daemon).
-const STACK_PREFETCH_BYTES: (usize, usize) = (8 << 10, 2 << 10);
-
 /// The capture at `path`, whole, with the configuration its header carries and every pair's
 /// n_f set to `n_f`.
 pub fn load(path: &str, n_f: u32) -> (Header, Config, Vec<Record>) {
@@ -87,7 +84,7 @@ impl ReadPath {
     /// What the daemon asks for when the line becomes readable ([`m6e_track::prefetch`]).
     #[allow(dead_code)]
     pub fn prefetch(&self) {
-        m6e_track::prefetch::stack(STACK_PREFETCH_BYTES.0, STACK_PREFETCH_BYTES.1);
+        m6e_track::prefetch::stack();
         self.hot.prefetch();
         self.reads.prefetch();
         self.pipeline.prefetch();

@@ -110,13 +110,21 @@ pub fn first<T>(s: &[T], n: usize) {
     value(&s[..n.min(s.len())])
 }
 
-/// Asks for the `below` bytes of stack under the caller's frame, where the calls it is about
-/// to make will keep their locals, and the `above` bytes over it, its callers' frames.
+/// Stack asked for by [`stack`] under the caller's frame: what a read's calls use.
+pub const STACK_BELOW_BYTES: usize = 8 << 10;
+/// Stack asked for by [`stack`] over the caller's frame: the session's and the driver's frames.
+pub const STACK_ABOVE_BYTES: usize = 2 << 10;
+
+/// Asks for the stack a read runs on: [`STACK_BELOW_BYTES`] under the caller's frame, where
+/// the calls it is about to make will keep their locals, and [`STACK_ABOVE_BYTES`] over it.
 #[inline(never)]
-pub fn stack(below: usize, above: usize) {
+pub fn stack() {
     let here = 0u8;
     let sp = std::hint::black_box(&here) as *const u8 as usize;
-    bytes(sp.saturating_sub(below), below.saturating_add(above))
+    bytes(
+        sp.saturating_sub(STACK_BELOW_BYTES),
+        STACK_BELOW_BYTES + STACK_ABOVE_BYTES,
+    )
 }
 
 /// A function's code, `[start, end)` as loaded; empty where it could not be found.
@@ -206,9 +214,7 @@ impl HotCode {
     pub fn lines(&self) -> usize {
         self.ranges
             .iter()
-            .map(|r| {
-                (r.end.div_ceil(LINE_BYTES) - r.start / LINE_BYTES) * usize::from(!r.is_empty())
-            })
+            .map(|r| r.end.div_ceil(LINE_BYTES) - r.start / LINE_BYTES)
             .sum()
     }
 
@@ -288,7 +294,7 @@ mod tests {
         bytes(v.as_ptr() as usize, v.len());
         first(&v, 10_000);
         value(&v[..]);
-        stack(8 << 10, 1 << 10);
+        stack();
         // Unmapped and kernel addresses: a hint, never a fault.
         bytes(0, 4096);
         bytes(usize::MAX - 100, 1000);
