@@ -34,6 +34,26 @@ done = []  # per record that gave a DIST: per stage the four counts
 
 
 coverage = []  # per record: code lines, of them in hot functions, data lines
+# WS_SYMBOLS=FILE (`nm -C --defined-only` of the program, as working_set.sh writes it): a read's
+# distinct code lines per function, the largest first.
+import os
+symbols = []  # (static start, name), sorted
+bias = None
+if os.environ.get("WS_SYMBOLS"):
+    for line in open(os.environ["WS_SYMBOLS"]):
+        parts = line.rstrip("\n").split(" ", 2)
+        if len(parts) == 3 and parts[1] in ("t", "T", "W", "w"):
+            symbols.append((int(parts[0], 16), parts[2]))
+        elif len(parts) == 3 and parts[2] == "M6E_WS_MARKER":
+            bias = marker - int(parts[0], 16)
+    symbols.sort()
+sym_starts = [a for a, _ in symbols]
+per_function = {}  # name: per record its distinct code lines
+
+
+def function_of(code_line):
+    i = bisect.bisect_right(sym_starts, (code_line << 6) - bias) - 1
+    return symbols[i][1] if i >= 0 else "?"
 touched = {}  # with a prefetch stage, per record: its code and data lines but the prefetch's
 
 
@@ -50,6 +70,13 @@ def close_record():
         code = set().union(*(st[0] for st in sets[first:]))
         data = set().union(*(st[2] for st in sets[first:]))
         coverage.append([len(code), sum(1 for c in code if in_hot(c)), len(data)])
+        if symbols and bias is not None:
+            counts = {}
+            for c in code:
+                f = function_of(c)
+                counts[f] = counts.get(f, 0) + 1
+            for f, n in counts.items():
+                per_function.setdefault(f, []).append(n)
         if PREFETCH:
             touched[border // N] = (code, data)
 
@@ -126,3 +153,12 @@ if touched and asked:
     m = [pct([r[i] for r in rows], 0.5) for i in range(5)]
     print(f"asked for by the prefetch stage: code {m[1]} of {m[0]} lines, data {m[3]} of {m[2]}; "
           f"it asked for {m[4]} lines in all (median per record)")
+
+if per_function:
+    rows = sorted(((sum(v) / len(coverage), f) for f, v in per_function.items()), reverse=True)
+    total = sum(n for n, _ in rows)
+    print(f"a read's code lines per function (mean over records; {total:.0f} in all):")
+    shown = 0.0
+    for n, f in rows[:int(os.environ.get("WS_TOP", "40"))]:
+        shown += n
+        print(f"{n:7.1f}  {shown / total:5.1%}  {f[:150]}")

@@ -20,8 +20,11 @@ bin=target/release/examples/bench_working_set
 # (the same load address each run).
 info=$(mktemp)
 out=$(mktemp)
-trap 'rm -f "$info" "$out"' EXIT
+syms=$(mktemp)
+trap 'rm -f "$info" "$out" "$syms"' EXIT
+# For the code lines per function (the marker's static address gives the load bias).
+nm -C --defined-only "$bin" >"$syms"
 M6E_TRACK_NO_AVX2=1 valgrind --tool=none -q "$bin" "$capture" 1 >"$info"
 echo "== working set per read: $capture, records $skip..$records, n_f = ${BENCH_NF:-200}, $(git rev-parse --short HEAD 2>/dev/null || echo '?')"
 WS_PREFETCH_OUT=$out M6E_TRACK_NO_AVX2=1 valgrind --tool=lackey --trace-mem=yes --log-fd=3 "$bin" "$capture" "$records" \
-    3>&1 >/dev/null 2>/dev/null | python3 scripts/working_set.py "$info" "$skip" "$out"
+    3>&1 >/dev/null 2>/dev/null | WS_SYMBOLS=$syms python3 scripts/working_set.py "$info" "$skip" "$out"
