@@ -13,7 +13,9 @@
 #   - added latency: tag frame's last byte into a pty -> DIST line read on the socket,
 #     p50/p99/max over LATENCY_READS (default 10000) reads at n_f = 200, and the live daemon's
 #     peak RSS, the CPU time per read of the daemon and of the harness, and the floor (the same
-#     path through a trivial relay instead of the daemon). The fake module, the daemon and the
+#     path through a trivial relay instead of the daemon) with what the daemon adds to it at
+#     p50 and p99, per round and pooled (the daemon's own cost, apart from the machine's speed
+#     at the time, which moves the floor by 2x within an hour here). The fake module, the daemon and the
 #     client share LATENCY_CPUS (default: the same one core; e.g. LATENCY_CPUS=0,1 to let the
 #     daemon run beside the other two); with LATENCY_ROUNDS=k (and BASE_BIN) the reads are split
 #     into k alternating rounds of each binary; the fake module runs at nice BENCH_FAKE_NICE
@@ -100,18 +102,18 @@ echo "== added latency (live daemon on a pty, socket client)"
 # speed drifts by tens of percent over minutes, so back-to-back runs would compare periods.
 ROUNDS=${LATENCY_ROUNDS:-1}
 lat_this() {
-    BENCH_LATENCY_APPEND="$tmp/lat.after" "${LPIN[@]}" target/release/examples/bench_latency \
+    BENCH_LATENCY_APPEND="$tmp/lat.after.$r" "${LPIN[@]}" target/release/examples/bench_latency \
         $((READS / ROUNDS)) 170 2>"$tmp/latency.err" || { cat "$tmp/latency.err" >&2; exit 1; }
 }
 lat_base() {
     echo "the same with BASE_BIN:"
-    BENCH_LATENCY_APPEND="$tmp/lat.before" "${LPIN[@]}" target/release/examples/bench_latency \
+    BENCH_LATENCY_APPEND="$tmp/lat.before.$r" "${LPIN[@]}" target/release/examples/bench_latency \
         $((READS / ROUNDS)) 170 "$BASE_BIN" 2>"$tmp/latency.err" ||
         { cat "$tmp/latency.err" >&2; exit 1; }
 }
 lat_floor() {
     echo "the floor: the same pty -> process -> socket path with a trivial relay for the daemon"
-    BENCH_LATENCY_APPEND="$tmp/lat.floor" "${LPIN[@]}" target/release/examples/bench_latency_floor \
+    BENCH_LATENCY_APPEND="$tmp/lat.floor.$r" "${LPIN[@]}" target/release/examples/bench_latency_floor \
         $((READS / ROUNDS)) 170
 }
 for r in $(seq "$ROUNDS"); do
@@ -128,6 +130,17 @@ for r in $(seq "$ROUNDS"); do
         lat_this
     fi
 done
+quantile() { # FILE P: the P-quantile of the first column (µs from the write() call)
+    sort -g -k1,1 "$1" | awk -v p="$2" '{ v[NR] = $1 }
+        END { i = int((NR - 1) * p + 0.5) + 1; printf "%.0f", v[i] }'
+}
+over_floor() { # LABEL DAEMON_FILE FLOOR_FILE: the daemon's percentiles against the floor's
+    local d50 d99 f50 f99
+    d50=$(quantile "$2" 0.5); d99=$(quantile "$2" 0.99)
+    f50=$(quantile "$3" 0.5); f99=$(quantile "$3" 0.99)
+    echo "$1: p50 $d50 µs, p99 $d99 µs; floor p50 $f50 µs, p99 $f99 µs;" \
+        "over the floor p50 $((d50 - f50)) µs, p99 $((d99 - f99)) µs"
+}
 pooled() { # FILE LABEL: p50/p99/max of both columns over every round
     local n
     n=$(wc -l <"$1")
@@ -139,10 +152,21 @@ pooled() { # FILE LABEL: p50/p99/max of both columns over every round
                       l, n, c == 1 ? "call (upper bound)" : "return (lower bound)", v[i50], v[i99], v[n] }'
     done
 }
+cat "$tmp"/lat.after.* >"$tmp/lat.after"
+cat "$tmp"/lat.floor.* >"$tmp/lat.floor"
+[ -n "${BASE_BIN:-}" ] && cat "$tmp"/lat.before.* >"$tmp/lat.before"
 if [ "$ROUNDS" -gt 1 ]; then
     echo "pooled over the $ROUNDS rounds:"
     pooled "$tmp/lat.after" "this build"
     [ -n "${BASE_BIN:-}" ] && pooled "$tmp/lat.before" "BASE_BIN"
     pooled "$tmp/lat.floor" "the floor"
 fi
+# The floor runs the same path with nothing in between, in the same rounds: what the daemon
+# adds to it is its own cost, apart from the machine's speed at the time (benches/PERFORMANCE.md).
+echo "the daemon against the floor, µs from the write() call:"
+for r in $(seq "$ROUNDS"); do
+    [ "$ROUNDS" -gt 1 ] && over_floor "  round $r" "$tmp/lat.after.$r" "$tmp/lat.floor.$r"
+done
+over_floor "  this build, all rounds" "$tmp/lat.after" "$tmp/lat.floor"
+[ -n "${BASE_BIN:-}" ] && over_floor "  BASE_BIN, all rounds" "$tmp/lat.before" "$tmp/lat.floor"
 echo "load after: $(cut -d' ' -f1-3 /proc/loadavg)"

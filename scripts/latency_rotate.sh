@@ -3,7 +3,8 @@
 # bench_latency once per side, the order shifted by one from round to round (this VM's speed
 # drifts by tens of percent within minutes, so back-to-back runs would compare periods). Prints
 # each run's figures and, per side, the pooled percentiles of the latency from the write() call
-# and the mean CPU per read of the daemon and of the harness.
+# and the mean CPU per read of the daemon and of the harness; with a PROG=bench_latency_floor
+# side, what each other side adds to the floor at p50 and p99.
 #
 # Usage: scripts/latency_rotate.sh SIDE... where a SIDE is LABEL or LABEL:ASSIGNMENTS, the
 # assignments separated by commas: environment for bench_latency (BENCH_KEEP_WARM_US=1000,
@@ -63,6 +64,10 @@ for r in $(seq 0 $((rounds - 1))); do
     done
 done
 echo "pooled over $rounds rounds, µs from the write() call:"
+floor=""
+for s in "${sides[@]}"; do
+    [[ $s == *PROG=bench_latency_floor* ]] && [ -z "$floor" ] && floor=${s%%:*}
+done
 for s in "${sides[@]}"; do
     label=${s%%:*}
     sort -g -k1,1 "$tmp/lat.$label" | awk -v l="$label" '
@@ -75,3 +80,17 @@ for s in "${sides[@]}"; do
     fi
     echo
 done
+# What each side adds to the floor (the same path with nothing in between, same rounds): its
+# own cost, apart from the machine's speed at the time.
+if [ -n "$floor" ]; then
+    q() { sort -g -k1,1 "$1" | awk -v p="$2" '{ v[NR] = $1 } END { print v[int((NR - 1) * p + 0.5) + 1] }'; }
+    f50=$(q "$tmp/lat.$floor" 0.5)
+    f99=$(q "$tmp/lat.$floor" 0.99)
+    for s in "${sides[@]}"; do
+        label=${s%%:*}
+        [ "$label" = "$floor" ] && continue
+        awk -v l="$label" -v a="$(q "$tmp/lat.$label" 0.5)" -v b="$(q "$tmp/lat.$label" 0.99)" \
+            -v f50="$f50" -v f99="$f99" \
+            'BEGIN { printf "%-10s over %s: p50 %+.0f µs, p99 %+.0f µs\n", l, "the floor", a - f50, b - f99 }'
+    done
+fi
