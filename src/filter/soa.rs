@@ -129,12 +129,13 @@ impl Lanes {
         }
     }
 
-    /// The lanes a step runs: `len` rounded up to [`PAD_LANES`], so that the kernels' scalar
-    /// remainder loops never run. Such a loop is a second copy of the whole step, as large as
-    /// the vector one (about 11 KB of code in each AVX2 UKF build); a bank merged down to a few
+    /// The lanes a step runs: `len` rounded up to [`PAD_LANES`], so that the kernels need no
+    /// scalar remainder loop. Such a loop is a second copy of the whole step, as large as the
+    /// vector one (about 11 KB of code in each AVX2 UKF build); a bank merged down to a few
     /// hypotheses ran both at every read, and the live daemon, its caches cold after the idle
-    /// between reads, paid for fetching both (benches/PERFORMANCE.md, fifth round). A padding
-    /// lane costs under a tenth of a microsecond.
+    /// between reads, paid for fetching both (benches/PERFORMANCE.md, fifth round). Since the
+    /// ninth round the kernels' count says it is padded, and the compiler emits none. A
+    /// padding lane costs under a tenth of a microsecond.
     fn padded_len(&self) -> usize {
         self.len.next_multiple_of(PAD_LANES)
     }
@@ -542,15 +543,46 @@ const W: [f64; N_SIGMA] = [W0, WI, WI, WI, WI, WI, WI];
 #[inline(always)]
 fn ukf_lanes<const PHASE: bool>(lanes: &mut Lanes, k: &Shared) {
     let n = lanes.len;
-    let d = &mut lanes.d[..n];
-    let v = &mut lanes.v[..n];
-    let pdd = &mut lanes.pdd[..n];
-    let pdv = &mut lanes.pdv[..n];
-    let pvv = &mut lanes.pvv[..n];
-    let out_nis = &mut lanes.nis[..n];
-    let out_r = &mut lanes.nis_rssi[..n];
-    let out_p = &mut lanes.nis_phase[..n];
-    let done = &mut lanes.done[..n];
+    ukf_lanes_of::<PHASE>(
+        k,
+        &mut lanes.d[..n],
+        &mut lanes.v[..n],
+        &mut lanes.pdd[..n],
+        &mut lanes.pdv[..n],
+        &mut lanes.pvv[..n],
+        &mut lanes.nis[..n],
+        &mut lanes.nis_rssi[..n],
+        &mut lanes.nis_phase[..n],
+        &mut lanes.done[..n],
+    )
+}
+
+/// [`ukf_lanes`] on the arrays, each its own argument: the compiler then knows that no two
+/// overlap (Rust's `&mut`), so it vectorises the loop without checking that at run time, and
+/// emits no scalar copy of the whole step to fall back on (which never ran, but was about 40 %
+/// of each kernel's code, for the prefetch to ask for).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn ukf_lanes_of<const PHASE: bool>(
+    k: &Shared,
+    d: &mut [f64],
+    v: &mut [f64],
+    pdd: &mut [f64],
+    pdv: &mut [f64],
+    pvv: &mut [f64],
+    out_nis: &mut [f64],
+    out_r: &mut [f64],
+    out_p: &mut [f64],
+    done: &mut [bool],
+) {
+    // A step runs a whole number of PAD_LANES ([`Lanes::step_padded`]); with the count's low
+    // bits cleared the compiler sees it too, and emits no scalar remainder loop either.
+    debug_assert_eq!(d.len() % PAD_LANES, 0, "a kernel runs padded lanes");
+    let n = d.len() & !(PAD_LANES - 1);
+    // Equal lengths, said once before the loop: no bounds check inside it.
+    let (v, pdd, pdv, pvv) = (&mut v[..n], &mut pdd[..n], &mut pdv[..n], &mut pvv[..n]);
+    let (out_nis, out_r, out_p) = (&mut out_nis[..n], &mut out_r[..n], &mut out_p[..n]);
+    let done = &mut done[..n];
     let dt = k.dt;
     let sn = k.q_vv.max(0.0).sqrt();
     let c = (N_A as f64 + KAPPA).sqrt();
@@ -705,15 +737,46 @@ fn ukf_lanes<const PHASE: bool>(lanes: &mut Lanes, k: &Shared) {
 #[inline(always)]
 fn ekf_lanes<const PHASE: bool>(lanes: &mut Lanes, k: &Shared) {
     let n = lanes.len;
-    let d = &mut lanes.d[..n];
-    let v = &mut lanes.v[..n];
-    let pdd = &mut lanes.pdd[..n];
-    let pdv = &mut lanes.pdv[..n];
-    let pvv = &mut lanes.pvv[..n];
-    let out_nis = &mut lanes.nis[..n];
-    let out_r = &mut lanes.nis_rssi[..n];
-    let out_p = &mut lanes.nis_phase[..n];
-    let done = &mut lanes.done[..n];
+    ekf_lanes_of::<PHASE>(
+        k,
+        &mut lanes.d[..n],
+        &mut lanes.v[..n],
+        &mut lanes.pdd[..n],
+        &mut lanes.pdv[..n],
+        &mut lanes.pvv[..n],
+        &mut lanes.nis[..n],
+        &mut lanes.nis_rssi[..n],
+        &mut lanes.nis_phase[..n],
+        &mut lanes.done[..n],
+    )
+}
+
+/// [`ekf_lanes`] on the arrays, each its own argument: the compiler then knows that no two
+/// overlap (Rust's `&mut`), so it vectorises the loop without checking that at run time, and
+/// emits no scalar copy of the whole step to fall back on (which never ran, but was about 40 %
+/// of each kernel's code, for the prefetch to ask for).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn ekf_lanes_of<const PHASE: bool>(
+    k: &Shared,
+    d: &mut [f64],
+    v: &mut [f64],
+    pdd: &mut [f64],
+    pdv: &mut [f64],
+    pvv: &mut [f64],
+    out_nis: &mut [f64],
+    out_r: &mut [f64],
+    out_p: &mut [f64],
+    done: &mut [bool],
+) {
+    // A step runs a whole number of PAD_LANES ([`Lanes::step_padded`]); with the count's low
+    // bits cleared the compiler sees it too, and emits no scalar remainder loop either.
+    debug_assert_eq!(d.len() % PAD_LANES, 0, "a kernel runs padded lanes");
+    let n = d.len() & !(PAD_LANES - 1);
+    // Equal lengths, said once before the loop: no bounds check inside it.
+    let (v, pdd, pdv, pvv) = (&mut v[..n], &mut pdd[..n], &mut pdv[..n], &mut pvv[..n]);
+    let (out_nis, out_r, out_p) = (&mut out_nis[..n], &mut out_r[..n], &mut out_p[..n]);
+    let done = &mut done[..n];
     let dt = k.dt;
     let q = k.q_vv.max(0.0);
     for j in 0..n {
