@@ -5,7 +5,8 @@
 #   - the decoder: MB/s and frames/s;
 #   - the estimator: ns per hypothesis-step (UKF, EKF; one reference instance and side by side),
 #     µs per bank step at n_f = 50, 200, 1000 with and without pruning, and all hypotheses live
-#     side by side against the reference filters one by one (the layout before filter::soa);
+#     side by side against the reference filters one by one (the layout before filter::soa),
+#     and the SIMD kernels' code sizes (nm);
 #   - end to end: a simulated one-hour capture (170 probe reads/s, one pair plus target and two
 #     stray tags) replayed at n_f = 200, full bank and pruning: wall, CPU, reads/s, peak RSS;
 #     with BASE_BIN=path/to/an/older/m6e-track, the same replays by that binary beside
@@ -57,6 +58,15 @@ echo "== decoder"
 echo
 echo "== estimator"
 "${PIN[@]}" cargo bench --locked --quiet --bench estimator
+if command -v nm >/dev/null; then
+    # Each build's kernel should be its vector loop alone: since the ninth round about 12 KB for
+    # the UKF, 2-4 KB for the EKF; twice that means the compiler put its scalar copy back.
+    echo "kernel code, bytes (the variants with and without phase):"
+    nm -S -C target/release/m6e-track | grep -E ' m6e_track::filter::soa::[ue]kf_avx(2|512)$' |
+        while read -r _ size _ name; do echo "${name##*::} $((16#$size))"; done | sort |
+        awk '$1 != k { if (k != "") print ""; k = $1; printf "  %-10s", k } { printf " %s", $2 }
+            END { print "" }'
+fi
 
 echo
 echo "== end to end: replay of a simulated one-hour capture (n_f = 200)"

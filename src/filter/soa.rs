@@ -559,8 +559,11 @@ fn ukf_lanes<const PHASE: bool>(lanes: &mut Lanes, k: &Shared) {
 
 /// [`ukf_lanes`] on the arrays, each its own argument: the compiler then knows that no two
 /// overlap (Rust's `&mut`), so it vectorises the loop without checking that at run time, and
-/// emits no scalar copy of the whole step to fall back on (which never ran, but was about 40 %
-/// of each kernel's code, for the prefetch to ask for).
+/// emits no scalar copy of the whole step to fall back on (which never ran, but was about half
+/// of each kernel's code, for the prefetch to ask for). The compiler's choice hangs on this
+/// exact form: the same argument list built by a macro brought the AVX-512 remainder loop
+/// back, and a function taking the kernel stopped it being inlined into its build
+/// (benches/PERFORMANCE.md, ninth round; `scripts/bench.sh` prints the kernels' sizes).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn ukf_lanes_of<const PHASE: bool>(
@@ -753,8 +756,11 @@ fn ekf_lanes<const PHASE: bool>(lanes: &mut Lanes, k: &Shared) {
 
 /// [`ekf_lanes`] on the arrays, each its own argument: the compiler then knows that no two
 /// overlap (Rust's `&mut`), so it vectorises the loop without checking that at run time, and
-/// emits no scalar copy of the whole step to fall back on (which never ran, but was about 40 %
-/// of each kernel's code, for the prefetch to ask for).
+/// emits no scalar copy of the whole step to fall back on (which never ran, but was about half
+/// of each kernel's code, for the prefetch to ask for). The compiler's choice hangs on this
+/// exact form: the same argument list built by a macro brought the AVX-512 remainder loop
+/// back, and a function taking the kernel stopped it being inlined into its build
+/// (benches/PERFORMANCE.md, ninth round; `scripts/bench.sh` prints the kernels' sizes).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn ekf_lanes_of<const PHASE: bool>(
