@@ -16,11 +16,12 @@
 #     peak RSS, the CPU time per read of the daemon and of the harness, and the floor (the same
 #     path through a trivial relay instead of the daemon) with what the daemon adds to it at
 #     p50 and p99, per round and pooled (the daemon's own cost, apart from the machine's speed
-#     at the time, which moves the floor by 2x within an hour here). The fake module, the daemon and the
-#     client share LATENCY_CPUS (default: the same one core; e.g. LATENCY_CPUS=0,1 to let the
-#     daemon run beside the other two); with LATENCY_ROUNDS=k (and BASE_BIN) the reads are split
-#     into k alternating rounds of each binary; the fake module runs at nice BENCH_FAKE_NICE
-#     (default 19: it stands for the reader, which does not share the daemon's core);
+#     at the time, which moves the floor by 2x within an hour here). The fake module, the
+#     daemon and the client share LATENCY_CPUS (default: the same one core; e.g.
+#     LATENCY_CPUS=0,1 to let the daemon run beside the other two); with LATENCY_ROUNDS=k (and
+#     BASE_BIN) the reads are split into k alternating rounds of each binary; the fake module
+#     runs at nice BENCH_FAKE_NICE (default 19: it stands for the reader, which does not share
+#     the daemon's core);
 #   - a read's path (reads stage, pipeline, JSON, socket write) replayed record by record hot,
 #     with the caches overwritten before each, and asleep 5.9 ms before each, by stage
 #     (bench_cold).

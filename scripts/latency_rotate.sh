@@ -83,7 +83,9 @@ done
 # What each side adds to the floor (the same path with nothing in between, same rounds): its
 # own cost, apart from the machine's speed at the time.
 if [ -n "$floor" ]; then
-    q() { sort -g -k1,1 "$1" | awk -v p="$2" '{ v[NR] = $1 } END { print v[int((NR - 1) * p + 0.5) + 1] }'; }
+    q() { # FILE P: the P-quantile of the first column
+        sort -g -k1,1 "$1" | awk -v p="$2" '{ v[NR] = $1 } END { print v[int((NR - 1) * p + 0.5) + 1] }'
+    }
     f50=$(q "$tmp/lat.$floor" 0.5)
     f99=$(q "$tmp/lat.$floor" 0.99)
     for s in "${sides[@]}"; do
@@ -91,6 +93,6 @@ if [ -n "$floor" ]; then
         [ "$label" = "$floor" ] && continue
         awk -v l="$label" -v a="$(q "$tmp/lat.$label" 0.5)" -v b="$(q "$tmp/lat.$label" 0.99)" \
             -v f50="$f50" -v f99="$f99" \
-            'BEGIN { printf "%-10s over %s: p50 %+.0f µs, p99 %+.0f µs\n", l, "the floor", a - f50, b - f99 }'
+            'BEGIN { printf "%-10s over the floor: p50 %+.0f µs, p99 %+.0f µs\n", l, a - f50, b - f99 }'
     done
 fi
