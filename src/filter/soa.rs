@@ -538,31 +538,41 @@ const W0: f64 = KAPPA / (N_A as f64 + KAPPA);
 const WI: f64 = 0.5 / (N_A as f64 + KAPPA);
 const W: [f64; N_SIGMA] = [W0, WI, WI, WI, WI, WI, WI];
 
+/// Calls `$kernel(k, d, v, pdd, pdv, pvv, nis, nis_rssi, nis_phase, done)` on the lanes in use,
+/// each array its own argument (see [`ukf_lanes_of`] for why). Written out where it is used, as
+/// the same call by hand would be: a function taking the kernel as a value stopped it being
+/// inlined into its build's `target_feature` function.
+macro_rules! with_arrays {
+    ($kernel:expr, $k:expr, $lanes:expr) => {{
+        let lanes: &mut Lanes = $lanes;
+        let n = lanes.len;
+        $kernel(
+            $k,
+            &mut lanes.d[..n],
+            &mut lanes.v[..n],
+            &mut lanes.pdd[..n],
+            &mut lanes.pdv[..n],
+            &mut lanes.pvv[..n],
+            &mut lanes.nis[..n],
+            &mut lanes.nis_rssi[..n],
+            &mut lanes.nis_phase[..n],
+            &mut lanes.done[..n],
+        )
+    }};
+}
+
 /// The UKF step (eqs. 13-18) of each lane; see [`super::ukf`] for the derivation, which this
 /// follows operation for operation.
 #[inline(always)]
 fn ukf_lanes<const PHASE: bool>(lanes: &mut Lanes, k: &Shared) {
-    let n = lanes.len;
-    ukf_lanes_of::<PHASE>(
-        k,
-        &mut lanes.d[..n],
-        &mut lanes.v[..n],
-        &mut lanes.pdd[..n],
-        &mut lanes.pdv[..n],
-        &mut lanes.pvv[..n],
-        &mut lanes.nis[..n],
-        &mut lanes.nis_rssi[..n],
-        &mut lanes.nis_phase[..n],
-        &mut lanes.done[..n],
-    )
+    with_arrays!(ukf_lanes_of::<PHASE>, k, lanes)
 }
 
 /// [`ukf_lanes`] on the arrays, each its own argument: the compiler then knows that no two
 /// overlap (Rust's `&mut`), so it vectorises the loop without checking that at run time, and
 /// emits no scalar copy of the whole step to fall back on (which never ran, but was about half
-/// of each kernel's code, for the prefetch to ask for). The compiler's choice hangs on this
-/// exact form: the same argument list built by a macro brought the AVX-512 remainder loop
-/// back, and a function taking the kernel stopped it being inlined into its build
+/// of each kernel's code, for the prefetch to ask for). The count's low bits are cleared here,
+/// in the kernel: cleared by the caller instead, they brought the AVX-512 remainder loop back
 /// (benches/PERFORMANCE.md, ninth round; `scripts/bench.sh` prints the kernels' sizes).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
@@ -739,28 +749,11 @@ fn ukf_lanes_of<const PHASE: bool>(
 /// operation for operation.
 #[inline(always)]
 fn ekf_lanes<const PHASE: bool>(lanes: &mut Lanes, k: &Shared) {
-    let n = lanes.len;
-    ekf_lanes_of::<PHASE>(
-        k,
-        &mut lanes.d[..n],
-        &mut lanes.v[..n],
-        &mut lanes.pdd[..n],
-        &mut lanes.pdv[..n],
-        &mut lanes.pvv[..n],
-        &mut lanes.nis[..n],
-        &mut lanes.nis_rssi[..n],
-        &mut lanes.nis_phase[..n],
-        &mut lanes.done[..n],
-    )
+    with_arrays!(ekf_lanes_of::<PHASE>, k, lanes)
 }
 
-/// [`ekf_lanes`] on the arrays, each its own argument: the compiler then knows that no two
-/// overlap (Rust's `&mut`), so it vectorises the loop without checking that at run time, and
-/// emits no scalar copy of the whole step to fall back on (which never ran, but was about half
-/// of each kernel's code, for the prefetch to ask for). The compiler's choice hangs on this
-/// exact form: the same argument list built by a macro brought the AVX-512 remainder loop
-/// back, and a function taking the kernel stopped it being inlined into its build
-/// (benches/PERFORMANCE.md, ninth round; `scripts/bench.sh` prints the kernels' sizes).
+/// [`ekf_lanes`] on the arrays, each its own argument, for the same reasons as
+/// [`ukf_lanes_of`].
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn ekf_lanes_of<const PHASE: bool>(
