@@ -22,8 +22,10 @@
 
 #[path = "common/latency_append.rs"]
 mod latency_append;
+#[path = "common/line_client.rs"]
+mod line_client;
 
-use std::io::{BufRead, Read, Write};
+use std::io::{Read, Write};
 use std::os::fd::AsRawFd;
 use std::pin::Pin;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -332,6 +334,7 @@ hypotheses = {n_f}
 
     // The client: connects as soon as the socket exists, notes when each DIST line is read.
     let dists = Arc::new(Mutex::new(Vec::with_capacity(reads + 2 * WARMUP)));
+    let wait = line_client::ClientWait::from_env();
     let client = {
         let dists = dists.clone();
         let sock = sock.clone();
@@ -346,22 +349,13 @@ hypotheses = {n_f}
                     Err(e) => panic!("connecting to the socket: {e}"),
                 }
             };
-            stream
-                .set_read_timeout(Some(Duration::from_secs(2)))
-                .unwrap();
-            let mut lines = std::io::BufReader::new(stream);
-            let mut line = String::new();
-            loop {
-                line.clear();
-                match lines.read_line(&mut line) {
-                    Ok(0) | Err(_) => break,
-                    Ok(_) => {
-                        if line.starts_with(r#"{"class":"DIST""#) {
-                            dists.lock().unwrap().push(Instant::now());
-                        }
-                    }
+            line_client::read_lines(stream, wait, Duration::from_secs(2), |line, at| {
+                if line.starts_with(br#"{"class":"DIST""#) {
+                    dists.lock().unwrap().push(at);
                 }
-            }
+                false
+            });
+            line_client::thread_cpu_s()
         })
     };
 
@@ -405,7 +399,7 @@ hypotheses = {n_f}
     // SAFETY: kill on the child's own pid.
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
     let _ = child.wait();
-    let _ = client.join();
+    let client_cpu_s = client.join().unwrap_or(0.0);
     fake.abort();
     drop(slave);
 
@@ -465,11 +459,12 @@ hypotheses = {n_f}
         "added latency, tag frame's last byte into the pty -> DIST line read on the socket \
          (n_f = {n_f}, {rate:.0} reads/s, {} reads timed after {WARMUP} warm-up): \
          p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs, from the fake's write() call (upper bound; \
-         fake at nice {fake_nice})",
+         fake at nice {fake_nice}; {})",
         from_call.len(),
         percentile(&from_call, 0.5),
         percentile(&from_call, 0.99),
         from_call.last().unwrap(),
+        wait.describe(),
     );
     println!(
         "  from the write()'s return (lower bound): p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; \
@@ -481,13 +476,22 @@ hypotheses = {n_f}
         percentile(&write_call, 0.5),
         percentile(&write_call, 0.99),
     );
-    let harness_cpu_s = self_cpu_s();
+    // A polling client spins on another CPU: its time is not the harness's share of this core.
+    let harness_cpu_s = match wait {
+        line_client::ClientWait::Blocking => self_cpu_s(),
+        line_client::ClientWait::Polling { .. } => self_cpu_s() - client_cpu_s,
+    };
     if let Some(cpu) = daemon_cpu_s {
         println!(
             "CPU per read (whole run, {dists_so_far} DIST): daemon {:.1} µs, this harness (fake \
-             module + client) {:.1} µs: on one core the harness's share is part of the latency",
+             module + client) {:.1} µs: on one core the harness's share is part of the latency{}",
             cpu / dists_so_far as f64 * 1e6,
-            harness_cpu_s / dists_so_far as f64 * 1e6
+            harness_cpu_s / dists_so_far as f64 * 1e6,
+            match wait {
+                line_client::ClientWait::Blocking => "",
+                line_client::ClientWait::Polling { .. } =>
+                    " (the polling client's spinning not counted)",
+            }
         );
     }
     println!(

@@ -13,8 +13,10 @@
 
 #[path = "common/latency_append.rs"]
 mod latency_append;
+#[path = "common/line_client.rs"]
+mod line_client;
 
-use std::io::{BufRead, Read, Write};
+use std::io::{Read, Write};
 use std::os::fd::{FromRawFd, OwnedFd};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::time::{Duration, Instant};
@@ -171,17 +173,13 @@ fn main() {
         }
     };
     let total = writes + WARMUP;
+    let wait = line_client::ClientWait::from_env();
     let reader = std::thread::spawn(move || {
-        let mut lines = std::io::BufReader::new(stream);
-        let mut line = String::new();
         let mut at = Vec::with_capacity(total);
-        while at.len() < total {
-            line.clear();
-            match lines.read_line(&mut line) {
-                Ok(0) | Err(_) => break,
-                Ok(_) => at.push(Instant::now()),
-            }
-        }
+        line_client::read_lines(stream, wait, Duration::from_secs(10), |_, t| {
+            at.push(t);
+            at.len() == total
+        });
         at
     });
     let frame = [0x5au8; FRAME_BYTES];
@@ -226,12 +224,13 @@ fn main() {
     println!(
         "floor{}: pty write -> relay process -> UNIX socket line read ({writes} writes at \
          {rate:.0}/s): p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs from the write() call (as \
-         bench_latency's upper bound); from its return p50 {:.0} µs, p99 {:.0} µs",
+         bench_latency's upper bound); from its return p50 {:.0} µs, p99 {:.0} µs; {}",
         if tokio_relay { " (tokio relay)" } else { "" },
         percentile(&call, 0.5),
         percentile(&call, 0.99),
         call.last().unwrap(),
         percentile(&ret, 0.5),
         percentile(&ret, 0.99),
+        wait.describe(),
     );
 }

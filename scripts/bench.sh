@@ -16,12 +16,14 @@
 #     peak RSS, the CPU time per read of the daemon and of the harness, and the floor (the same
 #     path through a trivial relay instead of the daemon) with what the daemon adds to it at
 #     p50 and p99, per round and pooled (the daemon's own cost, apart from the machine's speed
-#     at the time, which moves the floor by 2x within an hour here). The fake module, the
-#     daemon and the client share LATENCY_CPUS (default: the same one core; e.g.
-#     LATENCY_CPUS=0,1 to let the daemon run beside the other two); with LATENCY_ROUNDS=k (and
-#     BASE_BIN) the reads are split into k alternating rounds of each binary; the fake module
-#     runs at nice BENCH_FAKE_NICE (default 19: it stands for the reader, which does not share
-#     the daemon's core);
+#     at the time, which moves the floor by 2x within an hour here), each with two clients:
+#     one polling the socket from the other CPU (when the line is readable, the figure the
+#     target is judged on) and one asleep on the daemon's core (LATENCY_CLIENTS to pick).
+#     The fake module, the daemon and the sleeping client share LATENCY_CPUS (default: the
+#     same one core; e.g. LATENCY_CPUS=0,1 to let the daemon run beside the other two); with
+#     LATENCY_ROUNDS=k (and BASE_BIN) the reads are split into k alternating rounds of each
+#     binary; the fake module runs at nice BENCH_FAKE_NICE (default 19: it stands for the
+#     reader, which does not share the daemon's core);
 #   - a read's path (reads stage, pipeline, JSON, socket write) replayed record by record hot,
 #     with the caches overwritten before each, and asleep 5.9 ms before each, by stage
 #     (bench_cold).
@@ -111,35 +113,54 @@ echo
 echo "== added latency (live daemon on a pty, socket client)"
 # With BASE_BIN, the two binaries alternate in rounds of LATENCY_READS/ROUNDS reads: this VM's
 # speed drifts by tens of percent over minutes, so back-to-back runs would compare periods.
+# Each round runs with both clients (LATENCY_CLIENTS, default "poll sleep"): "poll" notes the
+# line the moment it is readable on the socket (the issue's end point: a client polling from
+# the other CPU, LATENCY_POLL_CPU, so the daemon's write wakes nobody); "sleep" is a client
+# asleep on the socket on the daemon's core, whose own wake-up is then in the figure too.
 ROUNDS=${LATENCY_ROUNDS:-1}
-lat_this() {
-    BENCH_LATENCY_APPEND="$tmp/lat.after.$r" "${LPIN[@]}" target/release/examples/bench_latency \
-        $((READS / ROUNDS)) 170 2>"$tmp/latency.err" || { cat "$tmp/latency.err" >&2; exit 1; }
+CLIENTS=${LATENCY_CLIENTS:-poll sleep}
+POLL_CPU=${LATENCY_POLL_CPU:-$((CPU == 0 ? 1 : 0))}
+if [ "$(nproc)" -lt 2 ] && [[ $CLIENTS == *poll* ]]; then
+    echo "one CPU only: no polling client"
+    CLIENTS=sleep
+fi
+client_env() { # MODE: env's arguments for that client (BENCH_CLIENT_CPU: see line_client.rs)
+    if [ "$1" = poll ]; then CE=("BENCH_CLIENT_CPU=$POLL_CPU"); else CE=(-u BENCH_CLIENT_CPU); fi
 }
-lat_base() {
-    echo "the same with BASE_BIN:"
-    BENCH_LATENCY_APPEND="$tmp/lat.before.$r" "${LPIN[@]}" target/release/examples/bench_latency \
-        $((READS / ROUNDS)) 170 "$BASE_BIN" 2>"$tmp/latency.err" ||
+lat_this() { # MODE
+    client_env "$1"
+    env "${CE[@]}" BENCH_LATENCY_APPEND="$tmp/lat.after.$1.$r" "${LPIN[@]}" \
+        target/release/examples/bench_latency $((READS / ROUNDS)) 170 2>"$tmp/latency.err" ||
         { cat "$tmp/latency.err" >&2; exit 1; }
 }
-lat_floor() {
+lat_base() { # MODE
+    echo "the same with BASE_BIN:"
+    client_env "$1"
+    env "${CE[@]}" BENCH_LATENCY_APPEND="$tmp/lat.before.$1.$r" "${LPIN[@]}" \
+        target/release/examples/bench_latency $((READS / ROUNDS)) 170 "$BASE_BIN" \
+        2>"$tmp/latency.err" || { cat "$tmp/latency.err" >&2; exit 1; }
+}
+lat_floor() { # MODE
     echo "the floor: the same pty -> process -> socket path with a trivial relay for the daemon"
-    BENCH_LATENCY_APPEND="$tmp/lat.floor.$r" "${LPIN[@]}" target/release/examples/bench_latency_floor \
-        $((READS / ROUNDS)) 170
+    client_env "$1"
+    env "${CE[@]}" BENCH_LATENCY_APPEND="$tmp/lat.floor.$1.$r" "${LPIN[@]}" \
+        target/release/examples/bench_latency_floor $((READS / ROUNDS)) 170
 }
 for r in $(seq "$ROUNDS"); do
     [ "$ROUNDS" -gt 1 ] && echo "round $r of $ROUNDS"
     # Which runs first changes from round to round: within a round, later runs were seen to
     # fare differently from the first.
-    if [ $((r % 2)) = 1 ]; then
-        lat_this
-        [ -n "${BASE_BIN:-}" ] && lat_base
-        lat_floor
-    else
-        lat_floor
-        [ -n "${BASE_BIN:-}" ] && lat_base
-        lat_this
-    fi
+    for c in $CLIENTS; do
+        if [ $((r % 2)) = 1 ]; then
+            lat_this "$c"
+            [ -n "${BASE_BIN:-}" ] && lat_base "$c"
+            lat_floor "$c"
+        else
+            lat_floor "$c"
+            [ -n "${BASE_BIN:-}" ] && lat_base "$c"
+            lat_this "$c"
+        fi
+    done
 done
 quantile() { # FILE P: the P-quantile of the first column (µs from the write() call)
     sort -g -k1,1 "$1" | awk -v p="$2" '{ v[NR] = $1 }
@@ -163,21 +184,31 @@ pooled() { # FILE LABEL: p50/p99/max of both columns over every round
                       l, n, c == 1 ? "call (upper bound)" : "return (lower bound)", v[i50], v[i99], v[n] }'
     done
 }
-cat "$tmp"/lat.after.* >"$tmp/lat.after"
-cat "$tmp"/lat.floor.* >"$tmp/lat.floor"
-[ -n "${BASE_BIN:-}" ] && cat "$tmp"/lat.before.* >"$tmp/lat.before"
-if [ "$ROUNDS" -gt 1 ]; then
-    echo "pooled over the $ROUNDS rounds:"
-    pooled "$tmp/lat.after" "this build"
-    [ -n "${BASE_BIN:-}" ] && pooled "$tmp/lat.before" "BASE_BIN"
-    pooled "$tmp/lat.floor" "the floor"
-fi
-# The floor runs the same path with nothing in between, in the same rounds: what the daemon
-# adds to it is its own cost, apart from the machine's speed at the time (benches/PERFORMANCE.md).
-echo "the daemon against the floor, µs from the write() call:"
-for r in $(seq "$ROUNDS"); do
-    [ "$ROUNDS" -gt 1 ] && over_floor "  round $r" "$tmp/lat.after.$r" "$tmp/lat.floor.$r"
+for c in $CLIENTS; do
+    case $c in
+        poll) what="line readable on the socket (client polling from CPU $POLL_CPU)" ;;
+        *) what="line read by a client asleep on the socket (same core)" ;;
+    esac
+    cat "$tmp"/lat.after."$c".* >"$tmp/lat.after.$c"
+    cat "$tmp"/lat.floor."$c".* >"$tmp/lat.floor.$c"
+    [ -n "${BASE_BIN:-}" ] && cat "$tmp"/lat.before."$c".* >"$tmp/lat.before.$c"
+    echo "-- $what"
+    if [ "$ROUNDS" -gt 1 ]; then
+        echo "pooled over the $ROUNDS rounds:"
+        pooled "$tmp/lat.after.$c" "this build"
+        [ -n "${BASE_BIN:-}" ] && pooled "$tmp/lat.before.$c" "BASE_BIN"
+        pooled "$tmp/lat.floor.$c" "the floor"
+    fi
+    # The floor runs the same path with nothing in between, in the same rounds: what the daemon
+    # adds to it is its own cost, apart from the machine's speed at the time
+    # (benches/PERFORMANCE.md).
+    echo "the daemon against the floor, µs from the write() call:"
+    for r in $(seq "$ROUNDS"); do
+        [ "$ROUNDS" -gt 1 ] &&
+            over_floor "  round $r" "$tmp/lat.after.$c.$r" "$tmp/lat.floor.$c.$r"
+    done
+    over_floor "  this build, all rounds" "$tmp/lat.after.$c" "$tmp/lat.floor.$c"
+    [ -n "${BASE_BIN:-}" ] &&
+        over_floor "  BASE_BIN, all rounds" "$tmp/lat.before.$c" "$tmp/lat.floor.$c"
 done
-over_floor "  this build, all rounds" "$tmp/lat.after" "$tmp/lat.floor"
-[ -n "${BASE_BIN:-}" ] && over_floor "  BASE_BIN, all rounds" "$tmp/lat.before" "$tmp/lat.floor"
 echo "load after: $(cut -d' ' -f1-3 /proc/loadavg)"

@@ -1,0 +1,125 @@
+//! The socket client of the latency benchmarks (`bench_latency`, `bench_latency_floor`): reads
+//! lines from a UNIX stream socket and notes when each one was read.
+//!
+//! Two ways, by `BENCH_CLIENT_CPU`:
+//! - unset: a blocking read on the benchmark's own core (what a client that sleeps on the
+//!   socket sees: the line's latency plus the client's own wake-up, on the daemon's core);
+//! - `BENCH_CLIENT_CPU=N`: the client moves itself to CPU N and polls the socket without
+//!   sleeping, at the lowest priority (`SCHED_IDLE`, so anything else on that CPU, the pty's
+//!   worker say, runs first). It then sees a line within about a microsecond of its becoming
+//!   readable, and the daemon's write wakes nobody: the time to "readable on the socket" (the
+//!   issue's end point), without the client's wake-up.
+
+use std::io::{ErrorKind, Read};
+use std::os::unix::net::UnixStream;
+use std::time::{Duration, Instant};
+
+/// How the client waits for the socket (see the module's doc).
+#[derive(Debug, Clone, Copy)]
+pub enum ClientWait {
+    Blocking,
+    Polling { cpu: usize },
+}
+
+impl ClientWait {
+    /// From `BENCH_CLIENT_CPU`.
+    pub fn from_env() -> ClientWait {
+        match std::env::var("BENCH_CLIENT_CPU") {
+            Ok(s) => ClientWait::Polling {
+                cpu: s.parse().expect("BENCH_CLIENT_CPU: a CPU number"),
+            },
+            Err(_) => ClientWait::Blocking,
+        }
+    }
+
+    /// For the benchmarks' output.
+    pub fn describe(self) -> String {
+        match self {
+            ClientWait::Blocking => "client sleeping on the socket, same core".into(),
+            ClientWait::Polling { cpu } => format!("client polling the socket on CPU {cpu}"),
+        }
+    }
+}
+
+/// The calling thread's CPU time so far (user + system), seconds: what a polling client spent
+/// spinning, to leave out of the harness's CPU per read.
+#[allow(dead_code)] // bench_latency_floor prints no CPU figures
+pub fn thread_cpu_s() -> f64 {
+    // SAFETY: getrusage fills the struct given.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut ru) };
+    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    tv(ru.ru_utime) + tv(ru.ru_stime)
+}
+
+/// Moves the calling thread to `cpu` at `SCHED_IDLE`.
+fn poll_from(cpu: usize) {
+    // SAFETY: a zeroed cpu_set_t filled with CPU_SET, and sched_* on this thread (pid 0).
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        let r = libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+        assert_eq!(
+            r,
+            0,
+            "BENCH_CLIENT_CPU={cpu}: {}",
+            std::io::Error::last_os_error()
+        );
+        let param = libc::sched_param { sched_priority: 0 };
+        let r = libc::sched_setscheduler(0, libc::SCHED_IDLE, &param);
+        assert_eq!(r, 0, "SCHED_IDLE: {}", std::io::Error::last_os_error());
+    }
+}
+
+/// Reads `stream` until end of file, an error, `idle` without a byte, or `stop` returning
+/// true, calling `on_line(line, read_at)` for every whole line (without its newline). A line
+/// is stamped when the read that completed it returned.
+pub fn read_lines(
+    mut stream: UnixStream,
+    wait: ClientWait,
+    idle: Duration,
+    mut on_line: impl FnMut(&[u8], Instant) -> bool,
+) {
+    match wait {
+        ClientWait::Blocking => stream.set_read_timeout(Some(idle)).unwrap(),
+        ClientWait::Polling { cpu } => {
+            poll_from(cpu);
+            stream.set_nonblocking(true).unwrap();
+        }
+    }
+    let mut buf = vec![0u8; 1 << 16];
+    let mut have = 0usize;
+    let mut last_byte = Instant::now();
+    loop {
+        if have == buf.len() {
+            buf.resize(2 * buf.len(), 0);
+        }
+        let n = match stream.read(&mut buf[have..]) {
+            Ok(0) => return,
+            Ok(n) => n,
+            Err(e) if e.kind() == ErrorKind::WouldBlock => {
+                if last_byte.elapsed() > idle {
+                    return;
+                }
+                std::hint::spin_loop();
+                continue;
+            }
+            Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+            Err(_) => return,
+        };
+        let at = Instant::now();
+        last_byte = at;
+        let end = have + n;
+        let mut start = 0;
+        for i in have..end {
+            if buf[i] == b'\n' {
+                if on_line(&buf[start..i], at) {
+                    return;
+                }
+                start = i + 1;
+            }
+        }
+        buf.copy_within(start..end, 0);
+        have = end - start;
+    }
+}
