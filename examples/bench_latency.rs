@@ -335,6 +335,7 @@ hypotheses = {n_f}
     // The client: connects as soon as the socket exists, notes when each DIST line is read.
     let dists = Arc::new(Mutex::new(Vec::with_capacity(reads + 2 * WARMUP)));
     let wait = line_client::ClientWait::from_env();
+    let burner = line_client::burn_from_env();
     let client = {
         let dists = dists.clone();
         let sock = sock.clone();
@@ -476,10 +477,12 @@ hypotheses = {n_f}
         percentile(&write_call, 0.5),
         percentile(&write_call, 0.99),
     );
-    // A polling client spins on another CPU: its time is not the harness's share of this core.
+    // A polling client, or a burner, spins on another CPU: its time is not the harness's
+    // share of this core.
+    let burnt_s = burner.map_or(0.0, |b| f64::from_bits(b.load(Ordering::Relaxed)));
     let harness_cpu_s = match wait {
-        line_client::ClientWait::Blocking => self_cpu_s(),
-        line_client::ClientWait::Polling { .. } => self_cpu_s() - client_cpu_s,
+        line_client::ClientWait::Blocking => self_cpu_s() - burnt_s,
+        line_client::ClientWait::Polling { .. } => self_cpu_s() - client_cpu_s - burnt_s,
     };
     if let Some(cpu) = daemon_cpu_s {
         println!(

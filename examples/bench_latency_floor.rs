@@ -174,6 +174,7 @@ fn main() {
     };
     let total = writes + WARMUP;
     let wait = line_client::ClientWait::from_env();
+    let _burner = line_client::burn_from_env();
     let reader = std::thread::spawn(move || {
         let mut at = Vec::with_capacity(total);
         line_client::read_lines(stream, wait, Duration::from_secs(10), |_, t| {

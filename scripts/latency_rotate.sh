@@ -4,7 +4,8 @@
 # drifts by tens of percent within minutes, so back-to-back runs would compare periods). Prints
 # each run's figures and, per side, the pooled percentiles of the latency from the write() call
 # and the mean CPU per read of the daemon and of the harness; with a PROG=bench_latency_floor
-# side, what each other side adds to the floor at p50 and p99.
+# side, what each other side adds to the floor at p50 and p99 (the first floor side: give the
+# floor with the same client as the sides it is compared to).
 #
 # Usage: scripts/latency_rotate.sh SIDE... where a SIDE is LABEL or LABEL:ASSIGNMENTS, the
 # assignments separated by commas: environment for bench_latency (BENCH_KEEP_WARM_US=1000,
@@ -12,11 +13,13 @@
 # PROG=bench_latency_floor (the trivial relay instead of a daemon). Examples:
 #   scripts/latency_rotate.sh off:BENCH_KEEP_WARM_US=0 on:BENCH_KEEP_WARM_US=1000
 #   scripts/latency_rotate.sh now base:BIN=/tmp/m6e-old floor:PROG=bench_latency_floor
+#   scripts/latency_rotate.sh sleep poll:BENCH_CLIENT_CPU=0 floor:PROG=bench_latency_floor \
+#       floorpoll:PROG=bench_latency_floor,BENCH_CLIENT_CPU=0   # the two clients (line_client.rs)
 # LATENCY_ROUNDS (default 4) rounds of LATENCY_READS (default 2000) reads per side, pinned to
 # BENCH_CPU (default 1) when taskset is there. Not a CI step: about (READS / 170 + 3) s per run.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-[ $# -ge 1 ] || { sed -n '2,16p' "$0" >&2; exit 2; }
+[ $# -ge 1 ] || { sed -n '2,18p' "$0" >&2; exit 2; }
 rounds=${LATENCY_ROUNDS:-4}
 reads=${LATENCY_READS:-2000}
 cpu=${BENCH_CPU:-1}
@@ -64,10 +67,14 @@ for r in $(seq 0 $((rounds - 1))); do
     done
 done
 echo "pooled over $rounds rounds, µs from the write() call:"
-floor=""
-for s in "${sides[@]}"; do
-    [[ $s == *PROG=bench_latency_floor* ]] && [ -z "$floor" ] && floor=${s%%:*}
-done
+client_of() { # SIDE: its client's settings (the floor a side is compared to must share them)
+    local IFS=, a out=""
+    for a in ${1#*:}; do
+        case $a in BENCH_CLIENT_CPU=* | BENCH_BURN_CPU=*) out+="$a;" ;; esac
+    done
+    [[ $1 == *:* ]] || out=""
+    echo "$out"
+}
 for s in "${sides[@]}"; do
     label=${s%%:*}
     sort -g -k1,1 "$tmp/lat.$label" | awk -v l="$label" '
@@ -80,19 +87,23 @@ for s in "${sides[@]}"; do
     fi
     echo
 done
-# What each side adds to the floor (the same path with nothing in between, same rounds): its
-# own cost, apart from the machine's speed at the time.
-if [ -n "$floor" ]; then
-    q() { # FILE P: the P-quantile of the first column
-        sort -g -k1,1 "$1" | awk -v p="$2" '{ v[NR] = $1 } END { print v[int((NR - 1) * p + 0.5) + 1] }'
-    }
+# What each side adds to the floor (the same path with nothing in between, same rounds, with
+# the same client): its own cost, apart from the machine's speed at the time.
+q() { # FILE P: the P-quantile of the first column
+    sort -g -k1,1 "$1" | awk -v p="$2" '{ v[NR] = $1 } END { print v[int((NR - 1) * p + 0.5) + 1] }'
+}
+for s in "${sides[@]}"; do
+    [[ $s == *PROG=bench_latency_floor* ]] && continue
+    label=${s%%:*}
+    floor=""
+    for f in "${sides[@]}"; do
+        [[ $f == *PROG=bench_latency_floor* ]] && [ -z "$floor" ] &&
+            [ "$(client_of "$f")" = "$(client_of "$s")" ] && floor=${f%%:*}
+    done
+    [ -n "$floor" ] || continue
     f50=$(q "$tmp/lat.$floor" 0.5)
     f99=$(q "$tmp/lat.$floor" 0.99)
-    for s in "${sides[@]}"; do
-        label=${s%%:*}
-        [ "$label" = "$floor" ] && continue
-        awk -v l="$label" -v a="$(q "$tmp/lat.$label" 0.5)" -v b="$(q "$tmp/lat.$label" 0.99)" \
-            -v f50="$f50" -v f99="$f99" \
-            'BEGIN { printf "%-10s over the floor: p50 %+.0f µs, p99 %+.0f µs\n", l, a - f50, b - f99 }'
-    done
-fi
+    awk -v l="$label" -v f="$floor" -v a="$(q "$tmp/lat.$label" 0.5)" -v b="$(q "$tmp/lat.$label" 0.99)" \
+        -v f50="$f50" -v f99="$f99" \
+        'BEGIN { printf "%-10s over %s: p50 %+.0f µs, p99 %+.0f µs\n", l, f, a - f50, b - f99 }'
+done

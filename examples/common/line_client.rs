@@ -12,6 +12,8 @@
 
 use std::io::{ErrorKind, Read};
 use std::os::unix::net::UnixStream;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// How the client waits for the socket (see the module's doc).
@@ -34,22 +36,48 @@ impl ClientWait {
 
     /// For the benchmarks' output.
     pub fn describe(self) -> String {
-        match self {
+        let client = match self {
             ClientWait::Blocking => "client sleeping on the socket, same core".into(),
             ClientWait::Polling { cpu } => format!("client polling the socket on CPU {cpu}"),
+        };
+        match std::env::var("BENCH_BURN_CPU") {
+            Ok(cpu) => format!("{client}; CPU {cpu} kept busy by a burner"),
+            Err(_) => client,
         }
     }
 }
 
 /// The calling thread's CPU time so far (user + system), seconds: what a polling client spent
 /// spinning, to leave out of the harness's CPU per read.
-#[allow(dead_code)] // bench_latency_floor prints no CPU figures
 pub fn thread_cpu_s() -> f64 {
     // SAFETY: getrusage fills the struct given.
     let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
     unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut ru) };
     let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
     tv(ru.ru_utime) + tv(ru.ru_stime)
+}
+
+/// `BENCH_BURN_CPU=N`: a thread that spins on CPU N at `SCHED_IDLE` for the whole run and does
+/// nothing else. A control for the polling client: it keeps the other CPU just as busy, with
+/// the client asleep on the daemon's core, so that what the polling client changes by keeping
+/// a CPU busy is told apart from what it changes by not sleeping.
+/// Returns the burner's CPU time so far (seconds, as `f64` bits, updated every few ms), to
+/// leave out of the harness's CPU per read.
+pub fn burn_from_env() -> Option<Arc<AtomicU64>> {
+    let s = std::env::var("BENCH_BURN_CPU").ok()?;
+    let cpu: usize = s.parse().expect("BENCH_BURN_CPU: a CPU number");
+    let spent = Arc::new(AtomicU64::new(0));
+    let out = spent.clone();
+    std::thread::spawn(move || {
+        poll_from(cpu);
+        loop {
+            for _ in 0..1 << 16 {
+                std::hint::spin_loop();
+            }
+            spent.store(thread_cpu_s().to_bits(), Ordering::Relaxed);
+        }
+    });
+    Some(out)
 }
 
 /// Moves the calling thread to `cpu` at `SCHED_IDLE`.
