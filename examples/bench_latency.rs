@@ -20,6 +20,8 @@
 //! `BENCH_KEEP_WARM_US` the daemon's `serial.keep_warm_us` (0: no rehearsals), `BENCH_PREFETCH`
 //! its `serial.prefetch` (`true` or `false`).
 
+#[path = "common/cpu_time.rs"]
+mod cpu_time;
 #[path = "common/latency_append.rs"]
 mod latency_append;
 #[path = "common/line_client.rs"]
@@ -196,27 +198,6 @@ fn dump(path: &str, frames: &[Instant], dists: &[Instant]) {
     std::fs::write(path, out).expect("writing BENCH_LATENCY_DUMP");
 }
 
-/// User + system CPU time of process `pid` so far (from /proc, in clock ticks), seconds.
-fn proc_cpu_s(pid: u32) -> Option<f64> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    // Fields after the command name (which is in parentheses and may hold spaces).
-    let rest = &stat[stat.rfind(')')? + 2..];
-    let f: Vec<&str> = rest.split(' ').collect();
-    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
-    // SAFETY: sysconf has no preconditions.
-    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
-    Some(ticks / hz)
-}
-
-/// This process's CPU time so far (the fake module and the client), seconds.
-fn self_cpu_s() -> f64 {
-    // SAFETY: getrusage fills the struct given.
-    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
-    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut ru) };
-    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-    tv(ru.ru_utime) + tv(ru.ru_stime)
-}
-
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
     sorted[i]
@@ -356,7 +337,7 @@ hypotheses = {n_f}
                 }
                 false
             });
-            line_client::thread_cpu_s()
+            cpu_time::thread_cpu_s()
         })
     };
 
@@ -395,7 +376,7 @@ hypotheses = {n_f}
                 .map(|l| l["VmHWM:".len()..].trim().to_string())
         })
         .unwrap_or_else(|| "unknown".into());
-    let daemon_cpu_s = proc_cpu_s(child.id());
+    let daemon_cpu_s = cpu_time::proc_cpu_s(child.id());
     let dists_so_far = dists.lock().unwrap().len();
     // SAFETY: kill on the child's own pid.
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
@@ -481,8 +462,8 @@ hypotheses = {n_f}
     // share of this core.
     let burnt_s = burner.map_or(0.0, |b| f64::from_bits(b.load(Ordering::Relaxed)));
     let harness_cpu_s = match wait {
-        line_client::ClientWait::Blocking => self_cpu_s() - burnt_s,
-        line_client::ClientWait::Polling { .. } => self_cpu_s() - client_cpu_s - burnt_s,
+        line_client::ClientWait::Blocking => cpu_time::self_cpu_s() - burnt_s,
+        line_client::ClientWait::Polling { .. } => cpu_time::self_cpu_s() - client_cpu_s - burnt_s,
     };
     if let Some(cpu) = daemon_cpu_s {
         println!(

@@ -11,6 +11,8 @@
 //! tokio-serial on a current-thread runtime instead (what the runtime's dispatch adds);
 //! `BENCH_LATENCY_APPEND=FILE` appends each write's two latencies (µs) to FILE.
 
+#[path = "common/cpu_time.rs"]
+mod cpu_time;
 #[path = "common/latency_append.rs"]
 mod latency_append;
 #[path = "common/line_client.rs"]
@@ -197,6 +199,8 @@ fn main() {
         sent.push((call, Instant::now()));
     }
     let got = reader.join().unwrap();
+    // The relay's CPU per line (to set against the daemon's in bench_latency), before it exits.
+    let relay_cpu_s = cpu_time::proc_cpu_s(child.id());
     let _ = child.kill();
     let _ = child.wait();
     assert_eq!(got.len(), sent.len(), "every write gives one line");
@@ -234,4 +238,11 @@ fn main() {
         percentile(&ret, 0.99),
         wait.describe(),
     );
+    if let Some(cpu) = relay_cpu_s {
+        println!(
+            "CPU per line (whole run, {} lines): relay {:.1} µs",
+            got.len(),
+            cpu / got.len() as f64 * 1e6
+        );
+    }
 }

@@ -53,12 +53,16 @@ run_side() { # SIDE ROUND
     env "${envs[@]}" BENCH_LATENCY_APPEND="$tmp/lat.$label" "${pin[@]}" \
         "target/release/examples/$prog" "${args[@]}" >"$tmp/out" 2>"$tmp/err" ||
         { cat "$tmp/err" >&2; exit 1; }
-    local line cpu_line
+    local line cpu_line relay_line
     line=$(grep -m1 -o 'p50 [0-9]* µs, p99 [0-9]* µs, max [0-9]* µs' "$tmp/out" || true)
     cpu_line=$(grep -m1 -o 'daemon [0-9.]* µs, this harness (fake module + client) [0-9.]* µs' "$tmp/out" || true)
-    echo "round $2, $label: $line${cpu_line:+; CPU per read: $cpu_line}"
+    relay_line=$(grep -m1 -o 'relay [0-9.]* µs' "$tmp/out" || true)
+    echo "round $2, $label: $line${cpu_line:+; CPU per read: $cpu_line}${relay_line:+; CPU per line: $relay_line}"
     if [ -n "$cpu_line" ]; then
         echo "$cpu_line" | grep -o '[0-9.]* µs' | tr -d ' µs' | paste -sd' ' >>"$tmp/cpu.$label"
+    fi
+    if [ -n "$relay_line" ]; then
+        echo "$relay_line" | grep -o '[0-9.]*' >>"$tmp/relay.$label"
     fi
 }
 for r in $(seq 0 $((rounds - 1))); do
@@ -84,6 +88,9 @@ for s in "${sides[@]}"; do
               q(0.1), q(0.5), q(0.9), q(0.99), q(0.999), v[NR] }'
     if [ -f "$tmp/cpu.$label" ]; then
         awk '{ d += $1; h += $2 } END { printf "; CPU per read: daemon %.1f, harness %.1f", d / NR, h / NR }' "$tmp/cpu.$label"
+    fi
+    if [ -f "$tmp/relay.$label" ]; then
+        awk '{ r += $1 } END { printf "; CPU per line: relay %.1f", r / NR }' "$tmp/relay.$label"
     fi
     echo
 done

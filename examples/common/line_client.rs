@@ -47,16 +47,6 @@ impl ClientWait {
     }
 }
 
-/// The calling thread's CPU time so far (user + system), seconds: what a polling client spent
-/// spinning, to leave out of the harness's CPU per read.
-pub fn thread_cpu_s() -> f64 {
-    // SAFETY: getrusage fills the struct given.
-    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
-    unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut ru) };
-    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-    tv(ru.ru_utime) + tv(ru.ru_stime)
-}
-
 /// `BENCH_BURN_CPU=N`: a thread that spins on CPU N at `SCHED_IDLE` for the whole run and does
 /// nothing else. A control for the polling client: it keeps the other CPU just as busy, with
 /// the client asleep on the daemon's core, so that what the polling client changes by keeping
@@ -74,7 +64,7 @@ pub fn burn_from_env() -> Option<Arc<AtomicU64>> {
             for _ in 0..1 << 16 {
                 std::hint::spin_loop();
             }
-            spent.store(thread_cpu_s().to_bits(), Ordering::Relaxed);
+            spent.store(super::cpu_time::thread_cpu_s().to_bits(), Ordering::Relaxed);
         }
     });
     Some(out)
