@@ -18,7 +18,9 @@
 //! `BENCH_LATENCY_APPEND=FILE` appends each timed read's two latencies (µs) to FILE;
 //! `BENCH_FAKE_NICE` (default 19) is the fake module's nice value (see `main`), `BENCH_NF` n_f,
 //! `BENCH_KEEP_WARM_US` the daemon's `serial.keep_warm_us` (0: no rehearsals), `BENCH_PREFETCH`
-//! its `serial.prefetch` (`true` or `false`).
+//! its `serial.prefetch` (`true` or `false`); `BENCH_CLIENT_CPU=N` a client polling the socket
+//! from CPU N (the line when it is readable) instead of one asleep on this core, and
+//! `BENCH_BURN_CPU=N` a spinner alone on CPU N (`common/line_client.rs`).
 
 #[path = "common/cpu_time.rs"]
 mod cpu_time;
@@ -460,7 +462,9 @@ hypotheses = {n_f}
     );
     // A polling client, or a burner, spins on another CPU: its time is not the harness's
     // share of this core.
-    let burnt_s = burner.map_or(0.0, |b| f64::from_bits(b.load(Ordering::Relaxed)));
+    let burnt_s = burner
+        .as_ref()
+        .map_or(0.0, |b| f64::from_bits(b.load(Ordering::Relaxed)));
     let harness_cpu_s = match wait {
         line_client::ClientWait::Blocking => cpu_time::self_cpu_s() - burnt_s,
         line_client::ClientWait::Polling { .. } => cpu_time::self_cpu_s() - client_cpu_s - burnt_s,
@@ -471,10 +475,9 @@ hypotheses = {n_f}
              module + client) {:.1} µs: on one core the harness's share is part of the latency{}",
             cpu / dists_so_far as f64 * 1e6,
             harness_cpu_s / dists_so_far as f64 * 1e6,
-            match wait {
-                line_client::ClientWait::Blocking => "",
-                line_client::ClientWait::Polling { .. } =>
-                    " (the polling client's spinning not counted)",
+            match (wait, burner.is_some()) {
+                (line_client::ClientWait::Blocking, false) => "",
+                _ => " (the spinning on the other CPU not counted)",
             }
         );
     }

@@ -9,7 +9,8 @@
 //! `bench_latency` to compare. Prints p50 / p99 / max, from the write() call (as
 //! `bench_latency`'s judged figure) and from its return. `FLOOR_RELAY=tokio` relays through
 //! tokio-serial on a current-thread runtime instead (what the runtime's dispatch adds);
-//! `BENCH_LATENCY_APPEND=FILE` appends each write's two latencies (µs) to FILE.
+//! `BENCH_LATENCY_APPEND=FILE` appends each write's two latencies (µs) to FILE;
+//! `BENCH_CLIENT_CPU` and `BENCH_BURN_CPU` as for `bench_latency` (`common/line_client.rs`).
 
 #[path = "common/cpu_time.rs"]
 mod cpu_time;

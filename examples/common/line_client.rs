@@ -80,7 +80,7 @@ fn poll_from(cpu: usize) {
         assert_eq!(
             r,
             0,
-            "BENCH_CLIENT_CPU={cpu}: {}",
+            "moving to CPU {cpu}: {}",
             std::io::Error::last_os_error()
         );
         let param = libc::sched_param { sched_priority: 0 };
@@ -89,9 +89,9 @@ fn poll_from(cpu: usize) {
     }
 }
 
-/// Reads `stream` until end of file, an error, `idle` without a byte, or `stop` returning
-/// true, calling `on_line(line, read_at)` for every whole line (without its newline). A line
-/// is stamped when the read that completed it returned.
+/// Reads `stream` until end of file, an error, or `idle` without a byte, calling
+/// `on_line(line, read_at)` for every whole line (without its newline) until it returns true.
+/// A line is stamped when the read that completed it returned.
 pub fn read_lines(
     mut stream: UnixStream,
     wait: ClientWait,
