@@ -149,8 +149,10 @@ lat_floor() { # MODE
 for r in $(seq "$ROUNDS"); do
     [ "$ROUNDS" -gt 1 ] && echo "round $r of $ROUNDS"
     # Which runs first changes from round to round: within a round, later runs were seen to
-    # fare differently from the first.
-    for c in $CLIENTS; do
+    # fare differently from the first. The clients' order too: reversed in even rounds.
+    order=$CLIENTS
+    [ $((r % 2)) = 0 ] && order=$(echo "$CLIENTS" | tr ' ' '\n' | tac | paste -sd' ')
+    for c in $order; do
         if [ $((r % 2)) = 1 ]; then
             lat_this "$c"
             [ -n "${BASE_BIN:-}" ] && lat_base "$c"
