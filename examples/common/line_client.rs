@@ -6,8 +6,9 @@
 //!   socket sees: the line's latency plus the client's own wake-up, on the daemon's core);
 //! - `BENCH_CLIENT_CPU=N`: the client moves itself to CPU N and polls the socket without
 //!   sleeping, at the lowest priority (`SCHED_IDLE`, so anything else on that CPU, the pty's
-//!   worker say, runs first). It then sees a line within about a microsecond of its becoming
-//!   readable, and the daemon's write wakes nobody: the time to "readable on the socket" (the
+//!   worker say, runs first). It then sees a line within one poll of its becoming readable
+//!   (a non-blocking read that finds nothing and the clock: 0.33 µs here, measured with a C
+//!   loop of a million), and the daemon's write wakes nobody: the time to "readable on the socket" (the
 //!   issue's end point), without the client's wake-up.
 
 use std::io::{ErrorKind, Read};
@@ -59,7 +60,7 @@ pub fn burn_from_env() -> Option<Arc<AtomicU64>> {
     let spent = Arc::new(AtomicU64::new(0));
     let out = spent.clone();
     std::thread::spawn(move || {
-        poll_from(cpu);
+        move_to_idle_on(cpu);
         loop {
             for _ in 0..1 << 16 {
                 std::hint::spin_loop();
@@ -71,7 +72,7 @@ pub fn burn_from_env() -> Option<Arc<AtomicU64>> {
 }
 
 /// Moves the calling thread to `cpu` at `SCHED_IDLE`.
-fn poll_from(cpu: usize) {
+fn move_to_idle_on(cpu: usize) {
     // SAFETY: a zeroed cpu_set_t filled with CPU_SET, and sched_* on this thread (pid 0).
     unsafe {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
@@ -101,7 +102,7 @@ pub fn read_lines(
     match wait {
         ClientWait::Blocking => stream.set_read_timeout(Some(idle)).unwrap(),
         ClientWait::Polling { cpu } => {
-            poll_from(cpu);
+            move_to_idle_on(cpu);
             stream.set_nonblocking(true).unwrap();
         }
     }
