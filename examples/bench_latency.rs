@@ -18,7 +18,8 @@
 //! `BENCH_LATENCY_APPEND=FILE` appends each timed read's two latencies (µs) to FILE;
 //! `BENCH_FAKE_NICE` (default 19) is the fake module's nice value (see `main`), `BENCH_NF` n_f,
 //! `BENCH_KEEP_WARM_US` the daemon's `serial.keep_warm_us` (0: no rehearsals), `BENCH_PREFETCH`
-//! its `serial.prefetch` (`true` or `false`); `BENCH_CLIENT_CPU=N` a client polling the socket
+//! its `serial.prefetch` (`true` or `false`), `BENCH_CPU_LATENCY_US` its `serial.cpu_latency_us`
+//! (unset: none); `BENCH_CLIENT_CPU=N` a client polling the socket
 //! from CPU N (the line when it is readable) instead of one asleep on this core, and
 //! `BENCH_BURN_CPU=N` a spinner alone on CPU N (`common/line_client.rs`).
 
@@ -241,6 +242,10 @@ async fn main() {
     let prefetch = std::env::var("BENCH_PREFETCH")
         .map(|on| format!("prefetch = {on}"))
         .unwrap_or_default();
+    // BENCH_CPU_LATENCY_US: the daemon's serial.cpu_latency_us (unset: no request).
+    let cpu_latency = std::env::var("BENCH_CPU_LATENCY_US")
+        .map(|us| format!("cpu_latency_us = {us}"))
+        .unwrap_or_default();
     let cfg = dir.path().join("m6e-track.toml");
     std::fs::write(
         &cfg,
@@ -251,6 +256,7 @@ port = "{port}"
 baud = 115200
 {keep_warm}
 {prefetch}
+{cpu_latency}
 [reader]
 region = "EU3"
 power_dbm = 27.0
@@ -443,12 +449,15 @@ hypotheses = {n_f}
         "added latency, tag frame's last byte into the pty -> DIST line read on the socket \
          (n_f = {n_f}, {rate:.0} reads/s, {} reads timed after {WARMUP} warm-up): \
          p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs, from the fake's write() call (upper bound; \
-         fake at nice {fake_nice}; {})",
+         fake at nice {fake_nice}; {}{})",
         from_call.len(),
         percentile(&from_call, 0.5),
         percentile(&from_call, 0.99),
         from_call.last().unwrap(),
         wait.describe(),
+        std::env::var("BENCH_CPU_LATENCY_US")
+            .map(|us| format!("; the daemon holding the CPUs' wake-up latency at {us} µs"))
+            .unwrap_or_default(),
     );
     println!(
         "  from the write()'s return (lower bound): p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; \

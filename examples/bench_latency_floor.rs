@@ -10,7 +10,9 @@
 //! `bench_latency`'s judged figure) and from its return. `FLOOR_RELAY=tokio` relays through
 //! tokio-serial on a current-thread runtime instead (what the runtime's dispatch adds);
 //! `BENCH_LATENCY_APPEND=FILE` appends each write's two latencies (µs) to FILE;
-//! `BENCH_CLIENT_CPU` and `BENCH_BURN_CPU` as for `bench_latency` (`common/line_client.rs`).
+//! `BENCH_CLIENT_CPU` and `BENCH_BURN_CPU` as for `bench_latency` (`common/line_client.rs`);
+//! `BENCH_CPU_LATENCY_US=N` holds the CPUs' wake-up latency at N µs for the run, as the daemon
+//! does with `serial.cpu_latency_us` (`m6e_track::cpu_latency`).
 
 #[path = "common/cpu_time.rs"]
 mod cpu_time;
@@ -176,6 +178,11 @@ fn main() {
         }
     };
     let total = writes + WARMUP;
+    // The daemon's request, made here for the relay (the kernel's limit is for every CPU).
+    let cpu_latency = std::env::var("BENCH_CPU_LATENCY_US").ok().map(|us| {
+        let us = us.parse().expect("BENCH_CPU_LATENCY_US: microseconds");
+        m6e_track::cpu_latency::CpuLatencyRequest::hold(us).unwrap_or_else(|e| panic!("{e}"))
+    });
     let wait = line_client::ClientWait::from_env();
     let _burner = line_client::burn_from_env();
     let reader = std::thread::spawn(move || {
@@ -230,7 +237,7 @@ fn main() {
     println!(
         "floor{}: pty write -> relay process -> UNIX socket line read ({writes} writes at \
          {rate:.0}/s): p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs from the write() call (as \
-         bench_latency's upper bound); from its return p50 {:.0} µs, p99 {:.0} µs; {}",
+         bench_latency's upper bound); from its return p50 {:.0} µs, p99 {:.0} µs; {}{}",
         if tokio_relay { " (tokio relay)" } else { "" },
         percentile(&call, 0.5),
         percentile(&call, 0.99),
@@ -238,6 +245,10 @@ fn main() {
         percentile(&ret, 0.5),
         percentile(&ret, 0.99),
         wait.describe(),
+        cpu_latency.as_ref().map_or(String::new(), |held| format!(
+            "; the CPUs' wake-up latency held at {} µs",
+            held.latency_us()
+        )),
     );
     if let Some(cpu) = relay_cpu_s {
         println!(

@@ -18,12 +18,15 @@
 #     p50 and p99, per round and pooled (the daemon's own cost, apart from the machine's speed
 #     at the time, which moves the floor by 2x within an hour here), each with two clients:
 #     one polling the socket from the other CPU (when the line is readable, the figure the
-#     target is judged on) and one asleep on the daemon's core (LATENCY_CLIENTS to pick).
+#     target is judged on) and one asleep on the daemon's core (LATENCY_CLIENTS to pick, by
+#     default "poll pollq sleep").
 #     The fake module, the daemon and the sleeping client share LATENCY_CPUS (default: the
 #     same one core; e.g. LATENCY_CPUS=0,1 to let the daemon run beside the other two); with
 #     LATENCY_ROUNDS=k (and BASE_BIN) the reads are split into k alternating rounds of each
 #     binary; the fake module runs at nice BENCH_FAKE_NICE (default 19: it stands for the
-#     reader, which does not share the daemon's core);
+#     reader, which does not share the daemon's core); a mode ending in q (pollq, sleepq) runs
+#     the daemon with serial.cpu_latency_us = 0 and the floor's relay with the same request
+#     (the CPUs' wake-up latency held at 0 µs: idle CPUs poll, m6e_track::cpu_latency);
 #   - a read's path (reads stage, pipeline, JSON, socket write) replayed record by record hot,
 #     with the caches overwritten before each, and asleep 5.9 ms before each, by stage
 #     (bench_cold).
@@ -116,16 +119,25 @@ echo "== added latency (live daemon on a pty, socket client)"
 # Each round runs with both clients (LATENCY_CLIENTS, default "poll sleep"): "poll" notes the
 # line the moment it is readable on the socket (the issue's end point: a client polling from
 # the other CPU, LATENCY_POLL_CPU, so the daemon's write wakes nobody); "sleep" is a client
-# asleep on the socket on the daemon's core, whose own wake-up is then in the figure too.
+# asleep on the socket on the daemon's core, whose own wake-up is then in the figure too;
+# "pollq" and "sleepq" the same with the daemon (and the floor) holding the CPUs' wake-up
+# latency at 0 µs (serial.cpu_latency_us = 0).
 ROUNDS=${LATENCY_ROUNDS:-1}
-CLIENTS=${LATENCY_CLIENTS:-poll sleep}
+CLIENTS=${LATENCY_CLIENTS:-poll pollq sleep}
 POLL_CPU=${LATENCY_POLL_CPU:-$((CPU == 0 ? 1 : 0))}
 if [ "$(nproc)" -lt 2 ] && [[ $CLIENTS == *poll* ]]; then
     echo "one CPU only: no polling client"
-    CLIENTS=sleep
+    CLIENTS=$(echo "$CLIENTS" | tr ' ' '\n' | grep -v '^poll' | paste -sd' ')
 fi
-client_env() { # MODE: env's arguments for that client (BENCH_CLIENT_CPU: see line_client.rs)
-    if [ "$1" = poll ]; then CE=("BENCH_CLIENT_CPU=$POLL_CPU"); else CE=(-u BENCH_CLIENT_CPU); fi
+client_env() { # MODE: env's arguments for it (BENCH_CLIENT_CPU: see line_client.rs)
+    case $1 in
+        poll*) CE=("BENCH_CLIENT_CPU=$POLL_CPU") ;;
+        *) CE=(-u BENCH_CLIENT_CPU) ;;
+    esac
+    case $1 in
+        *q) CE+=(BENCH_CPU_LATENCY_US=0) ;;
+        *) CE+=(-u BENCH_CPU_LATENCY_US) ;;
+    esac
 }
 lat_this() { # MODE
     client_env "$1"
@@ -188,9 +200,10 @@ pooled() { # FILE LABEL: p50/p99/max of both columns over every round
 }
 for c in $CLIENTS; do
     case $c in
-        poll) what="line readable on the socket (client polling from CPU $POLL_CPU)" ;;
+        poll*) what="line readable on the socket (client polling from CPU $POLL_CPU)" ;;
         *) what="line read by a client asleep on the socket (same core)" ;;
     esac
+    [[ $c == *q ]] && what+=", the CPUs' wake-up latency held at 0 µs (serial.cpu_latency_us = 0)"
     cat "$tmp"/lat.after."$c".* >"$tmp/lat.after.$c"
     cat "$tmp"/lat.floor."$c".* >"$tmp/lat.floor.$c"
     [ -n "${BASE_BIN:-}" ] && cat "$tmp"/lat.before."$c".* >"$tmp/lat.before.$c"

@@ -10,7 +10,9 @@
 # Usage: scripts/latency_rotate.sh SIDE... where a SIDE is LABEL or LABEL:ASSIGNMENTS, the
 # assignments separated by commas: environment for bench_latency (BENCH_KEEP_WARM_US=1000,
 # BENCH_NF=50, ...), BIN=path (the daemon binary; default target/release/m6e-track) or
-# PROG=bench_latency_floor (the trivial relay instead of a daemon). Examples:
+# PROG=bench_latency_floor (the trivial relay instead of a daemon). A side is compared with the
+# first floor side that has the same BENCH_CLIENT_CPU, BENCH_BURN_CPU and BENCH_CPU_LATENCY_US.
+# Examples:
 #   scripts/latency_rotate.sh off:BENCH_KEEP_WARM_US=0 on:BENCH_KEEP_WARM_US=1000
 #   scripts/latency_rotate.sh now base:BIN=/tmp/m6e-old floor:PROG=bench_latency_floor
 #   scripts/latency_rotate.sh sleep poll:BENCH_CLIENT_CPU=0 floor:PROG=bench_latency_floor \
@@ -19,7 +21,7 @@
 # BENCH_CPU (default 1) when taskset is there. Not a CI step: about (READS / 170 + 3) s per run.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-[ $# -ge 1 ] || { sed -n '2,18p' "$0" >&2; exit 2; }
+[ $# -ge 1 ] || { sed -n '2,21p' "$0" >&2; exit 2; }
 rounds=${LATENCY_ROUNDS:-4}
 reads=${LATENCY_READS:-2000}
 cpu=${BENCH_CPU:-1}
@@ -71,13 +73,13 @@ for r in $(seq 0 $((rounds - 1))); do
     done
 done
 echo "pooled over $rounds rounds, µs from the write() call:"
-client_of() { # SIDE: its client's settings (the floor a side is compared to must share them)
+client_of() { # SIDE: its client's and the machine's settings (its floor must share them)
     local IFS=, a out=""
     for a in ${1#*:}; do
-        case $a in BENCH_CLIENT_CPU=* | BENCH_BURN_CPU=*) out+="$a;" ;; esac
+        case $a in BENCH_CLIENT_CPU=* | BENCH_BURN_CPU=* | BENCH_CPU_LATENCY_US=*) out+="$a"$'\n' ;; esac
     done
     [[ $1 == *:* ]] || out=""
-    echo "$out"
+    printf '%s' "$out" | sort | paste -sd';'
 }
 for s in "${sides[@]}"; do
     label=${s%%:*}

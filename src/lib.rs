@@ -18,6 +18,7 @@
 pub mod calibrate;
 pub mod capture;
 pub mod config;
+pub mod cpu_latency;
 pub mod daemon;
 pub mod eval;
 pub mod filter;

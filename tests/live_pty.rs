@@ -594,3 +594,59 @@ async fn watchdog_pinged_while_streaming(rig: Rig, kept_warm: bool) {
         assert_eq!(rehearsals, None, "{stderr}");
     }
 }
+
+/// `serial.cpu_latency_us`: while the daemon streams, the kernel's CPU latency limit is the one
+/// it asked for, and once it has exited the limit is back to what it was. Where this process
+/// may not write the kernel's device (not root), the daemon may not either: it must say so and
+/// stream without it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_cpu_latency_request_is_held_while_streaming_and_dropped_at_exit() {
+    use m6e_track::cpu_latency::{limit_in_force_us, DEVICE};
+    let may_write = std::fs::OpenOptions::new().write(true).open(DEVICE).is_ok();
+    let before = limit_in_force_us();
+    let rig = Rig::stationary_with("cpu_latency_us = 0");
+    let mut child = rig
+        .daemon()
+        .arg("--no-socket")
+        .env("M6E_TRACK_LOG", "info")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stderr = child.stderr.take().unwrap();
+    let stderr = std::thread::spawn(move || {
+        let mut text = String::new();
+        std::io::Read::read_to_string(&mut stderr, &mut text).unwrap();
+        text
+    });
+    let mut out = Lines::of(&mut child);
+    out.until("DIST lines", Duration::from_secs(20), |l| {
+        count(l, r#""class":"DIST""#) >= 5
+    })
+    .await;
+    let during = limit_in_force_us();
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    assert!(child.wait().unwrap().success());
+    rig.fake_task.abort();
+    out.rest();
+    let after = limit_in_force_us();
+    let stderr = stderr.join().unwrap();
+    if may_write {
+        assert!(
+            stderr.contains("holding the CPUs' wake-up latency at 0 µs (/dev/cpu_dma_latency)"),
+            "{stderr}"
+        );
+        assert_eq!(during.unwrap(), 0, "the limit while the daemon streamed");
+        assert_eq!(after.unwrap(), before.unwrap(), "the limit after it exited");
+    } else {
+        eprintln!("{DEVICE} not writable here: checking the daemon's warning only");
+        assert!(
+            stderr.contains(
+                "serial.cpu_latency_us: cannot hold the CPUs' wake-up latency at 0 µs: \
+                 /dev/cpu_dma_latency: "
+            ) && stderr.contains("running without it"),
+            "{stderr}"
+        );
+    }
+    assert!(count(&out.seen, r#""class":"DIST""#) >= 5);
+}

@@ -52,6 +52,10 @@ pub struct SerialConfig {
     /// When the port becomes readable, ask for the read path's code and data before reading
     /// it (default on); see [`crate::reader::DriverOptions::prefetch`].
     pub prefetch: bool,
+    /// While running live, hold every CPU's wake-up latency at most this, µs (the kernel's CPU
+    /// latency QoS; left out, the default: no request); see [`crate::cpu_latency`].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cpu_latency_us: Option<u32>,
 }
 
 impl Default for SerialConfig {
@@ -61,6 +65,7 @@ impl Default for SerialConfig {
             baud: 115_200,
             keep_warm_us: 0,
             prefetch: true,
+            cpu_latency_us: None,
         }
     }
 }
@@ -68,6 +73,10 @@ impl Default for SerialConfig {
 /// The range `serial.keep_warm_us` takes besides 0: shorter costs CPU for nothing, and the
 /// caches lose a read's path within a few milliseconds (PERFORMANCE.md, sixth round).
 pub const KEEP_WARM_US: std::ops::RangeInclusive<u32> = 100..=100_000;
+
+/// The range `serial.cpu_latency_us` takes: idle states' exit latencies are microseconds to a
+/// few milliseconds, so a larger limit asks for nothing.
+pub const CPU_LATENCY_US: std::ops::RangeInclusive<u32> = 0..=10_000;
 
 impl SerialConfig {
     /// `keep_warm_us` as the driver takes it.

@@ -66,6 +66,8 @@ fn shipped_file_parses_validates_and_is_documented() {
     for key in ["channel_phi0_rad", "near_field"] {
         all.push(key.into());
     }
+    // A key whose default is to be left out is shown commented out, with an example value.
+    all.push("# cpu_latency_us".into());
     let lines: Vec<&str> = SHIPPED.lines().collect();
     for key in all {
         let i = lines
@@ -164,6 +166,8 @@ fn bad_files_are_refused_with_line_and_reason() {
         ("[serial]\nbaud = 12345\n".into(), 2, "serial.baud: expected one of [9600"),
         ("[serial]\nport = \"\"\n".into(), 2, "serial.port: expected a device path"),
         ("[serial]\nkeep_warm_us = 10\n".into(), 2, "serial.keep_warm_us: expected 0 (off) or 100..=100000 µs, got 10"),
+        ("[serial]\nport = \"/dev/m6e\"\ncpu_latency_us = 20000\n".into(), 3, "serial.cpu_latency_us: expected 0..=10000 µs (or leave it out: no request), got 20000"),
+        ("[serial]\ncpu_latency_us = -1\n".into(), 2, "u32"),
         ("[reader]\nregion = \"EU9\"\n".into(), 2, "unknown region \"EU9\", expected one of NA, EU"),
         ("[reader]\npower_dbm = 40.0\n".into(), 2, "reader.power_dbm: expected 0..=31.5 dBm, got 40"),
         ("[reader]\npower_dbm = nan\n".into(), 2, "expected a finite number"),

@@ -82,6 +82,18 @@ fn serial(c: &mut Check, s: &SerialConfig) {
             ),
         );
     }
+    if let Some(us) = s.cpu_latency_us {
+        if !CPU_LATENCY_US.contains(&us) {
+            c.push(
+                &[Key("serial"), Key("cpu_latency_us")],
+                format!(
+                    "expected {}..={} µs (or leave it out: no request), got {us}",
+                    CPU_LATENCY_US.start(),
+                    CPU_LATENCY_US.end()
+                ),
+            );
+        }
+    }
 }
 
 fn reader(c: &mut Check, r: &ReaderConfig) {
