@@ -130,14 +130,9 @@ if [ "$(nproc)" -lt 2 ] && [[ $CLIENTS == *poll* ]]; then
     CLIENTS=$(echo "$CLIENTS" | tr ' ' '\n' | grep -v '^poll' | paste -sd' ')
 fi
 client_env() { # MODE: env's arguments for it (BENCH_CLIENT_CPU: see line_client.rs)
-    case $1 in
-        poll*) CE=("BENCH_CLIENT_CPU=$POLL_CPU") ;;
-        *) CE=(-u BENCH_CLIENT_CPU) ;;
-    esac
-    case $1 in
-        *q) CE+=(BENCH_CPU_LATENCY_US=0) ;;
-        *) CE+=(-u BENCH_CPU_LATENCY_US) ;;
-    esac
+    CE=(-u BENCH_CLIENT_CPU -u BENCH_CPU_LATENCY_US)
+    case $1 in poll*) CE+=("BENCH_CLIENT_CPU=$POLL_CPU") ;; esac
+    case $1 in *q) CE+=(BENCH_CPU_LATENCY_US=0) ;; esac
 }
 lat_this() { # MODE
     client_env "$1"

@@ -131,7 +131,9 @@ fn configuration_round_trips_through_toml() {
     let mut config = Config::from_toml_str(SHIPPED, "shipped").unwrap();
     config.pairs[0].model.channel_phi0_rad = vec![(866_900, 0.25), (867_500, -0.5)];
     config.pairs[0].model.near_field = vec![(0.01, -3.0, 0.1), (0.05, 0.0, 0.0)];
+    config.serial.cpu_latency_us = Some(0);
     let text = config.to_toml_string();
+    assert!(text.contains("cpu_latency_us = 0"), "{text}");
     assert_eq!(Config::from_toml_str(&text, "round trip").unwrap(), config);
 }
 
