@@ -1,4 +1,5 @@
-//! The CPUs' wake-up latency, held low while the daemon runs live (`serial.cpu_latency_us`).
+//! The CPUs' wake-up latency, held low while the daemon streams from a reader
+//! (`serial.cpu_latency_us`).
 //!
 //! Between two reads (about 6 ms apart at 170 reads/s) the daemon sleeps, and an idle CPU goes
 //! into an idle state: a C-state on bare metal, a halt on a virtual machine, where the host then
@@ -76,6 +77,68 @@ impl CpuLatencyRequest {
     }
 }
 
+/// `serial.cpu_latency_us` over a daemon's life: the request is held while a reader streams
+/// (from its `DEVICE` with `activated: true` to its loss), so that a daemon waiting for an
+/// unplugged reader does not keep the CPUs awake. A request that cannot be made is reported
+/// once, as a warning, and the daemon runs without it.
+#[derive(Debug)]
+pub struct StreamingHold {
+    latency_us: u32,
+    device: PathBuf,
+    held: Option<CpuLatencyRequest>,
+    /// Whether the outcome was logged (at info or warn) yet: later ones go to debug.
+    told: bool,
+}
+
+impl StreamingHold {
+    pub fn new(latency_us: u32) -> Self {
+        Self::with_device(latency_us, Path::new(DEVICE))
+    }
+
+    /// The same through the device (or a file standing for it) at `path`.
+    pub fn with_device(latency_us: u32, path: &Path) -> Self {
+        StreamingHold {
+            latency_us,
+            device: path.to_path_buf(),
+            held: None,
+            told: false,
+        }
+    }
+
+    /// A reader started (`true`) or stopped (`false`) streaming.
+    pub fn streaming(&mut self, on: bool) {
+        if !on {
+            self.held = None;
+            return;
+        }
+        if self.held.is_some() {
+            return;
+        }
+        let told = std::mem::replace(&mut self.told, true);
+        match CpuLatencyRequest::hold_at(&self.device, self.latency_us) {
+            Ok(held) => {
+                if told {
+                    tracing::debug!("holding the CPUs' wake-up latency again");
+                } else {
+                    tracing::info!(
+                        "holding the CPUs' wake-up latency at {} µs ({}) while the reader streams",
+                        self.latency_us,
+                        self.device.display()
+                    );
+                }
+                self.held = Some(held);
+            }
+            Err(e) if told => tracing::debug!("serial.cpu_latency_us: {e}"),
+            Err(e) => tracing::warn!("serial.cpu_latency_us: {e}; running without it"),
+        }
+    }
+
+    /// Whether the request is in force now.
+    pub fn is_held(&self) -> bool {
+        self.held.is_some()
+    }
+}
+
 /// The limit in force, µs (reading [`DEVICE`]: the lowest request any process holds).
 pub fn limit_in_force_us() -> std::io::Result<i32> {
     let mut value = [0u8; 4];
@@ -89,15 +152,13 @@ mod tests {
 
     #[test]
     fn the_request_is_the_latency_as_a_native_i32_and_lasts_while_held() {
-        let dir = std::env::temp_dir().join(format!("m6e-cpu-latency-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("cpu_dma_latency");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("cpu_dma_latency");
         std::fs::write(&path, b"").unwrap();
         let held = CpuLatencyRequest::hold_at(&path, 20).unwrap();
         assert_eq!(held.latency_us(), 20);
         assert_eq!(std::fs::read(&path).unwrap(), 20i32.to_ne_bytes());
         drop(held);
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
@@ -112,6 +173,29 @@ mod tests {
             ),
             "{msg}"
         );
+    }
+
+    #[test]
+    fn the_hold_follows_the_stream_and_survives_a_device_it_cannot_open() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("cpu_dma_latency");
+        std::fs::write(&path, b"").unwrap();
+        let mut hold = StreamingHold::with_device(0, &path);
+        assert!(!hold.is_held(), "nothing held before a reader streams");
+        hold.streaming(true);
+        assert!(hold.is_held());
+        assert_eq!(std::fs::read(&path).unwrap(), 0i32.to_ne_bytes());
+        hold.streaming(true); // a second DEVICE: still the one request
+        assert!(hold.is_held());
+        hold.streaming(false);
+        assert!(!hold.is_held(), "released when the reader is lost");
+        hold.streaming(true);
+        assert!(hold.is_held(), "held again at the next stream");
+
+        let mut hold = StreamingHold::with_device(0, Path::new("/nonexistent-m6e/x"));
+        hold.streaming(true);
+        hold.streaming(true);
+        assert!(!hold.is_held(), "the daemon goes on without it");
     }
 
     #[test]

@@ -21,7 +21,7 @@ use std::time::{Duration, Instant};
 use tokio::sync::watch;
 
 use crate::config::{self, Config, ConfigError, Format};
-use crate::cpu_latency::CpuLatencyRequest;
+use crate::cpu_latency::StreamingHold;
 use crate::output::objects::Object;
 use crate::output::socket::{ReadsWanted, Server, ServerOptions, SocketError, FD_NAME};
 use crate::output::stdout::StdoutWriter;
@@ -485,24 +485,6 @@ impl Drop for SocketThread {
     }
 }
 
-/// `serial.cpu_latency_us`: the request, or a warning and none (the daemon's work does not
-/// depend on it, only how soon a read reaches the socket).
-fn hold_cpu_latency(latency_us: u32) -> Option<CpuLatencyRequest> {
-    match CpuLatencyRequest::hold(latency_us) {
-        Ok(held) => {
-            tracing::info!(
-                "holding the CPUs' wake-up latency at {latency_us} µs ({}) while running",
-                crate::cpu_latency::DEVICE
-            );
-            Some(held)
-        }
-        Err(e) => {
-            tracing::warn!("serial.cpu_latency_us: {e}; running without it");
-            None
-        }
-    }
-}
-
 async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
     // Before anything another process can see (the socket).
     let stop = signals();
@@ -565,10 +547,12 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
             f
         },
     };
-    // Held until the daemon returns; the kernel drops it with the file.
-    let _cpu_latency = cfg.serial.cpu_latency_us.and_then(hold_cpu_latency);
+    let mut cpu_latency = cfg.serial.cpu_latency_us.map(StreamingHold::new);
     let clock = Clock::start();
     let mut emit = |obj: &Object| {
+        if let (Some(hold), Object::Device(d)) = (&mut cpu_latency, obj) {
+            hold.streaming(d.activated);
+        }
         if let Some(s) = &server {
             s.publish(obj);
         }

@@ -596,11 +596,11 @@ async fn watchdog_pinged_while_streaming(rig: Rig, kept_warm: bool) {
 }
 
 /// `serial.cpu_latency_us`: while the daemon streams, the kernel's CPU latency limit is the one
-/// it asked for, and once it has exited the limit is back to what it was. Where this process
-/// may not write the kernel's device (not root), the daemon may not either: it must say so and
-/// stream without it.
+/// it asked for; once the reader is unplugged, the limit is back to what it was, while the
+/// daemon waits for the reader. Where this process may not write the kernel's device (not
+/// root), the daemon may not either: it must say so and stream without it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_cpu_latency_request_is_held_while_streaming_and_dropped_at_exit() {
+async fn the_cpu_latency_request_is_held_while_the_reader_streams() {
     use m6e_track::cpu_latency::{limit_in_force_us, DEVICE};
     let may_write = std::fs::OpenOptions::new().write(true).open(DEVICE).is_ok();
     let before = limit_in_force_us();
@@ -624,20 +624,33 @@ async fn the_cpu_latency_request_is_held_while_streaming_and_dropped_at_exit() {
         count(l, r#""class":"DIST""#) >= 5
     })
     .await;
-    let during = limit_in_force_us();
+    let streaming = limit_in_force_us();
+    // Unplug: the daemon loses the reader (DEVICE activated false) and waits for it.
+    rig.fake_task.abort();
+    drop(rig._slave);
+    out.until("DEVICE activated false", Duration::from_secs(10), |l| {
+        count(l, r#""activated":false"#) >= 1
+    })
+    .await;
+    let unplugged = limit_in_force_us();
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
     assert!(child.wait().unwrap().success());
-    rig.fake_task.abort();
     out.rest();
-    let after = limit_in_force_us();
     let stderr = stderr.join().unwrap();
     if may_write {
         assert!(
-            stderr.contains("holding the CPUs' wake-up latency at 0 µs (/dev/cpu_dma_latency)"),
+            stderr.contains(
+                "holding the CPUs' wake-up latency at 0 µs (/dev/cpu_dma_latency) while the \
+                 reader streams"
+            ),
             "{stderr}"
         );
-        assert_eq!(during.unwrap(), 0, "the limit while the daemon streamed");
-        assert_eq!(after.unwrap(), before.unwrap(), "the limit after it exited");
+        assert_eq!(streaming.unwrap(), 0, "the limit while the daemon streamed");
+        assert_eq!(
+            unplugged.unwrap(),
+            before.unwrap(),
+            "the limit while the daemon waited for the unplugged reader"
+        );
     } else {
         eprintln!("{DEVICE} not writable here: checking the daemon's warning only");
         assert!(

@@ -52,8 +52,8 @@ pub struct SerialConfig {
     /// When the port becomes readable, ask for the read path's code and data before reading
     /// it (default on); see [`crate::reader::DriverOptions::prefetch`].
     pub prefetch: bool,
-    /// While running live, hold every CPU's wake-up latency at most this, µs (the kernel's CPU
-    /// latency QoS; left out, the default: no request); see [`crate::cpu_latency`].
+    /// While a reader streams, hold every CPU's wake-up latency at most this, µs (the kernel's
+    /// CPU latency QoS; left out, the default: no request); see [`crate::cpu_latency`].
     #[serde(skip_serializing_if = "Option::is_none")]
     pub cpu_latency_us: Option<u32>,
 }
