@@ -13,7 +13,8 @@
 //! none (Linux, Documentation/power/pm_qos_interface.rst).
 //!
 //! The cost is power, and on a VM the host's CPU: idle CPUs stay awake. On the VM it was
-//! measured on, 0 halved the typical added latency (benches/PERFORMANCE.md, eleventh round).
+//! measured on, 0 halved the typical added latency in fast and medium hours; in slow ones it
+//! took from nothing to 116 µs off the p99 (benches/PERFORMANCE.md, eleventh round).
 
 use std::fs::File;
 use std::io::{Read, Write};
