@@ -116,7 +116,7 @@ echo
 echo "== added latency (live daemon on a pty, socket client)"
 # With BASE_BIN, the two binaries alternate in rounds of LATENCY_READS/ROUNDS reads: this VM's
 # speed drifts by tens of percent over minutes, so back-to-back runs would compare periods.
-# Each round runs with both clients (LATENCY_CLIENTS, default "poll sleep"): "poll" notes the
+# Each round runs each mode (LATENCY_CLIENTS, default "poll pollq sleep"): "poll" notes the
 # line the moment it is readable on the socket (the issue's end point: a client polling from
 # the other CPU, LATENCY_POLL_CPU, so the daemon's write wakes nobody); "sleep" is a client
 # asleep on the socket on the daemon's core, whose own wake-up is then in the figure too;

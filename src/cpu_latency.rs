@@ -92,6 +92,7 @@ pub struct StreamingHold {
 }
 
 impl StreamingHold {
+    /// `latency_us` through [`DEVICE`], nothing held until a reader streams.
     pub fn new(latency_us: u32) -> Self {
         Self::with_device(latency_us, Path::new(DEVICE))
     }
@@ -119,7 +120,10 @@ impl StreamingHold {
         match CpuLatencyRequest::hold_at(&self.device, self.latency_us) {
             Ok(held) => {
                 if told {
-                    tracing::debug!("holding the CPUs' wake-up latency again");
+                    tracing::debug!(
+                        "holding the CPUs' wake-up latency at {} µs",
+                        self.latency_us
+                    );
                 } else {
                     tracing::info!(
                         "holding the CPUs' wake-up latency at {} µs ({}) while the reader streams",
