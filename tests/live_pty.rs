@@ -91,6 +91,16 @@ impl Lines {
     }
 }
 
+/// The child's whole stderr (piped), read on a thread until it closes.
+fn collect_stderr(child: &mut Child) -> std::thread::JoinHandle<String> {
+    let mut stderr = child.stderr.take().expect("stderr piped");
+    std::thread::spawn(move || {
+        let mut text = String::new();
+        std::io::Read::read_to_string(&mut stderr, &mut text).unwrap();
+        text
+    })
+}
+
 fn count(lines: &[(Instant, String)], needle: &str) -> usize {
     lines.iter().filter(|(_, l)| l.contains(needle)).count()
 }
@@ -536,12 +546,7 @@ async fn watchdog_pinged_while_streaming(rig: Rig, kept_warm: bool) {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let mut stderr = child.stderr.take().unwrap();
-    let stderr = std::thread::spawn(move || {
-        let mut text = String::new();
-        std::io::Read::read_to_string(&mut stderr, &mut text).unwrap();
-        text
-    });
+    let stderr = collect_stderr(&mut child);
     let mut out = Lines::of(&mut child);
     out.until("DIST lines", Duration::from_secs(20), |l| {
         count(l, r#""class":"DIST""#) >= 5
@@ -613,12 +618,7 @@ async fn the_cpu_latency_request_is_held_while_the_reader_streams() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let mut stderr = child.stderr.take().unwrap();
-    let stderr = std::thread::spawn(move || {
-        let mut text = String::new();
-        std::io::Read::read_to_string(&mut stderr, &mut text).unwrap();
-        text
-    });
+    let stderr = collect_stderr(&mut child);
     let mut out = Lines::of(&mut child);
     out.until("DIST lines", Duration::from_secs(20), |l| {
         count(l, r#""class":"DIST""#) >= 5
