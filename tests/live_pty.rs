@@ -91,14 +91,32 @@ impl Lines {
     }
 }
 
-/// The child's whole stderr (piped), read on a thread until it closes.
-fn collect_stderr(child: &mut Child) -> std::thread::JoinHandle<String> {
-    let mut stderr = child.stderr.take().expect("stderr piped");
-    std::thread::spawn(move || {
-        let mut text = String::new();
-        std::io::Read::read_to_string(&mut stderr, &mut text).unwrap();
-        text
-    })
+/// A daemon started with its stdout and stderr piped, once it streams (5 `DIST` lines): the
+/// child, its whole stderr (read on a thread until it closes) and its stdout lines.
+trait SpawnStreaming {
+    async fn spawn_streaming(&mut self) -> (Child, std::thread::JoinHandle<String>, Lines);
+}
+
+impl SpawnStreaming for Command {
+    async fn spawn_streaming(&mut self) -> (Child, std::thread::JoinHandle<String>, Lines) {
+        let mut child = self
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut stderr = child.stderr.take().unwrap();
+        let stderr = std::thread::spawn(move || {
+            let mut text = String::new();
+            std::io::Read::read_to_string(&mut stderr, &mut text).unwrap();
+            text
+        });
+        let mut out = Lines::of(&mut child);
+        out.until("DIST lines", Duration::from_secs(20), |l| {
+            count(l, r#""class":"DIST""#) >= 5
+        })
+        .await;
+        (child, stderr, out)
+    }
 }
 
 fn count(lines: &[(Instant, String)], needle: &str) -> usize {
@@ -536,22 +554,14 @@ async fn watchdog_pinged_while_streaming(rig: Rig, kept_warm: bool) {
     notify
         .set_read_timeout(Some(Duration::from_millis(100)))
         .unwrap();
-    let mut child = rig
+    let (mut child, stderr, mut out) = rig
         .daemon()
         .arg("--no-socket")
         .env("NOTIFY_SOCKET", &notify_path)
         // Pinged every 200 ms (half of it).
         .env("WATCHDOG_USEC", "400000")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = collect_stderr(&mut child);
-    let mut out = Lines::of(&mut child);
-    out.until("DIST lines", Duration::from_secs(20), |l| {
-        count(l, r#""class":"DIST""#) >= 5
-    })
-    .await;
+        .spawn_streaming()
+        .await;
     // Two seconds of streaming: the pings in them, and the DIST lines to show it streamed.
     let pings = tokio::task::spawn_blocking(move || {
         let start = Instant::now();
@@ -610,20 +620,12 @@ async fn the_cpu_latency_request_is_held_while_the_reader_streams() {
     let may_write = std::fs::OpenOptions::new().write(true).open(DEVICE).is_ok();
     let before = limit_in_force_us();
     let rig = Rig::stationary_with("cpu_latency_us = 0");
-    let mut child = rig
+    let (mut child, stderr, mut out) = rig
         .daemon()
         .arg("--no-socket")
         .env("M6E_TRACK_LOG", "info")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = collect_stderr(&mut child);
-    let mut out = Lines::of(&mut child);
-    out.until("DIST lines", Duration::from_secs(20), |l| {
-        count(l, r#""class":"DIST""#) >= 5
-    })
-    .await;
+        .spawn_streaming()
+        .await;
     let streaming = limit_in_force_us();
     // Unplug: the daemon loses the reader (DEVICE activated false) and waits for it.
     rig.fake_task.abort();
