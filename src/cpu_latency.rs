@@ -156,14 +156,13 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_request_is_the_latency_as_a_native_i32_and_lasts_while_held() {
+    fn the_request_is_the_latency_as_a_native_i32() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("cpu_dma_latency");
         std::fs::write(&path, b"").unwrap();
         let held = CpuLatencyRequest::hold_at(&path, 20).unwrap();
         assert_eq!(held.latency_us(), 20);
         assert_eq!(std::fs::read(&path).unwrap(), 20i32.to_ne_bytes());
-        drop(held);
     }
 
     #[test]
