@@ -112,7 +112,7 @@ struct Stamped {
     decoder: Decoder,
     /// Per tag frame: just before the write() call, just after it returned.
     frames: Arc<Mutex<Vec<(Instant, Instant)>>>,
-    /// Once set, writes are dropped (so no frame is left in flight at the end).
+    /// Once set, writes of tag frames are dropped (so no frame is left in flight at the end).
     mute: Arc<AtomicBool>,
 }
 
@@ -132,9 +132,6 @@ impl AsyncWrite for Stamped {
         cx: &mut Context<'_>,
         buf: &[u8],
     ) -> Poll<std::io::Result<usize>> {
-        if self.mute.load(Ordering::SeqCst) {
-            return Poll::Ready(Ok(buf.len()));
-        }
         // Whether this write ends tag frames is found out before the write, so that the
         // harness's own decoding is not in the window it measures. (The fake writes whole
         // frames; a short write, never seen, would be decoded again after it.)
@@ -147,6 +144,16 @@ impl AsyncWrite for Stamped {
                 StreamMessage::parse(&f),
                 Ok(StreamMessage::Tag(_))
             ));
+        }
+        if this.mute.load(Ordering::SeqCst) {
+            // Muted, tag frames are dropped; anything else (the stop's acknowledgement at the
+            // end) still goes out, so that the daemon stops at once instead of after its 2 s
+            // wait for the acknowledgement.
+            this.decoder = probe;
+            if tags > 0 {
+                return Poll::Ready(Ok(buf.len()));
+            }
+            return Pin::new(&mut this.io).poll_write(cx, buf);
         }
         let called = Instant::now();
         let r = Pin::new(&mut this.io).poll_write(cx, buf);
@@ -388,7 +395,10 @@ hypotheses = {n_f}
     let dists_so_far = dists.lock().unwrap().len();
     // SAFETY: kill on the child's own pid.
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
-    let _ = child.wait();
+    // Waited for without blocking the runtime: the fake must still answer the daemon's stop.
+    while matches!(child.try_wait(), Ok(None)) {
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
     let client_cpu_s = client.join().unwrap_or(0.0);
     fake.abort();
     drop(slave);
