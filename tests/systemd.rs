@@ -1,6 +1,7 @@
 //! The systemd units and the systemd integration, without systemd as PID 1:
 //! - the units pass `systemd-analyze verify` (with `ExecStart=` pointing at the built binary) with
 //!   no output at all, and the service's `systemd-analyze security` exposure is <= 1.5;
+//! - the service sends stdout (the estimates) to null and stderr (the log) to the journal;
 //! - socket activation by name with `systemd-socket-activate`, and `READY=1` to a fake
 //!   `NOTIFY_SOCKET` the test owns (the child is this test binary, re-run).
 //!
@@ -116,6 +117,28 @@ fn sysusers_file_creates_the_user() {
         !text.contains("dialout' with"),
         "dialout is used, not created: {text}"
     );
+}
+
+/// The value a unit file gives `key` (its last assignment, as systemd reads it), comments skipped.
+fn unit_setting<'a>(unit: &'a str, key: &str) -> Option<&'a str> {
+    unit.lines()
+        .map(str::trim)
+        .filter(|l| !l.starts_with('#') && !l.starts_with(';'))
+        .filter_map(|l| l.split_once('='))
+        .filter(|(k, _)| k.trim() == key)
+        .map(|(_, v)| v.trim())
+        .last()
+}
+
+/// Under the service the estimates go to socket clients only: stdout (a DIST line per read) must
+/// not fill the journal, while stderr (the log) must still reach it. systemd's default for
+/// StandardError= is to follow StandardOutput=, so both are checked.
+#[test]
+fn service_keeps_the_estimates_out_of_the_journal_and_the_log_in_it() {
+    let service = std::fs::read_to_string(format!("{UNITS}/m6e-track.service")).unwrap();
+    assert_eq!(unit_setting(&service, "StandardOutput"), Some("null"));
+    assert_eq!(unit_setting(&service, "StandardError"), Some("journal"));
+    assert_eq!(unit_setting("A=1\n# A=2\nA = 3\n", "A"), Some("3"));
 }
 
 const CHILD: &str = "M6E_TRACK_TEST_ACTIVATION_CHILD";
