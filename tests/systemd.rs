@@ -122,12 +122,12 @@ fn sysusers_file_creates_the_user() {
 /// The value a unit file gives `key` (its last assignment, as systemd reads it), comments skipped.
 fn unit_setting<'a>(unit: &'a str, key: &str) -> Option<&'a str> {
     unit.lines()
+        .rev()
         .map(str::trim)
         .filter(|l| !l.starts_with('#') && !l.starts_with(';'))
         .filter_map(|l| l.split_once('='))
-        .filter(|(k, _)| k.trim() == key)
+        .find(|(k, _)| k.trim() == key)
         .map(|(_, v)| v.trim())
-        .last()
 }
 
 /// Under the service the estimates go to socket clients only: stdout (a DIST line per read) must
