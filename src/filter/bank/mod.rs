@@ -475,43 +475,45 @@ impl<F: Filter> HypothesisBank<F> {
         for j in 0..lanes.len() {
             let i = lanes.tag(j) as usize;
             let s = &mut self.slots[i];
-            let result = match lanes.done(j) {
+            // The innovation, not a `Result` of it: the fast path's then stays in registers
+            // (a `Result` merged with the reference's went through the stack and stalled every
+            // lane on a store-forwarding miss, about a tenth of an all-live step; twelfth round).
+            let inn = match lanes.done(j) {
                 Some(inn) => {
                     let ([d, v], p) = lanes.state(j);
                     s.filter = F::init(d, v, p);
-                    Ok(inn)
+                    inn
                 }
-                None => s.filter.step(dt, q_vv, &obs, &ch, &self.noise),
-            };
-            match result {
-                Ok(inn) => {
-                    let d = s.filter.mean()[0];
-                    // Outside the physical range, or knowing nothing any more.
-                    if d < floor || d > ceiling || s.filter.cov().dd > span2 {
+                None => match s.filter.step(dt, q_vv, &obs, &ch, &self.noise) {
+                    Ok(inn) => inn,
+                    Err(FilterError::NotPositiveDefinite)
+                    | Err(FilterError::NonFinite)
+                    | Err(FilterError::SingularInnovation) => {
                         self.live.set(i, false);
-                        self.counters.out_of_range += 1;
+                        self.counters.filter_errors += 1;
                         dropped = true;
                         continue;
                     }
-                    // Eqs. 12/20.
-                    s.w -= 0.5 * inn.nis;
-                    let k = s.age as usize % MAX_WINDOW;
-                    let ring = &mut self.rings[i];
-                    ring.nis[k] = inn.nis;
-                    ring.dims[k] = inn.dim;
-                    s.last_nis = [inn.nis_rssi, inn.nis_phase];
-                    s.age = s.age.saturating_add(1);
-                    any = true;
-                    wmax = wmax.max(s.w);
-                }
-                Err(FilterError::NotPositiveDefinite)
-                | Err(FilterError::NonFinite)
-                | Err(FilterError::SingularInnovation) => {
-                    self.live.set(i, false);
-                    self.counters.filter_errors += 1;
-                    dropped = true;
-                }
+                },
+            };
+            let d = s.filter.mean()[0];
+            // Outside the physical range, or knowing nothing any more.
+            if d < floor || d > ceiling || s.filter.cov().dd > span2 {
+                self.live.set(i, false);
+                self.counters.out_of_range += 1;
+                dropped = true;
+                continue;
             }
+            // Eqs. 12/20.
+            s.w -= 0.5 * inn.nis;
+            let k = s.age as usize % MAX_WINDOW;
+            let ring = &mut self.rings[i];
+            ring.nis[k] = inn.nis;
+            ring.dims[k] = inn.dim;
+            s.last_nis = [inn.nis_rssi, inn.nis_phase];
+            s.age = s.age.saturating_add(1);
+            any = true;
+            wmax = wmax.max(s.w);
         }
         self.t_prev = Some(read.t_s);
         self.push_recent(read);

@@ -234,7 +234,7 @@ impl Lanes {
         self.len = j + 1;
     }
 
-    #[inline]
+    #[inline(always)]
     pub fn len(&self) -> usize {
         self.len
     }
@@ -243,13 +243,13 @@ impl Lanes {
         self.len == 0
     }
 
-    #[inline]
+    #[inline(always)]
     pub fn tag(&self, j: usize) -> u32 {
         self.tag[..self.len][j]
     }
 
     /// Lane j's mean and covariance (after a step: the new ones if [`Lanes::done`]).
-    #[inline]
+    #[inline(always)]
     pub fn state(&self, j: usize) -> ([f64; 2], Cov2) {
         assert!(j < self.len);
         (
@@ -264,7 +264,7 @@ impl Lanes {
 
     /// After a step: lane j's innovation if the fast path handled it, `None` if the reference
     /// filter must step it (its state is untouched).
-    #[inline]
+    #[inline(always)]
     pub fn done(&self, j: usize) -> Option<Innovation> {
         self.done[..self.len][j].then(|| Innovation {
             nis: self.nis[j],
