@@ -475,9 +475,10 @@ impl<F: Filter> HypothesisBank<F> {
         for j in 0..lanes.len() {
             let i = lanes.tag(j) as usize;
             let s = &mut self.slots[i];
-            // The innovation, not a `Result` of it: the fast path's then stays in registers
-            // (a `Result` merged with the reference's went through the stack and stalled every
-            // lane on a store-forwarding miss, about a tenth of an all-live step; twelfth round).
+            // The innovation, not a `Result` of it: merged with the reference filter's `Result`,
+            // the fast path's went through a stack slot read back at other widths than it was
+            // written (a store-forwarding miss per lane in the profile; benches/PERFORMANCE.md,
+            // twelfth round).
             let inn = match lanes.done(j) {
                 Some(inn) => {
                     let ([d, v], p) = lanes.state(j);
