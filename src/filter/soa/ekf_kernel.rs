@@ -4,8 +4,8 @@
 
 use super::{result_ok, vmath, Lanes, Shared, K_DB, PAD_LANES};
 
-/// The EKF step (eqs. 5-10, Joseph form) of each lane; see [`crate::filter::ekf`], which this follows
-/// operation for operation.
+/// The EKF step (eqs. 5-10, Joseph form) of each lane; see [`crate::filter::ekf`], which this
+/// follows operation for operation.
 #[inline(always)]
 pub(super) fn ekf_lanes<const PHASE: bool>(lanes: &mut Lanes, k: &Shared) {
     with_arrays!(ekf_lanes_of::<PHASE>, k, lanes)

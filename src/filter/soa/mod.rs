@@ -536,9 +536,9 @@ macro_rules! unrolled {
 }
 
 /// Calls `$kernel(k, d, v, pdd, pdv, pvv, nis, nis_rssi, nis_phase, done)` on the lanes in use,
-/// each array its own argument (see `ukf_kernel::ukf_lanes_of` for why). Written out where it is used, as
-/// the same call by hand would be: a function taking the kernel as a value stopped it being
-/// inlined into its build's `target_feature` function.
+/// each array its own argument (see `ukf_kernel::ukf_lanes_of` for why). Written out where it
+/// is used, as the same call by hand would be: a function taking the kernel as a value stopped
+/// it being inlined into its build's `target_feature` function.
 macro_rules! with_arrays {
     ($kernel:expr, $k:expr, $lanes:expr) => {{
         let lanes: &mut Lanes = $lanes;

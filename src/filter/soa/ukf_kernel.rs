@@ -9,8 +9,8 @@ const W0: f64 = KAPPA / (N_A as f64 + KAPPA);
 const WI: f64 = 0.5 / (N_A as f64 + KAPPA);
 const W: [f64; N_SIGMA] = [W0, WI, WI, WI, WI, WI, WI];
 
-/// The UKF step (eqs. 13-18) of each lane; see [`crate::filter::ukf`] for the derivation, which this
-/// follows operation for operation.
+/// The UKF step (eqs. 13-18) of each lane; see [`crate::filter::ukf`] for the derivation, which
+/// this follows operation for operation.
 #[inline(always)]
 pub(super) fn ukf_lanes<const PHASE: bool>(lanes: &mut Lanes, k: &Shared) {
     with_arrays!(ukf_lanes_of::<PHASE>, k, lanes)
