@@ -216,9 +216,15 @@ fn main() {
     let rs = reads(&model, &traj, Case::Dense, 5);
     println!(
         "estimator benchmark (one thread, thread CPU time; reads: dense back-and-forth, {} per run; \
-         kernels: {:?} build, M6E_TRACK_NO_AVX512 / M6E_TRACK_NO_AVX2 for narrower)",
+         kernels: {:?} build, M6E_TRACK_NO_AVX512 / M6E_TRACK_NO_AVX2 for narrower; LLVM's \
+         machine scheduler {})",
         rs.len(),
-        m6e_track::filter::Width::detect()
+        m6e_track::filter::Width::detect(),
+        if m6e_track::filter::SCHEDULER_OFF {
+            "off, as .cargo/config.toml asks"
+        } else {
+            "ON: RUSTFLAGS replaced .cargo/config.toml's flag"
+        }
     );
     // Warm up.
     per_hypothesis_step::<Ukf>(&model, &rs, 20);

@@ -9,7 +9,7 @@
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, FRAC_PI_8, PI};
 
 // The model's own polynomials (sin/cos for |a| ≤ 0.8, atan), so the same bits.
-use crate::model::{atan_poly, sin_cos_taylor};
+use crate::model::{atan_poly_n, sin_cos_taylor_n};
 
 /// 1.5·2⁵²: adding and subtracting it rounds an |x| < 2⁵¹ to the nearest integer (ties to even)
 /// under the default rounding mode.
@@ -28,21 +28,36 @@ pub const SIN_COS_MAX: f64 = 1e5;
 /// then the quadrant n mod 4 by selects.
 #[inline(always)]
 pub fn sin_cos(x: f64) -> (f64, f64) {
+    let (s, c) = sin_cos_n([x]);
+    (s[0], c[0])
+}
+
+/// [`sin_cos`] of N arguments in lockstep: each step for all of them before the next, so a
+/// kernel has N independent chains side by side for the processor to overlap (the same
+/// operations on each, so the same bits).
+#[inline(always)]
+pub fn sin_cos_n<const N: usize>(x: [f64; N]) -> ([f64; N], [f64; N]) {
     // fdlibm's π/2 head (33 bits, so n·head is exact) and tail.
     const PIO2_HI: f64 = 1.570_796_326_734_125_6;
     const PIO2_LO: f64 = 6.077_100_506_506_192e-11;
-    let n = round_even(x * (2.0 / PI));
-    let r = (x - n * PIO2_HI) - n * PIO2_LO;
-    let (s, c) = sin_cos_taylor(r);
-    // n mod 4 in 0..4, exactly (n is an integer-valued f64): ⌊n/4⌋ without `floor` (a library
-    // call on the SSE2 baseline, which would stop the loop vectorising). n/4 = k + f with f in
-    // {0, ¼, ½, ¾}, so n/4 − ⅜ is never a tie and rounds to k.
-    let q = n - 4.0 * round_even(n * 0.25 - 0.375);
-    let odd = (q == 1.0) | (q == 3.0);
-    let (s1, c1) = if odd { (c, s) } else { (s, c) };
-    // sin is negated in quadrants 2 and 3, cos in 1 and 2.
-    let sin = if q >= 2.0 { -s1 } else { s1 };
-    let cos = if (q == 1.0) | (q == 2.0) { -c1 } else { c1 };
+    let n = x.map(|x| round_even(x * (2.0 / PI)));
+    let mut r = [0.0; N];
+    for i in 0..N {
+        r[i] = (x[i] - n[i] * PIO2_HI) - n[i] * PIO2_LO;
+    }
+    let (s, c) = sin_cos_taylor_n(r);
+    let (mut sin, mut cos) = ([0.0; N], [0.0; N]);
+    for i in 0..N {
+        // n mod 4 in 0..4, exactly (n is an integer-valued f64): ⌊n/4⌋ without `floor` (a
+        // library call on the SSE2 baseline, which would stop the loop vectorising). n/4 = k + f
+        // with f in {0, ¼, ½, ¾}, so n/4 − ⅜ is never a tie and rounds to k.
+        let q = n[i] - 4.0 * round_even(n[i] * 0.25 - 0.375);
+        let odd = (q == 1.0) | (q == 3.0);
+        let (s1, c1) = if odd { (c[i], s[i]) } else { (s[i], c[i]) };
+        // sin is negated in quadrants 2 and 3, cos in 1 and 2.
+        sin[i] = if q >= 2.0 { -s1 } else { s1 };
+        cos[i] = if (q == 1.0) | (q == 2.0) { -c1 } else { c1 };
+    }
     (sin, cos)
 }
 
@@ -61,32 +76,52 @@ pub fn ln_ok(x: f64) -> bool {
 /// [√½, √2), ln m = 2 atanh(s), s = (m − 1)/(m + 1), |s| ≤ 0.172, by its series to s²³.
 #[inline(always)]
 pub fn ln(x: f64) -> f64 {
+    ln_n([x])[0]
+}
+
+/// [`ln`] of N arguments in lockstep (see [`sin_cos_n`]).
+#[inline(always)]
+pub fn ln_n<const N: usize>(x: [f64; N]) -> [f64; N] {
     const LN2_HI: f64 = 6.931_471_803_691_238e-1;
     const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
-    let bits = x.to_bits();
-    // Biased exponent as an f64 without an integer conversion: 2⁵² + e in the mantissa.
-    let e_biased = f64::from_bits((bits >> 52) | 0x4330_0000_0000_0000) - 4_503_599_627_370_496.0;
-    let m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
-    let big = m > std::f64::consts::SQRT_2;
-    let m = if big { 0.5 * m } else { m };
-    let e = e_biased - 1023.0 + if big { 1.0 } else { 0.0 };
-    let s = (m - 1.0) / (m + 1.0);
-    let s2 = s * s;
+    let (mut e, mut s) = ([0.0; N], [0.0; N]);
+    for i in 0..N {
+        let bits = x[i].to_bits();
+        // Biased exponent as an f64 without an integer conversion: 2⁵² + e in the mantissa.
+        let e_biased =
+            f64::from_bits((bits >> 52) | 0x4330_0000_0000_0000) - 4_503_599_627_370_496.0;
+        let m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
+        let big = m > std::f64::consts::SQRT_2;
+        let m = if big { 0.5 * m } else { m };
+        e[i] = e_biased - 1023.0 + if big { 1.0 } else { 0.0 };
+        s[i] = (m - 1.0) / (m + 1.0);
+    }
+    let s2 = s.map(|s| s * s);
     // atanh s / s = 1 + s²/3 + s⁴/5 + ... + s²²/23, Horner in s².
-    let mut p = 1.0 / 23.0;
-    p = p * s2 + 1.0 / 21.0;
-    p = p * s2 + 1.0 / 19.0;
-    p = p * s2 + 1.0 / 17.0;
-    p = p * s2 + 1.0 / 15.0;
-    p = p * s2 + 1.0 / 13.0;
-    p = p * s2 + 1.0 / 11.0;
-    p = p * s2 + 1.0 / 9.0;
-    p = p * s2 + 1.0 / 7.0;
-    p = p * s2 + 1.0 / 5.0;
-    p = p * s2 + 1.0 / 3.0;
-    // 2s(1 + s²p) = 2s + 2s·s²·p: the small part added last.
-    let two_s = 2.0 * s;
-    e * LN2_HI + (two_s + (two_s * s2 * p + e * LN2_LO))
+    let mut p = [1.0 / 23.0; N];
+    for c in [
+        1.0 / 21.0,
+        1.0 / 19.0,
+        1.0 / 17.0,
+        1.0 / 15.0,
+        1.0 / 13.0,
+        1.0 / 11.0,
+        1.0 / 9.0,
+        1.0 / 7.0,
+        1.0 / 5.0,
+        1.0 / 3.0,
+    ] {
+        for i in 0..N {
+            p[i] = p[i] * s2[i] + c;
+        }
+    }
+    let mut out = [0.0; N];
+    for i in 0..N {
+        // 2s(1 + s²p) = 2s + 2s·s²·p: the small part added last.
+        let two_s = 2.0 * s[i];
+        out[i] = e[i] * LN2_HI + (two_s + (two_s * s2[i] * p[i] + e[i] * LN2_LO));
+    }
+    out
 }
 
 /// Whether [`atan2`] takes (y, x): finite and not both zero.
@@ -100,47 +135,55 @@ pub fn atan2_ok(y: f64, x: f64) -> bool {
 /// polynomial, so the same bits) with its branches as selects.
 #[inline(always)]
 pub fn atan2(y: f64, x: f64) -> f64 {
+    atan2_n([y], [x])[0]
+}
+
+/// [`atan2`] of N argument pairs in lockstep (see [`sin_cos_n`]).
+#[inline(always)]
+pub fn atan2_n<const N: usize>(y: [f64; N], x: [f64; N]) -> [f64; N] {
     const TAN_PI_16: f64 = 0.198_912_367_379_658;
     const TAN_3PI_16: f64 = 0.668_178_637_919_298_9;
     const TAN_PI_8: f64 = 0.414_213_562_373_095_03;
-    let (ax, ay) = (x.abs(), y.abs());
-    let swap = ay > ax;
-    let num = if swap { ax } else { ay };
-    let den = if swap { ay } else { ax };
-    let r1 = num <= TAN_PI_16 * den;
-    let r2 = num <= TAN_3PI_16 * den;
-    let base = if r1 {
-        0.0
-    } else if r2 {
-        FRAC_PI_8
-    } else {
-        FRAC_PI_4
-    };
-    let unum = if r1 {
-        num
-    } else if r2 {
-        num - TAN_PI_8 * den
-    } else {
-        num - den
-    };
-    let uden = if r1 {
-        den
-    } else if r2 {
-        den + TAN_PI_8 * num
-    } else {
-        den + num
-    };
-    let u = unum / uden;
-    let u2 = u * u;
-    let p = atan_poly(u2);
-    let a = base - u * p;
-    let a = if swap { FRAC_PI_2 - a } else { a };
-    let a = if x < 0.0 { PI - a } else { a };
-    if y < 0.0 {
-        -a
-    } else {
-        a
+    let (mut base, mut u, mut swap) = ([0.0; N], [0.0; N], [false; N]);
+    for i in 0..N {
+        let (ax, ay) = (x[i].abs(), y[i].abs());
+        swap[i] = ay > ax;
+        let num = if swap[i] { ax } else { ay };
+        let den = if swap[i] { ay } else { ax };
+        let r1 = num <= TAN_PI_16 * den;
+        let r2 = num <= TAN_3PI_16 * den;
+        base[i] = if r1 {
+            0.0
+        } else if r2 {
+            FRAC_PI_8
+        } else {
+            FRAC_PI_4
+        };
+        let unum = if r1 {
+            num
+        } else if r2 {
+            num - TAN_PI_8 * den
+        } else {
+            num - den
+        };
+        let uden = if r1 {
+            den
+        } else if r2 {
+            den + TAN_PI_8 * num
+        } else {
+            den + num
+        };
+        u[i] = unum / uden;
     }
+    let p = atan_poly_n(u.map(|u| u * u));
+    let mut out = [0.0; N];
+    for i in 0..N {
+        let a = base[i] - u[i] * p[i];
+        let a = if swap[i] { FRAC_PI_2 - a } else { a };
+        let a = if x[i] < 0.0 { PI - a } else { a };
+        out[i] = if y[i] < 0.0 { -a } else { a };
+    }
+    out
 }
 
 /// A phase difference wrapped into (−π/2, π/2], as `model::wrap_phase_residual` (the same bits

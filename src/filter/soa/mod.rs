@@ -56,6 +56,11 @@ pub struct Lanes {
     capacity: usize,
 }
 
+/// Whether this build has LLVM's machine scheduler off, as `.cargo/config.toml` asks (see
+/// `build.rs`): the kernels evaluate the model's points in lockstep, which the scheduler
+/// undoes (benches/PERFORMANCE.md, thirteenth round). Speed only: the bits are the same.
+pub const SCHEDULER_OFF: bool = cfg!(m6e_misched_off);
+
 /// Fewest lanes stepped with the AVX-512 build ([`Lanes::width_for_len`]).
 pub const AVX512_MIN_LANES: usize = 64;
 
@@ -353,23 +358,34 @@ impl Shared {
         }
     }
 
-    /// The model at d (≥ the floor) from sin and cos of θ(d), as `Channel::at_trig`, and whether
-    /// the lane may use it.
+    /// The model at N distances d (≥ the floor) from sin and cos of θ(d), as
+    /// `Channel::at_trig`, and whether the lane may use each; the N in lockstep (see
+    /// [`vmath::sin_cos_n`]).
     #[inline(always)]
-    fn at_trig(&self, d: f64, s: f64, c: f64) -> ((f64, f64), bool) {
-        let g = self.gamma0 / (d + d * d * self.inv_d0);
-        let x = 1.0 + g * c;
-        let y = g * s;
-        let mag2 = x * x + y * y;
-        let ok =
-            (d >= self.floor) & (d >= self.near_below) & vmath::ln_ok(mag2) & vmath::atan2_ok(y, x);
-        (
-            (
-                self.rssi0 + K_DB * vmath::ln(mag2),
-                2.0 * vmath::atan2(y, x) + self.offset,
-            ),
-            ok,
-        )
+    fn at_trig_n<const N: usize>(
+        &self,
+        d: [f64; N],
+        s: [f64; N],
+        c: [f64; N],
+    ) -> ([(f64, f64); N], [bool; N]) {
+        let (mut x, mut y, mut mag2, mut ok) = ([0.0; N], [0.0; N], [0.0; N], [false; N]);
+        for i in 0..N {
+            let g = self.gamma0 / (d[i] + d[i] * d[i] * self.inv_d0);
+            x[i] = 1.0 + g * c[i];
+            y[i] = g * s[i];
+            mag2[i] = x[i] * x[i] + y[i] * y[i];
+            ok[i] = (d[i] >= self.floor)
+                & (d[i] >= self.near_below)
+                & vmath::ln_ok(mag2[i])
+                & vmath::atan2_ok(y[i], x[i]);
+        }
+        let ln = vmath::ln_n(mag2);
+        let arg = vmath::atan2_n(y, x);
+        let mut z = [(0.0, 0.0); N];
+        for i in 0..N {
+            z[i] = (self.rssi0 + K_DB * ln[i], 2.0 * arg[i] + self.offset);
+        }
+        (z, ok)
     }
 }
 

@@ -84,27 +84,54 @@ fn ukf_lanes_of<const PHASE: bool>(
             pp_vv += W[i] * b * b;
         });
         // The model at the centre and centre ± the first two offsets (`Channel::predict_around`:
-        // θ(d_c ± δ) by angle addition).
+        // θ(d_c ± δ) by angle addition), the five in lockstep: each is a long chain of
+        // dependent operations, too long for the processor to overlap one with the next when
+        // they come one after the other (benches/PERFORMANCE.md, thirteenth round).
         let d_c = centre[0];
-        let theta_c = k.phi_g0 - 2.0 * k.beta * d_c;
-        ok &= theta_c.abs() <= vmath::SIN_COS_MAX;
-        let (sc, cc) = vmath::sin_cos(theta_c);
-        let (zc, okc) = k.at_trig(d_c, sc, cc);
-        ok &= okc;
+        let delta = [offs[0][0], offs[1][0]];
+        // θ at the centre, and the angles 2βδ (the same bits as the model's Taylor series up
+        // to π/4, where no reduction is needed; an ulp or so from the library's beyond 0.8,
+        // the model's switch to it).
+        let ang = [
+            k.phi_g0 - 2.0 * k.beta * d_c,
+            2.0 * k.beta * delta[0],
+            2.0 * k.beta * delta[1],
+        ];
+        ok &= ang
+            .iter()
+            .fold(true, |ok, a| ok & (a.abs() <= vmath::SIN_COS_MAX));
+        let (sin, cos) = vmath::sin_cos_n(ang);
+        let (sc, cc) = (sin[0], cos[0]);
+        let (sd, cd) = ([sin[1], sin[2]], [cos[1], cos[2]]);
+        // centre, +δ0, −δ0, +δ1, −δ1.
+        let pts_d = [
+            d_c,
+            d_c + delta[0],
+            d_c - delta[0],
+            d_c + delta[1],
+            d_c - delta[1],
+        ];
+        let pts_sin = [
+            sc,
+            sc * cd[0] - cc * sd[0],
+            sc * cd[0] + cc * sd[0],
+            sc * cd[1] - cc * sd[1],
+            sc * cd[1] + cc * sd[1],
+        ];
+        let pts_cos = [
+            cc,
+            cc * cd[0] + sc * sd[0],
+            cc * cd[0] - sc * sd[0],
+            cc * cd[1] + sc * sd[1],
+            cc * cd[1] - sc * sd[1],
+        ];
+        let (pts_z, pts_ok) = k.at_trig_n(pts_d, pts_sin, pts_cos);
+        ok &= pts_ok.iter().fold(true, |ok, &o| ok & o);
+        let zc = pts_z[0];
         let mut z = [zc; N_SIGMA];
         unrolled!(a in [0, 1] {
-            let delta = offs[a][0];
-            let (dp, dm) = (d_c + delta, d_c - delta);
-            let ang = 2.0 * k.beta * delta;
-            // The same bits as the model's Taylor series up to π/4 (no reduction needed), an
-            // ulp or so from the library's beyond 0.8 (the model's switch to it).
-            ok &= ang.abs() <= vmath::SIN_COS_MAX;
-            let (sd, cd) = vmath::sin_cos(ang);
-            let (plus, okp) = k.at_trig(dp, sc * cd - cc * sd, cc * cd + sc * sd);
-            let (minus, okm) = k.at_trig(dm, sc * cd + cc * sd, cc * cd - sc * sd);
-            ok &= okp & okm;
-            z[1 + a] = plus;
-            z[1 + N_A + a] = minus;
+            z[1 + a] = pts_z[1 + 2 * a];
+            z[1 + N_A + a] = pts_z[2 + 2 * a];
         });
         let mut zr_mean = 0.0;
         let mut zp_dev = 0.0;
