@@ -481,29 +481,34 @@ impl Channel<'_> {
 /// Shared with the side-by-side kernels (`filter::vmath`), so both give the same bits.
 #[inline(always)]
 pub(crate) fn atan_poly(u2: f64) -> f64 {
-    atan_poly_n([u2])[0]
+    horner_n(&ATAN_POLY, [u2])[0]
 }
 
-/// [`atan_poly`] of N arguments in lockstep: each Horner step for all of them before the next,
-/// so that a kernel evaluating several points has N independent chains side by side (the
-/// same operations on each, so the same bits).
+/// [`atan_poly`]'s coefficients, highest power first: −1/21, 1/19, ..., 1/3, −1.
+pub(crate) const ATAN_POLY: [f64; 11] = [
+    -1.0 / 21.0,
+    1.0 / 19.0,
+    -1.0 / 17.0,
+    1.0 / 15.0,
+    -1.0 / 13.0,
+    1.0 / 11.0,
+    -1.0 / 9.0,
+    1.0 / 7.0,
+    -1.0 / 5.0,
+    1.0 / 3.0,
+    -1.0,
+];
+
+/// The polynomial with coefficients `c` (highest power first) at N points by Horner's rule,
+/// p = p·x + c, in lockstep: each step for all N points before the next, so a kernel
+/// evaluating several points has N independent chains side by side for the processor to
+/// overlap (the same operations on each point, so the same bits as one at a time).
 #[inline(always)]
-pub(crate) fn atan_poly_n<const N: usize>(u2: [f64; N]) -> [f64; N] {
-    let mut p = [-1.0 / 21.0; N];
-    for c in [
-        1.0 / 19.0,
-        -1.0 / 17.0,
-        1.0 / 15.0,
-        -1.0 / 13.0,
-        1.0 / 11.0,
-        -1.0 / 9.0,
-        1.0 / 7.0,
-        -1.0 / 5.0,
-        1.0 / 3.0,
-        -1.0,
-    ] {
+pub(crate) fn horner_n<const K: usize, const N: usize>(c: &[f64; K], x: [f64; N]) -> [f64; N] {
+    let mut p = [c[0]; N];
+    for &ck in &c[1..] {
         for i in 0..N {
-            p[i] = p[i] * u2[i] + c;
+            p[i] = p[i] * x[i] + ck;
         }
     }
     p
@@ -527,44 +532,35 @@ pub(crate) fn sin_cos_taylor(a: f64) -> (f64, f64) {
     (s[0], c[0])
 }
 
-/// [`sin_cos_taylor`] of N arguments in lockstep (see [`atan_poly_n`]).
+/// [`sin_cos_taylor`] of N arguments in lockstep (see [`horner_n`]).
 #[inline(always)]
 pub(crate) fn sin_cos_taylor_n<const N: usize>(a: [f64; N]) -> ([f64; N], [f64; N]) {
     let a2 = a.map(|a| a * a);
     // sin a = a(1 − a²/3! + a⁴/5! − ... + a¹⁶/17!), cos a = 1 − a²/2! + ... + a¹⁸/18!.
-    let mut s = [1.0 / 355_687_428_096_000.0; N]; // 1/17!
-    for c in [
-        -1.0 / 1_307_674_368_000.0, // 1/15!
-        1.0 / 6_227_020_800.0,      // 1/13!
-        -1.0 / 39_916_800.0,        // 1/11!
-        1.0 / 362_880.0,            // 1/9!
-        -1.0 / 5_040.0,             // 1/7!
-        1.0 / 120.0,                // 1/5!
-        -1.0 / 6.0,                 // 1/3!
-    ] {
-        for i in 0..N {
-            s[i] = s[i] * a2[i] + c;
-        }
-    }
+    const SIN: [f64; 8] = [
+        1.0 / 355_687_428_096_000.0, // 1/17!
+        -1.0 / 1_307_674_368_000.0,  // 1/15!
+        1.0 / 6_227_020_800.0,       // 1/13!
+        -1.0 / 39_916_800.0,         // 1/11!
+        1.0 / 362_880.0,             // 1/9!
+        -1.0 / 5_040.0,              // 1/7!
+        1.0 / 120.0,                 // 1/5!
+        -1.0 / 6.0,                  // 1/3!
+    ];
+    const COS: [f64; 9] = [
+        1.0 / 6_402_373_705_728_000.0, // 1/18!
+        -1.0 / 20_922_789_888_000.0,   // 1/16!
+        1.0 / 87_178_291_200.0,        // 1/14!
+        -1.0 / 479_001_600.0,          // 1/12!
+        1.0 / 3_628_800.0,             // 1/10!
+        -1.0 / 40_320.0,               // 1/8!
+        1.0 / 720.0,                   // 1/6!
+        -1.0 / 24.0,                   // 1/4!
+        0.5,
+    ];
+    let (mut s, mut c) = (horner_n(&SIN, a2), horner_n(&COS, a2));
     for i in 0..N {
         s[i] = s[i] * a2[i] * a[i] + a[i];
-    }
-    let mut c = [1.0 / 6_402_373_705_728_000.0; N]; // 1/18!
-    for k in [
-        -1.0 / 20_922_789_888_000.0, // 1/16!
-        1.0 / 87_178_291_200.0,      // 1/14!
-        -1.0 / 479_001_600.0,        // 1/12!
-        1.0 / 3_628_800.0,           // 1/10!
-        -1.0 / 40_320.0,             // 1/8!
-        1.0 / 720.0,                 // 1/6!
-        -1.0 / 24.0,                 // 1/4!
-        0.5,
-    ] {
-        for i in 0..N {
-            c[i] = c[i] * a2[i] + k;
-        }
-    }
-    for i in 0..N {
         c[i] = 1.0 - c[i] * a2[i];
     }
     (s, c)

@@ -9,7 +9,7 @@
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, FRAC_PI_8, PI};
 
 // The model's own polynomials (sin/cos for |a| ≤ 0.8, atan), so the same bits.
-use crate::model::{atan_poly_n, sin_cos_taylor_n};
+use crate::model::{horner_n, sin_cos_taylor_n, ATAN_POLY};
 
 /// 1.5·2⁵²: adding and subtracting it rounds an |x| < 2⁵¹ to the nearest integer (ties to even)
 /// under the default rounding mode.
@@ -82,8 +82,30 @@ pub fn ln(x: f64) -> f64 {
 /// [`ln`] of N arguments in lockstep (see [`sin_cos_n`]).
 #[inline(always)]
 pub fn ln_n<const N: usize>(x: [f64; N]) -> [f64; N] {
-    const LN2_HI: f64 = 6.931_471_803_691_238e-1;
-    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    let (e, s) = ln_reduce_n(x);
+    let s2 = s.map(|s| s * s);
+    ln_finish_n(e, s, s2, horner_n(&LN_POLY, s2))
+}
+
+/// atanh s / s = 1 + s²/3 + s⁴/5 + ... + s²²/23 less its 1, over s²: coefficients highest power
+/// first.
+const LN_POLY: [f64; 11] = [
+    1.0 / 23.0,
+    1.0 / 21.0,
+    1.0 / 19.0,
+    1.0 / 17.0,
+    1.0 / 15.0,
+    1.0 / 13.0,
+    1.0 / 11.0,
+    1.0 / 9.0,
+    1.0 / 7.0,
+    1.0 / 5.0,
+    1.0 / 3.0,
+];
+
+/// [`ln`]'s reduction: x = 2ᵉ·m, m in [√½, √2); (e, s = (m − 1)/(m + 1)).
+#[inline(always)]
+fn ln_reduce_n<const N: usize>(x: [f64; N]) -> ([f64; N], [f64; N]) {
     let (mut e, mut s) = ([0.0; N], [0.0; N]);
     for i in 0..N {
         let bits = x[i].to_bits();
@@ -96,25 +118,14 @@ pub fn ln_n<const N: usize>(x: [f64; N]) -> [f64; N] {
         e[i] = e_biased - 1023.0 + if big { 1.0 } else { 0.0 };
         s[i] = (m - 1.0) / (m + 1.0);
     }
-    let s2 = s.map(|s| s * s);
-    // atanh s / s = 1 + s²/3 + s⁴/5 + ... + s²²/23, Horner in s².
-    let mut p = [1.0 / 23.0; N];
-    for c in [
-        1.0 / 21.0,
-        1.0 / 19.0,
-        1.0 / 17.0,
-        1.0 / 15.0,
-        1.0 / 13.0,
-        1.0 / 11.0,
-        1.0 / 9.0,
-        1.0 / 7.0,
-        1.0 / 5.0,
-        1.0 / 3.0,
-    ] {
-        for i in 0..N {
-            p[i] = p[i] * s2[i] + c;
-        }
-    }
+    (e, s)
+}
+
+/// ln x = e·ln 2 + 2s(1 + s²p), p the polynomial [`LN_POLY`] at s².
+#[inline(always)]
+fn ln_finish_n<const N: usize>(e: [f64; N], s: [f64; N], s2: [f64; N], p: [f64; N]) -> [f64; N] {
+    const LN2_HI: f64 = 6.931_471_803_691_238e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
     let mut out = [0.0; N];
     for i in 0..N {
         // 2s(1 + s²p) = 2s + 2s·s²·p: the small part added last.
@@ -141,18 +152,37 @@ pub fn atan2(y: f64, x: f64) -> f64 {
 /// [`atan2`] of N argument pairs in lockstep (see [`sin_cos_n`]).
 #[inline(always)]
 pub fn atan2_n<const N: usize>(y: [f64; N], x: [f64; N]) -> [f64; N] {
+    let r = atan2_reduce_n(y, x);
+    let p = horner_n(&ATAN_POLY, r.u.map(|u| u * u));
+    atan2_finish_n(y, x, r, p)
+}
+
+/// [`atan2`]'s reduction to atan(num/den) with num ≤ den, then to base + atan(u),
+/// |u| ≤ tan(π/16).
+struct Atan2Reduced<const N: usize> {
+    base: [f64; N],
+    u: [f64; N],
+    swap: [bool; N],
+}
+
+#[inline(always)]
+fn atan2_reduce_n<const N: usize>(y: [f64; N], x: [f64; N]) -> Atan2Reduced<N> {
     const TAN_PI_16: f64 = 0.198_912_367_379_658;
     const TAN_3PI_16: f64 = 0.668_178_637_919_298_9;
     const TAN_PI_8: f64 = 0.414_213_562_373_095_03;
-    let (mut base, mut u, mut swap) = ([0.0; N], [0.0; N], [false; N]);
+    let mut r = Atan2Reduced {
+        base: [0.0; N],
+        u: [0.0; N],
+        swap: [false; N],
+    };
     for i in 0..N {
         let (ax, ay) = (x[i].abs(), y[i].abs());
-        swap[i] = ay > ax;
-        let num = if swap[i] { ax } else { ay };
-        let den = if swap[i] { ay } else { ax };
+        let swap = ay > ax;
+        let num = if swap { ax } else { ay };
+        let den = if swap { ay } else { ax };
         let r1 = num <= TAN_PI_16 * den;
         let r2 = num <= TAN_3PI_16 * den;
-        base[i] = if r1 {
+        r.base[i] = if r1 {
             0.0
         } else if r2 {
             FRAC_PI_8
@@ -173,13 +203,25 @@ pub fn atan2_n<const N: usize>(y: [f64; N], x: [f64; N]) -> [f64; N] {
         } else {
             den + num
         };
-        u[i] = unum / uden;
+        r.u[i] = unum / uden;
+        r.swap[i] = swap;
     }
-    let p = atan_poly_n(u.map(|u| u * u));
+    r
+}
+
+/// atan2 from its reduction and the polynomial [`ATAN_POLY`] at u²: base + atan(u) = base − u·p,
+/// then the octant back by selects.
+#[inline(always)]
+fn atan2_finish_n<const N: usize>(
+    y: [f64; N],
+    x: [f64; N],
+    r: Atan2Reduced<N>,
+    p: [f64; N],
+) -> [f64; N] {
     let mut out = [0.0; N];
     for i in 0..N {
-        let a = base[i] - u[i] * p[i];
-        let a = if swap[i] { FRAC_PI_2 - a } else { a };
+        let a = r.base[i] - r.u[i] * p[i];
+        let a = if r.swap[i] { FRAC_PI_2 - a } else { a };
         let a = if x[i] < 0.0 { PI - a } else { a };
         out[i] = if y[i] < 0.0 { -a } else { a };
     }

@@ -379,6 +379,8 @@ impl Shared {
                 & vmath::ln_ok(mag2[i])
                 & vmath::atan2_ok(y[i], x[i]);
         }
+        // The logarithms, then the angles: all ten in lockstep held more values than there
+        // are registers, and ran slower (benches/PERFORMANCE.md, thirteenth round).
         let ln = vmath::ln_n(mag2);
         let arg = vmath::atan2_n(y, x);
         let mut z = [(0.0, 0.0); N];
