@@ -13,7 +13,9 @@
 //!
 //! On x86-64 the kernels are compiled three times, for the baseline (SSE2, two lanes per
 //! instruction), for AVX2 (four) and for AVX-512 (eight), and picked at run time ([`Width`]). No
-//! fused multiply-add is enabled, so every build gives the same bits.
+//! fused multiply-add is enabled, so every build gives the same bits. The instructions keep the
+//! source's order (LLVM's machine scheduler is off, [`SCHEDULER_OFF`]): the UKF kernel writes
+//! its model evaluations in lockstep so that their chains overlap.
 //!
 //! Here: the lanes, the builds and the dispatch to them. The kernels' arithmetic is in
 //! `ukf_kernel.rs` and `ekf_kernel.rs`.
