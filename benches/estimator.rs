@@ -223,7 +223,7 @@ fn main() {
         if m6e_track::filter::SCHEDULER_OFF {
             "off, as .cargo/config.toml asks"
         } else {
-            "ON: RUSTFLAGS replaced .cargo/config.toml's flag"
+            "on (on x86-64: a RUSTFLAGS replaced .cargo/config.toml's flag)"
         }
     );
     // Warm up.

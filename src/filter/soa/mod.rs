@@ -58,8 +58,8 @@ pub struct Lanes {
     capacity: usize,
 }
 
-/// Whether this build has LLVM's machine scheduler off, as `.cargo/config.toml` asks (see
-/// `build.rs`): the kernels evaluate the model's points in lockstep, which the scheduler
+/// Whether this build has LLVM's machine scheduler off, as `.cargo/config.toml` asks on x86-64
+/// (see `build.rs`): the kernels evaluate the model's points in lockstep, which the scheduler
 /// undoes (benches/PERFORMANCE.md, thirteenth round). Speed only: the bits are the same.
 pub const SCHEDULER_OFF: bool = cfg!(m6e_misched_off);
 
