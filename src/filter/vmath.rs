@@ -87,8 +87,8 @@ pub fn ln_n<const N: usize>(x: [f64; N]) -> [f64; N] {
     ln_finish_n(e, s, s2, horner_n(&LN_POLY, s2))
 }
 
-/// atanh s / s = 1 + s²/3 + s⁴/5 + ... + s²²/23 less its 1, over s²: coefficients highest power
-/// first.
+/// (atanh s / s − 1) / s² = 1/3 + s²/5 + ... + s²⁰/23 as a polynomial in s²: its coefficients,
+/// highest power first.
 const LN_POLY: [f64; 11] = [
     1.0 / 23.0,
     1.0 / 21.0,
