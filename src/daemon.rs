@@ -422,6 +422,16 @@ pub fn main(args: DaemonArgs) -> u8 {
         return EXIT_USAGE;
     }
     tracing::info!("configuration: {source}");
+    // What the estimator runs on, for whoever looks at its CPU time (benches/PERFORMANCE.md).
+    tracing::info!(
+        "estimator kernels: {:?} build{}",
+        crate::filter::Width::detect(),
+        if !crate::filter::SCHEDULER_OFF && cfg!(target_arch = "x86_64") {
+            ", compiled without .cargo/config.toml's flag (slower, the same results)"
+        } else {
+            ""
+        }
+    );
     let runtime = match tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
