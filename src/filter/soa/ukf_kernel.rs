@@ -9,6 +9,12 @@ const W0: f64 = KAPPA / (N_A as f64 + KAPPA);
 const WI: f64 = 0.5 / (N_A as f64 + KAPPA);
 const W: [f64; N_SIGMA] = [W0, WI, WI, WI, WI, WI, WI];
 
+// κ = 0, so the centre point's weight is 0 and every weighted sum below leaves its term out.
+// With finite values that term is ±0, and adding ±0 to a sum that starts at +0 or at a
+// variance changes no bit; a lane with a non-finite value is flagged either way. Should κ
+// change, this fails to compile rather than give other bits.
+const _: () = assert!(W0 == 0.0, "the kernel leaves out the centre point's terms");
+
 /// The UKF step (eqs. 13-18) of each lane; see [`crate::filter::ukf`] for the derivation, which
 /// this follows operation for operation.
 #[inline(always)]
@@ -72,12 +78,12 @@ fn ukf_lanes_of<const PHASE: bool>(
         });
         // Eqs. 15-16.
         let mut xm = [0.0; 2];
-        unrolled!(i in [0, 1, 2, 3, 4, 5, 6] {
+        unrolled!(i in [1, 2, 3, 4, 5, 6] {
             xm[0] += W[i] * xi[i][0];
             xm[1] += W[i] * xi[i][1];
         });
         let (mut pp_dd, mut pp_dv, mut pp_vv) = (0.0, 0.0, 0.0);
-        unrolled!(i in [0, 1, 2, 3, 4, 5, 6] {
+        unrolled!(i in [1, 2, 3, 4, 5, 6] {
             let (a, b) = (xi[i][0] - xm[0], xi[i][1] - xm[1]);
             pp_dd += W[i] * a * a;
             pp_dv += W[i] * a * b;
@@ -135,7 +141,7 @@ fn ukf_lanes_of<const PHASE: bool>(
         });
         let mut zr_mean = 0.0;
         let mut zp_dev = 0.0;
-        unrolled!(i in [0, 1, 2, 3, 4, 5, 6] {
+        unrolled!(i in [1, 2, 3, 4, 5, 6] {
             zr_mean += W[i] * z[i].0;
             zp_dev += W[i] * vmath::wrap_phase_residual(z[i].1 - zc.1);
         });
@@ -146,7 +152,7 @@ fn ukf_lanes_of<const PHASE: bool>(
         if PHASE {
             let (mut srr, mut srp, mut spp) = (k.var_r, 0.0, k.var_p);
             let (mut xd_r, mut xd_p, mut xv_r, mut xv_p) = (0.0, 0.0, 0.0, 0.0);
-            unrolled!(i in [0, 1, 2, 3, 4, 5, 6] {
+            unrolled!(i in [1, 2, 3, 4, 5, 6] {
                 let w = W[i];
                 let er = z[i].0 - zr_mean;
                 let ep = vmath::wrap_phase_residual(z[i].1 - zp_mean);
@@ -187,7 +193,7 @@ fn ukf_lanes_of<const PHASE: bool>(
         } else {
             let mut srr = k.var_r;
             let (mut xd_r, mut xv_r) = (0.0, 0.0);
-            unrolled!(i in [0, 1, 2, 3, 4, 5, 6] {
+            unrolled!(i in [1, 2, 3, 4, 5, 6] {
                 let w = W[i];
                 let er = z[i].0 - zr_mean;
                 srr += w * er * er;
