@@ -2,6 +2,7 @@
 
 use super::{HypothesisBank, MAX_WINDOW};
 use crate::filter::{Filter, MeasNoise};
+use crate::prefetch;
 
 /// Largest noise scale (variance multiplier) the bank infers: σ up to 3× the assumed one.
 pub const NOISE_SCALE_MAX: f64 = 9.0;
@@ -74,17 +75,66 @@ impl<F: Filter> HypothesisBank<F> {
         self.window_n(i, self.params.lost_window)
     }
 
-    /// The same over the last `n` (≤ the slot's age, ≤ [`MAX_WINDOW`]) reads.
+    /// The same over the last `n` (≤ the slot's age, ≤ `lost_window`) reads.
     pub(super) fn window_n(&self, i: usize, n: usize) -> (f64, usize) {
-        let s = &self.slots[i];
-        let ring = &self.rings[i];
+        self.rings.window(i, self.slots[i].age, n)
+    }
+}
+
+/// Every slot's normalised innovations and measurement dimensions over its last reads, for the
+/// window test: slot i's ring is entries `i·len ..` of each array, indexed by the slot's age
+/// modulo `len`, the smallest power of two that holds `lost_window` reads. Rings of the window's
+/// length rather than [`MAX_WINDOW`]'s (and apart from [`super::Slot`], so that the passes over
+/// all slots walk compact memory): at the default window of 8 a slot's ring is a line of
+/// innovations and 8 bytes of dimensions, where 32-read rings made the step's writes sweep
+/// 58 KB at n_f = 200 (benches/PERFORMANCE.md, fourteenth round).
+#[derive(Debug, Clone)]
+pub(super) struct NisRings {
+    nis: Vec<f64>,
+    dims: Vec<u8>,
+    /// Entries per slot (a power of two).
+    len: usize,
+}
+
+impl NisRings {
+    /// Rings for `slots` slots and windows up to `window` (≤ [`MAX_WINDOW`]) reads.
+    pub(super) fn new(slots: usize, window: usize) -> NisRings {
+        assert!(window <= MAX_WINDOW);
+        let len = window.next_power_of_two();
+        NisRings {
+            nis: vec![0.0; slots * len],
+            dims: vec![0; slots * len],
+            len,
+        }
+    }
+
+    /// Records slot `i`'s innovation at the read it was `age` reads old.
+    #[inline(always)]
+    pub(super) fn push(&mut self, i: usize, age: u32, nis: f64, dim: u8) {
+        let k = i * self.len + (age as usize & (self.len - 1));
+        self.nis[k] = nis;
+        self.dims[k] = dim;
+    }
+
+    /// The sum of slot `i`'s last `n` innovations (`n` ≤ `age`, ≤ the window) now that it
+    /// is `age` reads old, and of their dimensions.
+    pub(super) fn window(&self, i: usize, age: u32, n: usize) -> (f64, usize) {
+        debug_assert!(n <= self.len && n <= age as usize);
+        let base = i * self.len;
         let (mut sum, mut k) = (0.0, 0usize);
         for j in 0..n {
-            let idx = (s.age as usize - 1 - j) % MAX_WINDOW;
-            sum += ring.nis[idx];
-            k += ring.dims[idx] as usize;
+            let idx = base + ((age as usize - 1 - j) & (self.len - 1));
+            sum += self.nis[idx];
+            k += self.dims[idx] as usize;
         }
         (sum, k)
+    }
+
+    /// Asks for slot `i`'s ring ([`crate::prefetch`]).
+    pub(super) fn prefetch(&self, i: usize) {
+        let r = i * self.len..(i + 1) * self.len;
+        prefetch::value(&self.nis[r.clone()]);
+        prefetch::value(&self.dims[r]);
     }
 }
 

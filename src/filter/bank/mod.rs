@@ -64,7 +64,7 @@ use super::linalg::Cov2;
 use super::{Ekf, Filter, FilterError, Lanes, MeasNoise, Observation, Ukf};
 use crate::model::{wrap_mod_pi, Model, ModelParams};
 use live::LiveSet;
-use lost::{chi2_quantile, NOISE_SCALE_PRIOR_READS};
+use lost::{chi2_quantile, NisRings, NOISE_SCALE_PRIOR_READS};
 use reseed::{GridTables, GRID, RESEED_CANDIDATES, SPAWN_EVERY_S};
 
 /// Weight needed on hypotheses agreeing with the selected one's distance (with a passing
@@ -90,16 +90,6 @@ struct Slot<F> {
     last_nis: [f64; 2],
 }
 
-/// One slot's recent normalised innovations, apart from [`Slot`] so that the passes over all
-/// slots at every read (stepping, weights, selection) walk compact memory.
-#[derive(Debug, Clone)]
-struct NisRing {
-    /// Normalised innovations of the last reads, a ring indexed by the slot's `age`.
-    nis: [f64; MAX_WINDOW],
-    /// Measurement dimensions of those reads.
-    dims: [u8; MAX_WINDOW],
-}
-
 /// The multi-hypothesis bank over filter type `F` (use [`Bank`] to pick at run time).
 #[derive(Debug, Clone)]
 pub struct HypothesisBank<F: Filter> {
@@ -108,8 +98,8 @@ pub struct HypothesisBank<F: Filter> {
     slots: Vec<Slot<F>>,
     /// Which slots are live.
     live: LiveSet,
-    /// Per slot (same index).
-    rings: Vec<NisRing>,
+    /// Per slot (same index): the recent innovations for the window test.
+    rings: NisRings,
     /// The R the filters use now: `noise_base` times the inferred `noise_scale`.
     noise: MeasNoise,
     /// The R of the parameters (`sigma_rssi_db`, `sigma_phase_deg`).
@@ -258,10 +248,6 @@ impl<F: Filter> HypothesisBank<F> {
             reseeded: false,
             last_nis: [0.0; 2],
         };
-        let ring = NisRing {
-            nis: [0.0; MAX_WINDOW],
-            dims: [0; MAX_WINDOW],
-        };
         let chi2_bound = (0..=2 * MAX_WINDOW)
             .map(|k| {
                 if k == 0 {
@@ -278,7 +264,7 @@ impl<F: Filter> HypothesisBank<F> {
             first_reads: Vec::with_capacity(PHASE_AUTO_READS),
             slots: vec![dummy; n],
             live: LiveSet::new(n),
-            rings: vec![ring; n],
+            rings: NisRings::new(n, params.lost_window),
             noise,
             noise_base: noise,
             noise_mean: [1.0; 2],
@@ -507,10 +493,7 @@ impl<F: Filter> HypothesisBank<F> {
             }
             // Eqs. 12/20.
             s.w -= 0.5 * inn.nis;
-            let k = s.age as usize % MAX_WINDOW;
-            let ring = &mut self.rings[i];
-            ring.nis[k] = inn.nis;
-            ring.dims[k] = inn.dim;
+            self.rings.push(i, s.age, inn.nis, inn.dim);
             s.last_nis = [inn.nis_rssi, inn.nis_phase];
             s.age = s.age.saturating_add(1);
             any = true;

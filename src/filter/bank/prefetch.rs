@@ -15,7 +15,7 @@ impl<F: Filter> HypothesisBank<F> {
         let mut n = 0;
         for i in self.live.iter() {
             prefetch::value(&self.slots[i]);
-            prefetch::value(&self.rings[i]);
+            self.rings.prefetch(i);
             n += 1;
         }
         self.lanes.prefetch(n);
