@@ -61,6 +61,10 @@ pub fn sin_cos_n<const N: usize>(x: [f64; N]) -> ([f64; N], [f64; N]) {
     (sin, cos)
 }
 
+/// fdlibm's ln 2 head (32 bits, so k·head is exact for |k| < 2²⁰) and tail.
+const LN2_HI: f64 = 6.931_471_803_691_238e-1;
+const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+
 /// Smallest and largest argument [`ln`] takes (normal, well away from overflow).
 pub const LN_MIN: f64 = 1e-300;
 pub const LN_MAX: f64 = 1e300;
@@ -124,8 +128,6 @@ fn ln_reduce_n<const N: usize>(x: [f64; N]) -> ([f64; N], [f64; N]) {
 /// ln x = e·ln 2 + 2s(1 + s²p), p the polynomial [`LN_POLY`] at s².
 #[inline(always)]
 fn ln_finish_n<const N: usize>(e: [f64; N], s: [f64; N], s2: [f64; N], p: [f64; N]) -> [f64; N] {
-    const LN2_HI: f64 = 6.931_471_803_691_238e-1;
-    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
     let mut out = [0.0; N];
     for i in 0..N {
         // 2s(1 + s²p) = 2s + 2s·s²·p: the small part added last.
@@ -247,12 +249,82 @@ pub fn wrap_phase_residual(x: f64) -> f64 {
 /// Largest |x| [`wrap_phase_residual`] takes (the rounding trick needs |x/π| < 2⁵¹).
 pub const WRAP_MAX: f64 = 1e12;
 
+/// Below this [`exp_weight`] gives 0: e^x is subnormal there (and 0 below −745), far under
+/// anything a weight relative to the leader's can tell.
+pub const EXP_MIN: f64 = -708.0;
+
+/// e^x for x ≤ 0, within an ulp or so; 0 below [`EXP_MIN`]; NaN stays NaN. For the bank's
+/// weights relative to the leader's (so e^0 = 1 exactly): x = k·ln 2 + r with |r| ≤ ln2/2
+/// (Cody-Waite, ln 2 in a 32-bit head and a tail), e^r = 1 + r + r²·q(r) by its Taylor series
+/// to r¹³ (remainder below 0.35¹⁴/14! < 1e-17), times 2ᵏ made from k's bits. A straight line
+/// of arithmetic and bit operations, so that a loop over many weights vectorises, where the
+/// library's `exp` is a call per weight (benches/PERFORMANCE.md, fourteenth round).
+#[inline(always)]
+pub fn exp_weight(x: f64) -> f64 {
+    let kd = round_even(x * std::f64::consts::LOG2_E);
+    let r = (x - kd * LN2_HI) - kd * LN2_LO;
+    let q = horner_n(&EXP_POLY, [r])[0];
+    let er = 1.0 + (r + r * r * q);
+    // 2ᵏ: k + 1023 in the exponent field. kd + 1.5·2⁵² holds k in its low mantissa bits (two's
+    // complement), and the shift drops the rest; k ≥ −1022 over [EXP_MIN, 0], so 2ᵏ is normal
+    // and the product exact.
+    let scale = f64::from_bits((kd + ROUND_MAGIC).to_bits().wrapping_add(1023) << 52);
+    if x < EXP_MIN {
+        0.0
+    } else {
+        er * scale
+    }
+}
+
+/// (e^r − 1 − r)/r² = 1/2! + r/3! + ... + r¹¹/13!, highest power first.
+const EXP_POLY: [f64; 12] = [
+    1.0 / 6_227_020_800.0,
+    1.0 / 479_001_600.0,
+    1.0 / 39_916_800.0,
+    1.0 / 3_628_800.0,
+    1.0 / 362_880.0,
+    1.0 / 40_320.0,
+    1.0 / 5_040.0,
+    1.0 / 720.0,
+    1.0 / 120.0,
+    1.0 / 24.0,
+    1.0 / 6.0,
+    0.5,
+];
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn ulps(a: f64, b: f64) -> f64 {
         ((a - b) / b.abs().max(f64::MIN_POSITIVE)).abs() / f64::EPSILON
+    }
+
+    #[test]
+    fn exp_weight_is_within_an_ulp_of_the_library() {
+        let mut worst: f64 = 0.0;
+        for k in 0..=2_000_000 {
+            let x = -(k as f64) * 3.54e-4;
+            let (a, b) = (exp_weight(x), x.exp());
+            if x >= EXP_MIN {
+                worst = worst.max(ulps(a, b));
+            } else {
+                assert_eq!(a, 0.0, "{x}");
+            }
+        }
+        assert!(worst <= 1.0, "worst {worst} ulp");
+        assert_eq!(exp_weight(0.0), 1.0);
+        assert_eq!(exp_weight(-0.0), 1.0);
+        assert!(ulps(exp_weight(EXP_MIN), EXP_MIN.exp()) <= 1.0);
+        assert_eq!(exp_weight(-1e3), 0.0);
+        assert_eq!(exp_weight(f64::NEG_INFINITY), 0.0);
+        assert!(exp_weight(f64::NAN).is_nan());
+        // Near 0 and at the reduction's edges (|r| ≈ ln2/2).
+        for k in -200..=0 {
+            for x in [k as f64 * 1e-9, (k as f64 + 0.5) * std::f64::consts::LN_2] {
+                assert!(ulps(exp_weight(x), x.exp()) <= 1.0, "{x}");
+            }
+        }
     }
 
     #[test]

@@ -61,7 +61,7 @@ pub use lost::NOISE_SCALE_MAX;
 pub use params::{BankError, BankParams, FilterKind, PhaseMode, MAX_WINDOW, PHASE_AUTO_READS};
 
 use super::linalg::Cov2;
-use super::{Ekf, Filter, FilterError, Lanes, MeasNoise, Observation, Ukf};
+use super::{vmath, Ekf, Filter, FilterError, Lanes, MeasNoise, Observation, Ukf};
 use crate::model::{wrap_mod_pi, Model, ModelParams};
 use live::LiveSet;
 use lost::{chi2_quantile, NisRings, NOISE_SCALE_PRIOR_READS};
@@ -134,6 +134,8 @@ pub struct HypothesisBank<F: Filter> {
     last: Option<Estimate>,
     /// The live hypotheses side by side for the fast path ([`Filter::step_lanes`]).
     lanes: Lanes,
+    /// Room for each live slot's e^(w − w_max) ([`Self::estimate`]).
+    exps: Vec<f64>,
 }
 
 /// The bank the daemon holds: MHUKF or MHEKF chosen by [`BankParams::kind`].
@@ -292,6 +294,7 @@ impl<F: Filter> HypothesisBank<F> {
             counters: BankCounters::default(),
             last: None,
             lanes: Lanes::with_capacity(n),
+            exps: Vec::with_capacity(n),
             params,
         };
         bank.reset();
@@ -545,43 +548,47 @@ impl<F: Filter> HypothesisBank<F> {
         self.live.count()
     }
 
-    /// Weight (relative to `wmax`, unnormalised) of the live hypotheses that put the distance
-    /// where the selected one does, within 2σ of the two together: a "motion changed" sibling
-    /// that shares the weight at a turn does not make the distance any less certain.
-    fn agreement(&self, d_m: f64, var_dd: f64, wmax: f64) -> f64 {
+    /// Weight (relative to the largest, unnormalised) of the live hypotheses that put the
+    /// distance where the selected one does, within 2σ of the two together: a "motion changed"
+    /// sibling that shares the weight at a turn does not make the distance any less certain.
+    /// `exps`: each live slot's e^(w − w_max), in slot order ([`Self::estimate`]).
+    fn agreement(&self, d_m: f64, var_dd: f64, exps: &[f64]) -> f64 {
         self.live
             .iter()
-            .map(|i| &self.slots[i])
-            .filter(|h| {
+            .zip(exps)
+            .filter(|&(i, _)| {
+                let h = &self.slots[i];
                 let dd = h.filter.mean()[0] - d_m;
                 dd * dd <= 4.0 * (var_dd + h.filter.cov().dd).max(0.0)
             })
-            .map(|h| (h.w - wmax).exp())
+            .map(|(_, &e)| e)
             .sum()
     }
 
     fn estimate(&mut self, t_s: f64) -> Estimate {
         let sel = self.selected;
-        let s = &self.slots[sel];
-        let [d, v] = s.filter.mean();
-        let p = s.filter.cov();
         // Relative to the largest live weight: after a re-seeding every weight can sit at the
         // floor (-1000 nats), where exp() underflows to 0 and 0/0 made `conf` NaN.
         let wmax = self
             .live
             .iter()
             .fold(f64::NEG_INFINITY, |m, i| m.max(self.slots[i].w));
-        let mut total = 0.0;
-        let mut hyps = 0u32;
-        for i in self.live.iter() {
-            total += (self.slots[i].w - wmax).exp();
-            hyps += 1;
-        }
-        let conf = ((s.w - wmax).exp() / total).clamp(0.0, 1.0);
+        // The live slots' e^(w − w_max) in one loop the compiler vectorises (`exp_weight`),
+        // then their sum in slot order.
+        let mut exps = std::mem::take(&mut self.exps);
+        exps.clear();
+        exps.extend(self.live.iter().map(|i| self.slots[i].w - wmax));
+        exps.iter_mut().for_each(|x| *x = vmath::exp_weight(*x));
+        let total: f64 = exps.iter().sum();
+        let hyps = exps.len() as u32;
+        let s = &self.slots[sel];
+        let [d, v] = s.filter.mean();
+        let p = s.filter.cov();
+        let conf = (vmath::exp_weight(s.w - wmax) / total).clamp(0.0, 1.0);
         let state = if self.lost {
             BankState::Lost
         } else if self.window_ok(sel) == Some(true)
-            && (conf >= CONF_TRACKING || self.agreement(d, p.dd, wmax) >= CONF_TRACKING * total)
+            && (conf >= CONF_TRACKING || self.agreement(d, p.dd, &exps) >= CONF_TRACKING * total)
         {
             BankState::Tracking
         } else {
@@ -600,6 +607,7 @@ impl<F: Filter> HypothesisBank<F> {
             phase_used: self.phase_on,
         };
         self.last = Some(e);
+        self.exps = exps;
         e
     }
 }
