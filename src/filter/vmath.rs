@@ -258,13 +258,21 @@ pub const EXP_MIN: f64 = -708.0;
 /// (Cody-Waite, ln 2 in a 32-bit head and a tail), e^r = 1 + r + r²·q(r) by its Taylor series
 /// to r¹³ (remainder below 0.35¹⁴/14! < 1e-17), times 2ᵏ made from k's bits. A straight line
 /// of arithmetic and bit operations, so that a loop over many weights vectorises, where the
-/// library's `exp` is a call per weight (benches/PERFORMANCE.md, fourteenth round).
+/// library's `exp` is a call per weight; q by Estrin's scheme (pairs of terms, then pairs of
+/// pairs), whose chain of dependent operations is a third of Horner's, so that a loop's
+/// iterations are not held up one behind the other (benches/PERFORMANCE.md, fourteenth round).
 #[inline(always)]
 pub fn exp_weight(x: f64) -> f64 {
     let kd = round_even(x * std::f64::consts::LOG2_E);
     let r = (x - kd * LN2_HI) - kd * LN2_LO;
-    let q = horner_n(&EXP_POLY, [r])[0];
-    let er = 1.0 + (r + r * r * q);
+    let c = EXP_POLY;
+    let r2 = r * r;
+    let r4 = r2 * r2;
+    let (p01, p23, p45) = (c[0] + c[1] * r, c[2] + c[3] * r, c[4] + c[5] * r);
+    let (p67, p89, p1011) = (c[6] + c[7] * r, c[8] + c[9] * r, c[10] + c[11] * r);
+    let (p0_3, p4_7, p8_11) = (p01 + p23 * r2, p45 + p67 * r2, p89 + p1011 * r2);
+    let q = p0_3 + r4 * (p4_7 + r4 * p8_11);
+    let er = 1.0 + (r + r2 * q);
     // 2ᵏ: k + 1023 in the exponent field. kd + 1.5·2⁵² holds k in its low mantissa bits (two's
     // complement), and the shift drops the rest; k ≥ −1022 over [EXP_MIN, 0], so 2ᵏ is normal
     // and the product exact.
@@ -276,20 +284,20 @@ pub fn exp_weight(x: f64) -> f64 {
     }
 }
 
-/// (e^r − 1 − r)/r² = 1/2! + r/3! + ... + r¹¹/13!, highest power first.
+/// (e^r − 1 − r)/r² = 1/2! + r/3! + ... + r¹¹/13!, lowest power first.
 const EXP_POLY: [f64; 12] = [
-    1.0 / 6_227_020_800.0,
-    1.0 / 479_001_600.0,
-    1.0 / 39_916_800.0,
-    1.0 / 3_628_800.0,
-    1.0 / 362_880.0,
-    1.0 / 40_320.0,
-    1.0 / 5_040.0,
-    1.0 / 720.0,
-    1.0 / 120.0,
-    1.0 / 24.0,
-    1.0 / 6.0,
     0.5,
+    1.0 / 6.0,
+    1.0 / 24.0,
+    1.0 / 120.0,
+    1.0 / 720.0,
+    1.0 / 5_040.0,
+    1.0 / 40_320.0,
+    1.0 / 362_880.0,
+    1.0 / 3_628_800.0,
+    1.0 / 39_916_800.0,
+    1.0 / 479_001_600.0,
+    1.0 / 6_227_020_800.0,
 ];
 
 #[cfg(test)]

@@ -567,18 +567,16 @@ impl<F: Filter> HypothesisBank<F> {
 
     fn estimate(&mut self, t_s: f64) -> Estimate {
         let sel = self.selected;
-        // Relative to the largest live weight: after a re-seeding every weight can sit at the
-        // floor (-1000 nats), where exp() underflows to 0 and 0/0 made `conf` NaN.
-        let wmax = self
-            .live
-            .iter()
-            .fold(f64::NEG_INFINITY, |m, i| m.max(self.slots[i].w));
-        // The live slots' e^(w − w_max) in one loop the compiler vectorises (`exp_weight`),
-        // then their sum in slot order.
+        // The live slots' weights side by side, then relative to the largest: after a
+        // re-seeding every weight can sit at the floor (-1000 nats), where exp() underflows to
+        // 0 and 0/0 made `conf` NaN. Their e^(w − w_max) in one loop the compiler vectorises
+        // (`exp_weight`), then the sum in slot order.
         let mut exps = std::mem::take(&mut self.exps);
         exps.clear();
-        exps.extend(self.live.iter().map(|i| self.slots[i].w - wmax));
-        exps.iter_mut().for_each(|x| *x = vmath::exp_weight(*x));
+        exps.extend(self.live.iter().map(|i| self.slots[i].w));
+        let wmax = exps.iter().fold(f64::NEG_INFINITY, |m, &w| m.max(w));
+        exps.iter_mut()
+            .for_each(|x| *x = vmath::exp_weight(*x - wmax));
         let total: f64 = exps.iter().sum();
         let hyps = exps.len() as u32;
         let s = &self.slots[sel];
