@@ -66,6 +66,7 @@ use crate::model::{wrap_mod_pi, Model, ModelParams};
 use live::LiveSet;
 use lost::{chi2_quantile, NisRings, NOISE_SCALE_PRIOR_READS};
 use reseed::{GridTables, GRID, RESEED_CANDIDATES, SPAWN_EVERY_S};
+use std::marker::PhantomData;
 
 /// Weight needed on hypotheses agreeing with the selected one's distance (with a passing
 /// innovation test) for `tracking`.
@@ -73,11 +74,14 @@ const CONF_TRACKING: f64 = 0.5;
 /// A re-seeded or spawned hypothesis is not selected before it has seen this many reads (one
 /// lucky read must not make the estimate jump).
 const PROBATION_READS: u32 = 3;
+/// The fast path steps every slot where it is ([`HypothesisBank::states`]) when at least this
+/// many eighths of them are live: a dead slot stepped costs a kernel lane (60 ns for the UKF
+/// with AVX2), a live one copied side by side and back about a tenth of that.
+const DENSE_LIVE_EIGHTHS: usize = 7;
 
-/// One hypothesis slot.
+/// One hypothesis slot (its filter's state is in [`HypothesisBank::states`]).
 #[derive(Debug, Clone)]
-struct Slot<F> {
-    filter: F,
+struct Slot {
     /// Log-space weight w̄ (eqs. 12/20), relative to the leader (≤ 0).
     w: f64,
     /// Reads since this slot was (re)seeded.
@@ -95,7 +99,11 @@ struct Slot<F> {
 pub struct HypothesisBank<F: Filter> {
     model: Model,
     params: BankParams,
-    slots: Vec<Slot<F>>,
+    slots: Vec<Slot>,
+    /// Each slot's filter state [d, v] and P, lane i for slot i (live or not), side by side:
+    /// the fast path steps a bank whose slots are nearly all live here, in place
+    /// ([`DENSE_LIVE_EIGHTHS`]), instead of copying them into [`Self::lanes`] and back.
+    states: Lanes,
     /// Which slots are live.
     live: LiveSet,
     /// Per slot (same index): the recent innovations for the window test.
@@ -132,10 +140,13 @@ pub struct HypothesisBank<F: Filter> {
     chi2_bound: Vec<f64>,
     counters: BankCounters,
     last: Option<Estimate>,
-    /// The live hypotheses side by side for the fast path ([`Filter::step_lanes`]).
+    /// The live hypotheses side by side for the fast path ([`Filter::step_lanes`]) when
+    /// fewer are live than [`DENSE_LIVE_EIGHTHS`].
     lanes: Lanes,
     /// Room for each live slot's e^(w − w_max) ([`Self::estimate`]).
     exps: Vec<f64>,
+    /// The filter the states are stepped with.
+    filter: PhantomData<F>,
 }
 
 /// The bank the daemon holds: MHUKF or MHEKF chosen by [`BankParams::kind`].
@@ -243,7 +254,6 @@ impl<F: Filter> HypothesisBank<F> {
         };
         let n = params.hypotheses;
         let dummy = Slot {
-            filter: F::init(params.d_min_m, 0.0, Cov2::diag(1.0, 1.0)),
             w: 0.0,
             age: 0,
             fresh: false,
@@ -293,8 +303,10 @@ impl<F: Filter> HypothesisBank<F> {
             chi2_bound,
             counters: BankCounters::default(),
             last: None,
+            states: Lanes::with_capacity(n),
             lanes: Lanes::with_capacity(n),
             exps: Vec::with_capacity(n),
+            filter: PhantomData,
             params,
         };
         bank.reset();
@@ -318,10 +330,11 @@ impl<F: Filter> HypothesisBank<F> {
         let span = p.d_max_m - p.d_min_m;
         let sd0 = span / n as f64 / 6.0;
         let cov = Cov2::diag(sd0 * sd0, p.sigma_v0_mps * p.sigma_v0_mps);
+        self.states.clear();
         for (i, s) in self.slots.iter_mut().enumerate() {
             // Centres of n equal segments of [d_min, d_max].
             let d = p.d_min_m + span * (i as f64 + 0.5) / n as f64;
-            s.filter = F::init(d, 0.0, cov);
+            self.states.push(i as u32, [d, 0.0], cov);
             s.w = 0.0;
             s.age = 0;
             s.fresh = false;
@@ -349,11 +362,11 @@ impl<F: Filter> HypothesisBank<F> {
     pub fn hypothesis(&self, i: usize) -> Option<HypothesisView> {
         let s = self.slots.get(i)?;
         self.live.contains(i).then(|| {
-            let [d_m, v_mps] = s.filter.mean();
+            let ([d_m, v_mps], cov) = self.states.state(i);
             HypothesisView {
                 d_m,
                 v_mps,
-                cov: s.filter.cov(),
+                cov,
                 log_weight: s.w,
                 age: s.age,
             }
@@ -453,47 +466,72 @@ impl<F: Filter> HypothesisBank<F> {
         let mut wmax = f64::NEG_INFINITY;
         let mut dropped = false;
         // All live hypotheses at once on the fast path; the lanes it leaves (repairs, errors,
-        // the model's floor) by the reference filter, one by one.
-        let lanes = &mut self.lanes;
-        lanes.clear();
-        for i in self.live.iter() {
-            let s = &self.slots[i];
-            lanes.push(i as u32, s.filter.mean(), s.filter.cov());
+        // the model's floor) by the reference filter, one by one. With nearly every slot live
+        // the fast path steps them all where they are, the few dead ones with them (their
+        // results are not looked at); else the live ones are copied side by side and back.
+        let n_live = self.live.count();
+        let dense = self.steps_in_place(n_live);
+        if dense {
+            F::step_lanes(&mut self.states, dt, q_vv, &obs, &ch, &self.noise);
+        } else {
+            let lanes = &mut self.lanes;
+            lanes.clear();
+            for i in self.live.iter() {
+                let (mean, p) = self.states.state(i);
+                lanes.push(i as u32, mean, p);
+            }
+            F::step_lanes(lanes, dt, q_vv, &obs, &ch, &self.noise);
         }
-        F::step_lanes(lanes, dt, q_vv, &obs, &ch, &self.noise);
-        for j in 0..lanes.len() {
-            let i = lanes.tag(j) as usize;
-            let s = &mut self.slots[i];
+        let n_stepped = if dense { self.slots.len() } else { n_live };
+        for j in 0..n_stepped {
+            let (i, stepped) = if dense {
+                (j, &self.states)
+            } else {
+                (self.lanes.tag(j) as usize, &self.lanes)
+            };
+            if dense && !self.live.contains(i) {
+                continue;
+            }
             // The innovation, not a `Result` of it: merged with the reference filter's `Result`,
             // the fast path's went through a stack slot read back at other widths than it was
             // written (a store-forwarding miss per lane in the profile; benches/PERFORMANCE.md,
             // twelfth round).
-            let inn = match lanes.done(j) {
+            let inn = match stepped.done(j) {
                 Some(inn) => {
-                    let ([d, v], p) = lanes.state(j);
-                    s.filter = F::init(d, v, p);
+                    if !dense {
+                        let (mean, p) = self.lanes.state(j);
+                        self.states.set_state(i, mean, p);
+                    }
                     inn
                 }
-                None => match s.filter.step(dt, q_vv, &obs, &ch, &self.noise) {
-                    Ok(inn) => inn,
-                    Err(FilterError::NotPositiveDefinite)
-                    | Err(FilterError::NonFinite)
-                    | Err(FilterError::SingularInnovation) => {
-                        self.live.set(i, false);
-                        self.counters.filter_errors += 1;
-                        dropped = true;
-                        continue;
+                None => {
+                    let ([d, v], p) = self.states.state(i);
+                    let mut f = F::init(d, v, p);
+                    match f.step(dt, q_vv, &obs, &ch, &self.noise) {
+                        Ok(inn) => {
+                            self.states.set_state(i, f.mean(), f.cov());
+                            inn
+                        }
+                        Err(FilterError::NotPositiveDefinite)
+                        | Err(FilterError::NonFinite)
+                        | Err(FilterError::SingularInnovation) => {
+                            self.live.set(i, false);
+                            self.counters.filter_errors += 1;
+                            dropped = true;
+                            continue;
+                        }
                     }
-                },
+                }
             };
-            let d = s.filter.mean()[0];
+            let ([d, _], p) = self.states.state(i);
             // Outside the physical range, or knowing nothing any more.
-            if d < floor || d > ceiling || s.filter.cov().dd > span2 {
+            if d < floor || d > ceiling || p.dd > span2 {
                 self.live.set(i, false);
                 self.counters.out_of_range += 1;
                 dropped = true;
                 continue;
             }
+            let s = &mut self.slots[i];
             // Eqs. 12/20.
             s.w -= 0.5 * inn.nis;
             self.rings.push(i, s.age, inn.nis, inn.dim);
@@ -548,6 +586,12 @@ impl<F: Filter> HypothesisBank<F> {
         self.live.count()
     }
 
+    /// Whether a step with `n_live` slots live runs the fast path on [`Self::states`] in place
+    /// ([`DENSE_LIVE_EIGHTHS`]).
+    fn steps_in_place(&self, n_live: usize) -> bool {
+        n_live * 8 >= self.slots.len() * DENSE_LIVE_EIGHTHS
+    }
+
     /// Weight (relative to the largest, unnormalised) of the live hypotheses that put the
     /// distance where the selected one does, within 2σ of the two together: a "motion changed"
     /// sibling that shares the weight at a turn does not make the distance any less certain.
@@ -557,9 +601,9 @@ impl<F: Filter> HypothesisBank<F> {
             .iter()
             .zip(exps)
             .filter(|&(i, _)| {
-                let h = &self.slots[i];
-                let dd = h.filter.mean()[0] - d_m;
-                dd * dd <= 4.0 * (var_dd + h.filter.cov().dd).max(0.0)
+                let ([d, _], p) = self.states.state(i);
+                let dd = d - d_m;
+                dd * dd <= 4.0 * (var_dd + p.dd).max(0.0)
             })
             .map(|(_, &e)| e)
             .sum()
@@ -580,8 +624,7 @@ impl<F: Filter> HypothesisBank<F> {
         let total: f64 = exps.iter().sum();
         let hyps = exps.len() as u32;
         let s = &self.slots[sel];
-        let [d, v] = s.filter.mean();
-        let p = s.filter.cov();
+        let ([d, v], p) = self.states.state(sel);
         let conf = (vmath::exp_weight(s.w - wmax) / total).clamp(0.0, 1.0);
         let state = if self.lost {
             BankState::Lost

@@ -1,6 +1,6 @@
 //! What the bank's next step touches, asked for ahead of the read ([`crate::prefetch`]): the
-//! bank's own fields, the live slots and their innovation rings, the lanes they are stepped in,
-//! and the code of the kernel that steps them.
+//! bank's own fields, the live slots, their states and innovation rings, the lanes they are
+//! stepped in, and the code of the kernel that steps them.
 
 use super::{Bank, HypothesisBank, Read, ReadError};
 use crate::filter::{Estimate, Filter};
@@ -12,13 +12,25 @@ impl<F: Filter> HypothesisBank<F> {
     pub fn prefetch(&self) {
         prefetch::value(self);
         self.live.prefetch();
-        let mut n = 0;
+        let n_live = self.live.count();
+        let dense = self.steps_in_place(n_live);
         for i in self.live.iter() {
             prefetch::value(&self.slots[i]);
             self.rings.prefetch(i);
-            n += 1;
+            if !dense {
+                self.states.prefetch_lane(i);
+            }
         }
-        self.lanes.prefetch(n);
+        // The estimate's weights (as many as were live at the last read).
+        prefetch::first(&self.exps, n_live);
+        // What the fast path steps: every slot in place, or the live ones side by side.
+        let n = if dense {
+            self.states.prefetch(self.slots.len());
+            self.slots.len()
+        } else {
+            self.lanes.prefetch(n_live);
+            n_live
+        };
         prefetch::value(&self.chi2_bound[..]);
         if let Some(r) = self.recent.get(self.recent_next) {
             prefetch::value(r);

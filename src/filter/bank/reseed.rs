@@ -160,8 +160,8 @@ impl<F: Filter> HypothesisBank<F> {
             let d = self.cands[ci];
             // Already covered by a live hypothesis?
             if self.live.iter().any(|i| {
-                let s = &self.slots[i];
-                (s.filter.mean()[0] - d).abs() <= 2.0 * s.filter.cov().dd.sqrt().max(step)
+                let ([di, _], p) = self.states.state(i);
+                (di - d).abs() <= 2.0 * p.dd.sqrt().max(step)
             }) {
                 continue;
             }
@@ -182,8 +182,8 @@ impl<F: Filter> HypothesisBank<F> {
                     }
                 }
             };
+            self.states.set_state(slot, [d, 0.0], cov);
             let s = &mut self.slots[slot];
-            s.filter = F::init(d, 0.0, cov);
             s.w = -RESEED_PENALTY_NATS;
             self.live.set(slot, true);
             s.age = 0;
@@ -215,11 +215,11 @@ impl<F: Filter> HypothesisBank<F> {
                 }
             }
         };
-        let [d, _] = self.slots[sel].filter.mean();
-        let p = self.slots[sel].filter.cov();
+        let ([d, _], p) = self.states.state(sel);
         let sv0 = self.params.sigma_v0_mps;
+        self.states
+            .set_state(slot, [d, 0.0], Cov2::diag(p.dd, sv0 * sv0));
         let s = &mut self.slots[slot];
-        s.filter = F::init(d, 0.0, Cov2::diag(p.dd, sv0 * sv0));
         s.w = -SPAWN_PENALTY_NATS;
         self.live.set(slot, true);
         s.age = 0;

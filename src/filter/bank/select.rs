@@ -56,8 +56,8 @@ impl<F: Filter> HypothesisBank<F> {
         if best == cur || !b.reseeded || !self.live.contains(cur) || (c.age as usize) < w {
             return best;
         }
-        let (dc, db) = (c.filter.mean()[0], b.filter.mean()[0]);
-        let sd = (c.filter.cov().dd + b.filter.cov().dd).max(0.0).sqrt();
+        let (([dc, _], pc), ([db, _], pb)) = (self.states.state(cur), self.states.state(best));
+        let sd = (pc.dd + pb.dd).max(0.0).sqrt();
         if (db - dc).abs() <= FAR_SDS * sd {
             return best;
         }
@@ -87,8 +87,7 @@ impl<F: Filter> HypothesisBank<F> {
     /// Merge live hypotheses that have collapsed onto the selected one into it.
     pub(super) fn merge_duplicates(&mut self) {
         let sel = self.selected;
-        let [d0, v0] = self.slots[sel].filter.mean();
-        let p = self.slots[sel].filter.cov();
+        let ([d0, v0], p) = self.states.state(sel);
         let (tol_d, tol_v) = (MERGE_SDS * p.dd.sqrt(), MERGE_SDS * p.vv.sqrt());
         let w_sel = self.slots[sel].w;
         let mut mass = 1.0; // in units of exp(w_sel)
@@ -98,7 +97,7 @@ impl<F: Filter> HypothesisBank<F> {
                 continue;
             }
             let s = &self.slots[i];
-            let [d, v] = s.filter.mean();
+            let ([d, v], _) = self.states.state(i);
             if (d - d0).abs() <= tol_d && (v - v0).abs() <= tol_v {
                 mass += (s.w - w_sel).exp();
                 self.live.set(i, false);

@@ -203,6 +203,16 @@ impl Lanes {
         first(&self.done, m);
     }
 
+    /// Asks for lane j's state ([`crate::prefetch`]), which a step reads and writes.
+    pub fn prefetch_lane(&self, j: usize) {
+        use crate::prefetch::value;
+        for a in [&self.d, &self.v, &self.pdd, &self.pdv, &self.pvv] {
+            if let Some(x) = a.get(j) {
+                value(x);
+            }
+        }
+    }
+
     /// The build of the kernels these lanes run.
     pub fn width(&self) -> Width {
         self.width
@@ -267,6 +277,17 @@ impl Lanes {
                 vv: self.pvv[j],
             },
         )
+    }
+
+    /// Sets lane j's mean [d_m, v_mps] and covariance `p`.
+    #[inline(always)]
+    pub fn set_state(&mut self, j: usize, mean: [f64; 2], p: Cov2) {
+        assert!(j < self.len);
+        self.d[j] = mean[0];
+        self.v[j] = mean[1];
+        self.pdd[j] = p.dd;
+        self.pdv[j] = p.dv;
+        self.pvv[j] = p.vv;
     }
 
     /// After a step: lane j's innovation if the fast path handled it, `None` if the reference
