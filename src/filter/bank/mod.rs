@@ -147,6 +147,8 @@ pub struct HypothesisBank<F: Filter> {
     exps: Vec<f64>,
     /// The filter the states are stepped with.
     filter: PhantomData<F>,
+    /// [`DENSE_LIVE_EIGHTHS`] (tests set more than 8 to step copies only).
+    dense_eighths: usize,
 }
 
 /// The bank the daemon holds: MHUKF or MHEKF chosen by [`BankParams::kind`].
@@ -307,6 +309,7 @@ impl<F: Filter> HypothesisBank<F> {
             lanes: Lanes::with_capacity(n),
             exps: Vec::with_capacity(n),
             filter: PhantomData,
+            dense_eighths: DENSE_LIVE_EIGHTHS,
             params,
         };
         bank.reset();
@@ -589,7 +592,7 @@ impl<F: Filter> HypothesisBank<F> {
     /// Whether a step with `n_live` slots live runs the fast path on [`Self::states`] in place
     /// ([`DENSE_LIVE_EIGHTHS`]).
     fn steps_in_place(&self, n_live: usize) -> bool {
-        n_live * 8 >= self.slots.len() * DENSE_LIVE_EIGHTHS
+        n_live * 8 >= self.slots.len() * self.dense_eighths
     }
 
     /// Weight (relative to the largest, unnormalised) of the live hypotheses that put the

@@ -564,6 +564,41 @@ fn ekf_fast_path_equals_the_reference_path() {
     fast_path_equals_reference_path::<Ekf>(PhaseMode::Off, 50);
 }
 
+/// Stepping the states in place (nearly every slot live) gives the same bits as stepping
+/// copies of the live ones side by side: a bank that always copies agrees with the default
+/// one on every estimate and every hypothesis, bit for bit, through a run whose first reads
+/// have every slot live and whose later ones have few.
+#[test]
+fn stepping_in_place_gives_the_bits_of_stepping_copies() {
+    fn run<F: Filter + std::fmt::Debug>() {
+        let m = model();
+        let rs = reads_sigma(&m, 20.0, 11, 2.0, |t| 0.06 + 0.003 * t);
+        let mut in_place = HypothesisBank::<F>::new(m.clone(), BankParams::default()).unwrap();
+        let mut copies = HypothesisBank::<F>::new(m, BankParams::default()).unwrap();
+        copies.dense_eighths = 9;
+        let (mut dense_reads, mut sparse_reads) = (0, 0);
+        for (k, r) in rs.iter().enumerate() {
+            if in_place.steps_in_place(in_place.live()) {
+                dense_reads += 1;
+            } else {
+                sparse_reads += 1;
+            }
+            let (a, b) = (in_place.step(r), copies.step(r));
+            assert_eq!(format!("{a:?}"), format!("{b:?}"), "read {k}");
+            for i in 0..in_place.len() {
+                let (a, b) = (in_place.hypothesis(i), copies.hypothesis(i));
+                assert_eq!(format!("{a:?}"), format!("{b:?}"), "read {k} slot {i}");
+            }
+        }
+        assert!(
+            dense_reads >= 1 && sparse_reads >= 100,
+            "{dense_reads} {sparse_reads}"
+        );
+    }
+    run::<Ukf>();
+    run::<Ekf>();
+}
+
 /// Re-seeding's grid costs from the per-channel tables equal the model evaluated at every grid
 /// distance for every recent read (what re-seeding did before the tables), phase on and off.
 #[test]
