@@ -143,7 +143,7 @@ pub struct HypothesisBank<F: Filter> {
     /// The live hypotheses side by side for the fast path ([`Filter::step_lanes`]) when
     /// fewer are live than [`DENSE_LIVE_EIGHTHS`].
     lanes: Lanes,
-    /// Room for each live slot's e^(w − w_max) ([`Self::estimate`]).
+    /// Room for each slot's e^(w − w_max) ([`Self::estimate`]: the live ones, in slot order).
     exps: Vec<f64>,
     /// The filter the states are stepped with.
     filter: PhantomData<F>,
@@ -307,7 +307,7 @@ impl<F: Filter> HypothesisBank<F> {
             last: None,
             states: Lanes::with_capacity(n),
             lanes: Lanes::with_capacity(n),
-            exps: Vec::with_capacity(n),
+            exps: vec![0.0; n],
             filter: PhantomData,
             dense_eighths: DENSE_LIVE_EIGHTHS,
             params,
@@ -618,21 +618,24 @@ impl<F: Filter> HypothesisBank<F> {
         // re-seeding every weight can sit at the floor (-1000 nats), where exp() underflows to
         // 0 and 0/0 made `conf` NaN. Their e^(w − w_max) in one loop the compiler vectorises
         // (`exp_weight`), then the sum in slot order.
-        let mut exps = std::mem::take(&mut self.exps);
-        exps.clear();
-        exps.extend(self.live.iter().map(|i| self.slots[i].w));
+        let mut buf = std::mem::take(&mut self.exps);
+        let mut hyps = 0;
+        for i in self.live.iter() {
+            buf[hyps] = self.slots[i].w;
+            hyps += 1;
+        }
+        let exps = &mut buf[..hyps];
         let wmax = exps.iter().fold(f64::NEG_INFINITY, |m, &w| m.max(w));
         exps.iter_mut()
             .for_each(|x| *x = vmath::exp_weight(*x - wmax));
         let total: f64 = exps.iter().sum();
-        let hyps = exps.len() as u32;
         let s = &self.slots[sel];
         let ([d, v], p) = self.states.state(sel);
         let conf = (vmath::exp_weight(s.w - wmax) / total).clamp(0.0, 1.0);
         let state = if self.lost {
             BankState::Lost
         } else if self.window_ok(sel) == Some(true)
-            && (conf >= CONF_TRACKING || self.agreement(d, p.dd, &exps) >= CONF_TRACKING * total)
+            && (conf >= CONF_TRACKING || self.agreement(d, p.dd, exps) >= CONF_TRACKING * total)
         {
             BankState::Tracking
         } else {
@@ -646,12 +649,12 @@ impl<F: Filter> HypothesisBank<F> {
             v_sd_mps: p.vv.max(0.0).sqrt(),
             state,
             hyp: sel as u32,
-            hyps,
+            hyps: hyps as u32,
             conf,
             phase_used: self.phase_on,
         };
         self.last = Some(e);
-        self.exps = exps;
+        self.exps = buf;
         e
     }
 }

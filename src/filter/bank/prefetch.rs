@@ -21,7 +21,7 @@ impl<F: Filter> HypothesisBank<F> {
                 self.states.prefetch_lane(i);
             }
         }
-        // The estimate's weights (as many as were live at the last read).
+        // The estimate's weights.
         prefetch::first(&self.exps, n_live);
         // What the fast path steps: every slot in place, or the live ones side by side.
         let n = if dense {
