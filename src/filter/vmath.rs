@@ -249,8 +249,8 @@ pub fn wrap_phase_residual(x: f64) -> f64 {
 /// Largest |x| [`wrap_phase_residual`] takes (the rounding trick needs |x/π| < 2⁵¹).
 pub const WRAP_MAX: f64 = 1e12;
 
-/// Below this [`exp_weight`] gives 0: e^x is subnormal there (and 0 below −745), far under
-/// anything a weight relative to the leader's can tell.
+/// Below this [`exp_weight`] gives 0: e^x turns subnormal at −708.4 (and is 0 below −745),
+/// far under anything a weight relative to the leader's can tell.
 pub const EXP_MIN: f64 = -708.0;
 
 /// e^x for x ≤ 0, within an ulp or so; 0 below [`EXP_MIN`]; NaN stays NaN. For the bank's

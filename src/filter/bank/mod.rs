@@ -75,8 +75,8 @@ const CONF_TRACKING: f64 = 0.5;
 /// lucky read must not make the estimate jump).
 const PROBATION_READS: u32 = 3;
 /// The fast path steps every slot where it is ([`HypothesisBank::states`]) when at least this
-/// many eighths of them are live: a dead slot stepped costs a kernel lane (60 ns for the UKF
-/// with AVX2), a live one copied side by side and back about a tenth of that.
+/// many eighths of them are live: a dead slot stepped costs a kernel lane (with AVX2 here, 60
+/// ns for the UKF, 22 for the EKF), a live one copied side by side and back under 10 ns.
 const DENSE_LIVE_EIGHTHS: usize = 7;
 
 /// One hypothesis slot (its filter's state is in [`HypothesisBank::states`]).
