@@ -462,87 +462,12 @@ impl<F: Filter> HypothesisBank<F> {
                 .phase_on
                 .then(|| wrap_mod_pi(read.phase_deg.to_radians())),
         };
-        let ch = self.model.channel(read.freq_khz);
-        let (floor, ceiling) = (self.params.d_floor_m, self.params.d_ceiling_m);
-        let span2 = (ceiling - floor).powi(2);
-        let mut any = false;
-        let mut wmax = f64::NEG_INFINITY;
-        let mut dropped = false;
-        // All live hypotheses at once on the fast path; the lanes it leaves (repairs, errors,
-        // the model's floor) by the reference filter, one by one. With nearly every slot live
-        // the fast path steps them all where they are, the few dead ones with them (their
-        // results are not looked at); else the live ones are copied side by side and back.
         let n_live = self.live.count();
-        let dense = self.steps_in_place(n_live);
-        if dense {
-            F::step_lanes(&mut self.states, dt, q_vv, &obs, &ch, &self.noise);
+        let (any, wmax, dropped) = if self.steps_in_place(n_live) {
+            self.step_hypotheses::<true>(dt, q_vv, &obs, read.freq_khz, n_live)
         } else {
-            let lanes = &mut self.lanes;
-            lanes.clear();
-            for i in self.live.iter() {
-                let (mean, p) = self.states.state(i);
-                lanes.push(i as u32, mean, p);
-            }
-            F::step_lanes(lanes, dt, q_vv, &obs, &ch, &self.noise);
-        }
-        let n_stepped = if dense { self.slots.len() } else { n_live };
-        for j in 0..n_stepped {
-            let (i, stepped) = if dense {
-                (j, &self.states)
-            } else {
-                (self.lanes.tag(j) as usize, &self.lanes)
-            };
-            if dense && !self.live.contains(i) {
-                continue;
-            }
-            // The innovation, not a `Result` of it: merged with the reference filter's `Result`,
-            // the fast path's went through a stack slot read back at other widths than it was
-            // written (a store-forwarding miss per lane in the profile; benches/PERFORMANCE.md,
-            // twelfth round).
-            let inn = match stepped.done(j) {
-                Some(inn) => {
-                    if !dense {
-                        let (mean, p) = self.lanes.state(j);
-                        self.states.set_state(i, mean, p);
-                    }
-                    inn
-                }
-                None => {
-                    let ([d, v], p) = self.states.state(i);
-                    let mut f = F::init(d, v, p);
-                    match f.step(dt, q_vv, &obs, &ch, &self.noise) {
-                        Ok(inn) => {
-                            self.states.set_state(i, f.mean(), f.cov());
-                            inn
-                        }
-                        Err(FilterError::NotPositiveDefinite)
-                        | Err(FilterError::NonFinite)
-                        | Err(FilterError::SingularInnovation) => {
-                            self.live.set(i, false);
-                            self.counters.filter_errors += 1;
-                            dropped = true;
-                            continue;
-                        }
-                    }
-                }
-            };
-            let ([d, _], p) = self.states.state(i);
-            // Outside the physical range, or knowing nothing any more.
-            if d < floor || d > ceiling || p.dd > span2 {
-                self.live.set(i, false);
-                self.counters.out_of_range += 1;
-                dropped = true;
-                continue;
-            }
-            let s = &mut self.slots[i];
-            // Eqs. 12/20.
-            s.w -= 0.5 * inn.nis;
-            self.rings.push(i, s.age, inn.nis, inn.dim);
-            s.last_nis = [inn.nis_rssi, inn.nis_phase];
-            s.age = s.age.saturating_add(1);
-            any = true;
-            wmax = wmax.max(s.w);
-        }
+            self.step_hypotheses::<false>(dt, q_vv, &obs, read.freq_khz, n_live)
+        };
         self.t_prev = Some(read.t_s);
         self.push_recent(read);
         if !any {
@@ -583,6 +508,101 @@ impl<F: Filter> HypothesisBank<F> {
             }
         }
         Ok(self.estimate(read.t_s))
+    }
+
+    /// Steps every live hypothesis (eqs. 12/20 for the weights): all at once on the fast path,
+    /// the lanes it leaves (repairs, errors, the model's floor) by the reference filter, one by
+    /// one. `IN_PLACE` (nearly every slot live, [`Self::steps_in_place`]): the fast path steps
+    /// every slot where it is, the few dead ones with them (their results are not looked at);
+    /// else the live ones are copied side by side and back. One loop per path (the all-live
+    /// step measured 3 % faster than with one loop serving both; benches/PERFORMANCE.md,
+    /// fourteenth round). Whether any survived, the largest weight, and whether any was
+    /// dropped.
+    fn step_hypotheses<const IN_PLACE: bool>(
+        &mut self,
+        dt: f64,
+        q_vv: f64,
+        obs: &Observation,
+        freq_khz: u32,
+        n_live: usize,
+    ) -> (bool, f64, bool) {
+        let ch = self.model.channel(freq_khz);
+        let (floor, ceiling) = (self.params.d_floor_m, self.params.d_ceiling_m);
+        let span2 = (ceiling - floor).powi(2);
+        let mut any = false;
+        let mut wmax = f64::NEG_INFINITY;
+        let mut dropped = false;
+        if IN_PLACE {
+            F::step_lanes(&mut self.states, dt, q_vv, obs, &ch, &self.noise);
+        } else {
+            let lanes = &mut self.lanes;
+            lanes.clear();
+            for i in self.live.iter() {
+                let (mean, p) = self.states.state(i);
+                lanes.push(i as u32, mean, p);
+            }
+            F::step_lanes(lanes, dt, q_vv, obs, &ch, &self.noise);
+        }
+        let n_stepped = if IN_PLACE { self.slots.len() } else { n_live };
+        for j in 0..n_stepped {
+            let i = if IN_PLACE {
+                if !self.live.contains(j) {
+                    continue;
+                }
+                j
+            } else {
+                self.lanes.tag(j) as usize
+            };
+            let stepped = if IN_PLACE { &self.states } else { &self.lanes };
+            // The innovation, not a `Result` of it: merged with the reference filter's `Result`,
+            // the fast path's went through a stack slot read back at other widths than it was
+            // written (a store-forwarding miss per lane in the profile; benches/PERFORMANCE.md,
+            // twelfth round).
+            let inn = match stepped.done(j) {
+                Some(inn) => {
+                    if !IN_PLACE {
+                        let (mean, p) = self.lanes.state(j);
+                        self.states.set_state(i, mean, p);
+                    }
+                    inn
+                }
+                None => {
+                    let ([d, v], p) = self.states.state(i);
+                    let mut f = F::init(d, v, p);
+                    match f.step(dt, q_vv, obs, &ch, &self.noise) {
+                        Ok(inn) => {
+                            self.states.set_state(i, f.mean(), f.cov());
+                            inn
+                        }
+                        Err(FilterError::NotPositiveDefinite)
+                        | Err(FilterError::NonFinite)
+                        | Err(FilterError::SingularInnovation) => {
+                            self.live.set(i, false);
+                            self.counters.filter_errors += 1;
+                            dropped = true;
+                            continue;
+                        }
+                    }
+                }
+            };
+            let ([d, _], p) = self.states.state(i);
+            // Outside the physical range, or knowing nothing any more.
+            if d < floor || d > ceiling || p.dd > span2 {
+                self.live.set(i, false);
+                self.counters.out_of_range += 1;
+                dropped = true;
+                continue;
+            }
+            let s = &mut self.slots[i];
+            // Eqs. 12/20.
+            s.w -= 0.5 * inn.nis;
+            self.rings.push(i, s.age, inn.nis, inn.dim);
+            s.last_nis = [inn.nis_rssi, inn.nis_phase];
+            s.age = s.age.saturating_add(1);
+            any = true;
+            wmax = wmax.max(s.w);
+        }
+        (any, wmax, dropped)
     }
 
     fn live(&self) -> usize {
