@@ -1,7 +1,8 @@
-//! Branch-free f64 functions for the side-by-side kernels ([`super::soa`]): each is a straight
-//! line of arithmetic, selects and bit operations (no calls, no table look-ups), so the compiler
-//! can run them on several hypotheses per instruction. Each also says whether its argument was
-//! in the range it handles exactly; the kernels send a lane that was not to the reference filter.
+//! Branch-free f64 functions for the side-by-side kernels ([`super::soa`]) and the bank's weights
+//! ([`exp_weight`]): each is a straight line of arithmetic, selects and bit operations (no
+//! calls, no table look-ups), so the compiler can run them on several hypotheses per
+//! instruction. Each kernel function also says whether its argument was in the range it handles
+//! exactly; the kernels send a lane that was not to the reference filter.
 //!
 //! Only IEEE basic operations (no fused multiply-add), so a result is the same bits whatever
 //! vector width runs it.
