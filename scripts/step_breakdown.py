@@ -41,6 +41,7 @@ def edit(path, pairs):
 
 TIMERS = """
 /// step_breakdown.py's timers.
+static STEPPED_AT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 pub static STEP_TICKS: [std::sync::atomic::AtomicU64; 8] =
     [const { std::sync::atomic::AtomicU64::new(0) }; 8];
 fn tsc() -> u64 {
@@ -67,11 +68,14 @@ pub fn step_ticks() -> (Vec<f64>, u64) {
 def instrument(tree):
     bank = os.path.join(tree, "src/filter/bank/mod.rs")
     edit(bank, [
-        ("        let n_live = self.live.count();\n        let dense",
-         "        let t0 = tsc();\n        let n_live = self.live.count();\n        let dense"),
-        ("        let n_stepped = if dense",
-         "        let t1 = tsc();\n        let n_stepped = if dense"),
+        ("        let n_live = self.live.count();\n        let (any",
+         "        let t0 = tsc();\n        let n_live = self.live.count();\n        let (any"),
+        # The stepping ends inside `step_hypotheses`: its end goes through a static.
+        ("        let n_stepped = if IN_PLACE",
+         "        STEPPED_AT.store(tsc(), std::sync::atomic::Ordering::Relaxed);\n"
+         "        let n_stepped = if IN_PLACE"),
         ("        self.rebase_and_prune(wmax);\n",
+         "        let t1 = STEPPED_AT.load(std::sync::atomic::Ordering::Relaxed);\n"
          "        let t2 = tsc();\n        self.rebase_and_prune(wmax);\n        let t3 = tsc();\n"),
         ("        self.selected = self.select();\n        self.merge_duplicates();\n",
          "        self.selected = self.select();\n        let t4 = tsc();\n"
