@@ -71,9 +71,9 @@ def instrument(tree):
         ("        let n_live = self.live.count();\n        let (any",
          "        let t0 = tsc();\n        let n_live = self.live.count();\n        let (any"),
         # The stepping ends inside `step_hypotheses`: its end goes through a static.
-        ("        let n_stepped = if IN_PLACE",
+        ("        // The copied lanes' new states back into their slots",
          "        STEPPED_AT.store(tsc(), std::sync::atomic::Ordering::Relaxed);\n"
-         "        let n_stepped = if IN_PLACE"),
+         "        // The copied lanes' new states back into their slots"),
         ("        self.rebase_and_prune(wmax);\n",
          "        let t1 = STEPPED_AT.load(std::sync::atomic::Ordering::Relaxed);\n"
          "        let t2 = tsc();\n        self.rebase_and_prune(wmax);\n        let t3 = tsc();\n"),

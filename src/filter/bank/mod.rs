@@ -61,7 +61,7 @@ pub use lost::NOISE_SCALE_MAX;
 pub use params::{BankError, BankParams, FilterKind, PhaseMode, MAX_WINDOW, PHASE_AUTO_READS};
 
 use super::linalg::Cov2;
-use super::{vmath, Ekf, Filter, FilterError, Lanes, MeasNoise, Observation, Ukf};
+use super::{vmath, Ekf, Filter, FilterError, Innovation, Lanes, MeasNoise, Observation, Ukf};
 use crate::model::{wrap_mod_pi, Model, ModelParams};
 use live::LiveSet;
 use lost::{chi2_quantile, NisRings, NOISE_SCALE_PRIOR_READS};
@@ -92,6 +92,46 @@ struct Slot {
     reseeded: bool,
     /// The last read's normalised squared innovation components (RSSI, phase).
     last_nis: [f64; 2],
+}
+
+/// A step's bookkeeping for each slot stepped ([`HypothesisBank::step_hypotheses`]): its
+/// weight (eqs. 12/20), innovation ring and age, or its end if it left the physical range.
+struct Credit<'a> {
+    slots: &'a mut [Slot],
+    live: &'a mut LiveSet,
+    rings: &'a mut NisRings,
+    counters: &'a mut BankCounters,
+    floor: f64,
+    ceiling: f64,
+    /// (ceiling − floor)², m²: a P_dd beyond it knows nothing any more.
+    span2: f64,
+    /// Whether any slot survived, the largest weight, whether any was dropped.
+    any: bool,
+    wmax: f64,
+    dropped: bool,
+}
+
+impl Credit<'_> {
+    /// Slot i's step gave innovation `inn` and a new state with distance `d_m` and P_dd
+    /// `p_dd`.
+    #[inline(always)]
+    fn take(&mut self, i: usize, inn: Innovation, d_m: f64, p_dd: f64) {
+        // Outside the physical range, or knowing nothing any more.
+        if d_m < self.floor || d_m > self.ceiling || p_dd > self.span2 {
+            self.live.set(i, false);
+            self.counters.out_of_range += 1;
+            self.dropped = true;
+            return;
+        }
+        let s = &mut self.slots[i];
+        // Eqs. 12/20.
+        s.w -= 0.5 * inn.nis;
+        self.rings.push(i, s.age, inn.nis, inn.dim);
+        s.last_nis = [inn.nis_rssi, inn.nis_phase];
+        s.age = s.age.saturating_add(1);
+        self.any = true;
+        self.wmax = self.wmax.max(s.w);
+    }
 }
 
 /// The multi-hypothesis bank over filter type `F` (use [`Bank`] to pick at run time).
@@ -529,9 +569,6 @@ impl<F: Filter> HypothesisBank<F> {
         let ch = self.model.channel(freq_khz);
         let (floor, ceiling) = (self.params.d_floor_m, self.params.d_ceiling_m);
         let span2 = (ceiling - floor).powi(2);
-        let mut any = false;
-        let mut wmax = f64::NEG_INFINITY;
-        let mut dropped = false;
         if IN_PLACE {
             F::step_lanes(&mut self.states, dt, q_vv, obs, &ch, &self.noise);
         } else {
@@ -543,66 +580,87 @@ impl<F: Filter> HypothesisBank<F> {
             }
             F::step_lanes(lanes, dt, q_vv, obs, &ch, &self.noise);
         }
+        // The copied lanes' new states back into their slots, so that the pass below reads
+        // every state from `states`, on either path.
+        if !IN_PLACE {
+            for j in 0..n_live {
+                if self.lanes.done(j).is_some() {
+                    let (mean, p) = self.lanes.state(j);
+                    self.states.set_state(self.lanes.tag(j) as usize, mean, p);
+                }
+            }
+        }
         let n_stepped = if IN_PLACE { self.slots.len() } else { n_live };
+        let mut credit = Credit {
+            slots: &mut self.slots,
+            live: &mut self.live,
+            rings: &mut self.rings,
+            counters: &mut self.counters,
+            floor,
+            ceiling,
+            span2,
+            any: false,
+            wmax: f64::NEG_INFINITY,
+            dropped: false,
+        };
+        // The lanes the fast path handled. Through slices ([`Lanes::view`]): read through the
+        // structs, every lane loaded their fields again after the slot's writes.
+        let stepped = if IN_PLACE {
+            self.states.view()
+        } else {
+            self.lanes.view()
+        };
+        let states = self.states.view();
+        let mut deferred = false;
         for j in 0..n_stepped {
             let i = if IN_PLACE {
-                if !self.live.contains(j) {
+                if !credit.live.contains(j) {
                     continue;
                 }
                 j
             } else {
-                self.lanes.tag(j) as usize
+                stepped.tag[j] as usize
             };
-            let stepped = if IN_PLACE { &self.states } else { &self.lanes };
-            // The innovation, not a `Result` of it: merged with the reference filter's `Result`,
-            // the fast path's went through a stack slot read back at other widths than it was
-            // written (a store-forwarding miss per lane in the profile; benches/PERFORMANCE.md,
-            // twelfth round).
-            let inn = match stepped.done(j) {
-                Some(inn) => {
-                    if !IN_PLACE {
-                        let (mean, p) = self.lanes.state(j);
-                        self.states.set_state(i, mean, p);
-                    }
-                    inn
-                }
-                None => {
-                    let ([d, v], p) = self.states.state(i);
-                    let mut f = F::init(d, v, p);
-                    match f.step(dt, q_vv, obs, &ch, &self.noise) {
-                        Ok(inn) => {
-                            self.states.set_state(i, f.mean(), f.cov());
-                            inn
-                        }
-                        Err(FilterError::NotPositiveDefinite)
-                        | Err(FilterError::NonFinite)
-                        | Err(FilterError::SingularInnovation) => {
-                            self.live.set(i, false);
-                            self.counters.filter_errors += 1;
-                            dropped = true;
-                            continue;
-                        }
-                    }
-                }
-            };
-            let ([d, _], p) = self.states.state(i);
-            // Outside the physical range, or knowing nothing any more.
-            if d < floor || d > ceiling || p.dd > span2 {
-                self.live.set(i, false);
-                self.counters.out_of_range += 1;
-                dropped = true;
+            if !stepped.done[j] {
+                deferred = true;
                 continue;
             }
-            let s = &mut self.slots[i];
-            // Eqs. 12/20.
-            s.w -= 0.5 * inn.nis;
-            self.rings.push(i, s.age, inn.nis, inn.dim);
-            s.last_nis = [inn.nis_rssi, inn.nis_phase];
-            s.age = s.age.saturating_add(1);
-            any = true;
-            wmax = wmax.max(s.w);
+            credit.take(i, stepped.innovation(j), states.d[i], states.pdd[i]);
         }
-        (any, wmax, dropped)
+        // Then those it left (repairs, errors, the model's floor), by the reference filter, one
+        // by one. Each slot's bookkeeping is its own, so doing these last changes nothing.
+        if deferred {
+            for j in 0..n_stepped {
+                let (i, done) = if IN_PLACE {
+                    if !credit.live.contains(j) {
+                        continue;
+                    }
+                    (j, self.states.done(j).is_some())
+                } else {
+                    (self.lanes.tag(j) as usize, self.lanes.done(j).is_some())
+                };
+                if done {
+                    continue;
+                }
+                let ([d, v], p) = self.states.state(i);
+                let mut f = F::init(d, v, p);
+                match f.step(dt, q_vv, obs, &ch, &self.noise) {
+                    Ok(inn) => {
+                        self.states.set_state(i, f.mean(), f.cov());
+                        let [d, _] = f.mean();
+                        credit.take(i, inn, d, f.cov().dd);
+                    }
+                    Err(FilterError::NotPositiveDefinite)
+                    | Err(FilterError::NonFinite)
+                    | Err(FilterError::SingularInnovation) => {
+                        credit.live.set(i, false);
+                        credit.counters.filter_errors += 1;
+                        credit.dropped = true;
+                    }
+                }
+            }
+        }
+        (credit.any, credit.wmax, credit.dropped)
     }
 
     fn live(&self) -> usize {

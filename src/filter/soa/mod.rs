@@ -58,6 +58,33 @@ pub struct Lanes {
     capacity: usize,
 }
 
+/// Read-only slices of the lanes in use ([`Lanes::view`]): tag, d (m), P_dd (m²) and, after a
+/// step, whether the fast path handled each lane and its innovation.
+#[derive(Debug, Clone, Copy)]
+pub struct LanesView<'a> {
+    pub tag: &'a [u32],
+    pub d: &'a [f64],
+    pub pdd: &'a [f64],
+    pub done: &'a [bool],
+    nis: &'a [f64],
+    nis_rssi: &'a [f64],
+    nis_phase: &'a [f64],
+    dim: u8,
+}
+
+impl LanesView<'_> {
+    /// Lane j's innovation, for a lane the fast path handled ([`Lanes::done`]).
+    #[inline(always)]
+    pub fn innovation(&self, j: usize) -> Innovation {
+        Innovation {
+            nis: self.nis[j],
+            dim: self.dim,
+            nis_rssi: self.nis_rssi[j],
+            nis_phase: self.nis_phase[j],
+        }
+    }
+}
+
 /// Whether this build has LLVM's machine scheduler off, as `.cargo/config.toml` asks on x86-64
 /// (see `build.rs`): the kernels evaluate the model's points in lockstep, which the scheduler
 /// undoes (benches/PERFORMANCE.md, thirteenth round). Speed only: the bits are the same.
@@ -300,6 +327,24 @@ impl Lanes {
             nis_rssi: self.nis_rssi[j],
             nis_phase: self.nis_phase[j],
         })
+    }
+
+    /// The lanes in use as slices, for a pass over many of them: the slices' pointers and
+    /// lengths are then values the compiler keeps in registers, where this struct's fields were
+    /// loaded again at every lane once the pass had written anything through another pointer.
+    #[inline(always)]
+    pub fn view(&self) -> LanesView<'_> {
+        let n = self.len;
+        LanesView {
+            tag: &self.tag[..n],
+            d: &self.d[..n],
+            pdd: &self.pdd[..n],
+            done: &self.done[..n],
+            nis: &self.nis[..n],
+            nis_rssi: &self.nis_rssi[..n],
+            nis_phase: &self.nis_phase[..n],
+            dim: self.dim,
+        }
     }
 
     /// Marks every lane for the reference filter (what a filter without a fast path does).
