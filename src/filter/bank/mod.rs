@@ -678,13 +678,13 @@ impl<F: Filter> HypothesisBank<F> {
     /// sibling that shares the weight at a turn does not make the distance any less certain.
     /// `exps`: each live slot's e^(w − w_max), in slot order ([`Self::estimate`]).
     fn agreement(&self, d_m: f64, var_dd: f64, exps: &[f64]) -> f64 {
+        let states = self.states.view();
         self.live
             .iter()
             .zip(exps)
             .filter(|&(i, _)| {
-                let ([d, _], p) = self.states.state(i);
-                let dd = d - d_m;
-                dd * dd <= 4.0 * (var_dd + p.dd).max(0.0)
+                let dd = states.d[i] - d_m;
+                dd * dd <= 4.0 * (var_dd + states.pdd[i]).max(0.0)
             })
             .map(|(_, &e)| e)
             .sum()

@@ -91,13 +91,15 @@ impl<F: Filter> HypothesisBank<F> {
         let (tol_d, tol_v) = (MERGE_SDS * p.dd.sqrt(), MERGE_SDS * p.vv.sqrt());
         let w_sel = self.slots[sel].w;
         let mut mass = 1.0; // in units of exp(w_sel)
+        // Through slices (see `Lanes::view`).
+        let states = self.states.view();
         let mut c = self.live.cursor();
         while let Some(i) = c.next(&self.live) {
             if i == sel {
                 continue;
             }
             let s = &self.slots[i];
-            let ([d, v], _) = self.states.state(i);
+            let (d, v) = (states.d[i], states.v[i]);
             if (d - d0).abs() <= tol_d && (v - v0).abs() <= tol_v {
                 mass += (s.w - w_sel).exp();
                 self.live.set(i, false);
