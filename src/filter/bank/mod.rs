@@ -94,6 +94,24 @@ struct Slot {
     last_nis: [f64; 2],
 }
 
+/// The largest of `x` (−∞ if empty), NaN ignored as by `f64::max`: four running maxima, so
+/// the comparisons do not wait one on the next (a maximum is exact, so any order gives the
+/// same value).
+#[inline]
+fn largest(x: &[f64]) -> f64 {
+    let mut m = [f64::NEG_INFINITY; 4];
+    let mut chunks = x.chunks_exact(4);
+    for c in &mut chunks {
+        for k in 0..4 {
+            m[k] = m[k].max(c[k]);
+        }
+    }
+    for &w in chunks.remainder() {
+        m[0] = m[0].max(w);
+    }
+    m[0].max(m[1]).max(m[2].max(m[3]))
+}
+
 /// A step's bookkeeping for each slot stepped ([`HypothesisBank::step_hypotheses`]): its
 /// weight (eqs. 12/20), innovation ring and age, or its end if it left the physical range.
 struct Credit<'a> {
@@ -703,7 +721,7 @@ impl<F: Filter> HypothesisBank<F> {
             hyps += 1;
         }
         let exps = &mut buf[..hyps];
-        let wmax = exps.iter().fold(f64::NEG_INFINITY, |m, &w| m.max(w));
+        let wmax = largest(exps);
         exps.iter_mut()
             .for_each(|x| *x = vmath::exp_weight(*x - wmax));
         let total: f64 = exps.iter().sum();
