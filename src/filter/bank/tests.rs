@@ -680,3 +680,30 @@ fn reseed_tables_are_bounded_and_rebuilt_when_replaced() {
     bank.reseed();
     assert_eq!(Some(bank.grid_cost.clone()), first);
 }
+
+proptest::proptest! {
+    /// `largest` (four running maxima) is the one-by-one fold's value, bit for bit, whatever
+    /// the length and order, with NaNs and signed zeros among the values.
+    #[test]
+    fn largest_is_the_fold_of_max(
+        x in proptest::collection::vec(
+            proptest::prop_oneof![
+                -1e3f64..1.0,
+                proptest::strategy::Just(f64::NAN),
+                proptest::strategy::Just(-0.0),
+                proptest::strategy::Just(0.0),
+                proptest::strategy::Just(f64::NEG_INFINITY),
+            ],
+            0..40,
+        )
+    ) {
+        let fold = x.iter().fold(f64::NEG_INFINITY, |m, &w| m.max(w));
+        let got = largest(&x);
+        // ±0 compare equal under max, so either may come out; otherwise the same bits.
+        if fold == 0.0 {
+            proptest::prop_assert_eq!(got, 0.0);
+        } else {
+            proptest::prop_assert_eq!(got.to_bits(), fold.to_bits());
+        }
+    }
+}
