@@ -20,8 +20,8 @@ import tempfile
 PARTS = [
     "stepping (the kernel; with few live, the copy in first)",
     "results back into the slots",
-    "rebase and prune",
-    "select",
+    "rebase, prune and the leader off probation",
+    "select (the rest)",
     "merge duplicates",
     "window test, noise scale, re-seed, spawn",
     "the estimate",
@@ -74,11 +74,12 @@ def instrument(tree):
         ("        // The copied lanes' new states back into their slots",
          "        STEPPED_AT.store(tsc(), std::sync::atomic::Ordering::Relaxed);\n"
          "        // The copied lanes' new states back into their slots"),
-        ("        self.rebase_and_prune(wmax);\n",
+        ("        let leader = self.rebase_and_prune(wmax);\n",
          "        let t1 = STEPPED_AT.load(std::sync::atomic::Ordering::Relaxed);\n"
-         "        let t2 = tsc();\n        self.rebase_and_prune(wmax);\n        let t3 = tsc();\n"),
-        ("        self.selected = self.select();\n        self.merge_duplicates();\n",
-         "        self.selected = self.select();\n        let t4 = tsc();\n"
+         "        let t2 = tsc();\n        let leader = self.rebase_and_prune(wmax);\n"
+         "        let t3 = tsc();\n"),
+        ("        self.selected = self.select(leader);\n        self.merge_duplicates();\n",
+         "        self.selected = self.select(leader);\n        let t4 = tsc();\n"
          "        self.merge_duplicates();\n        let t5 = tsc();\n"),
         ("        Ok(self.estimate(read.t_s))\n    }\n",
          "        let t6 = tsc();\n        let e = self.estimate(read.t_s);\n"

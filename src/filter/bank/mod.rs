@@ -536,8 +536,8 @@ impl<F: Filter> HypothesisBank<F> {
             self.t_prev = Some(read.t_s);
             return Err(ReadError::NoHypothesis);
         }
-        self.rebase_and_prune(wmax);
-        self.selected = self.select();
+        let leader = self.rebase_and_prune(wmax);
+        self.selected = self.select(leader);
         self.merge_duplicates();
 
         // Windowed normalised-innovation test on the selected hypothesis.

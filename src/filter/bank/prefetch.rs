@@ -47,8 +47,9 @@ impl<F: Filter> HypothesisBank<F> {
             HypothesisBank::<F>::update_noise_scale as fn(&mut HypothesisBank<F>) as usize,
             HypothesisBank::<F>::window_ok as fn(&HypothesisBank<F>, usize) -> Option<bool>
                 as usize,
-            HypothesisBank::<F>::rebase_and_prune as fn(&mut HypothesisBank<F>, f64) as usize,
-            HypothesisBank::<F>::select as fn(&HypothesisBank<F>) -> usize as usize,
+            HypothesisBank::<F>::rebase_and_prune
+                as fn(&mut HypothesisBank<F>, f64) -> Option<usize> as usize,
+            HypothesisBank::<F>::select as fn(&HypothesisBank<F>, Option<usize>) -> usize as usize,
             HypothesisBank::<F>::merge_duplicates as fn(&mut HypothesisBank<F>) as usize,
             HypothesisBank::<F>::push_recent as fn(&mut HypothesisBank<F>, &Read) as usize,
         ]);

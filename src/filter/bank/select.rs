@@ -17,9 +17,14 @@ const FAR_SDS: f64 = 3.0;
 const SWITCH_NIS: f64 = 10.0;
 
 impl<F: Filter> HypothesisBank<F> {
-    /// Bounded log-weights: leader at 0, floor at W_FLOOR; prune the hopeless if asked.
-    pub(super) fn rebase_and_prune(&mut self, wmax: f64) {
+    /// Bounded log-weights: leader at 0, floor at W_FLOOR; prune the hopeless if asked. Also
+    /// the first half of [`Self::select`], in the same pass over the live slots (one pass
+    /// fewer over all of them at every read): the live slot with the largest weight among
+    /// those off probation, if any.
+    pub(super) fn rebase_and_prune(&mut self, wmax: f64) -> Option<usize> {
         let prune = self.params.prune.then_some(-self.params.prune_nats);
+        let mut best = None;
+        let mut bw = f64::NEG_INFINITY;
         let mut c = self.live.cursor();
         while let Some(i) = c.next(&self.live) {
             let s = &mut self.slots[i];
@@ -27,29 +32,27 @@ impl<F: Filter> HypothesisBank<F> {
             if s.w <= W_FLOOR || prune.is_some_and(|p| s.w < p) {
                 self.live.set(i, false);
                 self.counters.pruned += 1;
+                continue;
             }
-        }
-    }
-
-    /// The live slot with the largest weight among those off probation (online selection);
-    /// any live slot if all are on probation. A re-seeded leader far from an established
-    /// selection (one with a full window of reads) takes over only if it explains its own
-    /// reads (up to a window) clearly better than the selection explains the same reads
-    /// ([`SWITCH_NIS`]): a re-seeded hypothesis' weight lead won on a noisy read or two never
-    /// makes the estimate jump. (Initial hypotheses have the whole run behind their weights;
-    /// spawned ones start at the selection's distance.)
-    pub(super) fn select(&self) -> usize {
-        let mut best = None;
-        let mut bw = f64::NEG_INFINITY;
-        for i in self.live.iter() {
-            let s = &self.slots[i];
             let eligible = !s.fresh || s.age >= PROBATION_READS;
             if eligible && s.w > bw {
                 bw = s.w;
                 best = Some(i);
             }
         }
-        let best = best.unwrap_or_else(|| self.best_slot());
+        best
+    }
+
+    /// The live slot with the largest weight among those off probation (online selection;
+    /// that slot is `eligible_leader`, found by [`Self::rebase_and_prune`]); any live slot if
+    /// all are on probation. A re-seeded leader far from an established selection (one with a
+    /// full window of reads) takes over only if it explains its own reads (up to a window)
+    /// clearly better than the selection explains the same reads ([`SWITCH_NIS`]): a
+    /// re-seeded hypothesis' weight lead won on a noisy read or two never makes the estimate
+    /// jump. (Initial hypotheses have the whole run behind their weights; spawned ones start
+    /// at the selection's distance.)
+    pub(super) fn select(&self, eligible_leader: Option<usize>) -> usize {
+        let best = eligible_leader.unwrap_or_else(|| self.best_slot());
         let cur = self.selected;
         let w = self.params.lost_window;
         let (c, b) = (&self.slots[cur], &self.slots[best]);
@@ -91,7 +94,7 @@ impl<F: Filter> HypothesisBank<F> {
         let (tol_d, tol_v) = (MERGE_SDS * p.dd.sqrt(), MERGE_SDS * p.vv.sqrt());
         let w_sel = self.slots[sel].w;
         let mut mass = 1.0; // in units of exp(w_sel)
-        // Through slices (see `Lanes::view`).
+                            // Through slices (see `Lanes::view`).
         let states = self.states.view();
         let mut c = self.live.cursor();
         while let Some(i) = c.next(&self.live) {
