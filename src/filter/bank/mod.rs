@@ -713,7 +713,7 @@ impl<F: Filter> HypothesisBank<F> {
         // The live slots' weights side by side, then relative to the largest: after a
         // re-seeding every weight can sit at the floor (-1000 nats), where exp() underflows to
         // 0 and 0/0 made `conf` NaN. Their e^(w − w_max) in one loop the compiler vectorises
-        // (`exp_weight`), then the sum in slot order.
+        // (`exp_weight`, in the AVX2 build where the CPU has it), then the sum in slot order.
         let mut buf = std::mem::take(&mut self.exps);
         let mut hyps = 0;
         for i in self.live.iter() {
@@ -722,8 +722,7 @@ impl<F: Filter> HypothesisBank<F> {
         }
         let exps = &mut buf[..hyps];
         let wmax = largest(exps);
-        exps.iter_mut()
-            .for_each(|x| *x = vmath::exp_weight(*x - wmax));
+        super::soa::exp_weights(exps, wmax, self.states.width());
         let total: f64 = exps.iter().sum();
         let s = &self.slots[sel];
         let ([d, v], p) = self.states.state(sel);

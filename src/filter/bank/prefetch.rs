@@ -69,9 +69,16 @@ impl Bank {
     /// variant [`Bank::prefetch`] picks at each read ([`crate::prefetch::HotCode`]).
     pub fn hot_functions(&self, out: &mut Vec<usize>) {
         out.push(Bank::step as fn(&mut Bank, &Read) -> Result<Estimate, ReadError> as usize);
-        match self {
-            Bank::Ukf(_) => HypothesisBank::<crate::filter::Ukf>::hot_functions(out),
-            Bank::Ekf(_) => HypothesisBank::<crate::filter::Ekf>::hot_functions(out),
-        }
+        let width = match self {
+            Bank::Ukf(b) => {
+                HypothesisBank::<crate::filter::Ukf>::hot_functions(out);
+                b.states.width()
+            }
+            Bank::Ekf(b) => {
+                HypothesisBank::<crate::filter::Ekf>::hot_functions(out);
+                b.states.width()
+            }
+        };
+        out.push(crate::filter::soa::exp_weights_entry(width));
     }
 }

@@ -590,6 +590,40 @@ pub fn ekf_step_lanes(
     });
 }
 
+/// Each weight x replaced by e^(x − wmax) ([`vmath::exp_weight`]), in the AVX2 build where
+/// `width` allows (AVX-512 gains nothing more at the bank's few hundred weights): the bank's
+/// estimate at every read. The same bits in every build.
+pub fn exp_weights(x: &mut [f64], wmax: f64, width: Width) {
+    // SAFETY: the CPU has AVX2 (checked when the width was set).
+    #[cfg(target_arch = "x86_64")]
+    if width != Width::Baseline {
+        return unsafe { exp_weights_avx2(x, wmax) };
+    }
+    let _ = width;
+    exp_weights_of(x, wmax)
+}
+
+/// The function [`exp_weights`] runs at `width` ([`crate::prefetch::HotCode`]).
+pub fn exp_weights_entry(width: Width) -> usize {
+    #[cfg(target_arch = "x86_64")]
+    if width != Width::Baseline {
+        return exp_weights_avx2 as unsafe fn(&mut [f64], f64) as usize;
+    }
+    let _ = width;
+    exp_weights as fn(&mut [f64], f64, Width) as usize
+}
+
+#[inline(always)]
+fn exp_weights_of(x: &mut [f64], wmax: f64) {
+    x.iter_mut().for_each(|x| *x = vmath::exp_weight(*x - wmax));
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn exp_weights_avx2(x: &mut [f64], wmax: f64) {
+    exp_weights_of(x, wmax)
+}
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn ukf_avx2<const PHASE: bool>(lanes: &mut Lanes, k: &Shared) {

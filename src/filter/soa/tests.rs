@@ -337,3 +337,27 @@ fn every_build_agrees_with_the_baseline_bit_for_bit() {
         }
     }
 }
+
+/// The bank's weights give the same bits in every build this CPU runs as `exp_weight` one at
+/// a time, at every count (the vector loops' remainders too), NaN and the floor included.
+#[test]
+fn exp_weights_give_the_same_bits_in_every_build() {
+    let mut x: Vec<f64> = (0..203).map(|i| -(i as f64) * 3.7 - 0.01).collect();
+    x[5] = f64::NAN;
+    x[17] = 0.0;
+    x[40] = -1e3;
+    x[41] = vmath::EXP_MIN;
+    for n in [0, 1, 3, 4, 7, 8, 9, 64, 200, 203] {
+        let wmax = -0.5;
+        let want: Vec<u64> = x[..n]
+            .iter()
+            .map(|&w| vmath::exp_weight(w - wmax).to_bits())
+            .collect();
+        for width in Width::available() {
+            let mut got = x[..n].to_vec();
+            exp_weights(&mut got, wmax, width);
+            let got: Vec<u64> = got.iter().map(|v| v.to_bits()).collect();
+            assert_eq!(got, want, "{width:?}, {n} weights");
+        }
+    }
+}
