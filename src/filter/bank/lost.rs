@@ -108,16 +108,12 @@ impl NisRings {
         }
     }
 
-    /// The rings as slices, for the pass that records the slots' innovations: through the
-    /// struct, each record loaded the vectors' pointers and lengths again after the last
-    /// one's writes (see `Lanes::view`).
+    /// Records slot `i`'s innovation at the read it was `age` reads old.
     #[inline(always)]
-    pub(super) fn as_mut(&mut self) -> RingsMut<'_> {
-        RingsMut {
-            nis: &mut self.nis[..],
-            dims: &mut self.dims[..],
-            len: self.len,
-        }
+    pub(super) fn push(&mut self, i: usize, age: u32, nis: f64, dim: u8) {
+        let k = i * self.len + (age as usize & (self.len - 1));
+        self.nis[k] = nis;
+        self.dims[k] = dim;
     }
 
     /// The sum of slot `i`'s last `n` innovations (`n` ≤ `age`, ≤ the window) now that it
@@ -139,23 +135,6 @@ impl NisRings {
         let r = i * self.len..(i + 1) * self.len;
         prefetch::value(&self.nis[r.clone()]);
         prefetch::value(&self.dims[r]);
-    }
-}
-
-/// [`NisRings`] as slices ([`NisRings::as_mut`]).
-pub(super) struct RingsMut<'a> {
-    nis: &'a mut [f64],
-    dims: &'a mut [u8],
-    len: usize,
-}
-
-impl RingsMut<'_> {
-    /// Records slot `i`'s innovation at the read it was `age` reads old.
-    #[inline(always)]
-    pub(super) fn push(&mut self, i: usize, age: u32, nis: f64, dim: u8) {
-        let k = i * self.len + (age as usize & (self.len - 1));
-        self.nis[k] = nis;
-        self.dims[k] = dim;
     }
 }
 

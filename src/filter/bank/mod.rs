@@ -64,7 +64,7 @@ use super::linalg::Cov2;
 use super::{vmath, Ekf, Filter, FilterError, Innovation, Lanes, MeasNoise, Observation, Ukf};
 use crate::model::{wrap_mod_pi, Model, ModelParams};
 use live::LiveSet;
-use lost::{chi2_quantile, NisRings, RingsMut, NOISE_SCALE_PRIOR_READS};
+use lost::{chi2_quantile, NisRings, NOISE_SCALE_PRIOR_READS};
 use reseed::{GridTables, GRID, RESEED_CANDIDATES, SPAWN_EVERY_S};
 use std::marker::PhantomData;
 
@@ -117,7 +117,7 @@ fn largest(x: &[f64]) -> f64 {
 struct Credit<'a> {
     slots: &'a mut [Slot],
     live: &'a mut LiveSet,
-    rings: RingsMut<'a>,
+    rings: &'a mut NisRings,
     counters: &'a mut BankCounters,
     floor: f64,
     ceiling: f64,
@@ -612,7 +612,7 @@ impl<F: Filter> HypothesisBank<F> {
         let mut credit = Credit {
             slots: &mut self.slots,
             live: &mut self.live,
-            rings: self.rings.as_mut(),
+            rings: &mut self.rings,
             counters: &mut self.counters,
             floor,
             ceiling,
