@@ -646,7 +646,10 @@ impl<F: Filter> HypothesisBank<F> {
             credit.take(i, stepped.innovation(j), states.d[i], states.pdd[i]);
         }
         // Then those it left (repairs, errors, the model's floor), by the reference filter, one
-        // by one. Each slot's bookkeeping is its own, so doing these last changes nothing.
+        // by one. Each slot's bookkeeping is its own, so doing these last changes nothing. (Kept
+        // apart, the fast path's innovations never pass through the reference's `Result`: merged
+        // with it, they went through a stack slot read back at other widths than it was
+        // written, a store-forwarding miss per lane; benches/PERFORMANCE.md, twelfth round.)
         if deferred {
             for j in 0..n_stepped {
                 let (i, done) = if IN_PLACE {

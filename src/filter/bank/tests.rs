@@ -520,11 +520,41 @@ fn fast_path_equals_reference_path<F: Filter + std::fmt::Debug>(phase: PhaseMode
         hypotheses: n_f,
         ..BankParams::default()
     };
+    let (ca, _) = assert_fast_equals_reference::<F>(&m, &rs, p);
+    // The run went through the merge and spawn paths, and with phase the recovery ones (on
+    // RSSI alone the jump is within what the track explains).
+    assert!(ca.merged >= 1 && ca.spawned >= 1, "{ca:?}");
+    if phase != PhaseMode::Off {
+        assert!(ca.lost >= 1 && ca.reseeds >= 1, "{phase:?}: {ca:?}");
+    }
+}
+
+/// Steps a fast bank and a bank on the reference filters one by one over `rs`, and asserts
+/// what [`fast_path_equals_reference_path`] says; their counters, and the steps of the fast
+/// bank that left some of its lanes, not all, to the reference filter, stepping in place and
+/// stepping copies.
+fn assert_fast_equals_reference<F: Filter + std::fmt::Debug>(
+    m: &Model,
+    rs: &[Read],
+    p: BankParams,
+) -> (BankCounters, [usize; 2]) {
     let mut fast = HypothesisBank::<F>::new(m.clone(), p.clone()).unwrap();
-    let mut reference = HypothesisBank::<ReferenceOnly<F>>::new(m, p).unwrap();
+    let mut reference = HypothesisBank::<ReferenceOnly<F>>::new(m.clone(), p).unwrap();
     let mut worst: f64 = 0.0;
+    let mut mixed = [0; 2];
     for (k, r) in rs.iter().enumerate() {
+        let live_before = fast.live.clone();
+        let in_place = fast.steps_in_place(live_before.count());
         let (a, b) = (fast.step(r), reference.step(r));
+        // Whether this step left some lanes to the reference filter and took the others.
+        let lanes = if in_place { &fast.states } else { &fast.lanes };
+        let stepped: Vec<bool> = (0..lanes.len())
+            .filter(|&j| !in_place || live_before.contains(j))
+            .map(|j| lanes.done(j).is_some())
+            .collect();
+        if stepped.contains(&true) && stepped.contains(&false) {
+            mixed[usize::from(in_place)] += 1;
+        }
         match (a, b) {
             (Ok(a), Ok(b)) => {
                 assert_eq!(
@@ -543,13 +573,43 @@ fn fast_path_equals_reference_path<F: Filter + std::fmt::Debug>(phase: PhaseMode
     }
     let (ca, cb) = (fast.counters(), reference.counters());
     assert_eq!(format!("{ca:?}"), format!("{cb:?}"));
-    // The run went through the merge and spawn paths, and with phase the recovery ones (on
-    // RSSI alone the jump is within what the track explains).
-    assert!(ca.merged >= 1 && ca.spawned >= 1, "{ca:?}");
-    if phase != PhaseMode::Off {
-        assert!(ca.lost >= 1 && ca.reseeds >= 1, "{phase:?}: {ca:?}");
-    }
     assert!(worst < 1e-9, "worst {worst}");
+    (ca, mixed)
+}
+
+/// The fast path leaves a lane in the near-field table's range to the reference filter: with a
+/// table and a target that moves in and out of it, steps take some lanes on the fast path and
+/// leave the others, stepping in place (every slot live, at first) and stepping copies (few
+/// live), and the bank still equals the one on the reference filters.
+#[test]
+fn a_fast_path_that_leaves_some_lanes_equals_the_reference_path() {
+    let m = Model::new(ModelParams {
+        near_field: vec![
+            (0.01, 2.0, 0.2),
+            (0.02, 1.2, 0.1),
+            (0.035, 0.5, 0.04),
+            (0.05, 0.0, 0.0),
+        ],
+        near_field_below_m: 0.05,
+        ..ModelParams::default()
+    })
+    .unwrap();
+    let rs = reads_sigma(&m, 40.0, 5, 2.0, |t| 0.075 - 0.04 * (t * 0.4).cos());
+    for filter in ["ukf", "ekf"] {
+        let p = BankParams {
+            hypotheses: 200,
+            ..BankParams::default()
+        };
+        let (_, mixed) = if filter == "ukf" {
+            assert_fast_equals_reference::<Ukf>(&m, &rs, p)
+        } else {
+            assert_fast_equals_reference::<Ekf>(&m, &rs, p)
+        };
+        assert!(
+            mixed[1] >= 1 && mixed[0] >= 10,
+            "{filter}: {mixed:?} (copies, in place)"
+        );
+    }
 }
 
 #[test]

@@ -591,8 +591,8 @@ pub fn ekf_step_lanes(
 }
 
 /// Each weight x replaced by e^(x − wmax) ([`vmath::exp_weight`]), in the AVX2 build where
-/// `width` allows (AVX-512 gains nothing more at the bank's few hundred weights): the bank's
-/// estimate at every read. The same bits in every build.
+/// `width` allows: the bank's estimate at every read. The same bits in every build. (No
+/// AVX-512 build: the hosts measured since it was written have none.)
 pub fn exp_weights(x: &mut [f64], wmax: f64, width: Width) {
     // SAFETY: the CPU has AVX2 (checked when the width was set).
     #[cfg(target_arch = "x86_64")]
