@@ -62,7 +62,7 @@ pub use bank::{
 };
 pub use ekf::Ekf;
 pub use linalg::Cov2;
-pub use soa::{Lanes, LanesView, ReferenceOnly, Width, SCHEDULER_OFF};
+pub use soa::{Lanes, ReferenceOnly, Width, SCHEDULER_OFF};
 pub use ukf::Ukf;
 
 use crate::model::Channel;

@@ -93,9 +93,9 @@ impl<F: Filter> HypothesisBank<F> {
         let ([d0, v0], p) = self.states.state(sel);
         let (tol_d, tol_v) = (MERGE_SDS * p.dd.sqrt(), MERGE_SDS * p.vv.sqrt());
         let w_sel = self.slots[sel].w;
-        let mut mass = 1.0; // in units of exp(w_sel)
-                            // Through slices (see `Lanes::view`).
+        // Through slices (see `Lanes::view`).
         let states = self.states.view();
+        let mut mass = 1.0; // in units of exp(w_sel)
         let mut c = self.live.cursor();
         while let Some(i) = c.next(&self.live) {
             if i == sel {

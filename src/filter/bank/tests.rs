@@ -530,9 +530,9 @@ fn fast_path_equals_reference_path<F: Filter + std::fmt::Debug>(phase: PhaseMode
 }
 
 /// Steps a fast bank and a bank on the reference filters one by one over `rs`, and asserts
-/// what [`fast_path_equals_reference_path`] says; their counters, and the steps of the fast
-/// bank that left some of its lanes, not all, to the reference filter, stepping in place and
-/// stepping copies.
+/// that they agree as [`fast_path_equals_reference_path`] says. Returns the fast bank's counters
+/// and how many of its steps left some of their lanes, not all, to the reference filter:
+/// [stepping copies, stepping in place].
 fn assert_fast_equals_reference<F: Filter + std::fmt::Debug>(
     m: &Model,
     rs: &[Read],
@@ -595,21 +595,20 @@ fn a_fast_path_that_leaves_some_lanes_equals_the_reference_path() {
     })
     .unwrap();
     let rs = reads_sigma(&m, 40.0, 5, 2.0, |t| 0.075 - 0.04 * (t * 0.4).cos());
-    for filter in ["ukf", "ekf"] {
+    fn run<F: Filter + std::fmt::Debug>(m: &Model, rs: &[Read]) {
         let p = BankParams {
             hypotheses: 200,
             ..BankParams::default()
         };
-        let (_, mixed) = if filter == "ukf" {
-            assert_fast_equals_reference::<Ukf>(&m, &rs, p)
-        } else {
-            assert_fast_equals_reference::<Ekf>(&m, &rs, p)
-        };
+        let (_, mixed) = assert_fast_equals_reference::<F>(m, rs, p);
         assert!(
             mixed[1] >= 1 && mixed[0] >= 10,
-            "{filter}: {mixed:?} (copies, in place)"
+            "{}: {mixed:?} (copies, in place)",
+            std::any::type_name::<F>()
         );
     }
+    run::<Ukf>(&m, &rs);
+    run::<Ekf>(&m, &rs);
 }
 
 #[test]

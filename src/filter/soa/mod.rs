@@ -58,15 +58,14 @@ pub struct Lanes {
     capacity: usize,
 }
 
-/// Read-only slices of the lanes in use ([`Lanes::view`]): tag, d (m), v (m/s), P_dd (m²),
-/// P_vv (m²/s²) and, after a step, whether the fast path handled each lane and its innovation.
+/// Read-only slices of the lanes in use ([`Lanes::view`]): tag, d (m), v (m/s), P_dd (m²) and,
+/// after a step, whether the fast path handled each lane and its innovation.
 #[derive(Debug, Clone, Copy)]
 pub struct LanesView<'a> {
     pub tag: &'a [u32],
     pub d: &'a [f64],
     pub v: &'a [f64],
     pub pdd: &'a [f64],
-    pub pvv: &'a [f64],
     pub done: &'a [bool],
     nis: &'a [f64],
     nis_rssi: &'a [f64],
@@ -342,7 +341,6 @@ impl Lanes {
             d: &self.d[..n],
             v: &self.v[..n],
             pdd: &self.pdd[..n],
-            pvv: &self.pvv[..n],
             done: &self.done[..n],
             nis: &self.nis[..n],
             nis_rssi: &self.nis_rssi[..n],
