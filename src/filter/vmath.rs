@@ -41,23 +41,30 @@ pub fn sin_cos_n<const N: usize>(x: [f64; N]) -> ([f64; N], [f64; N]) {
     // fdlibm's π/2 head (33 bits, so n·head is exact) and tail.
     const PIO2_HI: f64 = 1.570_796_326_734_125_6;
     const PIO2_LO: f64 = 6.077_100_506_506_192e-11;
-    let n = x.map(|x| round_even(x * (2.0 / PI)));
+    // n = round_even(x·2/π), its two steps apart: the first, 1.5·2⁵² + n, holds n in its
+    // mantissa's low bits (one unit per ulp there), so the quadrant below is read from them.
+    let shifted = x.map(|x| x * (2.0 / PI) + ROUND_MAGIC);
     let mut r = [0.0; N];
     for i in 0..N {
-        r[i] = (x[i] - n[i] * PIO2_HI) - n[i] * PIO2_LO;
+        let n = shifted[i] - ROUND_MAGIC;
+        r[i] = (x[i] - n * PIO2_HI) - n * PIO2_LO;
     }
     let (s, c) = sin_cos_taylor_n(r);
     let (mut sin, mut cos) = ([0.0; N], [0.0; N]);
     for i in 0..N {
-        // n mod 4 in 0..4, exactly (n is an integer-valued f64): ⌊n/4⌋ without `floor` (a
-        // library call on the SSE2 baseline, which would stop the loop vectorising). n/4 = k + f
-        // with f in {0, ¼, ½, ¾}, so n/4 − ⅜ is never a tie and rounds to k.
-        let q = n[i] - 4.0 * round_even(n[i] * 0.25 - 0.375);
-        let odd = (q == 1.0) | (q == 3.0);
-        let (s1, c1) = if odd { (c[i], s[i]) } else { (s[i], c[i]) };
-        // sin is negated in quadrants 2 and 3, cos in 1 and 2.
-        sin[i] = if q >= 2.0 { -s1 } else { s1 };
-        cos[i] = if (q == 1.0) | (q == 2.0) { -c1 } else { c1 };
+        // q = n mod 4, two's complement bits (2⁵¹, the mantissa's offset, is a multiple of 4).
+        let q = shifted[i].to_bits();
+        let (s1, c1) = if q & 1 == 1 {
+            (c[i], s[i])
+        } else {
+            (s[i], c[i])
+        };
+        // sin is negated in quadrants 2 and 3, cos in 1 and 2: flipping the sign bit is
+        // negation, bit for bit.
+        let sin_sign = (q >> 1 & 1) << 63;
+        let cos_sign = ((q ^ q >> 1) & 1) << 63;
+        sin[i] = f64::from_bits(s1.to_bits() ^ sin_sign);
+        cos[i] = f64::from_bits(c1.to_bits() ^ cos_sign);
     }
     (sin, cos)
 }
@@ -71,6 +78,10 @@ pub const LN_MIN: f64 = 1e-300;
 pub const LN_MAX: f64 = 1e300;
 
 /// Whether [`ln`] takes x (both comparisons evaluated: no branch in a vector loop).
+///
+/// For x = a² + b² (each operation rounded) it implies [`atan2_ok`]`(b, a)`, so the kernels
+/// check only this: a² ≤ x ≤ [`LN_MAX`] (rounding is monotone, b² ≥ 0), so a is finite, and
+/// b likewise; x ≥ [`LN_MIN`] > 0, so they are not both zero; and a NaN fails both.
 #[inline(always)]
 #[allow(clippy::manual_range_contains)]
 pub fn ln_ok(x: f64) -> bool {
@@ -402,5 +413,106 @@ mod tests {
             let x = k as f64 * 1.37e-4 * 7.0;
             assert_eq!(wrap_phase_residual(x), reference_wrap(x), "{x}");
         }
+    }
+
+    /// The kernels check `ln_ok(x² + y²)` alone: it must imply `atan2_ok(y, x)`. Every edge
+    /// that could break it (zeros, subnormals, the squares' overflow, infinities, NaN), each
+    /// against every other.
+    #[test]
+    fn ln_ok_of_the_squares_implies_atan2_ok() {
+        let edges = [
+            0.0,
+            f64::MIN_POSITIVE * f64::EPSILON,
+            f64::MIN_POSITIVE,
+            1e-150,
+            LN_MIN.sqrt(),
+            1.0,
+            LN_MAX.sqrt(),
+            1e155,
+            f64::MAX,
+            f64::INFINITY,
+            f64::NAN,
+        ];
+        let mut admitted = 0;
+        for a in edges.iter().flat_map(|&a| [a, -a]) {
+            for b in edges.iter().flat_map(|&b| [b, -b]) {
+                if ln_ok(a * a + b * b) {
+                    admitted += 1;
+                    assert!(atan2_ok(b, a), "({b}, {a})");
+                }
+            }
+        }
+        // Not vacuous: some pairs pass, and some fail only because ln_ok fails.
+        assert!(admitted > 0 && admitted < 22 * 22, "{admitted}");
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn ln_ok_of_the_squares_implies_atan2_ok_anywhere(
+            a in proptest::num::f64::ANY,
+            b in proptest::num::f64::ANY,
+        ) {
+            if ln_ok(a * a + b * b) {
+                proptest::prop_assert!(atan2_ok(b, a));
+            }
+        }
+    }
+
+    /// [`sin_cos`] reads the quadrant from the bits of 1.5·2⁵² + n. The same (sin, cos) bits as
+    /// the arithmetic it replaced, n − 4⌊n/4⌋ and negations, over the whole range, both signs.
+    #[test]
+    fn sin_cos_quadrant_from_bits_equals_the_arithmetic_one() {
+        fn by_arithmetic(x: f64) -> (f64, f64) {
+            const PIO2_HI: f64 = 1.570_796_326_734_125_6;
+            const PIO2_LO: f64 = 6.077_100_506_506_192e-11;
+            let n = round_even(x * (2.0 / PI));
+            let r = (x - n * PIO2_HI) - n * PIO2_LO;
+            let (s, c) = sin_cos_taylor_n([r]);
+            let (s, c) = (s[0], c[0]);
+            let q = n - 4.0 * round_even(n * 0.25 - 0.375);
+            let odd = (q == 1.0) | (q == 3.0);
+            let (s1, c1) = if odd { (c, s) } else { (s, c) };
+            let sin = if q >= 2.0 { -s1 } else { s1 };
+            let cos = if (q == 1.0) | (q == 2.0) { -c1 } else { c1 };
+            (sin, cos)
+        }
+        let mut x = 1e-3;
+        let mut quadrants = [0; 4];
+        while x <= SIN_COS_MAX {
+            for k in 0..40 {
+                for y in [
+                    x * (1.0 + k as f64 * 0.0517),
+                    -x * (1.0 + k as f64 * 0.0517),
+                ] {
+                    let (a, b) = (sin_cos(y), by_arithmetic(y));
+                    assert_eq!(
+                        (a.0.to_bits(), a.1.to_bits()),
+                        (b.0.to_bits(), b.1.to_bits()),
+                        "{y}"
+                    );
+                    quadrants[(round_even(y * (2.0 / PI)) as i64).rem_euclid(4) as usize] += 1;
+                }
+            }
+            x *= 1.21;
+        }
+        // At the quadrants' edges, k·π/2 and halfway, where n changes.
+        for k in -200_i32..=200 {
+            for f in [0.0, 0.5] {
+                let y = (k as f64 + f) * std::f64::consts::FRAC_PI_2;
+                for y in [
+                    y,
+                    f64::from_bits(y.to_bits() + 1),
+                    f64::from_bits(y.to_bits().max(1) - 1),
+                ] {
+                    let (a, b) = (sin_cos(y), by_arithmetic(y));
+                    assert_eq!(
+                        (a.0.to_bits(), a.1.to_bits()),
+                        (b.0.to_bits(), b.1.to_bits()),
+                        "{y}"
+                    );
+                }
+            }
+        }
+        assert!(quadrants.iter().all(|&n| n > 100), "{quadrants:?}");
     }
 }

@@ -49,7 +49,7 @@ fn ekf_lanes_of<const PHASE: bool>(
         // `Model::far_field` and `Channel::predict_with_jacobian` at x⁻ (the floor and the
         // near-field table deferred).
         let dd = xm[0];
-        ok &= (dd >= k.floor) & (dd >= k.near_below);
+        ok &= dd >= k.d_min;
         let inv_u = 1.0 / (dd + dd * dd * k.inv_d0);
         let g = k.gamma0 * inv_u;
         let dg = -g * (1.0 + 2.0 * dd * k.inv_d0) * inv_u;
@@ -60,7 +60,8 @@ fn ekf_lanes_of<const PHASE: bool>(
         let x = 1.0 + g * c;
         let y = g * s;
         let mag2 = x * x + y * y;
-        ok &= vmath::ln_ok(mag2) & vmath::atan2_ok(y, x);
+        // `ln_ok(x² + y²)` implies `atan2_ok(y, x)` (see [`vmath::ln_ok`]).
+        ok &= vmath::ln_ok(mag2);
         let dmag2 = 2.0 * (dg * c - g * s * dtheta + g * dg);
         let arg = vmath::atan2(y, x);
         let darg = (dg * s + dtheta * (g * c + g * g)) / mag2;

@@ -398,9 +398,9 @@ struct Shared {
     gamma0: f64,
     inv_d0: f64,
     rssi0: f64,
-    floor: f64,
-    /// Below this d the near-field table applies (−∞ without a table): such lanes are deferred.
-    near_below: f64,
+    /// The smallest d a lane may use: the floor, or where the near-field table ends if that is
+    /// higher (lanes below are deferred: the reference clamps to the floor and adds the table).
+    d_min: f64,
 }
 
 impl Shared {
@@ -419,11 +419,10 @@ impl Shared {
             gamma0: p.gamma0,
             inv_d0: 1.0 / p.d0_m,
             rssi0: p.rssi0_dbm,
-            floor: p.d_floor_m,
-            near_below: if p.near_field.is_empty() {
-                f64::NEG_INFINITY
+            d_min: if p.near_field.is_empty() {
+                p.d_floor_m
             } else {
-                p.near_field_below_m
+                p.d_floor_m.max(p.near_field_below_m)
             },
         }
     }
@@ -444,10 +443,8 @@ impl Shared {
             x[i] = 1.0 + g * c[i];
             y[i] = g * s[i];
             mag2[i] = x[i] * x[i] + y[i] * y[i];
-            ok[i] = (d[i] >= self.floor)
-                & (d[i] >= self.near_below)
-                & vmath::ln_ok(mag2[i])
-                & vmath::atan2_ok(y[i], x[i]);
+            // `ln_ok(x² + y²)` implies `atan2_ok(y, x)` (see [`vmath::ln_ok`]).
+            ok[i] = (d[i] >= self.d_min) & vmath::ln_ok(mag2[i]);
         }
         // The logarithms, then the angles: all ten in lockstep held more values than there
         // are registers, and ran slower (benches/PERFORMANCE.md, thirteenth round).
