@@ -79,8 +79,8 @@ pub const LN_MAX: f64 = 1e300;
 
 /// Whether [`ln`] takes x (both comparisons evaluated: no branch in a vector loop).
 ///
-/// For x = a² + b² (each operation rounded) it implies [`atan2_ok`]`(b, a)`, so the kernels
-/// check only this: a² ≤ x ≤ [`LN_MAX`] (rounding is monotone, b² ≥ 0), so a is finite, and
+/// For x = a² + b² (each operation rounded) it implies that [`atan2`] takes (b, a) (finite,
+/// not both zero), so the kernels check only this: a² ≤ x ≤ [`LN_MAX`] (rounding is monotone, b² ≥ 0), so a is finite, and
 /// b likewise; x ≥ [`LN_MIN`] > 0, so they are not both zero; and a NaN fails both.
 #[inline(always)]
 #[allow(clippy::manual_range_contains)]
@@ -149,14 +149,15 @@ fn ln_finish_n<const N: usize>(e: [f64; N], s: [f64; N], s2: [f64; N], p: [f64; 
     out
 }
 
-/// Whether [`atan2`] takes (y, x): finite and not both zero.
-#[inline(always)]
-pub fn atan2_ok(y: f64, x: f64) -> bool {
+/// Whether [`atan2`] takes (y, x): finite and not both zero. The kernels do not call it:
+/// [`ln_ok`] of x² + y², which they check anyway, implies it (the tests check that).
+#[cfg(test)]
+fn atan2_ok(y: f64, x: f64) -> bool {
     let finite = (y.abs() <= f64::MAX) & (x.abs() <= f64::MAX);
     finite & !((x == 0.0) & (y == 0.0))
 }
 
-/// atan2(y, x) for [`atan2_ok`] arguments: the model's own atan2 (the same reduction and
+/// atan2(y, x) for finite (y, x), not both zero: the model's own atan2 (the same reduction and
 /// polynomial, so the same bits) with its branches as selects.
 #[inline(always)]
 pub fn atan2(y: f64, x: f64) -> f64 {
