@@ -119,6 +119,9 @@ const LN_POLY: [f64; 11] = [
     1.0 / 3.0,
 ];
 
+/// 2⁵²: at this magnitude an f64's mantissa bits are an integer.
+const TWO_52: f64 = 4_503_599_627_370_496.0;
+
 /// [`ln`]'s reduction: x = 2ᵉ·m, m in [√½, √2); (e, s = (m − 1)/(m + 1)).
 #[inline(always)]
 fn ln_reduce_n<const N: usize>(x: [f64; N]) -> ([f64; N], [f64; N]) {
@@ -126,12 +129,18 @@ fn ln_reduce_n<const N: usize>(x: [f64; N]) -> ([f64; N], [f64; N]) {
     for i in 0..N {
         let bits = x[i].to_bits();
         // Biased exponent as an f64 without an integer conversion: 2⁵² + e in the mantissa.
-        let e_biased =
-            f64::from_bits((bits >> 52) | 0x4330_0000_0000_0000) - 4_503_599_627_370_496.0;
+        let e_biased = f64::from_bits((bits >> 52) | 0x4330_0000_0000_0000);
         let m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
         let big = m > std::f64::consts::SQRT_2;
         let m = if big { 0.5 * m } else { m };
-        e[i] = e_biased - 1023.0 + if big { 1.0 } else { 0.0 };
+        // 2⁵² + biased e, less 2⁵² and the bias (one less for m halved) in one subtraction:
+        // integers below 2⁵³, so exact, as the three steps it replaces were.
+        e[i] = e_biased
+            - if big {
+                TWO_52 + 1022.0
+            } else {
+                TWO_52 + 1023.0
+            };
         s[i] = (m - 1.0) / (m + 1.0);
     }
     (e, s)
@@ -248,12 +257,14 @@ fn atan2_finish_n<const N: usize>(
 #[inline(always)]
 pub fn wrap_phase_residual(x: f64) -> f64 {
     let half = 0.5 * PI;
-    let inside = (x > -half) & (x <= half);
+    // An x already in (−π/2, π/2] comes back as it is, with no select for it: (π/2)·(1/π) is
+    // exactly ½ in f64 and rounding is monotone, so x·(1/π) lies in [−½, ½], which rounds
+    // (ties to even) to 0; then r = x − π·0 = x, bit for bit (−0 too), and neither correction
+    // applies.
     let mut r = x - PI * round_even(x * (1.0 / PI));
     r = if r <= -half { r + PI } else { r };
-    r = if r > half { r - PI } else { r };
-    if inside {
-        x
+    if r > half {
+        r - PI
     } else {
         r
     }
@@ -515,5 +526,83 @@ mod tests {
             }
         }
         assert!(quadrants.iter().all(|&n| n > 100), "{quadrants:?}");
+    }
+
+    /// [`wrap_phase_residual`] has no select for an x already inside (−π/2, π/2]: such an x
+    /// must come back bit for bit, the edges, ±0 and subnormals included; and every x the same
+    /// bits as with that select.
+    #[test]
+    fn wrap_returns_an_inside_phase_as_it_is() {
+        fn with_select(x: f64) -> f64 {
+            let half = 0.5 * PI;
+            let inside = (x > -half) & (x <= half);
+            let mut r = x - PI * round_even(x * (1.0 / PI));
+            r = if r <= -half { r + PI } else { r };
+            r = if r > half { r - PI } else { r };
+            if inside {
+                x
+            } else {
+                r
+            }
+        }
+        let half = 0.5 * PI;
+        let below = |x: f64| f64::from_bits(x.to_bits() - 1);
+        let mut inside = vec![0.0, -0.0, 5e-324, -5e-324, half, below(half), -below(half)];
+        for k in 1..=2_000 {
+            let x = half * k as f64 / 2_001.0;
+            inside.extend([x, -x]);
+        }
+        for x in inside {
+            assert!(x > -half && x <= half);
+            assert_eq!(wrap_phase_residual(x).to_bits(), x.to_bits(), "{x}");
+        }
+        let mut x = 1e-3;
+        while x <= WRAP_MAX {
+            for k in 0..40 {
+                for y in [
+                    x * (1.0 + k as f64 * 0.0517),
+                    -x * (1.0 + k as f64 * 0.0517),
+                ] {
+                    assert_eq!(
+                        wrap_phase_residual(y).to_bits(),
+                        with_select(y).to_bits(),
+                        "{y}"
+                    );
+                }
+            }
+            x *= 1.13;
+        }
+        // The odd multiples of π/2 and their neighbours, where r lands on the corrections.
+        for k in (-1_000_i32..=1_000).filter(|&k| k != 0) {
+            let y = k as f64 * half;
+            for y in [
+                y,
+                below(y.abs()).copysign(y),
+                f64::from_bits(y.to_bits() + 1),
+            ] {
+                assert_eq!(
+                    wrap_phase_residual(y).to_bits(),
+                    with_select(y).to_bits(),
+                    "{y}"
+                );
+            }
+        }
+    }
+
+    /// [`ln`]'s reduction: the exponent exact at every binade, on both sides of √2.
+    #[test]
+    fn ln_reduction_gives_the_exact_exponent() {
+        for k in -990_i32..=990 {
+            for (m, e_of_m, s_of_m) in [
+                (1.0, 0.0, 0.0),
+                (1.25, 0.0, 0.25 / 2.25),
+                (1.5, 1.0, -0.25 / 1.75),
+            ] {
+                let x = m * 2f64.powi(k);
+                let (e, s) = ln_reduce_n([x]);
+                assert_eq!(e[0], k as f64 + e_of_m, "{x}");
+                assert_eq!(s[0], s_of_m, "{x}");
+            }
+        }
     }
 }

@@ -140,9 +140,15 @@ fn ukf_lanes_of<const PHASE: bool>(
             z[1 + N_A + a] = pts_z[2 + 2 * a];
         });
         let mut zr_mean = 0.0;
-        let mut zp_dev = 0.0;
         unrolled!(i in [1, 2, 3, 4, 5, 6] {
             zr_mean += W[i] * z[i].0;
+        });
+        // The third column's points have the centre's d, so z = zc there and their terms are
+        // W·wrap(zc.1 − zc.1) = +0 (zc.1 is finite in a lane kept: else zp_mean is not, and
+        // the check below flags it). A sum from +0 is never −0 under rounding to nearest, so
+        // adding +0 changes no bit: they are left out.
+        let mut zp_dev = 0.0;
+        unrolled!(i in [1, 2, 4, 5] {
             zp_dev += W[i] * vmath::wrap_phase_residual(z[i].1 - zc.1);
         });
         let zp_mean = zc.1 + zp_dev;
