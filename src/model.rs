@@ -571,7 +571,7 @@ pub(crate) fn sin_cos_taylor_n<const N: usize>(a: [f64; N]) -> ([f64; N], [f64; 
 /// atan t = atan c + atan((t − c)/(1 + tc)) with c = tan(π/8) or 1, then the Taylor series to
 /// u²¹ (remainder below u²³/23 < 4e-18).
 #[inline]
-fn atan2(y: f64, x: f64) -> f64 {
+pub(crate) fn atan2(y: f64, x: f64) -> f64 {
     use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, FRAC_PI_8};
     const TAN_PI_16: f64 = 0.198_912_367_379_658;
     const TAN_3PI_16: f64 = 0.668_178_637_919_298_9;

@@ -410,13 +410,35 @@ mod tests {
 
     #[test]
     fn atan2_and_wrap_match_the_models_bits() {
-        use crate::model::wrap_phase_residual as reference_wrap;
+        use crate::model::{atan2 as reference_atan2, wrap_phase_residual as reference_wrap};
         for i in -60..=60 {
             for j in -60..=60 {
                 let (y, x) = (i as f64 * 0.173, j as f64 * 0.219);
                 if atan2_ok(y, x) {
                     let a = atan2(y, x);
+                    assert_eq!(a.to_bits(), reference_atan2(y, x).to_bits(), "{y} {x}");
                     assert!((a - y.atan2(x)).abs() <= 4.0 * f64::EPSILON, "{y} {x}");
+                }
+            }
+        }
+        // At and beside the reductions' edges, num/den = tan(π/16), tan(3π/16) and 1, in
+        // every octant.
+        for ratio in [0.198_912_367_379_658, 0.668_178_637_919_298_9, 1.0] {
+            for k in -20..=20 {
+                let t = ratio * (1.0 + k as f64 * f64::EPSILON);
+                for (y, x) in [
+                    (t, 1.0),
+                    (1.0, t),
+                    (-t, 1.0),
+                    (t, -1.0),
+                    (-1.0, -t),
+                    (3.7 * t, 3.7),
+                ] {
+                    assert_eq!(
+                        atan2(y, x).to_bits(),
+                        reference_atan2(y, x).to_bits(),
+                        "{y} {x}"
+                    );
                 }
             }
         }
