@@ -477,25 +477,30 @@ impl Channel<'_> {
     }
 }
 
-/// −(1 − u²/3 + u⁴/5 − ... − u²⁰/21), Horner in u², so that atan(u) = −u·p for |u| ≤ tan(π/16).
-/// Shared with the side-by-side kernels (`filter::vmath`), so both give the same bits.
+/// −(1 − u²/3 + u⁴/5 − ...) to within 1e-15 ([`ATAN_POLY`]), Horner in u², so that
+/// atan(u) = −u·p for |u| ≤ tan(π/16). Shared with the side-by-side kernels (`filter::vmath`),
+/// so both give the same bits.
 #[inline(always)]
 pub(crate) fn atan_poly(u2: f64) -> f64 {
     horner_n(&ATAN_POLY, [u2])[0]
 }
 
-/// [`atan_poly`]'s coefficients, highest power first: −1/21, 1/19, ..., 1/3, −1.
-pub(crate) const ATAN_POLY: [f64; 11] = [
-    -1.0 / 21.0,
-    1.0 / 19.0,
-    -1.0 / 17.0,
-    1.0 / 15.0,
-    -1.0 / 13.0,
-    1.0 / 11.0,
-    -1.0 / 9.0,
-    1.0 / 7.0,
-    -1.0 / 5.0,
-    1.0 / 3.0,
+/// [`atan_poly`]'s coefficients, highest power first: −1 last and before it, in place of the
+/// series' 1/3, −1/5, ..., the Chebyshev economization on [0, tan²(π/16)] of the series in u²
+/// (`scripts/economize.py atan 7`, in exact fractions from its first 16 terms): within
+/// 9.6·10⁻¹⁶ of the series there, below 3.8·10⁻¹⁷ (0.34 ulp) relative to atan u. The series
+/// cut at u²⁰/21, ten terms and −1 (to the fifteenth round), left below 4·10⁻¹⁸; over 2 million
+/// directions all round (the test `atan2_and_wrap_match_the_models_bits` counts them) the worst
+/// error against the library's stayed 1.95 ulp and the share equal to it went from 90.51 % to
+/// 90.46 %, for three terms fewer (sixteenth round).
+pub(crate) const ATAN_POLY: [f64; 8] = [
+    0.05910296577729916,
+    -0.07652183132268103,
+    0.09089840225865474,
+    -0.11111096420721439,
+    0.14285714189326215,
+    -0.19999999999762497,
+    0.33333333333333237,
     -1.0,
 ];
 
@@ -514,48 +519,51 @@ pub(crate) fn horner_n<const K: usize, const N: usize>(c: &[f64; K], x: [f64; N]
     p
 }
 
-/// (sin a, cos a), by the Taylor series for |a| ≤ 0.8 (remainder below 0.8¹⁹/19! < 1e-18;
-/// the UKF's sigma-point offsets are of this size), else the library's.
+/// (sin a, cos a), by polynomials for |a| ≤ 0.8 (see [`sin_cos_poly_n`]; the UKF's
+/// sigma-point offsets are of this size), else the library's.
 #[inline]
 fn sin_cos_small(a: f64) -> (f64, f64) {
     if a.abs() > 0.8 || a.is_nan() {
         return a.sin_cos();
     }
-    sin_cos_taylor(a)
+    sin_cos_poly(a)
 }
 
-/// (sin a, cos a) by the Taylor polynomials of [`sin_cos_small`], for |a| ≤ 0.8 only. Shared
+/// (sin a, cos a) by the polynomials of [`sin_cos_small`], for |a| ≤ 0.8 only. Shared
 /// with the side-by-side filter step (`filter::vmath`), so both give the same bits.
 #[inline(always)]
-pub(crate) fn sin_cos_taylor(a: f64) -> (f64, f64) {
-    let (s, c) = sin_cos_taylor_n([a]);
+pub(crate) fn sin_cos_poly(a: f64) -> (f64, f64) {
+    let (s, c) = sin_cos_poly_n([a]);
     (s[0], c[0])
 }
 
-/// [`sin_cos_taylor`] of N arguments in lockstep (see [`horner_n`]).
+/// [`sin_cos_poly`] of N arguments in lockstep (see [`horner_n`]).
 #[inline(always)]
-pub(crate) fn sin_cos_taylor_n<const N: usize>(a: [f64; N]) -> ([f64; N], [f64; N]) {
+pub(crate) fn sin_cos_poly_n<const N: usize>(a: [f64; N]) -> ([f64; N], [f64; N]) {
     let a2 = a.map(|a| a * a);
-    // sin a = a(1 − a²/3! + a⁴/5! − ... + a¹⁶/17!), cos a = 1 − a²/2! + ... + a¹⁸/18!.
-    const SIN: [f64; 8] = [
-        1.0 / 355_687_428_096_000.0, // 1/17!
-        -1.0 / 1_307_674_368_000.0,  // 1/15!
-        1.0 / 6_227_020_800.0,       // 1/13!
-        -1.0 / 39_916_800.0,         // 1/11!
-        1.0 / 362_880.0,             // 1/9!
-        -1.0 / 5_040.0,              // 1/7!
-        1.0 / 120.0,                 // 1/5!
-        -1.0 / 6.0,                  // 1/3!
+    // sin a = a(1 + a²·S(a²)), cos a = 1 − a²·C(a²), with S and C the Chebyshev economizations
+    // on [0, 0.64] of the Taylor series −1/3! + a²/5! − ... and 1/2! − a²/4! + ...
+    // (`scripts/economize.py sin 7`, `cos 7`): within 1.5·10⁻²⁰ and 2.6·10⁻¹⁹ of them, so
+    // below 0.001 ulp of the results, as the series cut at a¹⁷/17! and a¹⁸/18! (to the
+    // fifteenth round), which took one and two terms more. Over 2 million arguments to 100 the
+    // kernels' sin_cos (`filter::vmath`) gave the same worst error against the library's
+    // (1 ulp) and share equal to it (83.30 %) with either; S with six terms, 0.15 ulp, 83.23 %.
+    const SIN: [f64; 7] = [
+        -7.584438974270248e-13,
+        1.6058492596861086e-10,
+        -2.5052105981639706e-08,
+        2.7557319218603536e-06,
+        -0.000198412698412641,
+        0.008333333333333331,
+        -0.16666666666666666,
     ];
-    const COS: [f64; 9] = [
-        1.0 / 6_402_373_705_728_000.0, // 1/18!
-        -1.0 / 20_922_789_888_000.0,   // 1/16!
-        1.0 / 87_178_291_200.0,        // 1/14!
-        -1.0 / 479_001_600.0,          // 1/12!
-        1.0 / 3_628_800.0,             // 1/10!
-        -1.0 / 40_320.0,               // 1/8!
-        1.0 / 720.0,                   // 1/6!
-        -1.0 / 24.0,                   // 1/4!
+    const COS: [f64; 7] = [
+        1.1364163756536547e-11,
+        -2.087582046911372e-09,
+        2.7557315140413675e-07,
+        -2.4801587292444204e-05,
+        0.0013888888888879138,
+        -0.04166666666666663,
         0.5,
     ];
     let (mut s, mut c) = (horner_n(&SIN, a2), horner_n(&COS, a2));
@@ -568,8 +576,8 @@ pub(crate) fn sin_cos_taylor_n<const N: usize>(a: [f64; N]) -> ([f64; N], [f64; 
 
 /// atan2(y, x) to within a few ulp of the library's, about twice as fast (the library's is the
 /// largest single cost of a UKF step). Reduction to |u| ≤ tan(π/16) by
-/// atan t = atan c + atan((t − c)/(1 + tc)) with c = tan(π/8) or 1, then the Taylor series to
-/// u²¹ (remainder below u²³/23 < 4e-18).
+/// atan t = atan c + atan((t − c)/(1 + tc)) with c = tan(π/8) or 1, then a polynomial of degree
+/// 15 in u ([`ATAN_POLY`]).
 #[inline]
 pub(crate) fn atan2(y: f64, x: f64) -> f64 {
     use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, FRAC_PI_8};

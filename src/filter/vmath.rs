@@ -10,7 +10,7 @@
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, FRAC_PI_8, PI};
 
 // The model's own polynomials (sin/cos for |a| ≤ 0.8, atan), so the same bits.
-use crate::model::{horner_n, sin_cos_taylor_n, ATAN_POLY};
+use crate::model::{horner_n, sin_cos_poly_n, ATAN_POLY};
 
 /// 1.5·2⁵²: adding and subtracting it rounds an |x| < 2⁵¹ to the nearest integer (ties to even)
 /// under the default rounding mode.
@@ -24,9 +24,9 @@ fn round_even(x: f64) -> f64 {
 /// Largest |x| [`sin_cos`] reduces accurately (n·π/2 split in two parts, n < 2²⁰ exact).
 pub const SIN_COS_MAX: f64 = 1e5;
 
-/// (sin x, cos x) for |x| ≤ [`SIN_COS_MAX`], within a couple of ulp of the library's: x = n·π/2 + r
-/// with |r| ≤ π/4 (Cody-Waite, π/2 in a 33-bit head and a tail), the Taylor polynomials on r,
-/// then the quadrant n mod 4 by selects.
+/// (sin x, cos x) for |x| ≤ [`SIN_COS_MAX`], within a couple of ulp of the library's:
+/// x = n·π/2 + r with |r| ≤ π/4 (Cody-Waite, π/2 in a 33-bit head and a tail), the model's
+/// polynomials on r, then the quadrant n mod 4 by a select and sign flips.
 #[inline(always)]
 pub fn sin_cos(x: f64) -> (f64, f64) {
     let (s, c) = sin_cos_n([x]);
@@ -49,7 +49,7 @@ pub fn sin_cos_n<const N: usize>(x: [f64; N]) -> ([f64; N], [f64; N]) {
         let n = shifted[i] - ROUND_MAGIC;
         r[i] = (x[i] - n * PIO2_HI) - n * PIO2_LO;
     }
-    let (s, c) = sin_cos_taylor_n(r);
+    let (s, c) = sin_cos_poly_n(r);
     let (mut sin, mut cos) = ([0.0; N], [0.0; N]);
     for i in 0..N {
         // q = n mod 4, two's complement bits (2⁵¹, the mantissa's offset, is a multiple of 4).
@@ -80,8 +80,8 @@ pub const LN_MAX: f64 = 1e300;
 /// Whether [`ln`] takes x (both comparisons evaluated: no branch in a vector loop).
 ///
 /// For x = a² + b² (each operation rounded) it implies that [`atan2`] takes (b, a) (finite,
-/// not both zero), so the kernels check only this: a² ≤ x ≤ [`LN_MAX`] (rounding is monotone, b² ≥ 0), so a is finite, and
-/// b likewise; x ≥ [`LN_MIN`] > 0, so they are not both zero; and a NaN fails both.
+/// not both zero), so the kernels check only this: a² ≤ x ≤ [`LN_MAX`] (rounding is
+/// monotone, b² ≥ 0), so a is finite, and b likewise; x ≥ [`LN_MIN`] > 0, so they are not both zero; and a NaN fails both.
 #[inline(always)]
 #[allow(clippy::manual_range_contains)]
 pub fn ln_ok(x: f64) -> bool {
@@ -89,7 +89,8 @@ pub fn ln_ok(x: f64) -> bool {
 }
 
 /// ln x for x in [[`LN_MIN`], [`LN_MAX`]], within a couple of ulp: x = 2ᵉ·m with m in
-/// [√½, √2), ln m = 2 atanh(s), s = (m − 1)/(m + 1), |s| ≤ 0.172, by its series to s¹⁹.
+/// [√½, √2), ln m = 2 atanh(s), s = (m − 1)/(m + 1), |s| ≤ 0.172, by a polynomial of degree 15
+/// in s ([`LN_POLY`]).
 #[inline(always)]
 pub fn ln(x: f64) -> f64 {
     ln_n([x])[0]
@@ -103,21 +104,22 @@ pub fn ln_n<const N: usize>(x: [f64; N]) -> [f64; N] {
     ln_finish_n(e, s, s2, horner_n(&LN_POLY, s2))
 }
 
-/// (atanh s / s − 1) / s² = 1/3 + s²/5 + ... + s¹⁶/19 as a polynomial in s²: its coefficients,
-/// highest power first. The first term left out adds s²⁰/21 relative to the result, below
-/// 2.3·10⁻¹⁷ (a fifth of an ulp): with it and s²²/23 (to the fifteenth round), 3.7 million
-/// arguments from 10⁻³⁰⁰ to 10³⁰⁰ gave the same worst error against the library's (1.55 ulp)
-/// and the same share equal to it (99.86 %); without s¹⁸/19 as well the worst grew to 4.4 ulp.
-const LN_POLY: [f64; 9] = [
-    1.0 / 19.0,
-    1.0 / 17.0,
-    1.0 / 15.0,
-    1.0 / 13.0,
-    1.0 / 11.0,
-    1.0 / 9.0,
-    1.0 / 7.0,
-    1.0 / 5.0,
-    1.0 / 3.0,
+/// (atanh s / s − 1) / s² = 1/3 + s²/5 + s⁴/7 + ... as a polynomial in w = s² of degree 6:
+/// its coefficients, highest power first. Not the series cut short but its Chebyshev
+/// economization on [0, W], W = (3 − 2√2)² the largest s² (`scripts/economize.py ln 7`, in
+/// exact fractions from the series' first 16 terms): within 1.6·10⁻¹⁶ of the series all over
+/// [0, W], so below 4.6·10⁻¹⁸ (0.04 ulp) relative to the result, where the series cut after
+/// nine terms (s¹⁶/19) leaves up to 2.3·10⁻¹⁷ (sixteenth round). Over 3.7 million arguments
+/// from 10⁻³⁰⁰ to 10³⁰⁰ the worst error against the library's stayed 1.55 ulp and the share
+/// equal to it 99.86 %, as with nine and eleven Taylor terms (eight gave a worst of 4.4 ulp).
+const LN_POLY: [f64; 7] = [
+    0.07308546618779027,
+    0.07665832399653137,
+    0.09091445502524885,
+    0.11111105553063545,
+    0.14285714313086528,
+    0.19999999999949503,
+    0.3333333333333335,
 ];
 
 /// 2⁵²: at this magnitude an f64's mantissa bits are an integer.
@@ -401,6 +403,21 @@ mod tests {
 
     #[test]
     fn sin_cos_is_within_a_few_ulp_of_the_library_over_the_range_used() {
+        // 2 million arguments up to 100 (the figures in the model's `sin_cos_poly_n`: `cargo
+        // test --lib sin_cos_is_within -- --nocapture` prints them).
+        let (mut worst, mut equal, n): (f64, u64, u64) = (0.0, 0, 2_000_000);
+        for k in 0..n {
+            let x = 100.0 * (k as f64 + 0.5) / n as f64;
+            let ((s, c), (s0, c0)) = (sin_cos(x), x.sin_cos());
+            worst = worst.max(ulps(s, s0)).max(ulps(c, c0));
+            equal += u64::from(s == s0) + u64::from(c == c0);
+        }
+        let share = equal as f64 / (2 * n) as f64;
+        eprintln!(
+            "sin_cos: {n} arguments, worst {worst:.3} ulp, {:.2} % equal to the library's",
+            100.0 * share
+        );
+        assert!(worst <= 2.0 && share >= 0.8, "{worst} {share}");
         for k in -200_000..200_000 {
             let x = k as f64 * 0.000_713_1;
             let (s, c) = sin_cos(x);
@@ -432,6 +449,22 @@ mod tests {
                 }
             }
         }
+        // 2 million directions all round (the figures in ATAN_POLY's doc: `cargo test --lib
+        // atan2_and_wrap -- --nocapture` prints them).
+        let (mut worst, mut equal, n): (f64, u64, u64) = (0.0, 0, 2_000_000);
+        for k in 0..n {
+            let theta = -PI + 2.0 * PI * (k as f64 + 0.5) / n as f64;
+            let (y, x) = (3.7 * theta.sin(), 3.7 * theta.cos());
+            let (a, b) = (atan2(y, x), y.atan2(x));
+            worst = worst.max(ulps(a, b));
+            equal += u64::from(a == b);
+        }
+        let share = equal as f64 / n as f64;
+        eprintln!(
+            "atan2: {n} directions, worst {worst:.3} ulp, {:.2} % equal to the library's",
+            100.0 * share
+        );
+        assert!(worst <= 2.0 && share >= 0.88, "{worst} {share}");
         // At and beside the reductions' edges, num/den = tan(π/16), tan(3π/16) and 1, in
         // every octant.
         for ratio in [0.198_912_367_379_658, 0.668_178_637_919_298_9, 1.0] {
@@ -512,7 +545,7 @@ mod tests {
             const PIO2_LO: f64 = 6.077_100_506_506_192e-11;
             let n = round_even(x * (2.0 / PI));
             let r = (x - n * PIO2_HI) - n * PIO2_LO;
-            let (s, c) = sin_cos_taylor_n([r]);
+            let (s, c) = sin_cos_poly_n([r]);
             let (s, c) = (s[0], c[0]);
             let q = n - 4.0 * round_even(n * 0.25 - 0.375);
             let odd = (q == 1.0) | (q == 3.0);

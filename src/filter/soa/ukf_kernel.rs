@@ -95,7 +95,7 @@ fn ukf_lanes_of<const PHASE: bool>(
         // they come one after the other (benches/PERFORMANCE.md, thirteenth round).
         let d_c = centre[0];
         let delta = [offs[0][0], offs[1][0]];
-        // θ at the centre, and the angles 2βδ (the same bits as the model's Taylor series up
+        // θ at the centre, and the angles 2βδ (the same bits as the model's polynomials up
         // to π/4, where no reduction is needed; an ulp or so from the library's beyond 0.8,
         // the model's switch to it).
         let ang = [
