@@ -112,6 +112,26 @@ fn largest(x: &[f64]) -> f64 {
     m[0].max(m[1]).max(m[2].max(m[3]))
 }
 
+/// The sum of `x` in four running sums, (s₀ + s₁) + (s₂ + s₃), s_k adding every fourth value
+/// and s₀ the last few: the additions do not wait one on the next, as a one-by-one sum's 200 do
+/// in an all-live step (about 450 TSC ticks of its 2,400 for the estimate, sixteenth round).
+/// Another order of additions than the fold's, so it can round differently (within a few ulp
+/// of the total for the estimate's non-negative weights); below four values it is the fold.
+#[inline]
+fn sum_in_four(x: &[f64]) -> f64 {
+    let mut s = [0.0; 4];
+    let mut chunks = x.chunks_exact(4);
+    for c in &mut chunks {
+        for k in 0..4 {
+            s[k] += c[k];
+        }
+    }
+    for &w in chunks.remainder() {
+        s[0] += w;
+    }
+    (s[0] + s[1]) + (s[2] + s[3])
+}
+
 /// A step's bookkeeping for each slot stepped ([`HypothesisBank::step_hypotheses`]): its
 /// weight (eqs. 12/20), innovation ring and age, or its end if it left the physical range.
 struct Credit<'a> {
@@ -700,15 +720,15 @@ impl<F: Filter> HypothesisBank<F> {
     /// `exps`: each live slot's e^(w − w_max), in slot order ([`Self::estimate`]).
     fn agreement(&self, d_m: f64, var_dd: f64, exps: &[f64]) -> f64 {
         let states = self.states.view();
-        self.live
-            .iter()
-            .zip(exps)
-            .filter(|&(i, _)| {
-                let dd = states.d[i] - d_m;
-                dd * dd <= 4.0 * (var_dd + states.pdd[i]).max(0.0)
-            })
-            .map(|(_, &e)| e)
-            .sum()
+        // Four running sums as in `sum_in_four`, and +0 added for a slot outside: the sums
+        // start at +0 and the weights are not negative, so adding +0 changes no bit.
+        let mut s = [0.0; 4];
+        for (k, (i, &e)) in self.live.iter().zip(exps).enumerate() {
+            let dd = states.d[i] - d_m;
+            let inside = dd * dd <= 4.0 * (var_dd + states.pdd[i]).max(0.0);
+            s[k % 4] += if inside { e } else { 0.0 };
+        }
+        (s[0] + s[1]) + (s[2] + s[3])
     }
 
     fn estimate(&mut self, t_s: f64) -> Estimate {
@@ -726,7 +746,7 @@ impl<F: Filter> HypothesisBank<F> {
         let exps = &mut buf[..hyps];
         let wmax = largest(exps);
         super::soa::exp_weights(exps, wmax, self.states.width());
-        let total: f64 = exps.iter().sum();
+        let total = sum_in_four(exps);
         let s = &self.slots[sel];
         let ([d, v], p) = self.states.state(sel);
         let conf = (vmath::exp_weight(s.w - wmax) / total).clamp(0.0, 1.0);

@@ -741,6 +741,29 @@ fn reseed_tables_are_bounded_and_rebuilt_when_replaced() {
 }
 
 proptest::proptest! {
+    /// `sum_in_four` is the fold below four values, bit for bit, and within the rounding bound
+    /// of a sum in any order above: |error| ≤ (n − 1)·u·Σ|x| (u = 2⁻⁵³), against a compensated
+    /// sum (Neumaier's) that is exact to well below that here.
+    #[test]
+    fn sum_in_four_is_a_sum(x in proptest::collection::vec(0.0f64..1.0, 0..300)) {
+        // From +0, as `sum_in_four`'s sums start (std's `sum` starts at −0, which only an
+        // empty slice shows; the estimate's never is).
+        let fold = x.iter().fold(0.0, |s, &v| s + v);
+        let got = sum_in_four(&x);
+        if x.len() < 4 {
+            proptest::prop_assert_eq!(got.to_bits(), fold.to_bits());
+        }
+        let (mut sum, mut c) = (0.0f64, 0.0f64);
+        for &v in &x {
+            let t = sum + v;
+            c += if sum.abs() >= v.abs() { (sum - t) + v } else { (v - t) + sum };
+            sum = t;
+        }
+        let exact = sum + c;
+        let bound = x.len().saturating_sub(1) as f64 * f64::EPSILON / 2.0 * x.iter().sum::<f64>();
+        proptest::prop_assert!((got - exact).abs() <= bound * 1.01, "{} {} {}", got, exact, bound);
+    }
+
     /// `largest` (four running maxima) is the one-by-one fold's value, bit for bit, whatever
     /// the length and order, with NaNs and signed zeros among the values.
     #[test]
