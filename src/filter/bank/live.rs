@@ -39,6 +39,17 @@ impl LiveSet {
         }
     }
 
+    /// Slots 64k .. 64k + 63 as bits (bit b for slot 64k + b).
+    #[inline(always)]
+    pub(super) fn word(&self, k: usize) -> u64 {
+        self.words[k]
+    }
+
+    /// How many 64-slot words the set has.
+    pub(super) fn words(&self) -> usize {
+        self.words.len()
+    }
+
     /// Every slot live.
     pub(super) fn fill(&mut self) {
         self.words.fill(u64::MAX);

@@ -95,18 +95,40 @@ impl<F: Filter> HypothesisBank<F> {
         let w_sel = self.slots[sel].w;
         // Through slices (see `Lanes::view`).
         let states = self.states.view();
+        // Both comparisons evaluated, so that the dense pass below has no branch.
+        let near =
+            |i: usize| ((states.d[i] - d0).abs() <= tol_d) & ((states.v[i] - v0).abs() <= tol_v);
         let mut mass = 1.0; // in units of exp(w_sel)
-        let mut c = self.live.cursor();
-        while let Some(i) = c.next(&self.live) {
-            if i == sel {
-                continue;
+        if self.steps_in_place(self.live.count()) {
+            // Nearly every slot live: the test for all of them, 64 at a time into a word of
+            // bits, in a loop without branches that the compiler vectorises, then the merges
+            // where that word and the live set's agree, in slot order as below.
+            let n = self.slots.len();
+            for k in 0..self.live.words() {
+                let base = 64 * k;
+                let mut bits = 0u64;
+                for (b, i) in (base..n.min(base + 64)).enumerate() {
+                    bits |= u64::from(near(i)) << b;
+                }
+                bits &= self.live.word(k);
+                while bits != 0 {
+                    let i = base + bits.trailing_zeros() as usize;
+                    bits &= bits - 1;
+                    if i != sel {
+                        mass += (self.slots[i].w - w_sel).exp();
+                        self.live.set(i, false);
+                        self.counters.merged += 1;
+                    }
+                }
             }
-            let s = &self.slots[i];
-            let (d, v) = (states.d[i], states.v[i]);
-            if (d - d0).abs() <= tol_d && (v - v0).abs() <= tol_v {
-                mass += (s.w - w_sel).exp();
-                self.live.set(i, false);
-                self.counters.merged += 1;
+        } else {
+            let mut c = self.live.cursor();
+            while let Some(i) = c.next(&self.live) {
+                if i != sel && near(i) {
+                    mass += (self.slots[i].w - w_sel).exp();
+                    self.live.set(i, false);
+                    self.counters.merged += 1;
+                }
             }
         }
         if mass > 1.0 {

@@ -635,14 +635,20 @@ fn stepping_in_place_gives_the_bits_of_stepping_copies() {
         let mut in_place = HypothesisBank::<F>::new(m.clone(), BankParams::default()).unwrap();
         let mut copies = HypothesisBank::<F>::new(m, BankParams::default()).unwrap();
         copies.dense_eighths = 9;
-        let (mut dense_reads, mut sparse_reads) = (0, 0);
+        let (mut dense_reads, mut sparse_reads, mut dense_merges) = (0, 0, 0);
         for (k, r) in rs.iter().enumerate() {
-            if in_place.steps_in_place(in_place.live()) {
+            let merged = in_place.counters.merged;
+            let dense = in_place.steps_in_place(in_place.live());
+            if dense {
                 dense_reads += 1;
             } else {
                 sparse_reads += 1;
             }
             let (a, b) = (in_place.step(r), copies.step(r));
+            if dense {
+                // The merges of a dense step: the copying bank's walk makes them one by one.
+                dense_merges += in_place.counters.merged - merged;
+            }
             assert_eq!(format!("{a:?}"), format!("{b:?}"), "read {k}");
             for i in 0..in_place.len() {
                 let (a, b) = (in_place.hypothesis(i), copies.hypothesis(i));
@@ -650,12 +656,66 @@ fn stepping_in_place_gives_the_bits_of_stepping_copies() {
             }
         }
         assert!(
-            dense_reads >= 1 && sparse_reads >= 100,
-            "{dense_reads} {sparse_reads}"
+            dense_reads >= 1 && dense_merges >= 1 && sparse_reads >= 100,
+            "{dense_reads} {dense_merges} {sparse_reads}"
         );
     }
     run::<Ukf>();
     run::<Ekf>();
+}
+
+/// The merge of a dense bank (every slot tested, 64 to a word of bits) merges what the walk
+/// over the live slots merges, in the same order: the same live set, count and weights, bit
+/// for bit, with dead slots, NaN states and banks of 7 to 200 slots (last words part full).
+#[test]
+fn the_dense_merge_equals_the_walk_over_the_live_slots() {
+    use crate::filter::Cov2;
+    let m = model();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut merged = 0;
+    for trial in 0..60 {
+        let n = [200, 64, 130, 7][trial % 4];
+        let p = BankParams {
+            hypotheses: n,
+            ..BankParams::default()
+        };
+        let mut dense = HypothesisBank::<Ukf>::new(m.clone(), p).unwrap();
+        dense.live.fill();
+        let sel = rng.next_u32() as usize % n;
+        dense.selected = sel;
+        for i in 0..n {
+            let r = rng.next_u32();
+            // A third near the selection's (0.05 m, 0 m/s), within 0.25 of its sds.
+            let near = r % 3 == 0 || i == sel;
+            let d = match (near, r % 97 == 0 && i != sel) {
+                (_, true) => f64::NAN,
+                (true, _) => 0.05 + f64::from(r % 7) * 2e-5,
+                (false, _) => 0.02 + f64::from(r % 1000) * 1e-4,
+            };
+            let v = f64::from(r % 5) * 4e-4;
+            dense.states.set_state(i, [d, v], Cov2::diag(1e-6, 1e-4));
+            dense.slots[i].w = -f64::from(r % 50) * 0.37;
+            if r % 23 == 0 && i != sel && n > 7 {
+                dense.live.set(i, false);
+            }
+        }
+        let mut walk = dense.clone();
+        walk.dense_eighths = 9;
+        assert!(dense.steps_in_place(dense.live()) && !walk.steps_in_place(walk.live()));
+        dense.merge_duplicates();
+        walk.merge_duplicates();
+        assert_eq!(dense.live, walk.live, "trial {trial}");
+        assert_eq!(dense.counters.merged, walk.counters.merged, "trial {trial}");
+        for i in 0..n {
+            assert_eq!(
+                dense.slots[i].w.to_bits(),
+                walk.slots[i].w.to_bits(),
+                "trial {trial}, slot {i}"
+            );
+        }
+        merged += dense.counters.merged;
+    }
+    assert!(merged >= 60 * 20, "{merged}");
 }
 
 /// Re-seeding's grid costs from the per-channel tables equal the model evaluated at every grid
