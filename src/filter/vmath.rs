@@ -81,7 +81,8 @@ pub const LN_MAX: f64 = 1e300;
 ///
 /// For x = a² + b² (each operation rounded) it implies that [`atan2`] takes (b, a) (finite,
 /// not both zero), so the kernels check only this: a² ≤ x ≤ [`LN_MAX`] (rounding is
-/// monotone, b² ≥ 0), so a is finite, and b likewise; x ≥ [`LN_MIN`] > 0, so they are not both zero; and a NaN fails both.
+/// monotone, b² ≥ 0), so a is finite, and b likewise; x ≥ [`LN_MIN`] > 0, so they are not
+/// both zero; and a NaN fails both.
 #[inline(always)]
 #[allow(clippy::manual_range_contains)]
 pub fn ln_ok(x: f64) -> bool {
