@@ -114,8 +114,8 @@ fn largest(x: &[f64]) -> f64 {
 
 /// The sum of `x` in four running sums, (s₀ + s₁) + (s₂ + s₃), s_k adding every fourth value
 /// and s₀ the last few: the additions do not wait one on the next, as a one-by-one sum's 200 do
-/// in an all-live step (with the agreement's likewise, the estimate went from 2,350-2,780 TSC
-/// ticks to 1,900-1,970: benches/PERFORMANCE.md, sixteenth round).
+/// in an all-live step (with the agreement's likewise, the estimate took 2,040-2,465 TSC ticks
+/// against 2,266-2,848 in alternated runs: benches/PERFORMANCE.md, sixteenth round).
 /// Another order of additions than the fold's, so it can round differently (within a few ulp
 /// of the total for the estimate's non-negative weights); below four values it is the fold.
 #[inline]
