@@ -94,43 +94,38 @@ struct Slot {
     last_nis: [f64; 2],
 }
 
-/// The largest of `x` (−∞ if empty), NaN ignored as by `f64::max`: four running maxima, so
-/// the comparisons do not wait one on the next (a maximum is exact, so any order gives the
-/// same value).
-#[inline]
-fn largest(x: &[f64]) -> f64 {
-    let mut m = [f64::NEG_INFINITY; 4];
+/// `x` folded by `op` from `init` in four running folds, r_k taking every fourth value and
+/// r₀ the last few, then (r₀ op r₁) op (r₂ op r₃): the operations do not wait one on the next,
+/// as a one-by-one fold's 200 do in an all-live step. Below four values it is the fold.
+#[inline(always)]
+fn fold_in_four(x: &[f64], init: f64, op: impl Fn(f64, f64) -> f64) -> f64 {
+    let mut r = [init; 4];
     let mut chunks = x.chunks_exact(4);
     for c in &mut chunks {
         for k in 0..4 {
-            m[k] = m[k].max(c[k]);
+            r[k] = op(r[k], c[k]);
         }
     }
     for &w in chunks.remainder() {
-        m[0] = m[0].max(w);
+        r[0] = op(r[0], w);
     }
-    m[0].max(m[1]).max(m[2].max(m[3]))
+    op(op(r[0], r[1]), op(r[2], r[3]))
 }
 
-/// The sum of `x` in four running sums, (s₀ + s₁) + (s₂ + s₃), s_k adding every fourth value
-/// and s₀ the last few: the additions do not wait one on the next, as a one-by-one sum's 200 do
-/// in an all-live step (with the agreement's likewise, the estimate took 2,040-2,465 TSC ticks
-/// against 2,266-2,848 in alternated runs: benches/PERFORMANCE.md, sixteenth round).
-/// Another order of additions than the fold's, so it can round differently (within a few ulp
-/// of the total for the estimate's non-negative weights); below four values it is the fold.
+/// The largest of `x` (−∞ if empty), NaN ignored as by `f64::max` ([`fold_in_four`]: a
+/// maximum is exact, so any order gives the same value).
+#[inline]
+fn largest(x: &[f64]) -> f64 {
+    fold_in_four(x, f64::NEG_INFINITY, f64::max)
+}
+
+/// The sum of `x` ([`fold_in_four`]; with the agreement's likewise, the estimate took
+/// 2,040-2,465 TSC ticks against 2,266-2,848 in alternated runs: benches/PERFORMANCE.md,
+/// sixteenth round). Another order of additions than the fold's, so it can round differently
+/// (within a few ulp of the total for the estimate's non-negative weights).
 #[inline]
 fn sum_in_four(x: &[f64]) -> f64 {
-    let mut s = [0.0; 4];
-    let mut chunks = x.chunks_exact(4);
-    for c in &mut chunks {
-        for k in 0..4 {
-            s[k] += c[k];
-        }
-    }
-    for &w in chunks.remainder() {
-        s[0] += w;
-    }
-    (s[0] + s[1]) + (s[2] + s[3])
+    fold_in_four(x, 0.0, |a, b| a + b)
 }
 
 /// A step's bookkeeping for each slot stepped ([`HypothesisBank::step_hypotheses`]): its
