@@ -45,6 +45,12 @@ impl LiveSet {
         self.words[k]
     }
 
+    /// Slots 64k + b dead for each bit b of `bits`.
+    #[inline(always)]
+    pub(super) fn remove_word(&mut self, k: usize, bits: u64) {
+        self.words[k] &= !bits;
+    }
+
     /// How many 64-slot words the set has.
     pub(super) fn words(&self) -> usize {
         self.words.len()

@@ -39,8 +39,8 @@ impl<F: Filter> HypothesisBank<F> {
     /// many nats) and the absolute χ² lost test fail on a good track. Only inflates: an assumed
     /// σ larger than the real one just makes the bank conservative.
     pub(super) fn update_noise_scale(&mut self) {
-        let s = &self.slots[self.selected];
-        if self.lost || (s.age as usize) < self.params.lost_window || s.w < -1.0 {
+        let (s, sel) = (&self.slots, self.selected);
+        if self.lost || (s.age[sel] as usize) < self.params.lost_window || s.w[sel] < -1.0 {
             // Only a selection that explains the reads says anything about their noise.
             return;
         }
@@ -48,7 +48,8 @@ impl<F: Filter> HypothesisBank<F> {
         let a = 1.0 / self.noise_reads;
         let scale = self.noise_scale();
         let dims = if self.phase_on { 2 } else { 1 };
-        for (j, &u) in s.last_nis.iter().enumerate().take(dims) {
+        let last_nis = [s.nis_rssi[sel], s.nis_phase[sel]];
+        for (j, &u) in last_nis.iter().enumerate().take(dims) {
             let x = u.min(NOISE_SCALE_CLIP) * scale[j];
             self.noise_mean[j] += a * (x - self.noise_mean[j]);
         }
@@ -62,7 +63,7 @@ impl<F: Filter> HypothesisBank<F> {
 
     /// `Some(passes)` once the slot has a full window of reads.
     pub(super) fn window_ok(&self, i: usize) -> Option<bool> {
-        if (self.slots[i].age as usize) < self.params.lost_window {
+        if (self.slots.age[i] as usize) < self.params.lost_window {
             return None;
         }
         let (sum, k) = self.window(i);
@@ -77,14 +78,14 @@ impl<F: Filter> HypothesisBank<F> {
 
     /// The same over the last `n` (≤ the slot's age, ≤ `lost_window`) reads.
     pub(super) fn window_n(&self, i: usize, n: usize) -> (f64, usize) {
-        self.rings.window(i, self.slots[i].age, n)
+        self.rings.window(i, self.slots.age[i], n)
     }
 }
 
 /// Every slot's normalised innovations and measurement dimensions over its last reads, for the
 /// window test: slot i's ring is entries `i·len ..` of each array, indexed by the slot's age
 /// modulo `len`, the smallest power of two that holds `lost_window` reads. Rings of the window's
-/// length rather than [`MAX_WINDOW`]'s (and apart from [`super::Slot`], so that the passes over
+/// length rather than [`MAX_WINDOW`]'s (and apart from [`super::Slots`], so that the passes over
 /// all slots walk compact memory): at the default window of 8 a slot's ring is a line of
 /// innovations and 8 bytes of dimensions, where 32-read rings made the step's writes sweep
 /// 58 KB at n_f = 200 (benches/PERFORMANCE.md, fourteenth round).

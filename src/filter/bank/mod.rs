@@ -62,6 +62,7 @@ pub use params::{BankError, BankParams, FilterKind, PhaseMode, MAX_WINDOW, PHASE
 
 use super::linalg::Cov2;
 use super::{vmath, Ekf, Filter, FilterError, Innovation, Lanes, MeasNoise, Observation, Ukf};
+use crate::filter::soa::{LanesView, Width};
 use crate::model::{wrap_mod_pi, Model, ModelParams};
 use live::LiveSet;
 use lost::{chi2_quantile, NisRings, NOISE_SCALE_PRIOR_READS};
@@ -79,19 +80,62 @@ const PROBATION_READS: u32 = 3;
 /// ns for the UKF, 22 for the EKF), a live one copied side by side and back under 10 ns.
 const DENSE_LIVE_EIGHTHS: usize = 7;
 
-/// One hypothesis slot (its filter's state is in [`HypothesisBank::states`]).
+/// The hypothesis slots' bookkeeping, one array per field, slot i at index i (its filter's
+/// state is in [`HypothesisBank::states`]): the passes over every slot of a dense bank then
+/// run several slots per vector instruction.
 #[derive(Debug, Clone)]
-struct Slot {
+struct Slots {
     /// Log-space weight w̄ (eqs. 12/20), relative to the leader (≤ 0).
-    w: f64,
-    /// Reads since this slot was (re)seeded.
-    age: u32,
+    w: Vec<f64>,
+    /// Reads since the slot was (re)seeded.
+    age: Vec<u32>,
     /// Re-seeded or spawned (on probation until `PROBATION_READS` reads), not an initial one.
-    fresh: bool,
+    fresh: Vec<bool>,
     /// Re-seeded from the grid (a distance unrelated to the track), not spawned or initial.
-    reseeded: bool,
-    /// The last read's normalised squared innovation components (RSSI, phase).
-    last_nis: [f64; 2],
+    reseeded: Vec<bool>,
+    /// The last read's normalised squared innovation components: RSSI and phase.
+    nis_rssi: Vec<f64>,
+    nis_phase: Vec<f64>,
+}
+
+impl Slots {
+    fn new(n: usize) -> Slots {
+        Slots {
+            w: vec![0.0; n],
+            age: vec![0; n],
+            fresh: vec![false; n],
+            reseeded: vec![false; n],
+            nis_rssi: vec![0.0; n],
+            nis_phase: vec![0.0; n],
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.w.len()
+    }
+
+    fn is_empty(&self) -> bool {
+        self.w.is_empty()
+    }
+
+    /// Asks for slot i's fields ([`crate::prefetch`]).
+    fn prefetch(&self, i: usize) {
+        use crate::prefetch::value;
+        value(&self.w[i]);
+        value(&self.age[i]);
+        value(&self.fresh[i]);
+        value(&self.reseeded[i]);
+        value(&self.nis_rssi[i]);
+        value(&self.nis_phase[i]);
+    }
+
+    /// Slot i starts a hypothesis: weight `w`, no reads yet, on probation if `fresh`.
+    fn start(&mut self, i: usize, w: f64, fresh: bool, reseeded: bool) {
+        self.w[i] = w;
+        self.age[i] = 0;
+        self.fresh[i] = fresh;
+        self.reseeded[i] = reseeded;
+    }
 }
 
 /// `x` folded by `op` from `init` in four running folds, r_k taking every fourth value and
@@ -131,7 +175,7 @@ fn sum_in_four(x: &[f64]) -> f64 {
 /// A step's bookkeeping for each slot stepped ([`HypothesisBank::step_hypotheses`]): its
 /// weight (eqs. 12/20), innovation ring and age, or its end if it left the physical range.
 struct Credit<'a> {
-    slots: &'a mut [Slot],
+    slots: &'a mut Slots,
     live: &'a mut LiveSet,
     rings: &'a mut NisRings,
     counters: &'a mut BankCounters,
@@ -157,15 +201,107 @@ impl Credit<'_> {
             self.dropped = true;
             return;
         }
-        let s = &mut self.slots[i];
+        let s = &mut *self.slots;
         // Eqs. 12/20.
-        s.w -= 0.5 * inn.nis;
-        self.rings.push(i, s.age, inn.nis, inn.dim);
-        s.last_nis = [inn.nis_rssi, inn.nis_phase];
-        s.age = s.age.saturating_add(1);
+        s.w[i] -= 0.5 * inn.nis;
+        self.rings.push(i, s.age[i], inn.nis, inn.dim);
+        s.nis_rssi[i] = inn.nis_rssi;
+        s.nis_phase[i] = inn.nis_phase;
+        s.age[i] = s.age[i].saturating_add(1);
         self.any = true;
-        self.wmax = self.wmax.max(s.w);
+        self.wmax = self.wmax.max(s.w[i]);
     }
+}
+
+impl Credit<'_> {
+    /// [`Credit::take`] for every slot of a bank stepped in place ([`Lanes::view`] of its
+    /// states, every slot a lane), live or not, that the fast path handled: in passes over 64
+    /// slots at a time without a branch per slot, which the compiler vectorises (in the AVX2
+    /// build where `width` allows). The same results as `take` on each such live slot in slot
+    /// order. Whether it left any live slot for the reference filter.
+    fn take_dense(&mut self, st: LanesView<'_>, width: Width) -> bool {
+        // SAFETY: the CPU has AVX2 (checked when the width was set).
+        #[cfg(target_arch = "x86_64")]
+        if width != Width::Baseline {
+            return unsafe { self.take_dense_avx2(st) };
+        }
+        let _ = width;
+        self.take_dense_of(st)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn take_dense_avx2(&mut self, st: LanesView<'_>) -> bool {
+        self.take_dense_of(st)
+    }
+
+    #[inline(always)]
+    fn take_dense_of(&mut self, st: LanesView<'_>) -> bool {
+        let n = self.slots.len();
+        let s = &mut *self.slots;
+        let mut deferred = false;
+        for k in 0..self.live.words() {
+            let (base, end) = (64 * k, n.min(64 * k + 64));
+            let m = (end - base).min(64);
+            // This word's slots, each array cut to them: no bounds check in the loops.
+            let (w, age) = (&mut s.w[base..][..m], &mut s.age[base..][..m]);
+            let (last_r, last_p) = (&mut s.nis_rssi[base..][..m], &mut s.nis_phase[base..][..m]);
+            let (d, pdd, done) = (&st.d[base..][..m], &st.pdd[base..][..m], &st.done[base..][..m]);
+            let (nis, nis_r, nis_p) = (
+                &st.nis[base..][..m],
+                &st.nis_rssi[base..][..m],
+                &st.nis_phase[base..][..m],
+            );
+            let live = self.live.word(k);
+            // Which slots the fast path handled, which of those stayed in range (the
+            // comparisons as `take`'s, so that a NaN compares as there), and which of them are
+            // live: those are credited.
+            let (mut handled, mut inside) = (0u64, 0u64);
+            let mut credited = [false; 64];
+            for b in 0..m {
+                let out = (d[b] < self.floor) | (d[b] > self.ceiling) | (pdd[b] > self.span2);
+                handled |= u64::from(done[b]) << b;
+                inside |= u64::from(!out) << b;
+                credited[b] = (live >> b & 1 == 1) & done[b] & !out;
+            }
+            let credit = live & handled & inside;
+            let kill = live & handled & !inside;
+            deferred |= live & !handled != 0;
+            self.live.remove_word(k, kill);
+            self.counters.out_of_range += u64::from(kill.count_ones());
+            self.dropped |= kill != 0;
+            self.any |= credit != 0;
+            // The rings at each credited slot's age, before it grows.
+            let mut bits = credit;
+            while bits != 0 {
+                let b = bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                self.rings.push(base + b, age[b], nis[b], st.dim);
+            }
+            // Eqs. 12/20 and the rest of `take`: a slot not credited keeps its values (w − 0
+            // is w, bit for bit; age + 0 is age). The credited weights, −∞ elsewhere, for the
+            // largest.
+            let mut weights = [f64::NEG_INFINITY; 64];
+            for b in 0..m {
+                let c = credited[b];
+                w[b] -= if c { 0.5 * nis[b] } else { 0.0 };
+                weights[b] = if c { w[b] } else { f64::NEG_INFINITY };
+                last_r[b] = bit_select(c, nis_r[b], last_r[b]);
+                last_p[b] = bit_select(c, nis_p[b], last_p[b]);
+                age[b] = age[b].saturating_add(u32::from(c));
+            }
+            self.wmax = self.wmax.max(largest(&weights[..m]));
+        }
+        deferred
+    }
+}
+
+/// `if c { a } else { b }` by a mask of bits. Stored back where `b` came from, a select of
+/// `b` became a conditional store, which the compiler would not vectorise.
+#[inline(always)]
+fn bit_select(c: bool, a: f64, b: f64) -> f64 {
+    let mask = u64::from(c).wrapping_neg();
+    f64::from_bits((a.to_bits() & mask) | (b.to_bits() & !mask))
 }
 
 /// The multi-hypothesis bank over filter type `F` (use [`Bank`] to pick at run time).
@@ -173,7 +309,7 @@ impl Credit<'_> {
 pub struct HypothesisBank<F: Filter> {
     model: Model,
     params: BankParams,
-    slots: Vec<Slot>,
+    slots: Slots,
     /// Each slot's filter state [d, v] and P, lane i for slot i (live or not), side by side:
     /// the fast path steps a bank whose slots are nearly all live here, in place
     /// ([`DENSE_LIVE_EIGHTHS`]), instead of copying them into [`Self::lanes`] and back.
@@ -329,13 +465,6 @@ impl<F: Filter> HypothesisBank<F> {
             var_phase: params.sigma_phase_deg.to_radians().powi(2),
         };
         let n = params.hypotheses;
-        let dummy = Slot {
-            w: 0.0,
-            age: 0,
-            fresh: false,
-            reseeded: false,
-            last_nis: [0.0; 2],
-        };
         let chi2_bound = (0..=2 * MAX_WINDOW)
             .map(|k| {
                 if k == 0 {
@@ -350,7 +479,7 @@ impl<F: Filter> HypothesisBank<F> {
             phase_on: params.phase != PhaseMode::Off,
             phase_undecided: params.phase == PhaseMode::Auto,
             first_reads: Vec::with_capacity(PHASE_AUTO_READS),
-            slots: vec![dummy; n],
+            slots: Slots::new(n),
             live: LiveSet::new(n),
             rings: NisRings::new(n, params.lost_window),
             noise,
@@ -408,14 +537,11 @@ impl<F: Filter> HypothesisBank<F> {
         let sd0 = span / n as f64 / 6.0;
         let cov = Cov2::diag(sd0 * sd0, p.sigma_v0_mps * p.sigma_v0_mps);
         self.states.clear();
-        for (i, s) in self.slots.iter_mut().enumerate() {
+        for i in 0..n {
             // Centres of n equal segments of [d_min, d_max].
             let d = p.d_min_m + span * (i as f64 + 0.5) / n as f64;
             self.states.push(i as u32, [d, 0.0], cov);
-            s.w = 0.0;
-            s.age = 0;
-            s.fresh = false;
-            s.reseeded = false;
+            self.slots.start(i, 0.0, false, false);
         }
         self.live.fill();
         self.t_prev = None;
@@ -437,15 +563,15 @@ impl<F: Filter> HypothesisBank<F> {
     /// Slot `i`, when live (e.g. to record per-hypothesis trajectories for offline selection:
     /// a slot whose `age` restarted was re-seeded and begins a new trajectory).
     pub fn hypothesis(&self, i: usize) -> Option<HypothesisView> {
-        let s = self.slots.get(i)?;
-        self.live.contains(i).then(|| {
+        let s = &self.slots;
+        (i < s.len() && self.live.contains(i)).then(|| {
             let ([d_m, v_mps], cov) = self.states.state(i);
             HypothesisView {
                 d_m,
                 v_mps,
                 cov,
-                log_weight: s.w,
-                age: s.age,
+                log_weight: s.w[i],
+                age: s.age[i],
             }
         })
     }
@@ -574,7 +700,7 @@ impl<F: Filter> HypothesisBank<F> {
         if (self.lost && (!was_lost || retry)) || (dropped && self.live() < self.slots.len() / 4) {
             self.reseed();
         }
-        if !self.lost && self.slots[self.selected].age >= PROBATION_READS {
+        if !self.lost && self.slots.age[self.selected] >= PROBATION_READS {
             let due = self.t_spawn.map_or(true, |t| read.t_s - t >= SPAWN_EVERY_S);
             if due {
                 self.spawn();
@@ -646,20 +772,17 @@ impl<F: Filter> HypothesisBank<F> {
         };
         let states = self.states.view();
         let mut deferred = false;
-        for j in 0..n_stepped {
-            let i = if IN_PLACE {
-                if !credit.live.contains(j) {
+        if IN_PLACE {
+            deferred = credit.take_dense(stepped, self.states.width());
+        } else {
+            for j in 0..n_stepped {
+                let i = stepped.tag[j] as usize;
+                if !stepped.done[j] {
+                    deferred = true;
                     continue;
                 }
-                j
-            } else {
-                stepped.tag[j] as usize
-            };
-            if !stepped.done[j] {
-                deferred = true;
-                continue;
+                credit.take(i, stepped.innovation(j), states.d[i], states.pdd[i]);
             }
-            credit.take(i, stepped.innovation(j), states.d[i], states.pdd[i]);
         }
         // Then those it left (repairs, errors, the model's floor), by the reference filter, one
         // by one. Each slot's bookkeeping is its own, so doing these last changes nothing. (Kept
@@ -736,16 +859,15 @@ impl<F: Filter> HypothesisBank<F> {
         let mut buf = std::mem::take(&mut self.exps);
         let mut hyps = 0;
         for i in self.live.iter() {
-            buf[hyps] = self.slots[i].w;
+            buf[hyps] = self.slots.w[i];
             hyps += 1;
         }
         let exps = &mut buf[..hyps];
         let wmax = largest(exps);
         super::soa::exp_weights(exps, wmax, self.states.width());
         let total = sum_in_four(exps);
-        let s = &self.slots[sel];
         let ([d, v], p) = self.states.state(sel);
-        let conf = (vmath::exp_weight(s.w - wmax) / total).clamp(0.0, 1.0);
+        let conf = (vmath::exp_weight(self.slots.w[sel] - wmax) / total).clamp(0.0, 1.0);
         let state = if self.lost {
             BankState::Lost
         } else if self.window_ok(sel) == Some(true)

@@ -15,7 +15,7 @@ impl<F: Filter> HypothesisBank<F> {
         let n_live = self.live.count();
         let dense = self.steps_in_place(n_live);
         for i in self.live.iter() {
-            prefetch::value(&self.slots[i]);
+            self.slots.prefetch(i);
             self.rings.prefetch(i);
             if !dense {
                 self.states.prefetch_lane(i);

@@ -170,9 +170,9 @@ impl<F: Filter> HypothesisBank<F> {
                 None => {
                     let mut wi = None;
                     let mut ww = f64::INFINITY;
-                    for (i, s) in self.slots.iter().enumerate() {
-                        if i != sel && s.w < ww {
-                            ww = s.w;
+                    for (i, &w) in self.slots.w.iter().enumerate() {
+                        if i != sel && w < ww {
+                            ww = w;
                             wi = Some(i);
                         }
                     }
@@ -183,12 +183,8 @@ impl<F: Filter> HypothesisBank<F> {
                 }
             };
             self.states.set_state(slot, [d, 0.0], cov);
-            let s = &mut self.slots[slot];
-            s.w = -RESEED_PENALTY_NATS;
+            self.slots.start(slot, -RESEED_PENALTY_NATS, true, true);
             self.live.set(slot, true);
-            s.age = 0;
-            s.fresh = true;
-            s.reseeded = true;
             self.counters.reseeded += 1;
         }
     }
@@ -203,9 +199,9 @@ impl<F: Filter> HypothesisBank<F> {
             None => {
                 let mut wi = None;
                 let mut ww = -SPAWN_RECYCLE_NATS;
-                for (i, s) in self.slots.iter().enumerate() {
-                    if i != sel && s.w < ww {
-                        ww = s.w;
+                for (i, &w) in self.slots.w.iter().enumerate() {
+                    if i != sel && w < ww {
+                        ww = w;
                         wi = Some(i);
                     }
                 }
@@ -219,12 +215,8 @@ impl<F: Filter> HypothesisBank<F> {
         let sv0 = self.params.sigma_v0_mps;
         self.states
             .set_state(slot, [d, 0.0], Cov2::diag(p.dd, sv0 * sv0));
-        let s = &mut self.slots[slot];
-        s.w = -SPAWN_PENALTY_NATS;
+        self.slots.start(slot, -SPAWN_PENALTY_NATS, true, false);
         self.live.set(slot, true);
-        s.age = 0;
-        s.fresh = true;
-        s.reseeded = false;
         self.counters.spawned += 1;
     }
 }

@@ -1,6 +1,7 @@
 //! Weights, selection (online and offline), merging of duplicates and pruning.
 
 use super::{HypothesisBank, PROBATION_READS};
+use crate::filter::soa::Width;
 use crate::filter::Filter;
 
 /// Lowest log-weight, relative to the leader (bounded weights). A hypothesis this far behind
@@ -22,22 +23,82 @@ impl<F: Filter> HypothesisBank<F> {
     /// fewer over all of them at every read): the live slot with the largest weight among
     /// those off probation, if any.
     pub(super) fn rebase_and_prune(&mut self, wmax: f64) -> Option<usize> {
+        if self.steps_in_place(self.live.count()) {
+            // SAFETY: the CPU has AVX2 (checked when the width was set).
+            #[cfg(target_arch = "x86_64")]
+            if self.states.width() != Width::Baseline {
+                return unsafe { self.rebase_and_prune_dense_avx2(wmax) };
+            }
+            return self.rebase_and_prune_dense(wmax);
+        }
         let prune = self.params.prune.then_some(-self.params.prune_nats);
         let mut best = None;
         let mut bw = f64::NEG_INFINITY;
         let mut c = self.live.cursor();
         while let Some(i) = c.next(&self.live) {
-            let s = &mut self.slots[i];
-            s.w -= wmax;
-            if s.w <= W_FLOOR || prune.is_some_and(|p| s.w < p) {
+            let s = &mut self.slots;
+            s.w[i] -= wmax;
+            let w = s.w[i];
+            if w <= W_FLOOR || prune.is_some_and(|p| w < p) {
                 self.live.set(i, false);
                 self.counters.pruned += 1;
                 continue;
             }
-            let eligible = !s.fresh || s.age >= PROBATION_READS;
-            if eligible && s.w > bw {
-                bw = s.w;
+            let eligible = !s.fresh[i] || s.age[i] >= PROBATION_READS;
+            if eligible && w > bw {
+                bw = w;
                 best = Some(i);
+            }
+        }
+        best
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn rebase_and_prune_dense_avx2(&mut self, wmax: f64) -> Option<usize> {
+        self.rebase_and_prune_dense(wmax)
+    }
+
+    /// [`Self::rebase_and_prune`] for a bank nearly every slot of which is live: every slot
+    /// tested, 64 at a time, in loops without a branch per slot that the compiler vectorises.
+    /// The same results as the walk over the live slots: a dead slot's weight is left as it
+    /// was (w − 0 is w, bit for bit), and the leader is the first slot in slot order with the
+    /// largest eligible weight, as the walk's strict comparison finds it.
+    #[inline(always)]
+    fn rebase_and_prune_dense(&mut self, wmax: f64) -> Option<usize> {
+        let (prune_on, prune_below) = (self.params.prune, -self.params.prune_nats);
+        let n = self.slots.len();
+        let s = &mut self.slots;
+        let mut best = None;
+        let mut bw = f64::NEG_INFINITY;
+        for k in 0..self.live.words() {
+            let (base, end) = (64 * k, n.min(64 * k + 64));
+            let m = (end - base).min(64);
+            let w = &mut s.w[base..][..m];
+            let (fresh, age) = (&s.fresh[base..][..m], &s.age[base..][..m]);
+            let live = self.live.word(k);
+            let mut kill = 0u64;
+            // The eligible weights, −∞ elsewhere.
+            let mut eligible = [f64::NEG_INFINITY; 64];
+            for b in 0..m {
+                let l = live >> b & 1 == 1;
+                w[b] -= if l { wmax } else { 0.0 };
+                let wb = w[b];
+                let drop = (wb <= W_FLOOR) | (prune_on & (wb < prune_below));
+                kill |= u64::from(l & drop) << b;
+                let ok = l & !drop & (!fresh[b] | (age[b] >= PROBATION_READS));
+                eligible[b] = if ok { wb } else { f64::NEG_INFINITY };
+            }
+            self.live.remove_word(k, kill);
+            self.counters.pruned += u64::from(kill.count_ones());
+            let top = super::largest(&eligible[..m]);
+            if top > bw {
+                let mut at = 0u64;
+                for (b, &e) in eligible[..m].iter().enumerate() {
+                    at |= u64::from(e == top) << b;
+                }
+                bw = top;
+                best = Some(base + at.trailing_zeros() as usize);
             }
         }
         best
@@ -55,8 +116,9 @@ impl<F: Filter> HypothesisBank<F> {
         let best = eligible_leader.unwrap_or_else(|| self.best_slot());
         let cur = self.selected;
         let w = self.params.lost_window;
-        let (c, b) = (&self.slots[cur], &self.slots[best]);
-        if best == cur || !b.reseeded || !self.live.contains(cur) || (c.age as usize) < w {
+        let s = &self.slots;
+        if best == cur || !s.reseeded[best] || !self.live.contains(cur) || (s.age[cur] as usize) < w
+        {
             return best;
         }
         let (([dc, _], pc), ([db, _], pb)) = (self.states.state(cur), self.states.state(best));
@@ -66,7 +128,7 @@ impl<F: Filter> HypothesisBank<F> {
         }
         // Over the challenger's reads (all of them, up to a window): with sparse reads a
         // selection that is badly lost must not be kept for a whole window.
-        let n = (b.age as usize).min(w);
+        let n = (s.age[best] as usize).min(w);
         if self.window_n(best, n).0 + SWITCH_NIS <= self.window_n(cur, n).0 {
             best
         } else {
@@ -79,8 +141,8 @@ impl<F: Filter> HypothesisBank<F> {
         let mut best = 0;
         let mut bw = f64::NEG_INFINITY;
         for i in self.live.iter() {
-            if self.slots[i].w > bw {
-                bw = self.slots[i].w;
+            if self.slots.w[i] > bw {
+                bw = self.slots.w[i];
                 best = i;
             }
         }
@@ -92,7 +154,7 @@ impl<F: Filter> HypothesisBank<F> {
         let sel = self.selected;
         let ([d0, v0], p) = self.states.state(sel);
         let (tol_d, tol_v) = (MERGE_SDS * p.dd.sqrt(), MERGE_SDS * p.vv.sqrt());
-        let w_sel = self.slots[sel].w;
+        let w_sel = self.slots.w[sel];
         // Through slices (see `Lanes::view`).
         let states = self.states.view();
         // Both comparisons evaluated, so that the dense pass below has no branch.
@@ -115,7 +177,7 @@ impl<F: Filter> HypothesisBank<F> {
                     let i = base + bits.trailing_zeros() as usize;
                     bits &= bits - 1;
                     if i != sel {
-                        mass += (self.slots[i].w - w_sel).exp();
+                        mass += (self.slots.w[i] - w_sel).exp();
                         self.live.set(i, false);
                         self.counters.merged += 1;
                     }
@@ -125,7 +187,7 @@ impl<F: Filter> HypothesisBank<F> {
             let mut c = self.live.cursor();
             while let Some(i) = c.next(&self.live) {
                 if i != sel && near(i) {
-                    mass += (self.slots[i].w - w_sel).exp();
+                    mass += (self.slots.w[i] - w_sel).exp();
                     self.live.set(i, false);
                     self.counters.merged += 1;
                 }
@@ -134,14 +196,11 @@ impl<F: Filter> HypothesisBank<F> {
         if mass > 1.0 {
             // The selection absorbs the merged weight, then everything is re-referenced to the
             // leader (the selection is not always the leader, see `select`).
-            self.slots[sel].w = w_sel + mass.ln();
-            let wmax = self
-                .live
-                .iter()
-                .fold(f64::NEG_INFINITY, |m, i| m.max(self.slots[i].w));
+            let w = &mut self.slots.w;
+            w[sel] = w_sel + mass.ln();
+            let wmax = self.live.iter().fold(f64::NEG_INFINITY, |m, i| m.max(w[i]));
             for i in self.live.iter() {
-                let s = &mut self.slots[i];
-                s.w = (s.w - wmax).max(W_FLOOR);
+                w[i] = (w[i] - wmax).max(W_FLOOR);
             }
         }
     }

@@ -694,7 +694,7 @@ fn the_dense_merge_equals_the_walk_over_the_live_slots() {
             };
             let v = f64::from(r % 5) * 4e-4;
             dense.states.set_state(i, [d, v], Cov2::diag(1e-6, 1e-4));
-            dense.slots[i].w = -f64::from(r % 50) * 0.37;
+            dense.slots.w[i] = -f64::from(r % 50) * 0.37;
             if r % 23 == 0 && i != sel && n > 7 {
                 dense.live.set(i, false);
             }
@@ -708,8 +708,8 @@ fn the_dense_merge_equals_the_walk_over_the_live_slots() {
         assert_eq!(dense.counters.merged, walk.counters.merged, "trial {trial}");
         for i in 0..n {
             assert_eq!(
-                dense.slots[i].w.to_bits(),
-                walk.slots[i].w.to_bits(),
+                dense.slots.w[i].to_bits(),
+                walk.slots.w[i].to_bits(),
                 "trial {trial}, slot {i}"
             );
         }

@@ -67,10 +67,11 @@ pub struct LanesView<'a> {
     pub v: &'a [f64],
     pub pdd: &'a [f64],
     pub done: &'a [bool],
-    nis: &'a [f64],
-    nis_rssi: &'a [f64],
-    nis_phase: &'a [f64],
-    dim: u8,
+    /// After a step: each lane's innovation (see [`Innovation`]), where the fast path handled it.
+    pub nis: &'a [f64],
+    pub nis_rssi: &'a [f64],
+    pub nis_phase: &'a [f64],
+    pub dim: u8,
 }
 
 impl LanesView<'_> {
