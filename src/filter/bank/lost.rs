@@ -82,19 +82,24 @@ impl<F: Filter> HypothesisBank<F> {
     }
 }
 
-/// Every slot's normalised innovations and measurement dimensions over its last reads, for the
-/// window test: slot i's ring is entries `i·len ..` of each array, indexed by the slot's age
-/// modulo `len`, the smallest power of two that holds `lost_window` reads. Rings of the window's
-/// length rather than [`MAX_WINDOW`]'s (and apart from [`super::Slots`], so that the passes over
-/// all slots walk compact memory): at the default window of 8 a slot's ring is a line of
-/// innovations and 8 bytes of dimensions, where 32-read rings made the step's writes sweep
-/// 58 KB at n_f = 200 (benches/PERFORMANCE.md, fourteenth round).
+/// Every slot's normalised innovations over its last reads, for the window test, by rows: row
+/// r holds every slot's innovation at one step (slot i at entry `r·slots + i`), the steps
+/// round a ring of `len` rows, the smallest power of two that holds `lost_window` reads. A live
+/// slot is credited at every step (or dropped), so a slot `age` reads old has its last `age`
+/// innovations (up to `len`) in the last rows. One row per step, rather than a ring per slot:
+/// a dense bank's step writes a row of contiguous entries, in a loop the compiler vectorises,
+/// where a ring per slot took a store to another line for each slot (benches/PERFORMANCE.md,
+/// seventeenth round). The measurement dimension is the step's, the same for every slot.
 #[derive(Debug, Clone)]
 pub(super) struct NisRings {
     nis: Vec<f64>,
+    /// Each row's measurement dimension.
     dims: Vec<u8>,
-    /// Entries per slot (a power of two).
+    slots: usize,
+    /// Rows (a power of two).
     len: usize,
+    /// The latest step's row.
+    row: usize,
 }
 
 impl NisRings {
@@ -104,38 +109,57 @@ impl NisRings {
         let len = window.next_power_of_two();
         NisRings {
             nis: vec![0.0; slots * len],
-            dims: vec![0; slots * len],
+            dims: vec![0; len],
+            slots,
             len,
+            row: len - 1,
         }
     }
 
-    /// Records slot `i`'s innovation at the read it was `age` reads old.
+    /// A new step, whose innovations have measurement dimension `dim`: its row replaces the
+    /// oldest.
     #[inline(always)]
-    pub(super) fn push(&mut self, i: usize, age: u32, nis: f64, dim: u8) {
-        let k = i * self.len + (age as usize & (self.len - 1));
-        self.nis[k] = nis;
-        self.dims[k] = dim;
+    pub(super) fn begin_step(&mut self, dim: u8) {
+        self.row = (self.row + 1) & (self.len - 1);
+        self.dims[self.row] = dim;
+    }
+
+    /// Records slot `i`'s innovation at this step.
+    #[inline(always)]
+    pub(super) fn push(&mut self, i: usize, nis: f64) {
+        self.nis[self.row * self.slots + i] = nis;
+    }
+
+    /// This step's row: slot i's innovation at entry i.
+    #[inline(always)]
+    pub(super) fn row_mut(&mut self) -> &mut [f64] {
+        &mut self.nis[self.row * self.slots..][..self.slots]
     }
 
     /// The sum of slot `i`'s last `n` innovations (`n` ≤ `age`, ≤ the window) now that it
-    /// is `age` reads old, and of their dimensions.
+    /// is `age` reads old, newest first, and of their dimensions.
     pub(super) fn window(&self, i: usize, age: u32, n: usize) -> (f64, usize) {
         debug_assert!(n <= self.len && n <= age as usize);
-        let base = i * self.len;
         let (mut sum, mut k) = (0.0, 0usize);
         for j in 0..n {
-            let idx = base + ((age as usize - 1 - j) & (self.len - 1));
-            sum += self.nis[idx];
-            k += self.dims[idx] as usize;
+            let r = (self.row + self.len - j) & (self.len - 1);
+            sum += self.nis[r * self.slots + i];
+            k += self.dims[r] as usize;
         }
         (sum, k)
     }
 
-    /// Asks for slot `i`'s ring ([`crate::prefetch`]).
-    pub(super) fn prefetch(&self, i: usize) {
-        let r = i * self.len..(i + 1) * self.len;
-        prefetch::value(&self.nis[r.clone()]);
-        prefetch::value(&self.dims[r]);
+    /// Asks for what the next step touches of slot `i`'s innovations ([`crate::prefetch`]):
+    /// its entry in the next row, and if `window`, its entries in the last rows too.
+    pub(super) fn prefetch(&self, i: usize, window: bool) {
+        let next = (self.row + 1) & (self.len - 1);
+        prefetch::value(&self.nis[next * self.slots + i]);
+        if window {
+            for r in 0..self.len {
+                prefetch::value(&self.nis[r * self.slots + i]);
+            }
+            prefetch::value(&self.dims[..]);
+        }
     }
 }
 

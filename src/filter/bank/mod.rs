@@ -183,6 +183,8 @@ struct Credit<'a> {
     ceiling: f64,
     /// (ceiling − floor)², m²: a P_dd beyond it knows nothing any more.
     span2: f64,
+    /// The step's measurement dimension (2 with phase, 1 without).
+    dim: u8,
     /// Whether any slot survived, the largest weight, whether any was dropped.
     any: bool,
     wmax: f64,
@@ -204,7 +206,8 @@ impl Credit<'_> {
         let s = &mut *self.slots;
         // Eqs. 12/20.
         s.w[i] -= 0.5 * inn.nis;
-        self.rings.push(i, s.age[i], inn.nis, inn.dim);
+        debug_assert_eq!(inn.dim, self.dim, "one measurement dimension per step");
+        self.rings.push(i, inn.nis);
         s.nis_rssi[i] = inn.nis_rssi;
         s.nis_phase[i] = inn.nis_phase;
         s.age[i] = s.age[i].saturating_add(1);
@@ -271,20 +274,15 @@ impl Credit<'_> {
             self.counters.out_of_range += u64::from(kill.count_ones());
             self.dropped |= kill != 0;
             self.any |= credit != 0;
-            // The rings at each credited slot's age, before it grows.
-            let mut bits = credit;
-            while bits != 0 {
-                let b = bits.trailing_zeros() as usize;
-                bits &= bits - 1;
-                self.rings.push(base + b, age[b], nis[b], st.dim);
-            }
             // Eqs. 12/20 and the rest of `take`: a slot not credited keeps its values (w − 0
             // is w, bit for bit; age + 0 is age). The credited weights, −∞ elsewhere, for the
             // largest.
+            let ring = &mut self.rings.row_mut()[base..][..m];
             let mut weights = [f64::NEG_INFINITY; 64];
             for b in 0..m {
                 let c = credited[b];
                 w[b] -= if c { 0.5 * nis[b] } else { 0.0 };
+                ring[b] = bit_select(c, nis[b], ring[b]);
                 weights[b] = if c { w[b] } else { f64::NEG_INFINITY };
                 last_r[b] = bit_select(c, nis_r[b], last_r[b]);
                 last_p[b] = bit_select(c, nis_p[b], last_p[b]);
@@ -751,6 +749,8 @@ impl<F: Filter> HypothesisBank<F> {
             }
         }
         let n_stepped = if IN_PLACE { self.slots.len() } else { n_live };
+        let dim = if obs.phase_rad.is_some() { 2 } else { 1 };
+        self.rings.begin_step(dim);
         let mut credit = Credit {
             slots: &mut self.slots,
             live: &mut self.live,
@@ -759,6 +759,7 @@ impl<F: Filter> HypothesisBank<F> {
             floor,
             ceiling,
             span2,
+            dim,
             any: false,
             wmax: f64::NEG_INFINITY,
             dropped: false,

@@ -16,7 +16,7 @@ impl<F: Filter> HypothesisBank<F> {
         let dense = self.steps_in_place(n_live);
         for i in self.live.iter() {
             self.slots.prefetch(i);
-            self.rings.prefetch(i);
+            self.rings.prefetch(i, i == self.selected);
             if !dense {
                 self.states.prefetch_lane(i);
             }
