@@ -51,6 +51,30 @@ impl LiveSet {
         self.words[k] &= !bits;
     }
 
+    /// `src[i]` for each live slot i, in slot order, into the front of `dst`; how many. A word
+    /// of live slots with none dead is one copy.
+    #[inline(always)]
+    pub(super) fn gather(&self, src: &[f64], dst: &mut [f64]) -> usize {
+        let mut h = 0;
+        for (k, &word) in self.words.iter().enumerate() {
+            let base = 64 * k;
+            let m = (self.n - base).min(64);
+            let full = if m == 64 { u64::MAX } else { (1u64 << m) - 1 };
+            if word == full {
+                dst[h..h + m].copy_from_slice(&src[base..base + m]);
+                h += m;
+                continue;
+            }
+            let mut bits = word;
+            while bits != 0 {
+                dst[h] = src[base + bits.trailing_zeros() as usize];
+                bits &= bits - 1;
+                h += 1;
+            }
+        }
+        h
+    }
+
     /// How many 64-slot words the set has.
     pub(super) fn words(&self) -> usize {
         self.words.len()

@@ -249,7 +249,11 @@ impl Credit<'_> {
             // This word's slots, each array cut to them: no bounds check in the loops.
             let (w, age) = (&mut s.w[base..][..m], &mut s.age[base..][..m]);
             let (last_r, last_p) = (&mut s.nis_rssi[base..][..m], &mut s.nis_phase[base..][..m]);
-            let (d, pdd, done) = (&st.d[base..][..m], &st.pdd[base..][..m], &st.done[base..][..m]);
+            let (d, pdd, done) = (
+                &st.d[base..][..m],
+                &st.pdd[base..][..m],
+                &st.done[base..][..m],
+            );
             let (nis, nis_r, nis_p) = (
                 &st.nis[base..][..m],
                 &st.nis_rssi[base..][..m],
@@ -858,11 +862,7 @@ impl<F: Filter> HypothesisBank<F> {
         // 0 and 0/0 made `conf` NaN. Their e^(w − w_max) in one loop the compiler vectorises
         // (`exp_weight`, in the AVX2 build where the CPU has it), then the sum in slot order.
         let mut buf = std::mem::take(&mut self.exps);
-        let mut hyps = 0;
-        for i in self.live.iter() {
-            buf[hyps] = self.slots.w[i];
-            hyps += 1;
-        }
+        let hyps = self.live.gather(&self.slots.w, &mut buf);
         let exps = &mut buf[..hyps];
         let wmax = largest(exps);
         super::soa::exp_weights(exps, wmax, self.states.width());

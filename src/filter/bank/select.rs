@@ -151,6 +151,28 @@ impl<F: Filter> HypothesisBank<F> {
 
     /// Merge live hypotheses that have collapsed onto the selected one into it.
     pub(super) fn merge_duplicates(&mut self) {
+        if self.steps_in_place(self.live.count()) {
+            // SAFETY: the CPU has AVX2 (checked when the width was set).
+            #[cfg(target_arch = "x86_64")]
+            if self.states.width() != Width::Baseline {
+                return unsafe { self.merge_duplicates_dense_avx2() };
+            }
+            return self.merge_duplicates_of::<true>();
+        }
+        self.merge_duplicates_of::<false>()
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn merge_duplicates_dense_avx2(&mut self) {
+        self.merge_duplicates_of::<true>()
+    }
+
+    /// [`Self::merge_duplicates`]; `DENSE` (nearly every slot live): every slot tested, 64 at a
+    /// time, in loops without a branch per slot that the compiler vectorises, with the same
+    /// results as the walk over the live slots.
+    #[inline(always)]
+    fn merge_duplicates_of<const DENSE: bool>(&mut self) {
         let sel = self.selected;
         let ([d0, v0], p) = self.states.state(sel);
         let (tol_d, tol_v) = (MERGE_SDS * p.dd.sqrt(), MERGE_SDS * p.vv.sqrt());
@@ -161,10 +183,9 @@ impl<F: Filter> HypothesisBank<F> {
         let near =
             |i: usize| ((states.d[i] - d0).abs() <= tol_d) & ((states.v[i] - v0).abs() <= tol_v);
         let mut mass = 1.0; // in units of exp(w_sel)
-        if self.steps_in_place(self.live.count()) {
-            // Nearly every slot live: the test for all of them, 64 at a time into a word of
-            // bits, in a loop without branches that the compiler vectorises, then the merges
-            // where that word and the live set's agree, in slot order as below.
+        if DENSE {
+            // The test for every slot, 64 at a time into a word of bits, then the merges where
+            // that word and the live set's agree, in slot order as the walk makes them.
             let n = self.slots.len();
             for k in 0..self.live.words() {
                 let base = 64 * k;
@@ -196,11 +217,45 @@ impl<F: Filter> HypothesisBank<F> {
         if mass > 1.0 {
             // The selection absorbs the merged weight, then everything is re-referenced to the
             // leader (the selection is not always the leader, see `select`).
-            let w = &mut self.slots.w;
-            w[sel] = w_sel + mass.ln();
-            let wmax = self.live.iter().fold(f64::NEG_INFINITY, |m, i| m.max(w[i]));
-            for i in self.live.iter() {
-                w[i] = (w[i] - wmax).max(W_FLOOR);
+            self.slots.w[sel] = w_sel + mass.ln();
+            if DENSE {
+                self.rebase_to_leader_dense();
+            } else {
+                let w = &mut self.slots.w;
+                let wmax = self.live.iter().fold(f64::NEG_INFINITY, |m, i| m.max(w[i]));
+                for i in self.live.iter() {
+                    w[i] = (w[i] - wmax).max(W_FLOOR);
+                }
+            }
+        }
+    }
+
+    /// Every live weight relative to the largest, and at least [`W_FLOOR`], over every slot
+    /// 64 at a time (dead ones keep theirs): the walk's results.
+    #[inline(always)]
+    fn rebase_to_leader_dense(&mut self) {
+        let n = self.slots.len();
+        let w = &mut self.slots.w[..n];
+        let mut wmax = f64::NEG_INFINITY;
+        for k in 0..self.live.words() {
+            let (base, m) = (64 * k, (n - 64 * k).min(64));
+            let (w, live) = (&w[base..][..m], self.live.word(k));
+            let mut live_w = [f64::NEG_INFINITY; 64];
+            for b in 0..m {
+                live_w[b] = if live >> b & 1 == 1 {
+                    w[b]
+                } else {
+                    f64::NEG_INFINITY
+                };
+            }
+            wmax = wmax.max(super::largest(&live_w[..m]));
+        }
+        for k in 0..self.live.words() {
+            let (base, m) = (64 * k, (n - 64 * k).min(64));
+            let (w, live) = (&mut w[base..][..m], self.live.word(k));
+            for b in 0..m {
+                let rebased = (w[b] - wmax).max(W_FLOOR);
+                w[b] = super::bit_select(live >> b & 1 == 1, rebased, w[b]);
             }
         }
     }

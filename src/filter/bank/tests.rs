@@ -718,6 +718,102 @@ fn the_dense_merge_equals_the_walk_over_the_live_slots() {
     assert!(merged >= 60 * 20, "{merged}");
 }
 
+/// A dense bank's passes (the credit of each step, rebase and prune, the leader, the merge and
+/// its re-referencing, the estimate's weights) over every slot 64 at a time give what the walks
+/// over the live slots give, bit for bit: random banks of 7 to 200 slots with dead slots, NaN
+/// states, slots out of range, fresh slots on probation and weights near the floor, pruning on
+/// and off, stepped five reads with phase. Every slot's state, weight, age, last innovations and
+/// window sums, the live set, the counters and the estimates agree.
+#[test]
+fn the_dense_passes_equal_the_walks_over_the_live_slots() {
+    use crate::filter::Cov2;
+    let m = model();
+    let rs = reads(&m, 1.0, 3, |t| 0.06 + 0.01 * t);
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    let (mut pruned, mut out_of_range, mut merged, mut dense_steps, mut full_words) =
+        (0, 0, 0, 0, 0);
+    for trial in 0..120 {
+        let n = [200, 64, 130, 7][trial % 4];
+        let p = BankParams {
+            hypotheses: n,
+            phase: PhaseMode::On,
+            prune: trial % 2 == 1,
+            prune_nats: 30.0,
+            ..BankParams::default()
+        };
+        let mut dense = HypothesisBank::<Ukf>::new(m.clone(), p).unwrap();
+        for i in 0..n {
+            let r = rng.next_u32();
+            let d = match r % 61 {
+                0 => f64::NAN,
+                1 => 0.5 * dense.params.d_floor_m,
+                2 => 2.0 * dense.params.d_ceiling_m,
+                _ => 0.02 + f64::from(r % 1000) * 2e-4,
+            };
+            let v = (f64::from(r % 9) - 4.0) * 1e-3;
+            dense.states.set_state(i, [d, v], Cov2::diag(1e-6, 1e-4));
+            // Some near the floor of the weights, some just above the pruning bound.
+            dense.slots.w[i] = -f64::from(r % 1000) * [0.037, 1.01][(r >> 10) as usize % 2];
+            let fresh = r % 5 == 0;
+            dense
+                .slots
+                .start(i, dense.slots.w[i], fresh, fresh && r % 2 == 0);
+            dense.slots.age[i] = (r >> 12) % 5;
+            // Every third bank starts with every slot live (whole words of live slots).
+            if r % 29 == 0 && n > 7 && trial % 3 != 0 {
+                dense.live.set(i, false);
+            }
+        }
+        let mut walk = dense.clone();
+        walk.dense_eighths = 9;
+        for (k, r) in rs[..5].iter().enumerate() {
+            full_words += (0..dense.live.words())
+                .filter(|&k| dense.live.word(k) == u64::MAX)
+                .count();
+            if dense.steps_in_place(dense.live()) {
+                dense_steps += 1;
+            }
+            let (a, b) = (dense.step(r), walk.step(r));
+            let at = format!("trial {trial}, read {k}");
+            assert_eq!(format!("{a:?}"), format!("{b:?}"), "{at}");
+            assert_eq!(dense.live, walk.live, "{at}");
+            assert_eq!(
+                format!("{:?}", dense.counters),
+                format!("{:?}", walk.counters)
+            );
+            for i in 0..n {
+                let (sa, sb) = (&dense.slots, &walk.slots);
+                let bits = |s: &Slots| [s.w[i], s.nis_rssi[i], s.nis_phase[i]].map(f64::to_bits);
+                assert_eq!(bits(sa), bits(sb), "{at}, slot {i}");
+                assert_eq!(sa.age[i], sb.age[i], "{at}, slot {i}");
+                assert_eq!(
+                    format!("{:?}", dense.hypothesis(i)),
+                    format!("{:?}", walk.hypothesis(i)),
+                    "{at}, slot {i}"
+                );
+                if dense.live.contains(i) {
+                    let w = (sa.age[i] as usize).min(dense.params.lost_window);
+                    let (x, y) = (dense.window_n(i, w), walk.window_n(i, w));
+                    assert_eq!((x.0.to_bits(), x.1), (y.0.to_bits(), y.1), "{at}, slot {i}");
+                }
+            }
+        }
+        pruned += dense.counters.pruned;
+        out_of_range += dense.counters.out_of_range;
+        merged += dense.counters.merged;
+    }
+    // The passes met what they test for.
+    eprintln!("{dense_steps} dense steps, {full_words} full words, {pruned} pruned, {out_of_range} out of range, {merged} merged");
+    assert!(
+        dense_steps >= 100
+            && full_words >= 50
+            && pruned >= 100
+            && out_of_range >= 100
+            && merged >= 50,
+        "{dense_steps} {full_words} {pruned} {out_of_range} {merged}"
+    );
+}
+
 /// Re-seeding's grid costs from the per-channel tables equal the model evaluated at every grid
 /// distance for every recent read (what re-seeding did before the tables), phase on and off.
 #[test]
