@@ -253,9 +253,9 @@ impl<F: Filter> HypothesisBank<F> {
         for k in 0..self.live.words() {
             let (base, m) = (64 * k, (n - 64 * k).min(64));
             let (w, live) = (&mut w[base..][..m], self.live.word(k));
-            for b in 0..m {
-                let rebased = (w[b] - wmax).max(W_FLOOR);
-                w[b] = super::bit_select(live >> b & 1 == 1, rebased, w[b]);
+            for (b, w) in w.iter_mut().enumerate() {
+                let rebased = (*w - wmax).max(W_FLOOR);
+                *w = super::bit_select(live >> b & 1 == 1, rebased, *w);
             }
         }
     }
