@@ -814,6 +814,50 @@ fn the_dense_passes_equal_the_walks_over_the_live_slots() {
     );
 }
 
+/// The estimate's weights: the live slots' weights in slot order (whole words of live slots
+/// copied at once), e^(w − w_max) and their sum, the same bits in every build this CPU runs as
+/// the walk over the live slots with `exp_weight` one at a time, on live sets with whole words,
+/// part-full last words and NaN weights.
+#[test]
+fn live_weights_equal_the_walk_in_every_build() {
+    use crate::filter::soa::Width;
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    for trial in 0..40 {
+        let n = [200, 64, 130, 7, 1][trial % 5];
+        let mut live = LiveSet::new(n);
+        live.fill();
+        let w: Vec<f64> = (0..n)
+            .map(|_| {
+                let r = rng.next_u32();
+                if r % 53 == 0 {
+                    f64::NAN
+                } else {
+                    -f64::from(r % 3000) * 0.37
+                }
+            })
+            .collect();
+        for i in 0..n {
+            if trial % 3 != 0 && rng.next_u32() % 4 == 0 {
+                live.set(i, false);
+            }
+        }
+        let walk: Vec<f64> = live.iter().map(|i| w[i]).collect();
+        let wmax = walk.iter().fold(f64::NEG_INFINITY, |m, &x| m.max(x));
+        let exps: Vec<f64> = walk.iter().map(|&x| vmath::exp_weight(x - wmax)).collect();
+        let total = slots::sum_in_four(&exps);
+        for width in Width::available() {
+            let mut buf = vec![0.0; n];
+            let (h, m, t) = slots::live_weights(&live, &w, &mut buf, width);
+            assert_eq!(h, walk.len(), "trial {trial}, {width:?}");
+            assert_eq!(m.to_bits(), wmax.to_bits(), "trial {trial}, {width:?}");
+            assert_eq!(t.to_bits(), total.to_bits(), "trial {trial}, {width:?}");
+            let got: Vec<u64> = buf[..h].iter().map(|x| x.to_bits()).collect();
+            let want: Vec<u64> = exps.iter().map(|x| x.to_bits()).collect();
+            assert_eq!(got, want, "trial {trial}, {width:?}");
+        }
+    }
+}
+
 /// Re-seeding's grid costs from the per-channel tables equal the model evaluated at every grid
 /// distance for every recent read (what re-seeding did before the tables), phase on and off.
 #[test]
@@ -905,7 +949,7 @@ proptest::proptest! {
         // From +0, as `sum_in_four`'s sums start (std's `sum` starts at −0, which only an
         // empty slice shows; the estimate's never is).
         let fold = x.iter().fold(0.0, |s, &v| s + v);
-        let got = sum_in_four(&x);
+        let got = slots::sum_in_four(&x);
         if x.len() < 4 {
             proptest::prop_assert_eq!(got.to_bits(), fold.to_bits());
         }
