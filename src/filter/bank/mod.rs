@@ -531,7 +531,7 @@ impl<F: Filter> HypothesisBank<F> {
         let dim = if obs.phase_rad.is_some() { 2 } else { 1 };
         self.rings.begin_step(dim);
         let mut credit = Credit {
-            slots: &mut self.slots,
+            slots: self.slots.credited_fields(),
             live: &mut self.live,
             rings: &mut self.rings,
             counters: &mut self.counters,

@@ -34,17 +34,20 @@ impl<F: Filter> HypothesisBank<F> {
         let prune = self.params.prune.then_some(-self.params.prune_nats);
         let mut best = None;
         let mut bw = f64::NEG_INFINITY;
+        // Cut to one length: one bounds check for the three.
+        let n = self.slots.len();
+        let s = &mut self.slots;
+        let (ws, fresh, age) = (&mut s.w[..n], &s.fresh[..n], &s.age[..n]);
         let mut c = self.live.cursor();
         while let Some(i) = c.next(&self.live) {
-            let s = &mut self.slots;
-            s.w[i] -= wmax;
-            let w = s.w[i];
+            ws[i] -= wmax;
+            let w = ws[i];
             if w <= W_FLOOR || prune.is_some_and(|p| w < p) {
                 self.live.set(i, false);
                 self.counters.pruned += 1;
                 continue;
             }
-            let eligible = !s.fresh[i] || s.age[i] >= PROBATION_READS;
+            let eligible = !fresh[i] || age[i] >= PROBATION_READS;
             if eligible && w > bw {
                 bw = w;
                 best = Some(i);

@@ -46,6 +46,19 @@ impl Slots {
         self.w.is_empty()
     }
 
+    /// The fields a step's credit writes, each cut to the slots' count: indexed with one
+    /// index, they need one bounds check between them.
+    #[inline(always)]
+    pub(super) fn credited_fields(&mut self) -> CreditedFields<'_> {
+        let n = self.w.len();
+        CreditedFields {
+            w: &mut self.w[..n],
+            age: &mut self.age[..n],
+            nis_rssi: &mut self.nis_rssi[..n],
+            nis_phase: &mut self.nis_phase[..n],
+        }
+    }
+
     /// Asks for slot i's fields ([`crate::prefetch`]).
     pub(super) fn prefetch(&self, i: usize) {
         use crate::prefetch::value;
@@ -64,6 +77,14 @@ impl Slots {
         self.fresh[i] = fresh;
         self.reseeded[i] = reseeded;
     }
+}
+
+/// What [`Credit`] writes of the slots ([`Slots::credited_fields`]).
+pub(super) struct CreditedFields<'a> {
+    w: &'a mut [f64],
+    age: &'a mut [u32],
+    nis_rssi: &'a mut [f64],
+    nis_phase: &'a mut [f64],
 }
 
 /// `x` folded by `op` from `init` in four running folds, r_k taking every fourth value and
@@ -103,7 +124,7 @@ pub(super) fn sum_in_four(x: &[f64]) -> f64 {
 /// A step's bookkeeping for each slot stepped ([`HypothesisBank::step_hypotheses`]): its
 /// weight (eqs. 12/20), innovation ring and age, or its end if it left the physical range.
 pub(super) struct Credit<'a> {
-    pub(super) slots: &'a mut Slots,
+    pub(super) slots: CreditedFields<'a>,
     pub(super) live: &'a mut LiveSet,
     pub(super) rings: &'a mut NisRings,
     pub(super) counters: &'a mut BankCounters,
@@ -131,7 +152,7 @@ impl Credit<'_> {
             self.dropped = true;
             return;
         }
-        let s = &mut *self.slots;
+        let s = &mut self.slots;
         // Eqs. 12/20.
         s.w[i] -= 0.5 * inn.nis;
         debug_assert_eq!(inn.dim, self.dim, "one measurement dimension per step");
@@ -168,8 +189,8 @@ impl Credit<'_> {
 
     #[inline(always)]
     fn take_dense_of(&mut self, st: LanesView<'_>) -> bool {
-        let n = self.slots.len();
-        let s = &mut *self.slots;
+        let s = &mut self.slots;
+        let n = s.w.len();
         let mut deferred = false;
         for k in 0..self.live.words() {
             let (base, end) = (64 * k, n.min(64 * k + 64));
