@@ -9,7 +9,7 @@ use crate::filter::soa::{LanesView, Width};
 use crate::filter::Innovation;
 
 /// The hypothesis slots' bookkeeping, one array per field, slot i at index i (its filter's
-/// state is in [`HypothesisBank::states`]): the passes over every slot of a dense bank then
+/// state is in [`super::HypothesisBank::states`]): the passes over every slot of a dense bank then
 /// run several slots per vector instruction.
 #[derive(Debug, Clone)]
 pub(super) struct Slots {
@@ -121,7 +121,7 @@ pub(super) fn sum_in_four(x: &[f64]) -> f64 {
     fold_in_four(x, 0.0, |a, b| a + b)
 }
 
-/// A step's bookkeeping for each slot stepped ([`HypothesisBank::step_hypotheses`]): its
+/// A step's bookkeeping for each slot stepped ([`super::HypothesisBank::step_hypotheses`]): its
 /// weight (eqs. 12/20), innovation ring and age, or its end if it left the physical range.
 pub(super) struct Credit<'a> {
     pub(super) slots: CreditedFields<'a>,
@@ -166,7 +166,7 @@ impl Credit<'_> {
 }
 
 impl Credit<'_> {
-    /// [`Credit::take`] for every slot of a bank stepped in place ([`Lanes::view`] of its
+    /// [`Credit::take`] for every slot of a bank stepped in place ([`crate::filter::Lanes::view`] of its
     /// states, every slot a lane), live or not, that the fast path handled: in passes over 64
     /// slots at a time without a branch per slot, which the compiler vectorises (in the AVX2
     /// build where `width` allows). The same results as `take` on each such live slot in slot
