@@ -1,7 +1,9 @@
 //! Which slots hold a live hypothesis: one bit per slot. The passes the bank makes at every
 //! read (stepping, weights, selection, merging, the estimate) visit the live slots only, in
 //! slot order, instead of testing all n_f slots: a typical bank at n_f = 200 has about 6 live,
-//! and testing the rest cost more than the live ones' arithmetic (issue 6; `bench_cold`).
+//! and testing the rest cost more than the live ones' arithmetic (issue 6; `bench_cold`). A
+//! bank with nearly every slot live is the other way round: its passes take every slot of a
+//! 64-slot word at once, with the word's bits as a mask ([`LiveSet::word`]).
 
 /// A set of slot indices below `n`, as bits.
 #[derive(Debug, Clone, PartialEq, Eq)]
