@@ -80,6 +80,5 @@ impl Bank {
             }
         };
         out.push(crate::filter::soa::exp_weights_entry(width));
-        out.push(super::slots::live_weights_entry(width));
     }
 }

@@ -255,50 +255,20 @@ pub(super) fn bit_select(c: bool, a: f64, b: f64) -> f64 {
     f64::from_bits((a.to_bits() & mask) | (b.to_bits() & !mask))
 }
 
-/// The estimate's weights: each live slot's e^(w − w_max) ([`crate::filter::vmath::exp_weight`]),
-/// in slot order, into the front of `buf`; how many, w_max and their sum ([`sum_in_four`]). In
-/// the AVX2 build where `width` allows (the same bits in every build).
+/// The estimate's weights: each live slot's e^(w − w_max) ([`crate::filter::vmath::exp_weight`],
+/// in the AVX2 build where `width` allows: the same bits in every build), in slot order, into
+/// the front of `buf`; how many, w_max and their sum ([`sum_in_four`]). (The gathering, the
+/// largest and the sum in an AVX2 build as well measured no faster: benches/PERFORMANCE.md,
+/// seventeenth round.)
 pub(super) fn live_weights(
     live: &LiveSet,
     w: &[f64],
     buf: &mut [f64],
     width: Width,
 ) -> (usize, f64, f64) {
-    // SAFETY: the CPU has AVX2 (checked when the width was set).
-    #[cfg(target_arch = "x86_64")]
-    if width != Width::Baseline {
-        return unsafe { live_weights_avx2(live, w, buf, width) };
-    }
-    live_weights_of(live, w, buf, width)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn live_weights_avx2(
-    live: &LiveSet,
-    w: &[f64],
-    buf: &mut [f64],
-    width: Width,
-) -> (usize, f64, f64) {
-    live_weights_of(live, w, buf, width)
-}
-
-#[inline(always)]
-fn live_weights_of(live: &LiveSet, w: &[f64], buf: &mut [f64], width: Width) -> (usize, f64, f64) {
     let hyps = live.gather(w, buf);
     let exps = &mut buf[..hyps];
     let wmax = largest(exps);
     crate::filter::soa::exp_weights(exps, wmax, width);
     (hyps, wmax, sum_in_four(exps))
-}
-
-/// The function [`live_weights`] runs at `width` ([`crate::prefetch::HotCode`]).
-pub(super) fn live_weights_entry(width: Width) -> usize {
-    #[cfg(target_arch = "x86_64")]
-    if width != Width::Baseline {
-        type F = unsafe fn(&LiveSet, &[f64], &mut [f64], Width) -> (usize, f64, f64);
-        return live_weights_avx2 as F as usize;
-    }
-    type F = fn(&LiveSet, &[f64], &mut [f64], Width) -> (usize, f64, f64);
-    live_weights as F as usize
 }
