@@ -6,34 +6,28 @@
 //! [`run_live`] is the loop, generic over the line ([`Connect`]) so tests drive it against the
 //! fake module; [`main`] is what `m6e-track` without `--replay` runs.
 //!
-//! Threads of the daemon: the main one runs the reader, the pipeline, stdout, the timer and the
-//! signals on a current-thread runtime, and while streaming waits on and reads the serial port
-//! itself, outside the runtime ([`DriverOptions::read_in_place`]): a tag read goes from the
-//! kernel to its `DIST` on the socket with no event loop in between (issue 6). The socket
-//! server (accepting, client requests, lines queued for slow clients) runs on a runtime of its
-//! own thread, so clients are served while the main thread waits on the port.
+//! One thread, one current-thread runtime: the reader, the pipeline, stdout, the socket server,
+//! the timer and the signals are all its tasks. A tag read's `DIST` is made and published inside
+//! the reader's own call ([`crate::reader::EventSink`]), before the port is read again.
 
 use std::cell::RefCell;
 use std::future::Future;
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::time::Duration;
+
+use tokio::time::Instant;
 
 use tokio::sync::watch;
 
 use crate::config::{self, Config, ConfigError, Format};
-use crate::cpu_latency::StreamingHold;
 use crate::output::objects::Object;
 use crate::output::socket::{ReadsWanted, Server, ServerOptions, SocketError, FD_NAME};
 use crate::output::stdout::StdoutWriter;
-use crate::pipeline::{Pipeline, PipelineCounters, Rehearsal};
-use crate::prefetch::HotCode;
-use crate::reader::link::Port;
-use crate::reader::session::Session;
+use crate::pipeline::{Pipeline, PipelineCounters};
 use crate::reader::{
     Clock, Connect, Driver, DriverOptions, DriverSummary, EventSink, ReaderError, ReaderEvent,
     Recorder, SerialConnector, StartPlan, Tap,
 };
-use crate::reads::ReadPipeline;
 use crate::systemd::Notifier;
 use crate::track::{PairSummary, TrackCounters, Tracker};
 
@@ -87,9 +81,6 @@ pub struct LiveOptions {
     /// `--record FILE`.
     pub record: Option<PathBuf>,
     pub driver: DriverOptions,
-    /// The functions `emit` runs through, for the prefetch before each read
-    /// ([`DriverOptions::prefetch`]; [`crate::prefetch::HotCode`]).
-    pub emit_functions: Vec<usize>,
 }
 
 /// What a live run did.
@@ -101,8 +92,6 @@ pub struct LiveSummary {
     pub pairs: Vec<PairSummary>,
     /// `READY=1` was sent.
     pub ready: bool,
-    /// Rehearsals of the read path between reads, with [`DriverOptions::keep_warm`].
-    pub rehearsals: Option<u64>,
 }
 
 /// Runs live until `shutdown` resolves (then the reader is stopped, its acknowledgement
@@ -134,10 +123,6 @@ pub async fn run_live<C: Connect>(
         None => None,
     };
     let pipeline = Pipeline::new(tracker, opts.emit_reads, Some(clock.started_unix_us()));
-    let hot_code = opts
-        .driver
-        .prefetch
-        .then(|| hot_code::<C::Port>(&pipeline, &opts.emit_functions));
     // The driver's events go through the pipeline inside the driver's own call (see
     // [`EventSink`]): a DIST is on the socket before the port is read again. The ticker below
     // shares this state; neither holds the borrow across an await.
@@ -149,9 +134,6 @@ pub async fn run_live<C: Connect>(
         emit,
         emit_reads: opts.emit_reads,
         reads_wanted: opts.reads_wanted.clone(),
-        rehearsal: opts.driver.keep_warm.map(|_| Rehearsal::default()),
-        last_read_at: None,
-        hot_code,
     });
     let (stop_tx, stop_rx) = watch::channel(false);
     let driver = Driver::new(
@@ -215,7 +197,6 @@ pub async fn run_live<C: Connect>(
         track: live.pipeline.track_counters(),
         pairs: live.pipeline.tracker().summaries(),
         ready: live.ready,
-        rehearsals: live.rehearsal.as_ref().map(|r| r.runs),
     })
 }
 
@@ -231,97 +212,25 @@ struct Live<'a> {
     /// Always make `READ` objects (stdout carries them).
     emit_reads: bool,
     reads_wanted: Option<ReadsWanted>,
-    /// The last tag read, gone through again between reads, with [`DriverOptions::keep_warm`].
-    rehearsal: Option<Rehearsal>,
-    /// When the last tag read came (host clock), with `rehearsal`.
-    last_read_at: Option<Instant>,
-    /// The read path's functions, with [`DriverOptions::prefetch`].
-    hot_code: Option<HotCode>,
 }
 
-/// The functions a tag read runs through in the live daemon, from the port to `emit`, found in
-/// the executable's symbols ([`crate::prefetch`]).
-fn hot_code<P: Port>(pipeline: &Pipeline, emit_functions: &[usize]) -> HotCode {
-    let mut f = emit_functions.to_vec();
-    Session::<P>::hot_functions(&mut f);
-    ReadPipeline::hot_functions(&mut f);
-    pipeline.hot_functions(&mut f);
-    // Lifetimes do not change the code: any will name the function.
-    type Sink = LiveSink<'static, 'static>;
-    f.extend([
-        <Sink as EventSink>::event as fn(&mut Sink, ReaderEvent) as usize,
-        Live::on_event as fn(&mut Live<'static>, ReaderEvent) as usize,
-    ]);
-    let hot = HotCode::of_functions(&f);
-    tracing::debug!(
-        "prefetch before each read: {} lines of code in {} ranges ({} of {} functions not found)",
-        hot.lines(),
-        hot.ranges().len(),
-        hot.missing(),
-        f.len()
-    );
-    hot
-}
-
-/// The driver's sink: the events into [`Live`], and the rehearsals between reads.
+/// The driver's sink: the events into [`Live`].
 struct LiveSink<'l, 'a>(&'l RefCell<Live<'a>>);
 
 impl EventSink for LiveSink<'_, '_> {
     fn event(&mut self, e: ReaderEvent) {
         self.0.borrow_mut().on_event(e);
     }
-
-    fn between_reads(&mut self) -> bool {
-        self.0.borrow_mut().rehearse()
-    }
-
-    fn before_read(&mut self) {
-        self.0.borrow().prefetch();
-    }
 }
 
-/// How long after the last tag read the read path is still rehearsed: gaps between reads are
-/// a few ms while a tag is in the field; after this the stream has paused.
-const KEEP_WARM_FOR: Duration = Duration::from_millis(250);
-
 impl Live<'_> {
-    /// Asks for the read path's code and data ([`LiveSink::before_read`]).
-    fn prefetch(&self) {
-        if let Some(hot) = &self.hot_code {
-            crate::prefetch::stack();
-            hot.prefetch();
-            self.pipeline.prefetch();
-        }
-    }
-
-    /// The last tag read through a copy of the pipeline, if it is recent; whether it was.
-    fn rehearse(&mut self) -> bool {
-        let (Some(rehearsal), Some(at)) = (&mut self.rehearsal, self.last_read_at) else {
-            return false;
-        };
-        if at.elapsed() > KEEP_WARM_FOR {
-            return false;
-        }
-        rehearsal.run(&self.pipeline);
-        true
-    }
-
     fn on_event(&mut self, ev: ReaderEvent) {
         match ev {
             ReaderEvent::Read(e) => {
                 self.pipeline.reads =
                     self.emit_reads || self.reads_wanted.as_ref().is_some_and(|r| r.now());
                 let emit = &mut *self.emit;
-                let dists = self.pipeline.counters().dists;
                 self.pipeline.on_event(&e, &mut |o| emit(o));
-                // What is rehearsed: the last read that gave a DIST (not a stray tag's, nor a
-                // refused one).
-                if let Some(r) = self.rehearsal.as_mut() {
-                    if self.pipeline.counters().dists > dists {
-                        r.note(&e);
-                        self.last_read_at = Some(Instant::now());
-                    }
-                }
             }
             ReaderEvent::Attached(d) => {
                 (self.emit)(&Object::Device(d.device_object(true)));
@@ -422,16 +331,6 @@ pub fn main(args: DaemonArgs) -> u8 {
         return EXIT_USAGE;
     }
     tracing::info!("configuration: {source}");
-    // What the estimator runs on, for whoever looks at its CPU time (benches/PERFORMANCE.md).
-    tracing::info!(
-        "estimator kernels: {:?} build{}",
-        crate::filter::Width::detect(),
-        if !crate::filter::SCHEDULER_OFF && cfg!(target_arch = "x86_64") {
-            ", compiled without .cargo/config.toml's flag (slower, the same results)"
-        } else {
-            ""
-        }
-    );
     let runtime = match tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -451,79 +350,24 @@ pub fn main(args: DaemonArgs) -> u8 {
     }
 }
 
-/// The socket server's own runtime, on a thread of its own: while streaming, the reader waits
-/// on and reads the serial port on the main thread, outside the main runtime
-/// ([`DriverOptions::read_in_place`]), and clients (accepting, their requests, lines queued
-/// for slow readers) are served meanwhile. Publishing stays on the reader's thread: the first
-/// write of each line to each client is made there, with no hand-over between threads.
-struct SocketThread {
-    handle: tokio::runtime::Handle,
-    stop: Option<tokio::sync::oneshot::Sender<()>>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-impl SocketThread {
-    fn start() -> Result<SocketThread, DaemonError> {
-        let rt = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .map_err(|e| DaemonError::Runtime(format!("cannot start the socket's runtime: {e}")))?;
-        let handle = rt.handle().clone();
-        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-        let thread = std::thread::Builder::new()
-            .name("m6e-socket".into())
-            .spawn(move || {
-                let _ = rt.block_on(stopped);
-            })
-            .map_err(|e| DaemonError::Runtime(format!("cannot start the socket's thread: {e}")))?;
-        Ok(SocketThread {
-            handle,
-            stop: Some(stop),
-            thread: Some(thread),
-        })
-    }
-}
-
-impl Drop for SocketThread {
-    fn drop(&mut self) {
-        if let Some(stop) = self.stop.take() {
-            let _ = stop.send(());
-        }
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
 async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
     // Before anything another process can see (the socket).
     let stop = signals();
     let server_opts = ServerOptions::from(&cfg.output);
-    // Socket activation first; else the configured path (or --socket); --no-socket: none
-    // (and no thread for it).
-    let socket_thread = if args.no_socket {
+    // Socket activation first; else the configured path (or --socket); --no-socket: none.
+    let server = if args.no_socket {
         None
+    } else if let Some(s) = Server::from_systemd(FD_NAME, server_opts)? {
+        tracing::info!("serving the socket passed by the service manager");
+        Some(s)
     } else {
-        Some(SocketThread::start()?)
-    };
-    let server = match &socket_thread {
-        None => None,
-        Some(t) => {
-            // The server's tasks go to the socket's runtime.
-            let _in_socket_runtime = t.handle.enter();
-            if let Some(s) = Server::from_systemd(FD_NAME, server_opts)? {
-                tracing::info!("serving the socket passed by the service manager");
-                Some(s)
-            } else {
-                let path = args
-                    .socket
-                    .clone()
-                    .unwrap_or_else(|| cfg.output.socket.clone());
-                let s = Server::bind(&path, server_opts)?;
-                tracing::info!("serving {}", path.display());
-                Some(s)
-            }
-        }
+        let path = args
+            .socket
+            .clone()
+            .unwrap_or_else(|| cfg.output.socket.clone());
+        let s = Server::bind(&path, server_opts)?;
+        tracing::info!("serving {}", path.display());
+        Some(s)
     };
     let format = args.format.unwrap_or(cfg.output.format);
     let stdout_reads = args.reads || cfg.output.reads;
@@ -542,27 +386,10 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
         // Socket clients may ask for READ objects at any time.
         reads_wanted: server.as_ref().map(Server::reads_wanted),
         record: args.record.clone(),
-        driver: DriverOptions {
-            // Nothing else on this thread's runtime must answer within a slice: the socket
-            // has its own (above); the timer and the signals wait at most a slice.
-            read_in_place: true,
-            keep_warm: cfg.serial.keep_warm(),
-            prefetch: cfg.serial.prefetch,
-            ..DriverOptions::default()
-        },
-        emit_functions: {
-            let mut f = Vec::new();
-            Server::hot_functions(&mut f);
-            StdoutWriter::hot_functions(&mut f);
-            f
-        },
+        driver: DriverOptions::default(),
     };
-    let mut cpu_latency = cfg.serial.cpu_latency_us.map(StreamingHold::new);
     let clock = Clock::start();
     let mut emit = |obj: &Object| {
-        if let (Some(hold), Object::Device(d)) = (&mut cpu_latency, obj) {
-            hold.streaming(d.activated);
-        }
         if let Some(s) = &server {
             s.publish(obj);
         }
@@ -579,7 +406,6 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
     if let Some(s) = server {
         s.shutdown().await;
     }
-    drop(socket_thread);
     let summary = result?;
     eprintln!(
         "live: {} connections, {} starts, {} losses, stop {}; {} bytes read, {} written; \
@@ -603,8 +429,5 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
         summary.pipeline.status_objects,
         summary.pipeline.status_repeats,
     );
-    if let Some(n) = summary.rehearsals {
-        eprintln!("live: {n} rehearsals of the read path between reads (serial.keep_warm_us)");
-    }
     Ok(())
 }

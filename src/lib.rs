@@ -18,7 +18,6 @@
 pub mod calibrate;
 pub mod capture;
 pub mod config;
-pub mod cpu_latency;
 pub mod daemon;
 pub mod eval;
 pub mod filter;
@@ -28,7 +27,6 @@ pub mod model;
 pub mod output;
 pub mod pipeline;
 pub mod plot;
-pub mod prefetch;
 pub mod reader;
 pub mod reads;
 pub mod replay;

@@ -276,7 +276,7 @@ impl Model {
         let y = g * s;
         let mag2 = x * x + y * y; // |CH|² = 1 + 2g cosθ + g²
         let dmag2 = 2.0 * (dg * c - g * s * dtheta + g * dg);
-        let arg = atan2(y, x);
+        let arg = y.atan2(x);
         // d arg CH / dd = (x y' - y x') / |CH|²
         let darg = (dg * s + dtheta * (g * c + g * g)) / mag2;
         (mag2.ln(), 2.0 * arg, dmag2 / mag2, 2.0 * darg)
@@ -423,7 +423,7 @@ impl Channel<'_> {
         for (o, &delta) in out.iter_mut().zip(deltas.iter()) {
             let (dp, dm) = (d_c + delta, d_c - delta);
             if dp >= floor && dm >= floor {
-                let (sd, cd) = sin_cos_small(2.0 * self.beta * delta);
+                let (sd, cd) = (2.0 * self.beta * delta).sin_cos();
                 // θ+ = θc − 2βδ, θ− = θc + 2βδ.
                 let plus = self.at_trig(dp, sc * cd - cc * sd, cc * cd + sc * sd);
                 let minus = self.at_trig(dm, sc * cd + cc * sd, cc * cd - sc * sd);
@@ -446,7 +446,7 @@ impl Channel<'_> {
         let (nr, np, _, _) = m.near(d);
         (
             p.rssi0_dbm + K_DB * (x * x + y * y).ln() + nr,
-            2.0 * atan2(y, x) + self.offset_rad + np,
+            2.0 * y.atan2(x) + self.offset_rad + np,
         )
     }
 
@@ -474,143 +474,6 @@ impl Channel<'_> {
             }
         };
         (z, jac)
-    }
-}
-
-/// −(1 − u²/3 + u⁴/5 − ...) to within 1e-15 ([`ATAN_POLY`]), Horner in u², so that
-/// atan(u) = −u·p for |u| ≤ tan(π/16). Shared with the side-by-side kernels (`filter::vmath`),
-/// so both give the same bits.
-#[inline(always)]
-pub(crate) fn atan_poly(u2: f64) -> f64 {
-    horner_n(&ATAN_POLY, [u2])[0]
-}
-
-/// [`atan_poly`]'s coefficients, highest power first: −1 last and before it, in place of the
-/// series' 1/3, −1/5, ..., the Chebyshev economization on [0, tan²(π/16)] of the series in u²
-/// (`scripts/economize.py atan 7`, in exact fractions from its first 16 terms): within
-/// 9.6·10⁻¹⁶ of the series there, below 3.8·10⁻¹⁷ (0.34 ulp) relative to atan u. The series
-/// cut at u²⁰/21, ten terms and −1 (to the fifteenth round), left below 4·10⁻¹⁸; over 2 million
-/// directions all round (the test `atan2_and_wrap_match_the_models_bits` counts them) the worst
-/// error against the library's stayed 1.95 ulp and the share equal to it went from 90.51 % to
-/// 90.46 %, for three terms fewer (sixteenth round).
-pub(crate) const ATAN_POLY: [f64; 8] = [
-    0.05910296577729916,
-    -0.07652183132268103,
-    0.09089840225865474,
-    -0.11111096420721439,
-    0.14285714189326215,
-    -0.19999999999762497,
-    0.33333333333333237,
-    -1.0,
-];
-
-/// The polynomial with coefficients `c` (highest power first) at N points by Horner's rule,
-/// p = p·x + c, in lockstep: each step for all N points before the next, so a kernel
-/// evaluating several points has N independent chains side by side for the processor to
-/// overlap (the same operations on each point, so the same bits as one at a time).
-#[inline(always)]
-pub(crate) fn horner_n<const K: usize, const N: usize>(c: &[f64; K], x: [f64; N]) -> [f64; N] {
-    let mut p = [c[0]; N];
-    for &ck in &c[1..] {
-        for i in 0..N {
-            p[i] = p[i] * x[i] + ck;
-        }
-    }
-    p
-}
-
-/// (sin a, cos a), by polynomials for |a| ≤ 0.8 (see [`sin_cos_poly_n`]; the UKF's
-/// sigma-point offsets are of this size), else the library's.
-#[inline]
-fn sin_cos_small(a: f64) -> (f64, f64) {
-    if a.abs() > 0.8 || a.is_nan() {
-        return a.sin_cos();
-    }
-    sin_cos_poly(a)
-}
-
-/// (sin a, cos a) by the polynomials of [`sin_cos_small`], for |a| ≤ 0.8 only. Shared
-/// with the side-by-side filter step (`filter::vmath`), so both give the same bits.
-#[inline(always)]
-pub(crate) fn sin_cos_poly(a: f64) -> (f64, f64) {
-    let (s, c) = sin_cos_poly_n([a]);
-    (s[0], c[0])
-}
-
-/// [`sin_cos_poly`] of N arguments in lockstep (see [`horner_n`]).
-#[inline(always)]
-pub(crate) fn sin_cos_poly_n<const N: usize>(a: [f64; N]) -> ([f64; N], [f64; N]) {
-    let a2 = a.map(|a| a * a);
-    // sin a = a(1 + a²·S(a²)), cos a = 1 − a²·C(a²), with S and C the Chebyshev economizations
-    // on [0, 0.64] of the Taylor series −1/3! + a²/5! − ... and 1/2! − a²/4! + ...
-    // (`scripts/economize.py sin 7`, `cos 7`): within 1.5·10⁻²⁰ and 2.6·10⁻¹⁹ of them, so
-    // below 0.001 ulp of the results, as the series cut at a¹⁷/17! and a¹⁸/18! (to the
-    // fifteenth round), which took one and two terms more. Over 2 million arguments to 100 the
-    // kernels' sin_cos (`filter::vmath`) gave the same worst error against the library's
-    // (1 ulp) and share equal to it (83.30 %) with either; S with six terms, 0.15 ulp, 83.23 %.
-    const SIN: [f64; 7] = [
-        -7.584438974270248e-13,
-        1.6058492596861086e-10,
-        -2.5052105981639706e-08,
-        2.7557319218603536e-06,
-        -0.000198412698412641,
-        0.008333333333333331,
-        -0.16666666666666666,
-    ];
-    const COS: [f64; 7] = [
-        1.1364163756536547e-11,
-        -2.087582046911372e-09,
-        2.7557315140413675e-07,
-        -2.4801587292444204e-05,
-        0.0013888888888879138,
-        -0.04166666666666663,
-        0.5,
-    ];
-    let (mut s, mut c) = (horner_n(&SIN, a2), horner_n(&COS, a2));
-    for i in 0..N {
-        s[i] = s[i] * a2[i] * a[i] + a[i];
-        c[i] = 1.0 - c[i] * a2[i];
-    }
-    (s, c)
-}
-
-/// atan2(y, x) to within a few ulp of the library's, about twice as fast (the library's is the
-/// largest single cost of a UKF step). Reduction to |u| ≤ tan(π/16) by
-/// atan t = atan c + atan((t − c)/(1 + tc)) with c = tan(π/8) or 1, then a polynomial of degree
-/// 15 in u ([`ATAN_POLY`]).
-#[inline]
-pub(crate) fn atan2(y: f64, x: f64) -> f64 {
-    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, FRAC_PI_8};
-    const TAN_PI_16: f64 = 0.198_912_367_379_658;
-    const TAN_3PI_16: f64 = 0.668_178_637_919_298_9;
-    const TAN_PI_8: f64 = 0.414_213_562_373_095_03;
-    if !(x.is_finite() && y.is_finite()) || (x == 0.0 && y == 0.0) {
-        return y.atan2(x);
-    }
-    let (ax, ay) = (x.abs(), y.abs());
-    let swap = ay > ax;
-    // t = num/den in [0, 1]; one division whichever the reduction.
-    let (num, den) = if swap { (ax, ay) } else { (ay, ax) };
-    let (base, u) = if num <= TAN_PI_16 * den {
-        (0.0, num / den)
-    } else if num <= TAN_3PI_16 * den {
-        (FRAC_PI_8, (num - TAN_PI_8 * den) / (den + TAN_PI_8 * num))
-    } else {
-        (FRAC_PI_4, (num - den) / (den + num))
-    };
-    let u2 = u * u;
-    let p = atan_poly(u2);
-    let mut a = base - u * p; // = base + atan(u)
-    if swap {
-        a = FRAC_PI_2 - a;
-    }
-    if x < 0.0 {
-        a = PI - a;
-    }
-    if y < 0.0 {
-        -a
-    } else {
-        a
     }
 }
 
@@ -903,37 +766,6 @@ mod tests {
             let k = (x - w) / PI;
             assert!((k - k.round()).abs() < 1e-9);
         }
-    }
-
-    #[test]
-    fn fast_atan2_matches_the_library() {
-        let mut worst: f64 = 0.0;
-        for i in -400..=400 {
-            for j in -400..=400 {
-                // Include exact axes, diagonals and tiny/huge ratios.
-                let x = i as f64 * 0.0125 * if i % 7 == 0 { 1e-9 } else { 1.0 };
-                let y = j as f64 * 0.0125 * if j % 11 == 0 { 1e6 } else { 1.0 };
-                let e = (atan2(y, x) - y.atan2(x)).abs();
-                worst = worst.max(e);
-            }
-        }
-        // Within 2 ulp of π (the largest magnitude).
-        assert!(worst <= 2.0 * f64::EPSILON * PI, "worst {worst:e}");
-        assert_eq!(atan2(0.0, -1.0), PI);
-        assert_eq!(atan2(0.0, 0.0), 0.0);
-        assert!(atan2(f64::NAN, 1.0).is_nan());
-    }
-
-    #[test]
-    fn small_angle_sin_cos_matches_the_library() {
-        let mut worst: f64 = 0.0;
-        for i in -20000..=20000 {
-            let a = i as f64 * 5e-5; // −1 .. 1, beyond the series' range too
-            let (s, c) = sin_cos_small(a);
-            let (s0, c0) = a.sin_cos();
-            worst = worst.max((s - s0).abs()).max((c - c0).abs());
-        }
-        assert!(worst <= 2.0 * f64::EPSILON, "worst {worst:e}");
     }
 
     #[test]

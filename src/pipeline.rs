@@ -68,30 +68,6 @@ impl Pipeline {
         self.tracker.counters()
     }
 
-    /// Asks for what the next tag read touches here, the tracker's and its banks' share
-    /// included ([`crate::prefetch`]).
-    pub fn prefetch(&self) {
-        crate::prefetch::value(self);
-        crate::prefetch::bytes(
-            self.scratch.as_ptr() as usize,
-            self.scratch.capacity() * std::mem::size_of::<TrackEvent>(),
-        );
-        self.tracker.prefetch();
-    }
-
-    /// The functions a probe's read runs through from the reads stage's event to its `DIST`
-    /// line ([`crate::prefetch::HotCode`]).
-    pub fn hot_functions(&self, out: &mut Vec<usize>) {
-        type Out<'a> = &'a mut dyn FnMut(&Object);
-        out.extend([
-            Pipeline::on_event as fn(&mut Pipeline, &ReadEvent, Out) as usize,
-            Pipeline::on_read as fn(&mut Pipeline, &TagRead, Out) as usize,
-            Pipeline::emit_all as fn(&mut Pipeline, &mut Vec<TrackEvent>, Out) as usize,
-        ]);
-        self.tracker.hot_functions(out);
-        objects::hot_functions(out);
-    }
-
     /// One event of the reads stage; every object it yields goes to `out`, in order.
     pub fn on_event(&mut self, event: &ReadEvent, out: &mut dyn FnMut(&Object)) {
         match event {
@@ -231,56 +207,6 @@ pub fn status_object(t_us: u64, status: StatusWord) -> objects::Status {
         code: u32::from(status.0),
         name,
         message,
-    }
-}
-
-/// Keeps a read's path in the caches between reads: a copy of the pipeline, made once, steps
-/// the last tag read again, a millisecond later on its own clock each time, and its objects
-/// are serialised to a scratch buffer. Nothing of it goes out, and the pipeline itself is not
-/// touched. The copy's state drifts from the pipeline's; only the code it runs and the shape
-/// of its data matter (PERFORMANCE.md, sixth round).
-#[derive(Default)]
-pub struct Rehearsal {
-    shadow: Option<Pipeline>,
-    /// The time of the copy's last read, µs.
-    shadow_t_us: u64,
-    last: Option<TagRead>,
-    line: Vec<u8>,
-    /// Rehearsals run.
-    pub runs: u64,
-}
-
-/// How far the copy's clock moves per rehearsal.
-const REHEARSAL_STEP_US: u64 = 1000;
-
-impl Rehearsal {
-    /// A reads-stage event the pipeline was given: if it is a tag read, the one rehearsed from
-    /// now on (the daemon notes those that gave a `DIST`).
-    pub fn note(&mut self, event: &ReadEvent) {
-        if let ReadEvent::Read(r) = event {
-            self.last = Some(*r);
-        }
-    }
-
-    /// The last tag read through the copy of `pipeline` (made now if there is none).
-    pub fn run(&mut self, pipeline: &Pipeline) {
-        let Some(mut read) = self.last else {
-            return;
-        };
-        let shadow = self.shadow.get_or_insert_with(|| pipeline.clone());
-        self.shadow_t_us = self.shadow_t_us.max(read.t_us) + REHEARSAL_STEP_US;
-        read.t_us = self.shadow_t_us;
-        let line = &mut self.line;
-        shadow.on_read(&read, &mut |o: &Object| {
-            line.clear();
-            o.write_json(line);
-        });
-        self.runs += 1;
-    }
-
-    /// The JSON line of the last object the last rehearsal made (for tests).
-    pub fn last_line(&self) -> &[u8] {
-        &self.line
     }
 }
 

@@ -450,25 +450,6 @@ impl ReadPipeline {
         }
     }
 
-    /// Asks for what the next module-to-host chunk touches ([`crate::prefetch`]).
-    pub fn prefetch(&self) {
-        crate::prefetch::value(self);
-        self.rx.prefetch();
-    }
-
-    /// The functions a chunk holding a tag read runs through here ([`crate::prefetch::HotCode`]).
-    pub fn hot_functions(out: &mut Vec<usize>) {
-        type Sink<'a> = &'a mut dyn FnMut(ReadEvent);
-        out.extend([
-            ReadPipeline::push as fn(&mut ReadPipeline, Direction, u64, &[u8], Sink) as usize,
-            ReadBuilder::module_frame as fn(&mut ReadBuilder, &Frame<'_>, u64, Sink) as usize,
-            ReadBuilder::tag_buffer as fn(&mut ReadBuilder, &Frame<'_>, u64, Sink) as usize,
-            tag_read as *const () as usize,
-        ]);
-        crate::mercury::stream::hot_functions(out);
-        Decoder::hot_functions(out);
-    }
-
     /// Feeds one chunk travelling in `dir`, taken at host time `t_us`.
     pub fn push(
         &mut self,

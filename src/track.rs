@@ -329,34 +329,6 @@ impl Tracker {
         }
     }
 
-    /// Asks for what the next tag read touches here ([`crate::prefetch`]): the EPC indexes,
-    /// the pairs, and every pair's bank (the probe's pair is not known before the read).
-    pub fn prefetch(&self) {
-        use crate::prefetch::value;
-        value(self);
-        value(&self.probes.0[..]);
-        value(&self.targets.0[..]);
-        value(&self.pairs[..]);
-        for p in &self.pairs {
-            p.bank.prefetch();
-        }
-    }
-
-    /// The functions a probe's read runs through from here to its `DIST` object
-    /// ([`crate::prefetch::HotCode`]).
-    pub fn hot_functions(&self, out: &mut Vec<usize>) {
-        type Sink<'a> = &'a mut dyn FnMut(TrackEvent);
-        out.extend([
-            Tracker::on_read as fn(&mut Tracker, &TagRead, Sink) as usize,
-            Tracker::tick as fn(&mut Tracker, u64, Sink) as usize,
-            Tracker::write_object as fn(&Tracker, &TrackEvent, Option<i64>, &mut Object) as usize,
-            EpcIndex::find as fn(&EpcIndex, &Epc) -> Result<usize, usize> as usize,
-        ]);
-        for p in &self.pairs {
-            p.bank.hot_functions(out);
-        }
-    }
-
     /// One decoded tag read (any tag).
     pub fn on_read(&mut self, read: &TagRead, sink: &mut dyn FnMut(TrackEvent)) {
         self.counters.reads += 1;
@@ -392,7 +364,7 @@ impl Tracker {
         }
         // DIST times never go backwards within a pair (DESIGN.md `t`).
         let t_us = p.last_t_us.map_or(read.t_us, |last| read.t_us.max(last));
-        let bank_read = bank::Read {
+        let bank_read = bank::ProbeRead {
             t_s: t_us as f64 * 1e-6,
             rssi_dbm: f64::from(read.rssi_dbm),
             phase_deg: f64::from(read.phase_deg),

@@ -7,7 +7,7 @@ mod common;
 mod run1;
 
 use common::*;
-use m6e_track::filter::{Bank, BankParams, FilterKind, PhaseMode, Read};
+use m6e_track::filter::{Bank, BankParams, FilterKind, PhaseMode, ProbeRead};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
@@ -48,7 +48,7 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 /// Steps `bank` over `reads`; the number of allocations made while stepping.
-fn allocations_while_stepping(bank: &mut Bank, reads: &[Read]) -> (usize, usize) {
+fn allocations_while_stepping(bank: &mut Bank, reads: &[ProbeRead]) -> (usize, usize) {
     let before = allocs();
     let mut ok = 0;
     COUNTING.with(|c| c.set(true));
@@ -78,7 +78,7 @@ fn bank_steps_allocate_nothing() {
     // Reads that exercise every path: a smooth trajectory (dense, four channels), then a jump
     // the selected hypothesis cannot explain (lost, re-seeding), a bad read (refused), and a
     // reader reporting a constant phase (auto phase-less switch and replay).
-    let mut rs: Vec<Read> = reads(&model, &back_and_forth(), Case::Dense, 11)
+    let mut rs: Vec<ProbeRead> = reads(&model, &back_and_forth(), Case::Dense, 11)
         .into_iter()
         .map(|(r, _)| r)
         .collect();
@@ -91,9 +91,9 @@ fn bank_steps_allocate_nothing() {
     let mut bad = rs[10];
     bad.rssi_dbm = f64::NAN;
     rs.push(bad);
-    let constant_phase: Vec<Read> = rs[..200]
+    let constant_phase: Vec<ProbeRead> = rs[..200]
         .iter()
-        .map(|r| Read {
+        .map(|r| ProbeRead {
             phase_deg: 0.0,
             ..*r
         })

@@ -15,7 +15,7 @@
 //! ESTIMATOR_STEPS (10,000,000 by default there) and prints the figures.
 
 use m6e_track::filter::bank::{FREQ_MAX_KHZ, FREQ_MIN_KHZ};
-use m6e_track::filter::{Bank, BankParams, FilterKind, Read, ReadError};
+use m6e_track::filter::{Bank, BankParams, FilterKind, ProbeRead, ReadError};
 use m6e_track::model::{Model, ModelParams};
 use rand_chacha::rand_core::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -44,7 +44,7 @@ impl Gen {
     }
 
     /// A valid read: its fields are in range; its time may repeat, jump, or go backwards.
-    fn valid(&mut self) -> Read {
+    fn valid(&mut self) -> ProbeRead {
         let u = self.uniform();
         let dt = if u < 0.05 {
             0.0
@@ -67,7 +67,7 @@ impl Gen {
         } else {
             (self.int(-100, -10) as f64, self.int(0, 180) as f64)
         };
-        Read {
+        ProbeRead {
             t_s: self.t_s,
             rssi_dbm,
             phase_deg,
@@ -76,7 +76,7 @@ impl Gen {
     }
 
     /// A read with exactly one bad field, and the error it must get.
-    fn bad(&mut self) -> (Read, fn(&ReadError) -> bool) {
+    fn bad(&mut self) -> (ProbeRead, fn(&ReadError) -> bool) {
         let mut r = self.valid();
         let nonfinite = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY];
         let pick = |g: &mut Gen, v: &[f64]| v[g.int(0, v.len() as i64 - 1) as usize];

@@ -113,7 +113,6 @@ async fn run_reader(
             reads_wanted: None,
             record: None,
             driver,
-            emit_functions: Vec::new(),
         },
         &Notifier::none(),
         shutdown,

@@ -532,29 +532,17 @@ async fn a_socket_client_gets_reads_only_while_it_asks_for_them() {
     rig.fake_task.abort();
 }
 
-/// While streaming, the main thread waits on the port outside its runtime: it must still give
-/// the runtime its turn, so the watchdog keeps being pinged (a stream with a frame every
-/// 17 ms, shorter than a slice, once starved it until the stream paused).
+/// While streaming, the runtime still runs the timer: the watchdog keeps being pinged with
+/// a frame every 17 ms.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_watchdog_is_pinged_while_streaming() {
-    watchdog_pinged_while_streaming(Rig::stationary(), false).await;
-}
-
-/// The same with the read path rehearsed every millisecond between reads
-/// (`serial.keep_warm_us`): the rehearsals' wake-ups still hand the runtime its turn, the
-/// stream and the shutdown go on as without them.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_watchdog_is_pinged_while_streaming_kept_warm() {
-    watchdog_pinged_while_streaming(Rig::stationary_with("keep_warm_us = 1000"), true).await;
-}
-
-async fn watchdog_pinged_while_streaming(rig: Rig, kept_warm: bool) {
+    let rig = Rig::stationary();
     let notify_path = rig.path("notify");
     let notify = std::os::unix::net::UnixDatagram::bind(&notify_path).unwrap();
     notify
         .set_read_timeout(Some(Duration::from_millis(100)))
         .unwrap();
-    let (mut child, stderr, mut out) = rig
+    let (mut child, _stderr, mut out) = rig
         .daemon()
         .arg("--no-socket")
         .env("NOTIFY_SOCKET", &notify_path)
@@ -592,76 +580,4 @@ async fn watchdog_pinged_while_streaming(rig: Rig, kept_warm: bool) {
         "{pings} WATCHDOG=1 in 2 s of streaming ({dists} DIST in all)"
     );
     assert!(dists >= 100, "{dists} DIST: the stream did not go on");
-    let stderr = stderr.join().unwrap();
-    let rehearsals = stderr
-        .lines()
-        .find_map(|l| {
-            l.strip_prefix("live: ")?
-                .split_once(" rehearsals of the read path")
-        })
-        .map(|(n, _)| n.parse::<u64>().unwrap());
-    if kept_warm {
-        // A frame every 17 ms: up to 16 rehearsals a millisecond apart after each (3 leaves
-        // room for a loaded machine's late wake-ups).
-        let n = rehearsals.unwrap_or_else(|| panic!("no rehearsals in:\n{stderr}"));
-        assert!(n >= 3 * dists as u64, "{n} rehearsals for {dists} DIST");
-    } else {
-        assert_eq!(rehearsals, None, "{stderr}");
-    }
-}
-
-/// `serial.cpu_latency_us`: while the daemon streams, the kernel's CPU latency limit is the one
-/// it asked for; once the reader is unplugged, the limit is back to what it was, while the
-/// daemon waits for the reader. Where this process may not write the kernel's device (not
-/// root), the daemon may not either: it must say so and stream without it.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_cpu_latency_request_is_held_while_the_reader_streams() {
-    use m6e_track::cpu_latency::{limit_in_force_us, DEVICE};
-    let may_write = std::fs::OpenOptions::new().write(true).open(DEVICE).is_ok();
-    let before = limit_in_force_us();
-    let rig = Rig::stationary_with("cpu_latency_us = 0");
-    let (mut child, stderr, mut out) = rig
-        .daemon()
-        .arg("--no-socket")
-        .env("M6E_TRACK_LOG", "info")
-        .spawn_streaming()
-        .await;
-    let streaming = limit_in_force_us();
-    // Unplug: the daemon loses the reader (DEVICE activated false) and waits for it.
-    rig.fake_task.abort();
-    drop(rig._slave);
-    out.until("DEVICE activated false", Duration::from_secs(10), |l| {
-        count(l, r#""activated":false"#) >= 1
-    })
-    .await;
-    let unplugged = limit_in_force_us();
-    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
-    assert!(child.wait().unwrap().success());
-    out.rest();
-    let stderr = stderr.join().unwrap();
-    if may_write {
-        assert!(
-            stderr.contains(
-                "holding the CPUs' wake-up latency at 0 µs (/dev/cpu_dma_latency) while the \
-                 reader streams"
-            ),
-            "{stderr}"
-        );
-        assert_eq!(streaming.unwrap(), 0, "the limit while the daemon streamed");
-        assert_eq!(
-            unplugged.unwrap(),
-            before.unwrap(),
-            "the limit while the daemon waited for the unplugged reader"
-        );
-    } else {
-        eprintln!("{DEVICE} not writable here: checking the daemon's warning only");
-        assert!(
-            stderr.contains(
-                "serial.cpu_latency_us: cannot hold the CPUs' wake-up latency at 0 µs: \
-                 /dev/cpu_dma_latency: "
-            ) && stderr.contains("running without it"),
-            "{stderr}"
-        );
-    }
-    assert!(count(&out.seen, r#""class":"DIST""#) >= 5);
 }

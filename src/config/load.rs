@@ -50,7 +50,16 @@ pub struct Loaded {
 /// Parse + validate; `prefix` is where the configuration sits inside `text` (for lines).
 pub(crate) fn parse_text(text: &str, origin: &str, prefix: &[Seg]) -> Result<Config, ConfigError> {
     let config: Config = toml::from_str(text).map_err(|e| de_error(origin, text, &e))?;
-    checked(config, origin, Some(text), prefix)
+    checked(config, origin, Some(text), prefix, Removed::Refuse)
+}
+
+/// What a configuration that sets a removed key gets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Removed {
+    /// A configuration file: refused, the key named with its line.
+    Refuse,
+    /// A capture header: a warning, and the key ignored (every recording still replays).
+    Warn,
 }
 
 fn de_error(origin: &str, text: &str, e: &toml::de::Error) -> ConfigError {
@@ -60,12 +69,22 @@ fn de_error(origin: &str, text: &str, e: &toml::de::Error) -> ConfigError {
 }
 
 fn checked(
-    config: Config,
+    mut config: Config,
     origin: &str,
     text: Option<&str>,
     prefix: &[Seg],
+    removed: Removed,
 ) -> Result<Config, ConfigError> {
-    let problems = validate::validate(&config);
+    let mut problems = validate::validate(&config);
+    match removed {
+        Removed::Refuse => problems.extend(validate::removed_keys(&config)),
+        Removed::Warn => {
+            for (key, instead) in config.serial.removed_keys() {
+                tracing::warn!("{origin}: serial.{key} is ignored: {instead}");
+            }
+            config.serial.clear_removed_keys();
+        }
+    }
     if problems.is_empty() {
         Ok(config)
     } else {
@@ -101,8 +120,14 @@ impl Config {
         }
         let origin = format!("{capture} (capture header)");
         let parsed: Header = toml::from_str(header).map_err(|e| de_error(&origin, header, &e))?;
-        checked(parsed.config, &origin, Some(header), &[Seg::Key("config")])
-            .map(HeaderConfig::Found)
+        checked(
+            parsed.config,
+            &origin,
+            Some(header),
+            &[Seg::Key("config")],
+            Removed::Warn,
+        )
+        .map(HeaderConfig::Found)
     }
 
     /// The `[config]` table of an already parsed capture header (no line numbers available).
@@ -117,7 +142,7 @@ impl Config {
         let config = Config::deserialize(value.clone()).map_err(|e| {
             ConfigError::single(&origin, None, format!("[config]: {}", e.message().trim()))
         })?;
-        checked(config, &origin, None, &[]).map(HeaderConfig::Found)
+        checked(config, &origin, None, &[], Removed::Warn).map(HeaderConfig::Found)
     }
 }
 

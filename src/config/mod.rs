@@ -46,16 +46,56 @@ pub struct SerialConfig {
     pub port: PathBuf,
     /// The host baud rate to run at (the driver probes the module's current one first).
     pub baud: u32,
-    /// While tag reads arrive, rehearse a read's path this often, µs (0, the default: never);
-    /// see [`crate::reader::DriverOptions::keep_warm`].
-    pub keep_warm_us: u32,
-    /// When the port becomes readable, ask for the read path's code and data before reading
-    /// it (default on); see [`crate::reader::DriverOptions::prefetch`].
-    pub prefetch: bool,
-    /// While a reader streams, hold every CPU's wake-up latency at most this, µs (the kernel's
-    /// CPU latency QoS; left out, the default: no request); see [`crate::cpu_latency`].
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub cpu_latency_us: Option<u32>,
+    /// Keys of earlier versions that no longer do anything ([`REMOVED_SERIAL_KEYS`]): read only
+    /// so that a configuration naming them gets a clear message.
+    #[serde(default, skip_serializing, rename = "keep_warm_us")]
+    pub removed_keep_warm_us: Option<toml::Value>,
+    #[serde(default, skip_serializing, rename = "prefetch")]
+    pub removed_prefetch: Option<toml::Value>,
+    #[serde(default, skip_serializing, rename = "cpu_latency_us")]
+    pub removed_cpu_latency_us: Option<toml::Value>,
+}
+
+/// `[serial]` keys that were removed, and what to do instead. A configuration file that sets
+/// one is refused (with its line); a capture header that does is replayed with a warning, so
+/// that every recording still replays.
+pub const REMOVED_SERIAL_KEYS: &[(&str, &str)] = &[
+    (
+        "keep_warm_us",
+        "the read path is no longer rehearsed between reads; delete the line",
+    ),
+    (
+        "prefetch",
+        "the daemon no longer prefetches its code before reads; delete the line",
+    ),
+    (
+        "cpu_latency_us",
+        "the daemon no longer holds a CPU latency request; delete the line and, if wanted, \
+         use a tuned profile or PM QoS (systemd/README.md)",
+    ),
+];
+
+impl SerialConfig {
+    /// The removed keys this `[serial]` sets, with what to do instead.
+    pub fn removed_keys(&self) -> Vec<(&'static str, &'static str)> {
+        let set = [
+            self.removed_keep_warm_us.is_some(),
+            self.removed_prefetch.is_some(),
+            self.removed_cpu_latency_us.is_some(),
+        ];
+        REMOVED_SERIAL_KEYS
+            .iter()
+            .zip(set)
+            .filter_map(|(&k, set)| set.then_some(k))
+            .collect()
+    }
+
+    /// Forgets the removed keys (a capture header's, after the warning).
+    pub fn clear_removed_keys(&mut self) {
+        self.removed_keep_warm_us = None;
+        self.removed_prefetch = None;
+        self.removed_cpu_latency_us = None;
+    }
 }
 
 impl Default for SerialConfig {
@@ -63,25 +103,10 @@ impl Default for SerialConfig {
         SerialConfig {
             port: PathBuf::from("/dev/m6e"),
             baud: 115_200,
-            keep_warm_us: 0,
-            prefetch: true,
-            cpu_latency_us: None,
+            removed_keep_warm_us: None,
+            removed_prefetch: None,
+            removed_cpu_latency_us: None,
         }
-    }
-}
-
-/// The range `serial.keep_warm_us` takes besides 0: shorter costs CPU for nothing, and the
-/// caches lose a read's path within a few milliseconds (PERFORMANCE.md, sixth round).
-pub const KEEP_WARM_US: std::ops::RangeInclusive<u32> = 100..=100_000;
-
-/// The range `serial.cpu_latency_us` takes: idle states' exit latencies are microseconds to a
-/// few milliseconds, so a larger limit asks for nothing.
-pub const CPU_LATENCY_US: std::ops::RangeInclusive<u32> = 0..=10_000;
-
-impl SerialConfig {
-    /// `keep_warm_us` as the driver takes it.
-    pub fn keep_warm(&self) -> Option<std::time::Duration> {
-        (self.keep_warm_us > 0).then(|| std::time::Duration::from_micros(self.keep_warm_us.into()))
     }
 }
 

@@ -66,8 +66,6 @@ fn shipped_file_parses_validates_and_is_documented() {
     for key in ["channel_phi0_rad", "near_field"] {
         all.push(key.into());
     }
-    // A key whose default is to be left out is shown commented out, with an example value.
-    all.push("# cpu_latency_us".into());
     let lines: Vec<&str> = SHIPPED.lines().collect();
     for key in all {
         let i = lines
@@ -131,9 +129,7 @@ fn configuration_round_trips_through_toml() {
     let mut config = Config::from_toml_str(SHIPPED, "shipped").unwrap();
     config.pairs[0].model.channel_phi0_rad = vec![(866_900, 0.25), (867_500, -0.5)];
     config.pairs[0].model.near_field = vec![(0.01, -3.0, 0.1), (0.05, 0.0, 0.0)];
-    config.serial.cpu_latency_us = Some(0);
     let text = config.to_toml_string();
-    assert!(text.contains("cpu_latency_us = 0"), "{text}");
     assert_eq!(Config::from_toml_str(&text, "round trip").unwrap(), config);
 }
 
@@ -167,9 +163,10 @@ fn bad_files_are_refused_with_line_and_reason() {
         // Ranges and cross-field rules (validation).
         ("[serial]\nbaud = 12345\n".into(), 2, "serial.baud: expected one of [9600"),
         ("[serial]\nport = \"\"\n".into(), 2, "serial.port: expected a device path"),
-        ("[serial]\nkeep_warm_us = 10\n".into(), 2, "serial.keep_warm_us: expected 0 (off) or 100..=100000 µs, got 10"),
-        ("[serial]\nport = \"/dev/m6e\"\ncpu_latency_us = 20000\n".into(), 3, "serial.cpu_latency_us: expected 0..=10000 µs (or leave it out: no request), got 20000"),
-        ("[serial]\ncpu_latency_us = -1\n".into(), 2, "u32"),
+        // Removed keys: named with their line, and what to do instead.
+        ("[serial]\nkeep_warm_us = 1000\n".into(), 2, "serial.keep_warm_us: this key was removed: the read path is no longer rehearsed"),
+        ("[serial]\nport = \"/dev/m6e\"\nprefetch = true\n".into(), 3, "serial.prefetch: this key was removed"),
+        ("[serial]\ncpu_latency_us = 0\n".into(), 2, "serial.cpu_latency_us: this key was removed"),
         ("[reader]\nregion = \"EU9\"\n".into(), 2, "unknown region \"EU9\", expected one of NA, EU"),
         ("[reader]\npower_dbm = 40.0\n".into(), 2, "reader.power_dbm: expected 0..=31.5 dBm, got 40"),
         ("[reader]\npower_dbm = nan\n".into(), 2, "expected a finite number"),
@@ -343,4 +340,27 @@ fn recorded_header_config_reads_back() {
         Config::from_capture_table(&header, "rec.bin").unwrap(),
         load::HeaderConfig::Found(config)
     );
+}
+
+/// A capture recorded before the latency keys were removed still replays: its header's
+/// removed keys are ignored (with a warning), where a configuration file is refused.
+#[test]
+fn removed_keys_in_a_capture_header_are_ignored() {
+    let header = "[config.serial]\nport = \"/dev/ttyUSB0\"\nkeep_warm_us = 1000\nprefetch = true\ncpu_latency_us = 0\n";
+    match Config::from_capture_header(header, "old.bin").unwrap() {
+        load::HeaderConfig::Found(c) => {
+            assert_eq!(c.serial.port, std::path::PathBuf::from("/dev/ttyUSB0"));
+            assert!(c.serial.removed_keys().is_empty());
+        }
+        other => panic!("{other:?}"),
+    }
+    let table: toml::Table = toml::from_str(header).unwrap();
+    assert!(matches!(
+        Config::from_capture_table(&table, "old.bin").unwrap(),
+        load::HeaderConfig::Found(_)
+    ));
+    let file = "[serial]\nport = \"/dev/ttyUSB0\"\nkeep_warm_us = 1000\nprefetch = true\n";
+    let e = Config::from_toml_str(file, "old.toml").unwrap_err();
+    assert_eq!(e.problems.len(), 2, "{e}");
+    assert!(e.to_string().starts_with("old.toml:3:"), "{e}");
 }

@@ -43,6 +43,22 @@ fn p(segs: &[Seg]) -> Vec<Seg> {
     segs.to_vec()
 }
 
+/// The removed keys `config` sets, as problems (a configuration file's; see
+/// [`REMOVED_SERIAL_KEYS`]).
+pub fn removed_keys(config: &Config) -> Problems {
+    config
+        .serial
+        .removed_keys()
+        .into_iter()
+        .map(|(key, instead)| {
+            (
+                vec![Key("serial"), Key(key)],
+                format!("this key was removed: {instead}"),
+            )
+        })
+        .collect()
+}
+
 /// Every problem of `config`, in no particular order.
 pub fn validate(config: &Config) -> Problems {
     let mut c = Check {
@@ -70,29 +86,6 @@ fn serial(c: &mut Check, s: &SerialConfig) {
                 s.baud
             ),
         );
-    }
-    if s.keep_warm_us != 0 && !KEEP_WARM_US.contains(&s.keep_warm_us) {
-        c.push(
-            &[Key("serial"), Key("keep_warm_us")],
-            format!(
-                "expected 0 (off) or {}..={} µs, got {}",
-                KEEP_WARM_US.start(),
-                KEEP_WARM_US.end(),
-                s.keep_warm_us
-            ),
-        );
-    }
-    if let Some(us) = s.cpu_latency_us {
-        if !CPU_LATENCY_US.contains(&us) {
-            c.push(
-                &[Key("serial"), Key("cpu_latency_us")],
-                format!(
-                    "expected {}..={} µs (or leave it out: no request), got {us}",
-                    CPU_LATENCY_US.start(),
-                    CPU_LATENCY_US.end()
-                ),
-            );
-        }
     }
 }
 

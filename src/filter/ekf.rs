@@ -130,20 +130,6 @@ impl Filter for Ekf {
             nis_phase,
         })
     }
-    fn step_lanes(
-        lanes: &mut super::Lanes,
-        dt_s: f64,
-        q_vv: f64,
-        obs: &Observation,
-        ch: &Channel<'_>,
-        noise: &MeasNoise,
-    ) {
-        super::soa::ekf_step_lanes(lanes, dt_s, q_vv, obs, ch, noise)
-    }
-
-    fn lanes_code(width: super::Width, n: usize, phase: bool) -> crate::prefetch::CodeRange {
-        super::soa::kernel_code(super::soa::Kernel::Ekf, width, n, phase)
-    }
 }
 
 /// (I − KH) P (I − KH)ᵀ + K R Kᵀ with I − KH = [[1 − a, 0], [−b, 1]] and K R Kᵀ given by its

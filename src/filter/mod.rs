@@ -1,36 +1,33 @@
 //! The estimator: one Kalman filter per distance hypothesis, and the multi-hypothesis bank over
 //! them (paper Sec. III).
 //!
-//! - [`ukf::Ukf`] and [`ekf::Ekf`] are single instances, the readable reference of the paper's
-//!   equations (eqs. 4-10 and 13-18), behind the small [`Filter`] trait.
+//! - [`ukf::Ukf`] and [`ekf::Ekf`] are single instances of the paper's equations (eqs. 4-10
+//!   and 13-18), behind the small [`Filter`] trait: the one implementation of each filter.
 //! - [`bank::Bank`] runs n_f instances, weights them (eqs. 12 and 20), selects one, keeps them
 //!   physical, notices when the selection stops explaining the reads and re-seeds.
-//! - [`soa`] is the bank's fast path: the same step for all live instances at once, laid out
-//!   side by side so that it vectorises; whatever it cannot do exactly as the reference (repairs,
-//!   errors, the model's floor and near-field table) it leaves to [`Filter::step`].
 //!
 //! State x = [d, v]: distance probe-target (m) and its rate (m/s), constant-velocity dynamics with
 //! a velocity random walk (eq. 4) over the real Δt between reads: d' = d + Δt·v, v' = v + n with
 //! n ~ N(0, σ_dv²·Δt/1 s). At Δt = 1 s this is the paper's discrete model with Q(2,2) = σ_Δv².
 //!
-//! Pure: no I/O, no clocks; no allocation per step.
+//! Pure: no I/O, no clocks.
 //!
 //! What the daemon does per pair:
 //!
 //! ```
-//! use m6e_track::filter::{Bank, BankParams, BankState, Read};
+//! use m6e_track::filter::{Bank, BankParams, BankState, ProbeRead};
 //! use m6e_track::model::{Model, ModelParams};
 //!
 //! // `[pair.model]` and `[pair.filter]`, validated (errors name the key).
 //! let model = Model::new(ModelParams::default()).unwrap();
 //! let mut bank = Bank::new(model.clone(), BankParams::default()).unwrap();
-//! // Each probe read (from a `TagRead`: `Read::from(&tag_read)`); here a still target at
+//! // Each probe read (the tracker makes one of each decoded `TagRead`); here a still target at
 //! // 8 cm read ten times a second, hopping over four channels.
 //! let channels_khz = [865_700, 866_300, 866_900, 867_500];
 //! for k in 0..50 {
 //!     let freq_khz = channels_khz[k % 4];
 //!     let z = model.predict(0.08, freq_khz);
-//!     let read = Read {
+//!     let read = ProbeRead {
 //!         t_s: 0.1 * k as f64,
 //!         rssi_dbm: z.rssi_dbm.round(),
 //!         phase_deg: z.phase_rad.to_degrees().round() % 180.0,
@@ -52,17 +49,14 @@
 pub mod bank;
 pub mod ekf;
 pub mod linalg;
-pub mod soa;
 pub mod ukf;
-mod vmath;
 
 pub use bank::{
     Bank, BankCounters, BankError, BankParams, BankState, Estimate, FilterKind, HypothesisBank,
-    HypothesisView, PhaseMode, Read, ReadError,
+    HypothesisView, PhaseMode, ProbeRead, ReadError,
 };
 pub use ekf::Ekf;
 pub use linalg::Cov2;
-pub use soa::{Lanes, ReferenceOnly, Width, SCHEDULER_OFF};
 pub use ukf::Ukf;
 
 use crate::model::Channel;
@@ -127,25 +121,4 @@ pub trait Filter: Clone {
         ch: &Channel<'_>,
         noise: &MeasNoise,
     ) -> Result<Innovation, FilterError>;
-
-    /// [`Filter::step`] for many instances at once, laid out side by side in `lanes` (the
-    /// bank's fast path, [`soa`]). Lanes it handles get their new state and
-    /// [`Lanes::done`]; the others are left untouched for [`Filter::step`]. This default handles
-    /// none.
-    fn step_lanes(
-        lanes: &mut Lanes,
-        _dt_s: f64,
-        _q_vv: f64,
-        _obs: &Observation,
-        _ch: &Channel<'_>,
-        _noise: &MeasNoise,
-    ) {
-        lanes.defer_all();
-    }
-
-    /// The code [`Filter::step_lanes`] runs for `n` lanes of build `width`, with or without
-    /// phase ([`crate::prefetch`]). This default: none.
-    fn lanes_code(_width: Width, _n: usize, _phase: bool) -> crate::prefetch::CodeRange {
-        crate::prefetch::CodeRange::default()
-    }
 }

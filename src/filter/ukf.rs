@@ -214,20 +214,6 @@ impl Filter for Ukf {
             nis_phase,
         })
     }
-    fn step_lanes(
-        lanes: &mut super::Lanes,
-        dt_s: f64,
-        q_vv: f64,
-        obs: &Observation,
-        ch: &Channel<'_>,
-        noise: &MeasNoise,
-    ) {
-        super::soa::ukf_step_lanes(lanes, dt_s, q_vv, obs, ch, noise)
-    }
-
-    fn lanes_code(width: super::Width, n: usize, phase: bool) -> crate::prefetch::CodeRange {
-        super::soa::kernel_code(super::soa::Kernel::Ukf, width, n, phase)
-    }
 }
 
 #[cfg(test)]

@@ -41,21 +41,6 @@ pub struct Decoder {
 }
 
 impl Decoder {
-    /// Asks for what decoding the next bytes touches ([`crate::prefetch`]): this struct and
-    /// the buffer's head, where they go.
-    pub fn prefetch(&self) {
-        crate::prefetch::value(self);
-        // `feed` compacts to the buffer's start, then appends.
-        let head = self.buf.len() - self.pos;
-        let want = (head + MAX_FRAME_BYTES).min(self.buf.capacity());
-        crate::prefetch::bytes(self.buf.as_ptr() as usize, want);
-    }
-
-    /// The functions decoding a frame runs through ([`crate::prefetch::HotCode`]).
-    pub fn hot_functions(out: &mut Vec<usize>) {
-        out.push(Decoder::next_frame as fn(&mut Decoder) -> Option<Frame<'_>> as usize);
-    }
-
     /// A decoder for frames travelling in `dir`.
     pub fn new(dir: Direction) -> Decoder {
         Decoder {

@@ -143,17 +143,6 @@ pub enum StreamMessage {
     Other,
 }
 
-/// The functions a streamed tag read's frame is parsed by ([`crate::prefetch::HotCode`]).
-pub fn hot_functions(out: &mut Vec<usize>) {
-    type Prefix = fn(u16, &[u8]) -> Result<(TagRecord, usize), TagRecordError>;
-    out.extend([
-        StreamMessage::parse as fn(&Frame<'_>) -> Result<StreamMessage, StreamError> as usize,
-        TagRecord::parse_prefix as Prefix as usize,
-        TagRecord::parse as fn(u16, &[u8]) -> Result<TagRecord, TagRecordError> as usize,
-        TagRecord::tag_crc_matches as fn(&TagRecord) -> bool as usize,
-    ]);
-}
-
 impl StreamMessage {
     /// Classifies a module -> host frame.
     pub fn parse(frame: &Frame<'_>) -> Result<StreamMessage, StreamError> {

@@ -28,11 +28,6 @@ pub enum Object {
     Devices(Devices),
 }
 
-/// The functions a `DIST` object's line is written by ([`crate::prefetch::HotCode`]).
-pub fn hot_functions(out: &mut Vec<usize>) {
-    out.push(Object::write_json as fn(&Object, &mut Vec<u8>) as usize);
-}
-
 impl Object {
     /// Compact JSON, no trailing newline.
     pub fn to_json(&self) -> String {

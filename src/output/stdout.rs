@@ -21,12 +21,6 @@ pub struct StdoutWriter<W: Write> {
 }
 
 impl StdoutWriter<io::Stdout> {
-    /// The functions writing a line to stdout runs through ([`crate::prefetch::HotCode`]).
-    pub fn hot_functions(out: &mut Vec<usize>) {
-        type Write = fn(&mut StdoutWriter<io::Stdout>, &Object) -> io::Result<bool>;
-        out.push(StdoutWriter::write as Write as usize);
-    }
-
     /// On the process's stdout.
     pub fn stdout(format: Format, reads: bool) -> Self {
         StdoutWriter::new(io::stdout(), format, reads)

@@ -7,11 +7,11 @@
 use std::collections::VecDeque;
 use std::fs::File;
 use std::io::{self, BufWriter};
-use std::os::fd::{AsRawFd, RawFd};
 use std::path::Path;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use tokio::io::{AsyncRead, AsyncWrite};
+use tokio::time::Instant;
 
 use crate::capture::{CaptureWriter, Dir, HeaderFields};
 use crate::mercury::frame::Direction;
@@ -30,44 +30,6 @@ pub trait Port: AsyncRead + AsyncWrite + Unpin {
     fn clear_input(&mut self) -> io::Result<()> {
         Ok(())
     }
-
-    /// The descriptor to wait on with poll(2) before [`Port::read_now`], for reading the line
-    /// outside the runtime while streaming ([`crate::reader::DriverOptions::read_in_place`]).
-    /// `None` (the default): this port is read through the runtime only.
-    fn poll_fd(&self) -> Option<RawFd> {
-        None
-    }
-
-    /// One read without waiting: the bytes there are, or `WouldBlock`. Only called on a port
-    /// with a [`Port::poll_fd`].
-    fn read_now(&mut self, _buf: &mut [u8]) -> io::Result<usize> {
-        Err(io::ErrorKind::Unsupported.into())
-    }
-}
-
-/// Waits until `fd` is readable (or hung up, or in error: the read then says what), at most
-/// `timeout`. `Ok(false)`: the time passed first, or a signal came.
-pub fn wait_readable(fd: RawFd, timeout: Duration) -> io::Result<bool> {
-    let mut pfd = libc::pollfd {
-        fd,
-        events: libc::POLLIN,
-        revents: 0,
-    };
-    let ts = libc::timespec {
-        tv_sec: timeout.as_secs().min(i32::MAX as u64) as libc::time_t,
-        tv_nsec: timeout.subsec_nanos() as libc::c_long,
-    };
-    // SAFETY: one pollfd and one timespec, both locals alive for the call; no signal mask.
-    let n = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
-    if n < 0 {
-        let e = io::Error::last_os_error();
-        return if e.kind() == io::ErrorKind::Interrupted {
-            Ok(false)
-        } else {
-            Err(e)
-        };
-    }
-    Ok(n > 0)
 }
 
 impl Port for tokio_serial::SerialStream {
@@ -78,15 +40,6 @@ impl Port for tokio_serial::SerialStream {
     fn clear_input(&mut self) -> io::Result<()> {
         tokio_serial::SerialPort::clear(self, tokio_serial::ClearBuffer::Input)
             .map_err(io::Error::from)
-    }
-
-    fn poll_fd(&self) -> Option<RawFd> {
-        Some(self.as_raw_fd())
-    }
-
-    fn read_now(&mut self, buf: &mut [u8]) -> io::Result<usize> {
-        // A plain read(2) of the non-blocking descriptor, past tokio's readiness.
-        self.try_read(buf)
     }
 }
 
@@ -242,12 +195,6 @@ impl Tap {
 
     pub fn clock(&self) -> &Clock {
         &self.clock
-    }
-
-    /// Asks for what the next read's bytes touch here ([`crate::prefetch`]).
-    pub fn prefetch(&self) {
-        crate::prefetch::value(self);
-        self.pipeline.prefetch();
     }
 
     /// Bytes a read() returned, stamped when it returned.

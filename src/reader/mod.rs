@@ -63,22 +63,6 @@ pub struct DriverOptions {
     pub probe_bauds: Vec<u32>,
     /// Metadata asked for in each record (0x01FF: what URA requests and modules send).
     pub metadata_flags: u16,
-    /// While streaming, wait on and read the port on the driver's thread, outside the runtime
-    /// (a serial port; others are read through the runtime anyway): a frame reaches the sink
-    /// without the runtime's wake-up and dispatch (issue 6). The thread is then given back to
-    /// the runtime only every [`stream::IN_PLACE_SLICE`], so nothing else that must answer
-    /// quickly may share it: the daemon runs its socket server on a thread of its own.
-    pub read_in_place: bool,
-    /// Reading in place: after a tag read, wake this often while no frame comes and call
-    /// [`EventSink::between_reads`] (`None`: never). Between two reads the machine's other
-    /// work evicts the read path's code and data from the caches within milliseconds; going
-    /// through it again every millisecond keeps it there (the daemon's `serial.keep_warm_us`;
-    /// PERFORMANCE.md, sixth round).
-    pub keep_warm: Option<Duration>,
-    /// Reading in place: when the port becomes readable, before reading it, ask for the
-    /// lines the read is about to touch ([`crate::prefetch`]): the session's and the reads
-    /// stage's, then the sink's ([`EventSink::before_read`]). The daemon's `serial.prefetch`.
-    pub prefetch: bool,
 }
 
 impl Default for DriverOptions {
@@ -95,9 +79,6 @@ impl Default for DriverOptions {
             silence_margin: Duration::from_millis(500),
             probe_bauds: boot::PROBE_BAUDS.to_vec(),
             metadata_flags: ContinuousRead::default().metadata_flags,
-            read_in_place: false,
-            keep_warm: None,
-            prefetch: false,
         }
     }
 }
@@ -157,24 +138,11 @@ pub enum ReaderEvent {
     Waiting { path: String, reason: String },
 }
 
-/// Where the driver hands its events, in order, as they happen. Synchronous on purpose: the
-/// daemon's pipeline runs inside it, so a tag read is estimated and its `DIST` published before
-/// the driver reads the port again, with no channel or task switch in between (issue 6).
+/// Where the driver hands its events, in order, as they happen. Synchronous: the daemon's
+/// pipeline runs inside it, so a tag read is estimated and its `DIST` published before the
+/// driver reads the port again.
 pub trait EventSink {
     fn event(&mut self, e: ReaderEvent);
-
-    /// While streaming in place with [`DriverOptions::keep_warm`]: called that often after a
-    /// tag read while no frame comes. The daemon rehearses its read path here
-    /// ([`crate::pipeline::Rehearsal`]). Returns whether to be called again; `false`: not
-    /// before the next tag read.
-    fn between_reads(&mut self) -> bool {
-        false
-    }
-
-    /// Reading in place with [`DriverOptions::prefetch`]: the port became readable and is
-    /// about to be read. The daemon asks for its read path's code and data here
-    /// ([`crate::prefetch`]), so that their misses overlap the read(2) and each other.
-    fn before_read(&mut self) {}
 }
 
 impl<F: FnMut(ReaderEvent)> EventSink for F {
@@ -391,14 +359,11 @@ impl<C: Connect, S: EventSink> Driver<C, S> {
             );
             s.forward_events();
             s.event(ReaderEvent::Attached(device.clone()));
-            s.set_keep_warm(self.opts.keep_warm);
-            s.set_prefetch(self.opts.prefetch);
             let ended = stream::run(
                 &mut s,
                 self.opts.silence(),
                 self.opts.stop_timeout,
                 &mut self.shutdown,
-                self.opts.read_in_place,
             )
             .await;
             s.forward_events();

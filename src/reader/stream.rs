@@ -6,11 +6,10 @@
 use std::time::Duration;
 
 use tokio::sync::watch;
-use tokio::time::Instant;
 
 use super::error::{ReaderError, TransportError};
 use super::link::Port;
-use super::session::{is_stop_ack, InPlace, Session};
+use super::session::{is_stop_ack, Session};
 use crate::mercury::opcode as op;
 
 /// How streaming ended without an error.
@@ -32,61 +31,28 @@ pub async fn wait_shutdown(shutdown: &mut watch::Receiver<bool>) {
     }
 }
 
-/// Reading in place hands the thread back to the runtime at least this often: the daemon's
-/// timer (watchdog, status) and its shutdown run then.
-pub const IN_PLACE_SLICE: Duration = Duration::from_millis(25);
-
 /// Reads the stream until something ends it. `silence`: no complete frame for this long
 /// means the module or the line is gone (a healthy module sends an end-of-cycle frame per
 /// search cycle, mercury.md 5.3).
-///
-/// `in_place` (with a port that allows it): the port is waited on and read on this thread,
-/// outside the runtime ([`Session::next_frame_in_place`]), in slices of [`IN_PLACE_SLICE`];
-/// nothing else on this runtime runs during a slice.
+
 pub async fn run<P: Port>(
     s: &mut Session<'_, P>,
     silence: Duration,
     stop_timeout: Duration,
     shutdown: &mut watch::Receiver<bool>,
-    in_place: bool,
 ) -> Result<Stopped, ReaderError> {
-    let in_place = in_place && s.can_read_in_place();
     // One future for the whole stream (not one per frame, each registering with the channel).
     let mut stop = std::pin::pin!(wait_shutdown(shutdown));
-    // When the thread goes back to the runtime: a slice from when it last did, however many
-    // frames come meanwhile (frames every few ms must not keep it away for good).
-    let mut slice_end = Instant::now() + IN_PLACE_SLICE;
     loop {
         s.forward_events();
         let deadline = s.last_frame_at() + silence;
-        let frame = if in_place {
-            // The shutdown, looked at without waiting for it.
-            tokio::select! {
-                biased;
-                () = &mut stop => {
-                    let acked = s.stop_and_drain(stop_timeout).await?;
-                    return Ok(Stopped { acked });
-                }
-                () = std::future::ready(()) => {}
+        let frame = tokio::select! {
+            biased;
+            () = &mut stop => {
+                let acked = s.stop_and_drain(stop_timeout).await?;
+                return Ok(Stopped { acked });
             }
-            match s.next_frame_in_place(deadline, slice_end)? {
-                InPlace::Frame(f) => Some(f),
-                InPlace::Silence => None,
-                InPlace::Yield => {
-                    tokio::task::yield_now().await;
-                    slice_end = Instant::now() + IN_PLACE_SLICE;
-                    continue;
-                }
-            }
-        } else {
-            tokio::select! {
-                biased;
-                () = &mut stop => {
-                    let acked = s.stop_and_drain(stop_timeout).await?;
-                    return Ok(Stopped { acked });
-                }
-                f = s.next_frame(deadline) => f?,
-            }
+            f = s.next_frame(deadline) => f?,
         };
         let Some(frame) = frame else {
             return Err(TransportError::Silence {

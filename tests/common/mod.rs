@@ -3,7 +3,7 @@
 //! modulo 180). A stable named generator (ChaCha8) so every run is reproducible.
 #![allow(dead_code)]
 
-use m6e_track::filter::{Bank, BankParams, Estimate, FilterKind, Read};
+use m6e_track::filter::{Bank, BankParams, Estimate, FilterKind, ProbeRead};
 use m6e_track::model::{Model, ModelParams};
 use rand_chacha::rand_core::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -157,7 +157,7 @@ pub const SIGMA_RSSI_DB: f64 = 0.5;
 pub const SIGMA_PHASE_DEG: f64 = 2.0;
 
 /// One read as the reader would report it at distance `d_m` on `freq_khz`.
-pub fn reported(model: &Model, noise: &mut Noise, t_s: f64, d_m: f64, freq_khz: u32) -> Read {
+pub fn reported(model: &Model, noise: &mut Noise, t_s: f64, d_m: f64, freq_khz: u32) -> ProbeRead {
     reported_with(model, noise, t_s, d_m, freq_khz, SIGMA_PHASE_DEG)
 }
 
@@ -169,13 +169,13 @@ pub fn reported_with(
     d_m: f64,
     freq_khz: u32,
     sigma_phase_deg: f64,
-) -> Read {
+) -> ProbeRead {
     let p = model.predict(d_m, freq_khz);
     let rssi = (p.rssi_dbm + SIGMA_RSSI_DB * noise.normal()).round();
     let phase = (p.phase_rad.to_degrees() + sigma_phase_deg * noise.normal())
         .round()
         .rem_euclid(180.0);
-    Read {
+    ProbeRead {
         t_s,
         rssi_dbm: rssi,
         phase_deg: phase,
@@ -184,7 +184,7 @@ pub fn reported_with(
 }
 
 /// The reads of one run, with the true distance at each read's time.
-pub fn reads(model: &Model, traj: &Trajectory, case: Case, seed: u64) -> Vec<(Read, f64)> {
+pub fn reads(model: &Model, traj: &Trajectory, case: Case, seed: u64) -> Vec<(ProbeRead, f64)> {
     reads_with(model, traj, case, seed, SIGMA_PHASE_DEG)
 }
 
@@ -196,7 +196,7 @@ pub fn reads_with(
     case: Case,
     seed: u64,
     sigma_phase_deg: f64,
-) -> Vec<(Read, f64)> {
+) -> Vec<(ProbeRead, f64)> {
     let mut noise = Noise::new(seed);
     let mut out = Vec::new();
     let steps = traj.d_m.len();
@@ -263,7 +263,11 @@ impl RunErrors {
 }
 
 /// Runs a fresh bank over the reads; all estimates' errors.
-pub fn run(model: &Model, params: &BankParams, rs: &[(Read, f64)]) -> (RunErrors, Vec<Estimate>) {
+pub fn run(
+    model: &Model,
+    params: &BankParams,
+    rs: &[(ProbeRead, f64)],
+) -> (RunErrors, Vec<Estimate>) {
     let mut bank = Bank::new(model.clone(), params.clone()).unwrap();
     let mut errs = Vec::with_capacity(rs.len());
     let mut ests = Vec::with_capacity(rs.len());

@@ -28,9 +28,9 @@ pub enum ReadError {
 pub const FREQ_MIN_KHZ: u32 = 840_000;
 pub const FREQ_MAX_KHZ: u32 = 960_000;
 
-/// One probe read as the reader reports it.
+/// One read of a pair's probe tag, as the bank takes it.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Read {
+pub struct ProbeRead {
     /// Time of the read on the run's clock, seconds.
     pub t_s: f64,
     /// RSSI, dBm (an integer on the M6e).
@@ -39,18 +39,6 @@ pub struct Read {
     pub phase_deg: f64,
     /// Carrier frequency, kHz.
     pub freq_khz: u32,
-}
-
-impl From<&crate::reads::TagRead> for Read {
-    /// A decoded tag read as the bank takes it (time µs → s; integer dBm and degrees kept).
-    fn from(r: &crate::reads::TagRead) -> Read {
-        Read {
-            t_s: r.t_us as f64 * 1e-6,
-            rssi_dbm: r.rssi_dbm as f64,
-            phase_deg: r.phase_deg as f64,
-            freq_khz: r.freq_khz,
-        }
-    }
 }
 
 /// The bank's state, as DESIGN.md's `DIST` `state`.

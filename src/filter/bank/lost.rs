@@ -1,8 +1,7 @@
 //! The windowed normalised-innovation (lost) test and the inferred noise scale.
 
-use super::{HypothesisBank, MAX_WINDOW};
+use super::HypothesisBank;
 use crate::filter::{Filter, MeasNoise};
-use crate::prefetch;
 
 /// Largest noise scale (variance multiplier) the bank infers: σ up to 3× the assumed one.
 pub const NOISE_SCALE_MAX: f64 = 9.0;
@@ -34,21 +33,19 @@ impl<F: Filter> HypothesisBank<F> {
 
     /// Robust running estimate of the real noise scale from the selected hypothesis' innovations:
     /// each component's Δz²/S (χ²(1) when R is right) is clipped, scaled back to the base R and
-    /// averaged over about [`NOISE_SCALE_READS`] reads. A σ assumed too small otherwise makes
-    /// every weight update overconfident (one noisy read then moves a far hypothesis ahead by
-    /// many nats) and the absolute χ² lost test fail on a good track. Only inflates: an assumed
-    /// σ larger than the real one just makes the bank conservative.
+    /// averaged over about [`NOISE_SCALE_READS`] reads. Only inflates: an assumed σ larger than
+    /// the real one just makes the bank conservative.
     pub(super) fn update_noise_scale(&mut self) {
-        let (s, sel) = (&self.slots, self.selected);
-        if self.lost || (s.age[sel] as usize) < self.params.lost_window || s.w[sel] < -1.0 {
+        let sel = self.sel();
+        if self.lost || (sel.age as usize) < self.params.lost_window || sel.log_w < -1.0 {
             // Only a selection that explains the reads says anything about their noise.
             return;
         }
+        let last_nis = sel.last_nis;
         self.noise_reads = (self.noise_reads + 1.0).min(NOISE_SCALE_READS);
         let a = 1.0 / self.noise_reads;
         let scale = self.noise_scale();
         let dims = if self.phase_on { 2 } else { 1 };
-        let last_nis = [s.nis_rssi[sel], s.nis_phase[sel]];
         for (j, &u) in last_nis.iter().enumerate().take(dims) {
             let x = u.min(NOISE_SCALE_CLIP) * scale[j];
             self.noise_mean[j] += a * (x - self.noise_mean[j]);
@@ -61,105 +58,15 @@ impl<F: Filter> HypothesisBank<F> {
         };
     }
 
-    /// `Some(passes)` once the slot has a full window of reads.
+    /// `Some(passes)` once slot `i` has a full window of reads.
     pub(super) fn window_ok(&self, i: usize) -> Option<bool> {
-        if (self.slots.age[i] as usize) < self.params.lost_window {
+        let h = self.slots[i].as_ref()?;
+        let n = self.params.lost_window;
+        if (h.age as usize) < n {
             return None;
         }
-        let (sum, k) = self.window(i);
+        let (sum, k) = h.window_sum(n);
         Some(sum <= self.chi2_bound[k])
-    }
-
-    /// Sum of slot `i`'s normalised innovations over the last `lost_window` reads, and their
-    /// measurement dimensions (the slot has at least that many reads).
-    pub(super) fn window(&self, i: usize) -> (f64, usize) {
-        self.window_n(i, self.params.lost_window)
-    }
-
-    /// The same over the last `n` (≤ the slot's age, ≤ `lost_window`) reads.
-    pub(super) fn window_n(&self, i: usize, n: usize) -> (f64, usize) {
-        self.rings.window(i, self.slots.age[i], n)
-    }
-}
-
-/// Every slot's normalised innovations over its last reads, for the window test, by rows: row
-/// r holds every slot's innovation at one step (slot i at entry `r·slots + i`), the steps
-/// round a ring of `len` rows, the smallest power of two that holds `lost_window` reads. A live
-/// slot is credited at every step (or dropped), so a slot `age` reads old has its last `age`
-/// innovations (up to `len`) in the last rows. One row per step, rather than a ring per slot:
-/// a dense bank's step writes a row of contiguous entries, in a loop the compiler vectorises,
-/// where a ring per slot took a store to another line for each slot (benches/PERFORMANCE.md,
-/// seventeenth round). The measurement dimension is the step's, the same for every slot.
-#[derive(Debug, Clone)]
-pub(super) struct NisRings {
-    nis: Vec<f64>,
-    /// Each row's measurement dimension.
-    dims: Vec<u8>,
-    slots: usize,
-    /// Rows (a power of two).
-    len: usize,
-    /// The latest step's row.
-    row: usize,
-}
-
-impl NisRings {
-    /// Rings for `slots` slots and windows up to `window` (≤ [`MAX_WINDOW`]) reads.
-    pub(super) fn new(slots: usize, window: usize) -> NisRings {
-        assert!(window <= MAX_WINDOW);
-        let len = window.next_power_of_two();
-        NisRings {
-            nis: vec![0.0; slots * len],
-            dims: vec![0; len],
-            slots,
-            len,
-            row: len - 1,
-        }
-    }
-
-    /// A new step, whose innovations have measurement dimension `dim`: its row replaces the
-    /// oldest.
-    #[inline(always)]
-    pub(super) fn begin_step(&mut self, dim: u8) {
-        self.row = (self.row + 1) & (self.len - 1);
-        self.dims[self.row] = dim;
-    }
-
-    /// Records slot `i`'s innovation at this step.
-    #[inline(always)]
-    pub(super) fn push(&mut self, i: usize, nis: f64) {
-        self.nis[self.row * self.slots + i] = nis;
-    }
-
-    /// This step's row: slot i's innovation at entry i.
-    #[inline(always)]
-    pub(super) fn row_mut(&mut self) -> &mut [f64] {
-        &mut self.nis[self.row * self.slots..][..self.slots]
-    }
-
-    /// The sum of slot `i`'s last `n` innovations (`n` ≤ `age`, ≤ the window) now that it
-    /// is `age` reads old, newest first, and of their dimensions.
-    pub(super) fn window(&self, i: usize, age: u32, n: usize) -> (f64, usize) {
-        debug_assert!(n <= self.len && n <= age as usize);
-        let (mut sum, mut k) = (0.0, 0usize);
-        for j in 0..n {
-            let r = (self.row + self.len - j) & (self.len - 1);
-            sum += self.nis[r * self.slots + i];
-            k += self.dims[r] as usize;
-        }
-        (sum, k)
-    }
-
-    /// Asks for what the next step touches of slot `i`'s innovations ([`crate::prefetch`]):
-    /// its entry in the next row, and if `window`, its entries in the last rows too.
-    pub(super) fn prefetch(&self, i: usize, window: bool) {
-        let next = (self.row + 1) & (self.len - 1);
-        prefetch::value(&self.nis[next * self.slots + i]);
-        if window {
-            for r in 0..self.len {
-                prefetch::value(&self.nis[r * self.slots + i]);
-            }
-            prefetch::value(&self.dims[..]);
-        }
     }
 }
 

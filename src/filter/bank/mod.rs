@@ -6,7 +6,7 @@
 //! online estimate is the instance with the largest weight at each read; the offline one is the
 //! instance with the largest final weight ([`Bank::best_slot`]).
 //!
-//! Beyond the paper (DESIGN.md "The estimator"):
+//! Beyond the paper (docs/estimator.md):
 //! - **Physical hypotheses.** An instance whose d leaves [d_floor, d_ceiling] (or whose filter
 //!   fails) is dropped; [d_min, d_max] is only where instances start and are re-seeded, so a
 //!   target may be tracked beyond d_max.
@@ -15,7 +15,7 @@
 //!   [`NOISE_SCALE_MAX`]×) when the reads are noisier than assumed. A σ assumed too small makes
 //!   every weight update (eqs. 12/20) overconfident, so that one noisy read moves a far-off
 //!   hypothesis ahead by many nats, and makes the absolute χ² lost test below fail on a good
-//!   track; a real reader's noise is not known in advance (tests/noise_mismatch.rs).
+//!   track.
 //! - **Lost detection.** The selected instance's normalised innovations over the last
 //!   `lost_window` reads are tested against the χ² bound they would meet if it explained the
 //!   reads; failing it makes the state `lost`.
@@ -27,48 +27,44 @@
 //!   target stops or turns. Once a second (of read time) a "the motion changed" hypothesis is
 //!   spawned at the selected one's distance with v = 0 and the initial velocity uncertainty,
 //!   in a hopeless slot; if the target stopped or turned it explains the next reads better and
-//!   takes over. So σ_dv can describe smooth motion between changes, which keeps the estimate
-//!   quiet, without making it lag at every turn.
+//!   takes over.
 //! - **Probation.** A re-seeded or spawned hypothesis is not selected before it has seen a few
 //!   reads, so one lucky read cannot make the estimate jump; a re-seeded one far from an
-//!   established selection must moreover explain its reads (up to `lost_window` of them)
-//!   clearly better than the selection explains the same reads.
+//!   established selection must moreover explain its reads clearly better than the selection.
 //! - **Duplicates merged.** Instances that have collapsed onto the selected one (within a fraction
 //!   of its standard deviation) are merged into it (weights added), which makes `conf` mean
 //!   "how much of the belief is on this track", and frees their slots.
-//! - **Optional pruning.** Instances far behind the leader are dropped to save time; recovery
-//!   re-seeds slots when needed.
+//! - **Optional pruning.** Instances far behind the leader are dropped; recovery re-seeds
+//!   slots when needed.
 //! - **Phase-less mode.** With a reader that reports no phase, the bank runs on RSSI alone
 //!   ([`PhaseMode`]); `auto` detects a constant phase over the first reads and says so in
 //!   [`Estimate::phase_used`].
 //!
-//! No allocation after [`Bank::new`]: every buffer is sized there.
+//! The slots are a plain vector, one [`Hypothesis`] or none per slot; a slot's index is the
+//! `hyp` of the output. Every buffer is sized in [`HypothesisBank::new`].
 
+mod hypothesis;
 mod io;
-mod live;
 mod lost;
 mod params;
-mod prefetch;
 mod reseed;
 mod select;
-mod slots;
 #[cfg(test)]
 mod tests;
 
 pub use io::{
-    BankCounters, BankState, Estimate, HypothesisView, Read, ReadError, FREQ_MAX_KHZ, FREQ_MIN_KHZ,
+    BankCounters, BankState, Estimate, HypothesisView, ProbeRead, ReadError, FREQ_MAX_KHZ,
+    FREQ_MIN_KHZ,
 };
 pub use lost::NOISE_SCALE_MAX;
 pub use params::{BankError, BankParams, FilterKind, PhaseMode, MAX_WINDOW, PHASE_AUTO_READS};
 
 use super::linalg::Cov2;
-use super::{vmath, Ekf, Filter, FilterError, Lanes, MeasNoise, Observation, Ukf};
+use super::{Ekf, Filter, FilterError, MeasNoise, Observation, Ukf};
 use crate::model::{wrap_mod_pi, Model, ModelParams};
-use live::LiveSet;
-use lost::{chi2_quantile, NisRings, NOISE_SCALE_PRIOR_READS};
-use reseed::{GridTables, GRID, RESEED_CANDIDATES, SPAWN_EVERY_S};
-use slots::{bit_select, largest, Credit, Slots};
-use std::marker::PhantomData;
+use hypothesis::Hypothesis;
+use lost::{chi2_quantile, NOISE_SCALE_PRIOR_READS};
+use reseed::{GRID, RESEED_CANDIDATES, SPAWN_EVERY_S};
 
 /// Weight needed on hypotheses agreeing with the selected one's distance (with a passing
 /// innovation test) for `tracking`.
@@ -76,25 +72,14 @@ const CONF_TRACKING: f64 = 0.5;
 /// A re-seeded or spawned hypothesis is not selected before it has seen this many reads (one
 /// lucky read must not make the estimate jump).
 const PROBATION_READS: u32 = 3;
-/// The fast path steps every slot where it is ([`HypothesisBank::states`]) when at least this
-/// many eighths of them are live: a dead slot stepped costs a kernel lane (with AVX2 here, 60
-/// ns for the UKF, 22 for the EKF), a live one copied side by side and back under 10 ns.
-const DENSE_LIVE_EIGHTHS: usize = 7;
 
 /// The multi-hypothesis bank over filter type `F` (use [`Bank`] to pick at run time).
 #[derive(Debug, Clone)]
 pub struct HypothesisBank<F: Filter> {
     model: Model,
     params: BankParams,
-    slots: Slots,
-    /// Each slot's filter state [d, v] and P, lane i for slot i (live or not), side by side:
-    /// the fast path steps a bank whose slots are nearly all live here, in place
-    /// ([`DENSE_LIVE_EIGHTHS`]), instead of copying them into [`Self::lanes`] and back.
-    states: Lanes,
-    /// Which slots are live.
-    live: LiveSet,
-    /// Per slot (same index): the recent innovations for the window test.
-    rings: NisRings,
+    /// Slot i: its hypothesis, or `None` when free.
+    slots: Vec<Option<Hypothesis<F>>>,
     /// The R the filters use now: `noise_base` times the inferred `noise_scale`.
     noise: MeasNoise,
     /// The R of the parameters (`sigma_rssi_db`, `sigma_phase_deg`).
@@ -107,15 +92,11 @@ pub struct HypothesisBank<F: Filter> {
     phase_on: bool,
     /// Auto phase detection: still undecided, and the reads seen so far.
     phase_undecided: bool,
-    first_reads: Vec<Read>,
-    /// Recent reads (for re-seeding), a ring.
-    recent: Vec<Read>,
-    recent_next: usize,
-    recent_len: usize,
+    first_reads: Vec<ProbeRead>,
+    /// The last [`MAX_WINDOW`] reads (for re-seeding), oldest first.
+    recent: std::collections::VecDeque<ProbeRead>,
     /// Grid costs for re-seeding.
     grid_cost: Vec<f64>,
-    /// The model on the re-seeding grid, per channel.
-    grid_tables: GridTables,
     cands: Vec<f64>,
     selected: usize,
     lost: bool,
@@ -127,15 +108,6 @@ pub struct HypothesisBank<F: Filter> {
     chi2_bound: Vec<f64>,
     counters: BankCounters,
     last: Option<Estimate>,
-    /// The live hypotheses side by side for the fast path ([`Filter::step_lanes`]) when
-    /// fewer are live than [`DENSE_LIVE_EIGHTHS`].
-    lanes: Lanes,
-    /// Room for each slot's e^(w − w_max) ([`Self::estimate`]: the live ones, in slot order).
-    exps: Vec<f64>,
-    /// The filter the states are stepped with.
-    filter: PhantomData<F>,
-    /// [`DENSE_LIVE_EIGHTHS`] (tests set more than 8 to step copies only).
-    dense_eighths: usize,
 }
 
 /// The bank the daemon holds: MHUKF or MHEKF chosen by [`BankParams::kind`].
@@ -143,6 +115,16 @@ pub struct HypothesisBank<F: Filter> {
 pub enum Bank {
     Ukf(HypothesisBank<Ukf>),
     Ekf(HypothesisBank<Ekf>),
+}
+
+/// `$bank.$method(..)` on whichever filter the bank runs.
+macro_rules! each_kind {
+    ($bank:expr, $b:ident => $e:expr) => {
+        match $bank {
+            Bank::Ukf($b) => $e,
+            Bank::Ekf($b) => $e,
+        }
+    };
 }
 
 impl Bank {
@@ -154,72 +136,45 @@ impl Bank {
     }
 
     /// Feed one read; the estimate after it, or why it was refused (counted, bank unchanged).
-    pub fn step(&mut self, read: &Read) -> Result<Estimate, ReadError> {
-        match self {
-            Bank::Ukf(b) => b.step(read),
-            Bank::Ekf(b) => b.step(read),
-        }
+    pub fn step(&mut self, read: &ProbeRead) -> Result<Estimate, ReadError> {
+        each_kind!(self, b => b.step(read))
     }
 
     /// Back to the initial hypotheses (e.g. after the pair went stale).
     pub fn reset(&mut self) {
-        match self {
-            Bank::Ukf(b) => b.reset(),
-            Bank::Ekf(b) => b.reset(),
-        }
+        each_kind!(self, b => b.reset())
     }
 
     /// The slot with the largest weight now (offline selection: call after the last read).
     pub fn best_slot(&self) -> usize {
-        match self {
-            Bank::Ukf(b) => b.best_slot(),
-            Bank::Ekf(b) => b.best_slot(),
-        }
+        each_kind!(self, b => b.best_slot())
     }
 
     pub fn counters(&self) -> BankCounters {
-        match self {
-            Bank::Ukf(b) => b.counters(),
-            Bank::Ekf(b) => b.counters(),
-        }
+        each_kind!(self, b => b.counters())
     }
 
     pub fn last_estimate(&self) -> Option<Estimate> {
-        match self {
-            Bank::Ukf(b) => b.last,
-            Bank::Ekf(b) => b.last,
-        }
+        each_kind!(self, b => b.last)
     }
 
     /// Slot `i`, when live (see [`HypothesisBank::hypothesis`]).
     pub fn hypothesis(&self, i: usize) -> Option<HypothesisView> {
-        match self {
-            Bank::Ukf(b) => b.hypothesis(i),
-            Bank::Ekf(b) => b.hypothesis(i),
-        }
+        each_kind!(self, b => b.hypothesis(i))
     }
 
     pub fn params(&self) -> &BankParams {
-        match self {
-            Bank::Ukf(b) => b.params(),
-            Bank::Ekf(b) => b.params(),
-        }
+        each_kind!(self, b => b.params())
     }
 
     /// The inferred noise scale (RSSI, phase), see [`HypothesisBank::noise_scale`].
     pub fn noise_scale(&self) -> [f64; 2] {
-        match self {
-            Bank::Ukf(b) => b.noise_scale(),
-            Bank::Ekf(b) => b.noise_scale(),
-        }
+        each_kind!(self, b => b.noise_scale())
     }
 
     /// Whether the phase is being used (false once running phase-less).
     pub fn phase_used(&self) -> bool {
-        match self {
-            Bank::Ukf(b) => b.phase_on,
-            Bank::Ekf(b) => b.phase_on,
-        }
+        each_kind!(self, b => b.phase_on)
     }
 }
 
@@ -241,42 +196,25 @@ impl<F: Filter> HypothesisBank<F> {
             var_rssi: params.sigma_rssi_db.powi(2),
             var_phase: params.sigma_phase_deg.to_radians().powi(2),
         };
-        let n = params.hypotheses;
         let chi2_bound = (0..=2 * MAX_WINDOW)
-            .map(|k| {
-                if k == 0 {
-                    f64::INFINITY
-                } else {
-                    chi2_quantile(k as f64, params.lost_p)
-                }
+            .map(|k| match k {
+                0 => f64::INFINITY,
+                k => chi2_quantile(k as f64, params.lost_p),
             })
             .collect();
         let mut bank = HypothesisBank {
             model,
+            slots: vec![None; params.hypotheses],
             phase_on: params.phase != PhaseMode::Off,
             phase_undecided: params.phase == PhaseMode::Auto,
             first_reads: Vec::with_capacity(PHASE_AUTO_READS),
-            slots: Slots::new(n),
-            live: LiveSet::new(n),
-            rings: NisRings::new(n, params.lost_window),
             noise,
             noise_base: noise,
             noise_mean: [1.0; 2],
             noise_reads: NOISE_SCALE_PRIOR_READS,
             t_prev: None,
-            recent: vec![
-                Read {
-                    t_s: 0.0,
-                    rssi_dbm: 0.0,
-                    phase_deg: 0.0,
-                    freq_khz: 0
-                };
-                MAX_WINDOW
-            ],
-            recent_next: 0,
-            recent_len: 0,
+            recent: std::collections::VecDeque::with_capacity(MAX_WINDOW),
             grid_cost: vec![0.0; GRID],
-            grid_tables: GridTables::default(),
             cands: Vec::with_capacity(RESEED_CANDIDATES),
             selected: 0,
             lost: false,
@@ -285,11 +223,6 @@ impl<F: Filter> HypothesisBank<F> {
             chi2_bound,
             counters: BankCounters::default(),
             last: None,
-            states: Lanes::with_capacity(n),
-            lanes: Lanes::with_capacity(n),
-            exps: vec![0.0; n],
-            filter: PhantomData,
-            dense_eighths: DENSE_LIVE_EIGHTHS,
             params,
         };
         bank.reset();
@@ -313,22 +246,18 @@ impl<F: Filter> HypothesisBank<F> {
         let span = p.d_max_m - p.d_min_m;
         let sd0 = span / n as f64 / 6.0;
         let cov = Cov2::diag(sd0 * sd0, p.sigma_v0_mps * p.sigma_v0_mps);
-        self.states.clear();
-        for i in 0..n {
+        for (i, slot) in self.slots.iter_mut().enumerate() {
             // Centres of n equal segments of [d_min, d_max].
             let d = p.d_min_m + span * (i as f64 + 0.5) / n as f64;
-            self.states.push(i as u32, [d, 0.0], cov);
-            self.slots.start(i, 0.0, false, false);
+            *slot = Some(Hypothesis::new(F::init(d, 0.0, cov), 0.0, false, false));
         }
-        self.live.fill();
         self.t_prev = None;
         self.t_spawn = None;
         self.reads_since_reseed = 0;
         self.phase_on = p.phase != PhaseMode::Off;
         self.phase_undecided = p.phase == PhaseMode::Auto;
         self.first_reads.clear();
-        self.recent_len = 0;
-        self.recent_next = 0;
+        self.recent.clear();
         self.selected = 0;
         self.lost = false;
         self.last = None;
@@ -340,16 +269,14 @@ impl<F: Filter> HypothesisBank<F> {
     /// Slot `i`, when live (e.g. to record per-hypothesis trajectories for offline selection:
     /// a slot whose `age` restarted was re-seeded and begins a new trajectory).
     pub fn hypothesis(&self, i: usize) -> Option<HypothesisView> {
-        let s = &self.slots;
-        (i < s.len() && self.live.contains(i)).then(|| {
-            let ([d_m, v_mps], cov) = self.states.state(i);
-            HypothesisView {
-                d_m,
-                v_mps,
-                cov,
-                log_weight: s.w[i],
-                age: s.age[i],
-            }
+        let h = self.slots.get(i)?.as_ref()?;
+        let [d_m, v_mps] = h.filter.mean();
+        Some(HypothesisView {
+            d_m,
+            v_mps,
+            cov: h.filter.cov(),
+            log_weight: h.log_w,
+            age: h.age,
         })
     }
 
@@ -362,7 +289,26 @@ impl<F: Filter> HypothesisBank<F> {
         self.slots.is_empty()
     }
 
-    fn validate_read(read: &Read) -> Result<(), ReadError> {
+    /// The live hypotheses with their slots, in slot order.
+    fn live(&self) -> impl Iterator<Item = (usize, &Hypothesis<F>)> {
+        self.slots
+            .iter()
+            .enumerate()
+            .filter_map(|(i, s)| s.as_ref().map(|h| (i, h)))
+    }
+
+    fn live_count(&self) -> usize {
+        self.slots.iter().filter(|s| s.is_some()).count()
+    }
+
+    /// The selected hypothesis (always live between steps).
+    fn sel(&self) -> &Hypothesis<F> {
+        self.slots[self.selected]
+            .as_ref()
+            .expect("the selected slot is live")
+    }
+
+    fn validate_read(read: &ProbeRead) -> Result<(), ReadError> {
         if !read.t_s.is_finite() {
             return Err(ReadError::Time(read.t_s));
         }
@@ -380,7 +326,7 @@ impl<F: Filter> HypothesisBank<F> {
 
     /// Feed one read. Refused reads are counted and leave the bank unchanged. Δt is the time
     /// since the previous accepted read, clamped at 0 (times never go backwards).
-    pub fn step(&mut self, read: &Read) -> Result<Estimate, ReadError> {
+    pub fn step(&mut self, read: &ProbeRead) -> Result<Estimate, ReadError> {
         if let Err(e) = Self::validate_read(read) {
             self.counters.rejected += 1;
             return Err(e);
@@ -401,33 +347,34 @@ impl<F: Filter> HypothesisBank<F> {
                     .first_reads
                     .iter()
                     .any(|r| r.rssi_dbm != r0.rssi_dbm || r.freq_khz != r0.freq_khz);
+                self.phase_undecided = false;
                 if !others_vary {
                     // Nothing varied at all (a still target, a quiet reader, one channel): no
                     // evidence against the phase, which is consistent. Keep it.
-                    self.phase_undecided = false;
                     self.first_reads.clear();
                     return self.step_inner(read);
                 }
                 // A constant phase while RSSI or channel change: junk. Restart on RSSI alone
                 // and replay what we saw.
-                let mut buf = [*read; PHASE_AUTO_READS];
-                buf.copy_from_slice(&self.first_reads);
+                let seen = std::mem::take(&mut self.first_reads);
                 let counters = self.counters;
                 self.reset();
                 self.counters = counters;
                 self.phase_undecided = false;
                 self.phase_on = false;
-                let mut est = None;
-                for r in &buf {
-                    est = Some(self.step_inner(r));
+                let mut est = Err(ReadError::NoHypothesis);
+                for r in &seen {
+                    est = self.step_inner(r);
                 }
-                return est.expect("PHASE_AUTO_READS > 0");
+                self.first_reads = seen;
+                self.first_reads.clear();
+                return est;
             }
         }
         self.step_inner(read)
     }
 
-    fn step_inner(&mut self, read: &Read) -> Result<Estimate, ReadError> {
+    fn step_inner(&mut self, read: &ProbeRead) -> Result<Estimate, ReadError> {
         let dt = match self.t_prev {
             Some(t0) => (read.t_s - t0).max(0.0),
             None => 0.0,
@@ -439,15 +386,10 @@ impl<F: Filter> HypothesisBank<F> {
                 .phase_on
                 .then(|| wrap_mod_pi(read.phase_deg.to_radians())),
         };
-        let n_live = self.live.count();
-        let (any, wmax, dropped) = if self.steps_in_place(n_live) {
-            self.step_hypotheses::<true>(dt, q_vv, &obs, read.freq_khz, n_live)
-        } else {
-            self.step_hypotheses::<false>(dt, q_vv, &obs, read.freq_khz, n_live)
-        };
+        let (wmax, dropped) = self.step_hypotheses(dt, q_vv, &obs, read.freq_khz);
         self.t_prev = Some(read.t_s);
         self.push_recent(read);
-        if !any {
+        if wmax == f64::NEG_INFINITY {
             // Nothing survived: start again from the paper's seeding (this read is lost).
             let counters = self.counters;
             self.reset();
@@ -460,12 +402,10 @@ impl<F: Filter> HypothesisBank<F> {
         self.merge_duplicates();
 
         // Windowed normalised-innovation test on the selected hypothesis.
-        let window_ok = self.window_ok(self.selected);
         let was_lost = self.lost;
-        self.lost = match window_ok {
-            Some(ok) => !ok,
-            None => self.lost,
-        };
+        if let Some(ok) = self.window_ok(self.selected) {
+            self.lost = !ok;
+        }
         if self.lost && !was_lost {
             self.counters.lost += 1;
         }
@@ -474,10 +414,12 @@ impl<F: Filter> HypothesisBank<F> {
         // when most slots have been dropped.
         self.reads_since_reseed = self.reads_since_reseed.saturating_add(1);
         let retry = self.reads_since_reseed as usize >= self.params.lost_window;
-        if (self.lost && (!was_lost || retry)) || (dropped && self.live() < self.slots.len() / 4) {
+        if (self.lost && (!was_lost || retry))
+            || (dropped && self.live_count() < self.slots.len() / 4)
+        {
             self.reseed();
         }
-        if !self.lost && self.slots.age[self.selected] >= PROBATION_READS {
+        if !self.lost && self.sel().age >= PROBATION_READS {
             let due = self.t_spawn.map_or(true, |t| read.t_s - t >= SPAWN_EVERY_S);
             if due {
                 self.spawn();
@@ -487,165 +429,80 @@ impl<F: Filter> HypothesisBank<F> {
         Ok(self.estimate(read.t_s))
     }
 
-    /// Steps every live hypothesis (eqs. 12/20 for the weights): all at once on the fast path,
-    /// the lanes it leaves (repairs, errors, the model's floor) by the reference filter, one by
-    /// one. `IN_PLACE` (nearly every slot live, [`Self::steps_in_place`]): the fast path steps
-    /// every slot where it is, the few dead ones with them (their results are not looked at);
-    /// else the live ones are copied side by side and back. One loop per path (the all-live
-    /// step measured 3 % faster than with one loop serving both; benches/PERFORMANCE.md,
-    /// fourteenth round). Whether any survived, the largest weight, and whether any was
-    /// dropped.
-    fn step_hypotheses<const IN_PLACE: bool>(
+    /// Steps every live hypothesis and credits its innovation to its weight (eqs. 12/20); drops
+    /// those whose filter failed or that left the physical range. The largest weight left (−∞
+    /// if none) and whether any was dropped.
+    fn step_hypotheses(
         &mut self,
         dt: f64,
         q_vv: f64,
         obs: &Observation,
         freq_khz: u32,
-        n_live: usize,
-    ) -> (bool, f64, bool) {
+    ) -> (f64, bool) {
         let ch = self.model.channel(freq_khz);
         let (floor, ceiling) = (self.params.d_floor_m, self.params.d_ceiling_m);
+        // A P_dd beyond the physical range squared knows nothing any more.
         let span2 = (ceiling - floor).powi(2);
-        if IN_PLACE {
-            F::step_lanes(&mut self.states, dt, q_vv, obs, &ch, &self.noise);
-        } else {
-            let lanes = &mut self.lanes;
-            lanes.clear();
-            for i in self.live.iter() {
-                let (mean, p) = self.states.state(i);
-                lanes.push(i as u32, mean, p);
-            }
-            F::step_lanes(lanes, dt, q_vv, obs, &ch, &self.noise);
-        }
-        // The copied lanes' new states back into their slots, so that the pass below reads
-        // every state from `states`, on either path.
-        if !IN_PLACE {
-            for j in 0..n_live {
-                if self.lanes.done(j).is_some() {
-                    let (mean, p) = self.lanes.state(j);
-                    self.states.set_state(self.lanes.tag(j) as usize, mean, p);
-                }
-            }
-        }
-        let n_stepped = if IN_PLACE { self.slots.len() } else { n_live };
-        let dim = if obs.phase_rad.is_some() { 2 } else { 1 };
-        self.rings.begin_step(dim);
-        let mut credit = Credit {
-            slots: self.slots.credited_fields(),
-            live: &mut self.live,
-            rings: &mut self.rings,
-            counters: &mut self.counters,
-            floor,
-            ceiling,
-            span2,
-            dim,
-            any: false,
-            wmax: f64::NEG_INFINITY,
-            dropped: false,
-        };
-        // The lanes the fast path handled. Through slices ([`Lanes::view`]): read through the
-        // structs, every lane loaded their fields again after the slot's writes.
-        let stepped = if IN_PLACE {
-            self.states.view()
-        } else {
-            self.lanes.view()
-        };
-        let states = self.states.view();
-        let mut deferred = false;
-        if IN_PLACE {
-            deferred = credit.take_dense(stepped, self.states.width());
-        } else {
-            for j in 0..n_stepped {
-                let i = stepped.tag[j] as usize;
-                if !stepped.done[j] {
-                    deferred = true;
-                    continue;
-                }
-                credit.take(i, stepped.innovation(j), states.d[i], states.pdd[i]);
-            }
-        }
-        // Then those it left (repairs, errors, the model's floor), by the reference filter, one
-        // by one. Each slot's bookkeeping is its own, so doing these last changes nothing. (Kept
-        // apart, the fast path's innovations never pass through the reference's `Result`: merged
-        // with it, they went through a stack slot read back at other widths than it was
-        // written, a store-forwarding miss per lane; benches/PERFORMANCE.md, twelfth round.)
-        if deferred {
-            for j in 0..n_stepped {
-                let (i, done) = if IN_PLACE {
-                    if !credit.live.contains(j) {
-                        continue;
-                    }
-                    (j, self.states.done(j).is_some())
-                } else {
-                    (self.lanes.tag(j) as usize, self.lanes.done(j).is_some())
-                };
-                if done {
-                    continue;
-                }
-                let ([d, v], p) = self.states.state(i);
-                let mut f = F::init(d, v, p);
-                match f.step(dt, q_vv, obs, &ch, &self.noise) {
-                    Ok(inn) => {
-                        self.states.set_state(i, f.mean(), f.cov());
-                        let [d, _] = f.mean();
-                        credit.take(i, inn, d, f.cov().dd);
-                    }
-                    Err(FilterError::NotPositiveDefinite)
-                    | Err(FilterError::NonFinite)
-                    | Err(FilterError::SingularInnovation) => {
-                        credit.live.set(i, false);
-                        credit.counters.filter_errors += 1;
-                        credit.dropped = true;
+        let (mut wmax, mut dropped) = (f64::NEG_INFINITY, false);
+        for slot in self.slots.iter_mut() {
+            let Some(h) = slot else { continue };
+            match h.filter.step(dt, q_vv, obs, &ch, &self.noise) {
+                Ok(inn) => {
+                    let d = h.d_m();
+                    if d < floor || d > ceiling || h.filter.cov().dd > span2 {
+                        *slot = None;
+                        self.counters.out_of_range += 1;
+                        dropped = true;
+                    } else {
+                        h.credit(&inn);
+                        wmax = wmax.max(h.log_w);
                     }
                 }
+                Err(
+                    FilterError::NotPositiveDefinite
+                    | FilterError::NonFinite
+                    | FilterError::SingularInnovation,
+                ) => {
+                    *slot = None;
+                    self.counters.filter_errors += 1;
+                    dropped = true;
+                }
             }
         }
-        (credit.any, credit.wmax, credit.dropped)
-    }
-
-    fn live(&self) -> usize {
-        self.live.count()
-    }
-
-    /// Whether a step with `n_live` slots live runs the fast path on [`Self::states`] in place
-    /// ([`DENSE_LIVE_EIGHTHS`]).
-    fn steps_in_place(&self, n_live: usize) -> bool {
-        n_live * 8 >= self.slots.len() * self.dense_eighths
+        (wmax, dropped)
     }
 
     /// Weight (relative to the largest, unnormalised) of the live hypotheses that put the
     /// distance where the selected one does, within 2σ of the two together: a "motion changed"
     /// sibling that shares the weight at a turn does not make the distance any less certain.
-    /// `exps`: each live slot's e^(w − w_max), in slot order ([`Self::estimate`]).
-    fn agreement(&self, d_m: f64, var_dd: f64, exps: &[f64]) -> f64 {
-        let states = self.states.view();
-        // Four running sums as in `sum_in_four`, and +0 added for a slot outside: the sums
-        // start at +0 and the weights are not negative, so adding +0 changes no bit.
-        let mut s = [0.0; 4];
-        for (k, (i, &e)) in self.live.iter().zip(exps).enumerate() {
-            let dd = states.d[i] - d_m;
-            let inside = dd * dd <= 4.0 * (var_dd + states.pdd[i]).max(0.0);
-            s[k % 4] += if inside { e } else { 0.0 };
-        }
-        (s[0] + s[1]) + (s[2] + s[3])
+    fn agreement(&self, d_m: f64, var_dd: f64, wmax: f64) -> f64 {
+        self.live()
+            .filter(|(_, h)| {
+                let dd = h.d_m() - d_m;
+                dd * dd <= 4.0 * (var_dd + h.filter.cov().dd).max(0.0)
+            })
+            .map(|(_, h)| (h.log_w - wmax).exp())
+            .sum()
     }
 
     fn estimate(&mut self, t_s: f64) -> Estimate {
-        let sel = self.selected;
-        // The live slots' weights side by side, then relative to the largest: after a
-        // re-seeding every weight can sit at the floor (-1000 nats), where exp() underflows to
-        // 0 and 0/0 made `conf` NaN. Their e^(w − w_max) in one loop the compiler vectorises
-        // (`exp_weight`, in the AVX2 build where the CPU has it), then the sum in slot order.
-        let mut buf = std::mem::take(&mut self.exps);
-        let (hyps, wmax, total) =
-            slots::live_weights(&self.live, &self.slots.w, &mut buf, self.states.width());
-        let exps = &buf[..hyps];
-        let ([d, v], p) = self.states.state(sel);
-        let conf = (vmath::exp_weight(self.slots.w[sel] - wmax) / total).clamp(0.0, 1.0);
+        // Relative to the largest: after a re-seeding every weight can sit at the floor
+        // (−1000 nats), where exp() underflows to 0 and 0/0 would make `conf` NaN.
+        let wmax = self
+            .live()
+            .map(|(_, h)| h.log_w)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let (hyps, total) = self.live().fold((0, 0.0), |(n, s), (_, h)| {
+            (n + 1, s + (h.log_w - wmax).exp())
+        });
+        let sel = self.sel();
+        let [d, v] = sel.filter.mean();
+        let p = sel.filter.cov();
+        let conf = ((sel.log_w - wmax).exp() / total).clamp(0.0, 1.0);
         let state = if self.lost {
             BankState::Lost
-        } else if self.window_ok(sel) == Some(true)
-            && (conf >= CONF_TRACKING || self.agreement(d, p.dd, exps) >= CONF_TRACKING * total)
+        } else if self.window_ok(self.selected) == Some(true)
+            && (conf >= CONF_TRACKING || self.agreement(d, p.dd, wmax) >= CONF_TRACKING * total)
         {
             BankState::Tracking
         } else {
@@ -658,13 +515,12 @@ impl<F: Filter> HypothesisBank<F> {
             v_mps: v,
             v_sd_mps: p.vv.max(0.0).sqrt(),
             state,
-            hyp: sel as u32,
+            hyp: self.selected as u32,
             hyps: hyps as u32,
             conf,
             phase_used: self.phase_on,
         };
         self.last = Some(e);
-        self.exps = buf;
         e
     }
 }

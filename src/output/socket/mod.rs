@@ -313,11 +313,6 @@ impl Server {
         }
     }
 
-    /// The functions publishing a line runs through ([`crate::prefetch::HotCode`]).
-    pub fn hot_functions(out: &mut Vec<usize>) {
-        out.push(Server::publish as fn(&Server, &Object) as usize);
-    }
-
     /// Whether some client asks for `READ` objects now, to ask before making one: every tag
     /// read would otherwise cost a `READ` object (its EPC in hex, its time) nobody reads.
     pub fn reads_wanted(&self) -> ReadsWanted {
