@@ -373,10 +373,7 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
     let stdout_reads = args.reads || cfg.output.reads;
     let mut out = StdoutWriter::stdout(format, stdout_reads);
     let mut stdout_failed = false;
-    let notifier = Notifier::from_env().unwrap_or_else(|e| {
-        tracing::warn!("NOTIFY_SOCKET: {e}");
-        Notifier::none()
-    });
+    let notifier = Notifier::from_env();
     let connector = SerialConnector {
         path: cfg.serial.port.clone(),
         baud: cfg.serial.baud,

@@ -219,10 +219,7 @@ fn activated_child() {
         )
         .expect("activation environment")
         .expect("socket-activated");
-        m6e_track::systemd::Notifier::from_env()
-            .unwrap()
-            .ready()
-            .unwrap();
+        m6e_track::systemd::Notifier::from_env().ready().unwrap();
         let start = Instant::now();
         while server.clients() == 0 {
             assert!(start.elapsed() < Duration::from_secs(20), "no client came");

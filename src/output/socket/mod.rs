@@ -204,15 +204,16 @@ impl Server {
     /// The listener systemd passed under `name` ([`FD_NAME`] for our socket unit); `Ok(None)`
     /// when the process was not socket-activated. A single unnamed descriptor is accepted too.
     pub fn from_systemd(name: &str, opts: ServerOptions) -> Result<Option<Server>, SocketError> {
-        let fds = crate::systemd::listen_fds_from_env().map_err(SocketError::Activation)?;
+        let fds = crate::systemd::listen_fds()
+            .map_err(|e| SocketError::Activation(format!("LISTEN_FDS: {e}")))?;
         if fds.is_empty() {
             return Ok(None);
         }
-        let fd = match fds.iter().find(|f| f.name.as_deref() == Some(name)) {
-            Some(f) => f.fd,
-            None if fds.len() == 1 && fds[0].name.is_none() => fds[0].fd,
+        let fd = match fds.iter().find(|(_, n)| n == name) {
+            Some(&(fd, _)) => fd,
+            None if fds.len() == 1 && fds[0].1 == "unknown" => fds[0].0,
             None => {
-                let names: Vec<_> = fds.iter().filter_map(|f| f.name.clone()).collect();
+                let names: Vec<_> = fds.iter().map(|(_, n)| n.clone()).collect();
                 return Err(SocketError::Activation(format!(
                     "no descriptor named {name:?} (passed: {names:?}); set FileDescriptorName={name}"
                 )));
@@ -413,9 +414,6 @@ fn listener_from_fd(fd: RawFd) -> Result<std::os::unix::net::UnixListener, Socke
         return Err(SocketError::Activation(format!(
             "descriptor {fd} is not a socket"
         )));
-    }
-    unsafe {
-        libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC);
     }
     // SAFETY: the service manager passed us this descriptor to own (sd_listen_fds(3)), and it
     // is taken once: the environment names it only for this process.
