@@ -26,7 +26,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use m6e_track::reads::Epc;
+use m6e_track::mercury::Epc;
 use m6e_track::sim::fake_module::{FakeModule, FakeOptions};
 use m6e_track::sim::fake_pty::FakePty;
 use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};

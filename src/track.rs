@@ -16,7 +16,8 @@ use crate::config::{self, PairConfig};
 use crate::filter::bank::{self, Bank, BankError, BankParams, BankState, Estimate, PhaseMode};
 use crate::model::{Model, ModelError, ModelParams};
 use crate::output::objects::{self, Dist, Object, TrackState};
-use crate::reads::{Epc, TagRead};
+use crate::mercury::Epc;
+use crate::reads::TagRead;
 
 /// Everything one pair needs: who it is, and its model and filter parameters.
 #[derive(Debug, Clone, PartialEq)]

@@ -15,7 +15,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use m6e_track::mercury::commands::Command as Cmd;
-use m6e_track::reads::Epc;
+use m6e_track::mercury::Epc;
 use m6e_track::sim::fake_module::{FakeModule, FakeOptions, FakeStart};
 use m6e_track::sim::fake_pty::FakePty;
 use serde_json::Value;

@@ -14,7 +14,7 @@ use m6e_track::daemon::{run_live, DaemonError, LiveOptions, LiveSummary};
 use m6e_track::mercury::commands::Command;
 use m6e_track::output::objects::Object;
 use m6e_track::reader::DriverOptions;
-use m6e_track::reads::Epc;
+use m6e_track::mercury::Epc;
 use m6e_track::sim::fake_module::{
     FakeConnector, FakeLog, FakeModel, FakeModule, FakeOptions, FakeStart,
 };

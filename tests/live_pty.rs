@@ -14,7 +14,7 @@ use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 
 use m6e_track::mercury::commands::Command as Cmd;
-use m6e_track::reads::Epc;
+use m6e_track::mercury::Epc;
 use m6e_track::sim::fake_module::{FakeModule, FakeOptions};
 use tokio_serial::{SerialPort, SerialStream};
 

@@ -11,7 +11,7 @@ use m6e_track::mercury::status::Status;
 use m6e_track::mercury::stream::{EndOfCycle, StatsEntry, StatsReport, StreamMessage, StreamedTag};
 use m6e_track::mercury::tag::{EmbeddedData, TagRecord, DATA_FAILED};
 use m6e_track::mercury::Decoder;
-use m6e_track::reads::Epc;
+use m6e_track::mercury::Epc;
 use proptest::collection::vec;
 use proptest::prelude::*;
 

@@ -12,7 +12,7 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use m6e_track::reads::Epc;
+use m6e_track::mercury::Epc;
 use m6e_track::sim::fake_module::{FakeModule, FakeOptions};
 use m6e_track::sim::fake_pty::FakePty;
 

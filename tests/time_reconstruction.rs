@@ -7,7 +7,8 @@ use m6e_track::mercury::responses::{ResponseData, TagBuffer};
 use m6e_track::mercury::status::Status;
 use m6e_track::mercury::stream::{EndOfCycle, StreamMessage, StreamedTag};
 use m6e_track::mercury::tag::TagRecord;
-use m6e_track::reads::{Epc, ReadEvent, ReadPipeline, ReadSource, TagRead};
+use m6e_track::mercury::Epc;
+use m6e_track::reads::{ReadEvent, ReadPipeline, ReadSource, TagRead};
 
 fn epc() -> Epc {
     "E200206490090045180059A4".parse().unwrap()

@@ -19,7 +19,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
-use crate::reads::Epc;
+use crate::mercury::Epc;
 
 pub use error::{ConfigError, Problem};
 pub use load::{load, load_from, HeaderConfig, Loaded, Source, SYSTEM_PATH};

@@ -10,6 +10,7 @@
 //! | [`status`]   | status words with names (7), [`status::DeviceError`]                 |
 //! | [`commands`] | typed requests (4, 5, 8): [`commands::Command`]                      |
 //! | [`responses`]| typed reply payloads, parse and encode                               |
+//! | [`epc`]      | the tag identifier [`Epc`], parsed from and shown as hex             |
 //! | [`tag`]      | the tag record (6): [`tag::TagRecord`]                               |
 //! | [`stream`]   | streamed messages (5): [`stream::StreamMessage`]                     |
 //!
@@ -52,6 +53,7 @@
 pub mod commands;
 pub mod crc;
 pub mod decoder;
+pub mod epc;
 pub mod frame;
 pub mod opcode;
 pub mod responses;
@@ -61,6 +63,7 @@ pub mod tag;
 
 pub use commands::Command;
 pub use decoder::{Decoder, DecoderStats};
+pub use epc::Epc;
 pub use frame::{encode_command, encode_response, Direction, Frame, FrameError};
 pub use status::{DeviceError, Status};
 pub use stream::StreamMessage;

@@ -6,7 +6,7 @@
 //! the EPC, and the 2-byte tag CRC (as received; the API does not check it, the reads stage
 //! does: [`TagRecord::tag_crc_matches`], so garbage that passed the frame CRC is not a read).
 
-use crate::reads::{Epc, EPC_MAX_BYTES};
+use crate::mercury::epc::{Epc, EPC_MAX_BYTES};
 
 /// Metadata flag bits (mercury.md 6.1, API `tmr_tag_data.h`).
 pub mod flags {

@@ -408,7 +408,8 @@ fn civil_from_days(z: i64) -> (i64, u32, u32) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::reads::{Epc, ReadSource};
+    use crate::mercury::Epc;
+    use crate::reads::ReadSource;
 
     fn any_f64() -> impl proptest::strategy::Strategy<Value = f64> {
         use proptest::prelude::*;

@@ -37,7 +37,7 @@ use crate::mercury::stream::{EndOfCycle, StreamMessage, StreamedTag};
 use crate::mercury::tag::TagRecord;
 use crate::model::{Model, ModelParams};
 use crate::reader::{Connect, Port, TransportError};
-use crate::reads::Epc;
+use crate::mercury::Epc;
 use crate::sim::measure::{quantize_phase_deg, quantize_rssi_dbm};
 use crate::sim::rng::{SimRng, Stream};
 use crate::sim::trajectory::Trajectory;

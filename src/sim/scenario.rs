@@ -3,7 +3,7 @@
 //! (Sec. IV-E, IV-F, V-A, V-B) at realistic streaming rates and real motion speeds.
 
 use crate::model::ModelParams;
-use crate::reads::Epc;
+use crate::mercury::Epc;
 use crate::sim::trajectory::{Trajectory, TrajectoryError};
 
 /// One probe/target pair: the probe is read at the pair's antenna, its RSSI and phase follow the

@@ -13,7 +13,7 @@ use crate::mercury::responses::{ResponseData, VersionInfo};
 use crate::mercury::stream::{StreamMessage, StreamedTag};
 use crate::mercury::tag::TagRecord;
 use crate::model::ModelError;
-use crate::reads::Epc;
+use crate::mercury::Epc;
 use crate::sim::corrupt::{corrupt, CorruptionCounts};
 use crate::sim::link::{Link, Record};
 use crate::sim::measure::Measurer;

@@ -2,7 +2,7 @@
 
 use m6e_track::mercury::stream::{StreamedTag, OPTION_METADATA};
 use m6e_track::mercury::tag::TagRecord;
-use m6e_track::reads::Epc;
+use m6e_track::mercury::Epc;
 
 /// A streamed tag read of EPC E28011700000020A0B0C0D01 (-50 dBm, 867.5 MHz), its tag CRC right.
 pub fn tag_frame() -> Vec<u8> {
