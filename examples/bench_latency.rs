@@ -38,8 +38,8 @@ use std::sync::{Arc, Mutex};
 use std::task::{Context, Poll};
 use std::time::{Duration, Instant};
 
-use m6e_track::mercury::{Decoder, StreamMessage};
 use m6e_track::mercury::Epc;
+use m6e_track::mercury::{Decoder, StreamMessage};
 use m6e_track::sim::fake_module::{FakeModule, FakeOptions};
 use m6e_track::sim::trajectory::Trajectory;
 use std::os::fd::OwnedFd;

@@ -20,13 +20,13 @@ use tokio::time::Instant;
 use tokio::sync::watch;
 
 use crate::config::{self, Config, ConfigError, Format};
-use crate::output::objects::Object;
+use crate::output::objects::{Device, Object};
 use crate::output::socket::{ReadsWanted, Server, ServerOptions, SocketError, FD_NAME};
 use crate::output::stdout::StdoutWriter;
 use crate::pipeline::{Pipeline, PipelineCounters};
 use crate::reader::{
-    Clock, Connect, Driver, DriverOptions, DriverSummary, EventSink, ReaderError, ReaderEvent,
-    Recorder, SerialConnector, StartPlan, Tap,
+    Clock, Connect, DeviceInfo, Driver, DriverOptions, DriverSummary, EventSink, ReaderError,
+    ReaderEvent, Recorder, SerialConnector, StartPlan, Tap,
 };
 use crate::systemd::Notifier;
 use crate::track::{PairSummary, TrackCounters, Tracker};
@@ -233,7 +233,7 @@ impl Live<'_> {
                 self.pipeline.on_event(&e, &mut |o| emit(o));
             }
             ReaderEvent::Attached(d) => {
-                (self.emit)(&Object::Device(d.device_object(true)));
+                (self.emit)(&Object::Device(device_object(&d, true)));
                 self.state = format!(
                     "streaming from {} ({} {})",
                     d.path,
@@ -244,7 +244,7 @@ impl Live<'_> {
                 let _ = self.notifier.status(&self.state);
             }
             ReaderEvent::Lost { device, reason, .. } => {
-                (self.emit)(&Object::Device(device.device_object(false)));
+                (self.emit)(&Object::Device(device_object(&device, false)));
                 self.state = format!("reader lost: {reason}; reconnecting");
                 let _ = self.notifier.status(&self.state);
             }
@@ -263,6 +263,16 @@ impl Live<'_> {
             self.ready = true;
             let _ = self.notifier.ready();
         }
+    }
+}
+
+/// The `DEVICE` object of the module the driver streams (or streamed) from.
+fn device_object(d: &DeviceInfo, activated: bool) -> Device {
+    Device {
+        path: d.path.clone(),
+        activated,
+        model: Some(d.version.model().name().to_string()),
+        firmware: Some(d.version.firmware_string()),
     }
 }
 

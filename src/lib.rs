@@ -30,6 +30,7 @@ pub mod plot;
 pub mod reader;
 pub mod reads;
 pub mod replay;
+pub mod series;
 pub mod sim;
 pub mod systemd;
 pub mod track;

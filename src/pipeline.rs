@@ -8,7 +8,7 @@ use crate::mercury::responses::VersionInfo;
 use crate::mercury::status::Status as StatusWord;
 use crate::output::objects::{self, Object, Read};
 use crate::reads::{ReadEvent, TagRead};
-use crate::track::{TrackCounters, TrackEvent, Tracker};
+use crate::track::{track_state, TrackCounters, TrackEvent, Tracker};
 
 /// What the pipeline counted, beside the tracker's own counters.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -166,12 +166,83 @@ impl Pipeline {
                 TrackEvent::Dist { .. } => self.counters.dists += 1,
                 TrackEvent::Pair { .. } => self.counters.pair_objects += 1,
             }
-            self.tracker
-                .write_object(&e, self.started_unix_us, &mut self.object);
+            write_track_object(&self.tracker, &e, self.started_unix_us, &mut self.object);
             out(&self.object);
         }
         self.scratch = std::mem::take(events);
     }
+}
+
+/// The output object of a tracker event; `started_unix_us` is the wall clock at `t = 0`, if
+/// known.
+pub fn track_object(tracker: &Tracker, event: &TrackEvent, started_unix_us: Option<i64>) -> Object {
+    let mut object = Object::Dist(objects::Dist::blank());
+    write_track_object(tracker, event, started_unix_us, &mut object);
+    object
+}
+
+/// [`track_object`] into `slot`. A `DIST` written over a `DIST` keeps its strings' buffers (the
+/// pair's name, the time), so that the read path allocates nothing.
+pub fn write_track_object(
+    tracker: &Tracker,
+    event: &TrackEvent,
+    started_unix_us: Option<i64>,
+    slot: &mut Object,
+) {
+    match event {
+        TrackEvent::Dist {
+            pair,
+            t_us,
+            read,
+            estimate: e,
+        } => {
+            if !matches!(slot, Object::Dist(_)) {
+                *slot = Object::Dist(objects::Dist::blank());
+            }
+            let Object::Dist(d) = slot else {
+                unreachable!("made a DIST above")
+            };
+            d.pair.clear();
+            d.pair.push_str(tracker.pair_name(*pair));
+            match started_unix_us {
+                Some(s) => {
+                    objects::write_rfc3339_micros(s, *t_us, d.time.get_or_insert_with(String::new))
+                }
+                None => d.time = None,
+            }
+            d.t = objects::seconds(*t_us);
+            d.d = round6(e.d_m);
+            d.d_sd = round6(e.d_sd_m);
+            d.v = round6(e.v_mps);
+            d.v_sd = round6(e.v_sd_mps);
+            d.state = track_state(e.state);
+            d.hyp = e.hyp;
+            d.hyps = e.hyps;
+            d.conf = round6(e.conf);
+            d.rssi = i32::from(read.rssi_dbm);
+            d.phase = i32::from(read.phase_deg);
+            d.freq = read.freq_khz;
+            d.ant = read.antenna;
+        }
+        TrackEvent::Pair {
+            pair,
+            t_us,
+            state,
+            reason,
+        } => {
+            *slot = Object::Pair(objects::Pair {
+                pair: tracker.pair_name(*pair).to_string(),
+                t: objects::seconds(*t_us),
+                state: *state,
+                reason: reason.clone(),
+            })
+        }
+    }
+}
+
+/// Micrometres and micro-units are far below what the estimate knows; keep the JSON short.
+fn round6(x: f64) -> f64 {
+    (x * 1e6).round() / 1e6
 }
 
 /// The `STATUS` object saying the pairs run on RSSI alone. A host-side condition, not a status
@@ -421,5 +492,48 @@ mod tests {
         assert_eq!(codes, [(1.0, 0x0504), (4.0, 0x0505), (6.0, 0x0504)]);
         assert_eq!(p.counters().status_objects, 3);
         assert_eq!(p.counters().status_repeats, 2);
+    }
+
+    #[test]
+    fn a_dist_object_carries_the_pair_the_read_and_the_estimate() {
+        let mut p = pipeline();
+        p.started_unix_us = Some(0);
+        let model = crate::model::Model::new(crate::model::ModelParams::default()).unwrap();
+        let z = model.predict(0.1, 867_500);
+        let read = TagRead {
+            t_us: 1_500_000,
+            epc: "E28011700000020A0B0C0D01".parse().unwrap(),
+            antenna: 1,
+            antenna_byte: 0x11,
+            rssi_dbm: z.rssi_dbm.round() as i8,
+            phase_deg: (z.phase_rad.to_degrees().round() as u16) % 180,
+            freq_khz: 867_500,
+            timestamp_ms: 0,
+            source: crate::reads::ReadSource::Stream,
+        };
+        let out = run(&mut p, &[ReadEvent::Read(read)]);
+        let dist = out
+            .iter()
+            .find(|o| matches!(o, Object::Dist(_)))
+            .expect("a DIST");
+        let json = dist.to_json();
+        assert!(json.starts_with(
+            r#"{"class":"DIST","pair":"gripper","t":1.5,"time":"1970-01-01T00:00:01.500000Z","d":"#
+        ), "{json}");
+        for key in [
+            "\"d_sd\":",
+            "\"v\":",
+            "\"v_sd\":",
+            "\"state\":",
+            "\"hyp\":",
+            "\"hyps\":",
+            "\"conf\":",
+            &format!("\"rssi\":{}", read.rssi_dbm),
+            &format!("\"phase\":{}", read.phase_deg),
+            "\"freq\":867500",
+            "\"ant\":1",
+        ] {
+            assert!(json.contains(key), "{key} missing in {json}");
+        }
     }
 }

@@ -2,7 +2,7 @@
 //!
 //! - socket activation: the listeners passed with `LISTEN_FDS` / `LISTEN_FDNAMES`
 //!   (sd_listen_fds(3)); the server takes its own by name
-//!   ([`crate::output::socket::Server::from_systemd`]);
+//!   (the socket server's `Server::from_systemd`);
 //! - notification: `READY=1`, `STATUS=...`, `WATCHDOG=1`, `STOPPING=1` to `$NOTIFY_SOCKET`
 //!   (sd_notify(3)), and the watchdog interval from `WATCHDOG_USEC`. The daemon pings from
 //!   the same event loop that runs the reader and the pipeline, so a stuck loop stops the pings.
@@ -23,8 +23,7 @@ pub fn listen_fds() -> io::Result<Vec<(RawFd, String)>> {
 /// (`WATCHDOG_USEC`, and `WATCHDOG_PID` if set). Ping at half of it.
 pub fn watchdog_interval() -> Option<Duration> {
     let mut usec = 0;
-    (sd_notify::watchdog_enabled(false, &mut usec) && usec > 0)
-        .then(|| Duration::from_micros(usec))
+    (sd_notify::watchdog_enabled(false, &mut usec) && usec > 0).then(|| Duration::from_micros(usec))
 }
 
 /// Sends sd_notify(3) messages; does nothing when not run by a service manager.

@@ -14,9 +14,8 @@
 
 use crate::config::{self, PairConfig};
 use crate::filter::bank::{self, Bank, BankError, BankParams, BankState, Estimate, PhaseMode};
-use crate::model::{Model, ModelError, ModelParams};
-use crate::output::objects::{self, Dist, Object, TrackState};
 use crate::mercury::Epc;
+use crate::model::{Model, ModelError, ModelParams};
 use crate::reads::TagRead;
 
 /// Everything one pair needs: who it is, and its model and filter parameters.
@@ -125,6 +124,19 @@ pub struct PairSummary {
     pub resets: u64,
     pub last: Option<Estimate>,
     pub phase_used: bool,
+}
+
+/// A pair's tracking state (the `state` of `DIST` and `PAIR` objects).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TrackState {
+    /// No hypothesis yet clearly best.
+    Converging,
+    Tracking,
+    /// The selected hypothesis no longer explains the reads; the bank is recovering.
+    Lost,
+    /// No probe read for `stale_after_s` (PAIR objects only).
+    Stale,
 }
 
 /// What the tracker tells the outputs.
@@ -419,86 +431,15 @@ impl Tracker {
             }
         }
     }
-
-    /// The output object of an event; `started_unix_us` is the wall clock at `t = 0`, if known.
-    pub fn to_object(&self, event: &TrackEvent, started_unix_us: Option<i64>) -> Object {
-        let mut object = Object::Dist(Dist::blank());
-        self.write_object(event, started_unix_us, &mut object);
-        object
-    }
-
-    /// [`Tracker::to_object`] into `slot`. A `DIST` written over a `DIST` keeps its strings'
-    /// buffers (the pair's name, the time), so that the read path allocates nothing.
-    pub fn write_object(
-        &self,
-        event: &TrackEvent,
-        started_unix_us: Option<i64>,
-        slot: &mut Object,
-    ) {
-        match event {
-            TrackEvent::Dist {
-                pair,
-                t_us,
-                read,
-                estimate: e,
-            } => {
-                if !matches!(slot, Object::Dist(_)) {
-                    *slot = Object::Dist(Dist::blank());
-                }
-                let Object::Dist(d) = slot else {
-                    unreachable!("made a DIST above")
-                };
-                d.pair.clone_from(&self.pairs[*pair].spec.name);
-                match started_unix_us {
-                    Some(s) => objects::write_rfc3339_micros(
-                        s,
-                        *t_us,
-                        d.time.get_or_insert_with(String::new),
-                    ),
-                    None => d.time = None,
-                }
-                d.t = objects::seconds(*t_us);
-                d.d = round6(e.d_m);
-                d.d_sd = round6(e.d_sd_m);
-                d.v = round6(e.v_mps);
-                d.v_sd = round6(e.v_sd_mps);
-                d.state = track_state(e.state);
-                d.hyp = e.hyp;
-                d.hyps = e.hyps;
-                d.conf = round6(e.conf);
-                d.rssi = i32::from(read.rssi_dbm);
-                d.phase = i32::from(read.phase_deg);
-                d.freq = read.freq_khz;
-                d.ant = read.antenna;
-            }
-            TrackEvent::Pair {
-                pair,
-                t_us,
-                state,
-                reason,
-            } => {
-                *slot = Object::Pair(objects::Pair {
-                    pair: self.pairs[*pair].spec.name.clone(),
-                    t: objects::seconds(*t_us),
-                    state: *state,
-                    reason: reason.clone(),
-                })
-            }
-        }
-    }
 }
 
-fn track_state(s: BankState) -> TrackState {
+/// The pair's state as the bank reports it.
+pub fn track_state(s: BankState) -> TrackState {
     match s {
         BankState::Converging => TrackState::Converging,
         BankState::Tracking => TrackState::Tracking,
         BankState::Lost => TrackState::Lost,
     }
-}
-
-/// Micrometres and micro-units are far below what the estimate knows; keep the JSON short.
-fn round6(x: f64) -> f64 {
-    (x * 1e6).round() / 1e6
 }
 
 #[cfg(test)]
@@ -661,31 +602,23 @@ mod tests {
     }
 
     #[test]
-    fn dist_object_carries_the_read_and_the_estimate() {
+    fn a_dist_event_carries_the_read_and_the_estimate() {
         let mut t = Tracker::new(vec![spec()]).unwrap();
-        let events = collect(&mut t, &[read(PROBE, 1_500_000, 0.1, 1)]);
-        let dist = events
-            .iter()
-            .find(|e| matches!(e, TrackEvent::Dist { .. }))
-            .unwrap();
-        let json = t.to_object(dist, Some(0)).to_json();
-        assert!(json.starts_with(
-            r#"{"class":"DIST","pair":"gripper","t":1.5,"time":"1970-01-01T00:00:01.500000Z","d":"#
-        ));
-        for key in [
-            "\"d_sd\":",
-            "\"v\":",
-            "\"v_sd\":",
-            "\"state\":",
-            "\"hyp\":",
-            "\"hyps\":",
-            "\"conf\":",
-            "\"rssi\":",
-            "\"phase\":",
-            "\"freq\":867500",
-            "\"ant\":1",
-        ] {
-            assert!(json.contains(key), "{key} missing in {json}");
-        }
+        let r = read(PROBE, 1_500_000, 0.1, 1);
+        let events = collect(&mut t, &[r]);
+        let Some(TrackEvent::Dist {
+            pair,
+            t_us,
+            read: got,
+            estimate,
+        }) = events.iter().find(|e| matches!(e, TrackEvent::Dist { .. }))
+        else {
+            panic!("no DIST in {events:?}")
+        };
+        assert_eq!((*pair, *t_us), (0, 1_500_000));
+        assert_eq!(*got, r);
+        assert_eq!(estimate.t_s, 1.5);
+        assert!(estimate.d_m > 0.0 && estimate.conf > 0.0);
+        assert_eq!(t.pair_name(0), "gripper");
     }
 }

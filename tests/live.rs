@@ -12,9 +12,9 @@ use std::time::{Duration, Instant};
 use m6e_track::config::Config;
 use m6e_track::daemon::{run_live, DaemonError, LiveOptions, LiveSummary};
 use m6e_track::mercury::commands::Command;
+use m6e_track::mercury::Epc;
 use m6e_track::output::objects::Object;
 use m6e_track::reader::DriverOptions;
-use m6e_track::mercury::Epc;
 use m6e_track::sim::fake_module::{
     FakeConnector, FakeLog, FakeModel, FakeModule, FakeOptions, FakeStart,
 };

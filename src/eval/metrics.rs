@@ -16,8 +16,8 @@
 
 use serde::Serialize;
 
-use crate::eval::series::PairSeries;
 use crate::output::objects::TrackState;
+use crate::series::PairSeries;
 use crate::sim::trajectory::Trajectory;
 
 /// Parameters of the figures.
@@ -187,7 +187,7 @@ pub fn table(rows: &[(String, PairMetrics)]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::series::DistPoint;
+    use crate::series::DistPoint;
 
     fn pt(t_s: f64, d_m: f64, hyp: u32) -> DistPoint {
         DistPoint {

@@ -4,7 +4,7 @@
 //!
 //! | module      | what                                                          |
 //! |-------------|---------------------------------------------------------------|
-//! | [`series`]  | the `DIST` estimates of a run, per pair                       |
+//! | [`crate::series`] | the `DIST` estimates of a run, per pair (shared with the plots) |
 //! | [`metrics`] | the figures and their definitions (pure)                      |
 //! | [`run`]     | the capture through the tracker, as `--replay` does            |
 //! | [`cli`]     | the subcommand's options and run                              |
@@ -12,7 +12,6 @@
 pub mod cli;
 pub mod metrics;
 pub mod run;
-pub mod series;
 
+pub use crate::series::{Collector, DistPoint, PairSeries};
 pub use metrics::{pair_metrics, ErrorStats, MetricOptions, PairMetrics};
-pub use series::{Collector, DistPoint, PairSeries};

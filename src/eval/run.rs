@@ -4,10 +4,10 @@ use std::path::Path;
 
 use crate::calibrate::collect::InputError;
 use crate::config::Config;
-use crate::eval::series::Collector;
 use crate::output::objects::Object;
 use crate::pipeline::Pipeline;
 use crate::replay;
+use crate::series::Collector;
 use crate::track::Tracker;
 
 /// Every `DIST` of a replay of `capture` with `config`, per pair.

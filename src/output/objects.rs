@@ -6,6 +6,7 @@
 use serde::Serialize;
 
 use crate::reads::TagRead;
+pub use crate::track::TrackState;
 
 /// Protocol version of the object stream announced in `VERSION` (bump minor for added fields).
 pub const PROTO_MAJOR: u32 = 1;
@@ -79,19 +80,6 @@ impl Version {
     }
 }
 
-/// A pair's tracking state (DESIGN.md `state`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum TrackState {
-    /// No hypothesis yet clearly best.
-    Converging,
-    Tracking,
-    /// The selected hypothesis no longer explains the reads; the bank is recovering.
-    Lost,
-    /// No probe read for `stale_after_s` (PAIR objects only).
-    Stale,
-}
-
 /// `DIST`: one accepted probe read and the estimate after it.
 #[derive(Debug, PartialEq, Serialize)]
 pub struct Dist {
@@ -158,7 +146,7 @@ impl Clone for Dist {
 
 impl Dist {
     /// A `DIST` with empty strings and zeros, to be written over
-    /// ([`crate::track::Tracker::write_object`]).
+    /// (the pipeline's `write_track_object`).
     pub fn blank() -> Dist {
         Dist {
             pair: String::new(),

@@ -17,8 +17,8 @@
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::eval::series::DistPoint;
 use crate::model::{wrap_mod_pi, Model};
+use crate::series::DistPoint;
 use crate::sim::trajectory::Trajectory;
 
 /// The series, by legend name, and their colours.

@@ -34,7 +34,6 @@ pub use session::Session;
 
 use crate::mercury::commands::ContinuousRead;
 use crate::mercury::responses::{PowerLimits, VersionInfo};
-use crate::output::objects::Device;
 use crate::reads::ReadEvent;
 
 /// Timeouts and intervals of the driver. The defaults follow the Mercury API where it has one.
@@ -107,18 +106,6 @@ pub struct DeviceInfo {
     pub version: VersionInfo,
     pub limits: PowerLimits,
     pub baud: u32,
-}
-
-impl DeviceInfo {
-    /// The `DEVICE` object (DESIGN.md "Output objects").
-    pub fn device_object(&self, activated: bool) -> Device {
-        Device {
-            path: self.path.clone(),
-            activated,
-            model: Some(self.version.model().name().to_string()),
-            firmware: Some(self.version.firmware_string()),
-        }
-    }
 }
 
 /// What the driver tells the daemon, in order.

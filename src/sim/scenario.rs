@@ -2,8 +2,8 @@
 //! host's timing and optional corruption. The named scenarios follow the paper's trajectories
 //! (Sec. IV-E, IV-F, V-A, V-B) at realistic streaming rates and real motion speeds.
 
-use crate::model::ModelParams;
 use crate::mercury::Epc;
+use crate::model::ModelParams;
 use crate::sim::trajectory::{Trajectory, TrajectoryError};
 
 /// One probe/target pair: the probe is read at the pair's antenna, its RSSI and phase follow the
