@@ -16,10 +16,8 @@
 //! `cargo run --release --example bench_latency -- [READS [READS_PER_S [BIN]]]`
 //! (defaults 10000 reads at 170/s: about a minute). Prints p50 / p99 / max.
 //! `BENCH_LATENCY_APPEND=FILE` appends each timed read's two latencies (µs) to FILE;
-//! `BENCH_FAKE_NICE` (default 19) is the fake module's nice value (see `main`), `BENCH_NF` n_f,
-//! `BENCH_KEEP_WARM_US` the daemon's `serial.keep_warm_us` (0: no rehearsals), `BENCH_PREFETCH`
-//! its `serial.prefetch` (`true` or `false`), `BENCH_CPU_LATENCY_US` its `serial.cpu_latency_us`
-//! (unset: none); `BENCH_CLIENT_CPU=N` a client polling the socket
+//! `BENCH_FAKE_NICE` (default 19) is the fake module's nice value (see `main`), `BENCH_NF` n_f;
+//! `BENCH_CLIENT_CPU=N` a client polling the socket
 //! from CPU N (the line when it is readable) instead of one asleep on this core, and
 //! `BENCH_BURN_CPU=N` a spinner alone on CPU N (`common/line_client.rs`).
 
@@ -241,18 +239,6 @@ async fn main() {
         );
     }
     let port = slave.name().expect("the slave's path");
-    // BENCH_KEEP_WARM_US: the daemon's serial.keep_warm_us (unset: its default).
-    let keep_warm = std::env::var("BENCH_KEEP_WARM_US")
-        .map(|us| format!("keep_warm_us = {us}"))
-        .unwrap_or_default();
-    // BENCH_PREFETCH: the daemon's serial.prefetch (true or false; unset: its default).
-    let prefetch = std::env::var("BENCH_PREFETCH")
-        .map(|on| format!("prefetch = {on}"))
-        .unwrap_or_default();
-    // BENCH_CPU_LATENCY_US: the daemon's serial.cpu_latency_us (unset: no request).
-    let cpu_latency = std::env::var("BENCH_CPU_LATENCY_US")
-        .map(|us| format!("cpu_latency_us = {us}"))
-        .unwrap_or_default();
     let cfg = dir.path().join("m6e-track.toml");
     std::fs::write(
         &cfg,
@@ -261,9 +247,6 @@ async fn main() {
 [serial]
 port = "{port}"
 baud = 115200
-{keep_warm}
-{prefetch}
-{cpu_latency}
 [reader]
 region = "EU3"
 power_dbm = 27.0

@@ -1,4 +1,4 @@
-//! Capture files, format version 1 (DESIGN.md "Capture file format"): reader and writer.
+//! Capture files, format version 1 (docs/interfaces.md "Capture file format"): reader and writer.
 //!
 //! ```text
 //! magic "M6ECAP01" | header_len u32 LE | header (UTF-8 TOML) | records...

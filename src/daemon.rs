@@ -31,7 +31,7 @@ use crate::reader::{
 use crate::systemd::Notifier;
 use crate::track::{PairSummary, TrackCounters, Tracker};
 
-/// Exit codes (DESIGN.md).
+/// Exit codes (docs/interfaces.md).
 pub const EXIT_RUNTIME: u8 = 1;
 pub const EXIT_USAGE: u8 = 2;
 
@@ -276,7 +276,7 @@ fn device_object(d: &DeviceInfo, activated: bool) -> Device {
     }
 }
 
-/// The command-line flags the live run takes (DESIGN.md "Command line").
+/// The command-line flags the live run takes (docs/interfaces.md "Command line").
 #[derive(Debug, Clone, Default)]
 pub struct DaemonArgs {
     pub config: Option<PathBuf>,
@@ -314,7 +314,7 @@ fn signals() -> impl Future<Output = ()> {
 
 /// `m6e-track` without `--replay`: returns the exit code.
 pub fn main(args: DaemonArgs) -> u8 {
-    // The configuration is validated before any input is opened (DESIGN.md).
+    // The configuration is validated before any input is opened (docs/interfaces.md).
     let loaded = match config::load(args.config.as_deref(), None) {
         Ok(l) => l,
         Err(e) => {

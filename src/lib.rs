@@ -1,6 +1,6 @@
 //! m6e-track: distance between UHF-RFID tags from a ThingMagic M6e reader's RSSI and phase.
 //!
-//! The data flow, one module per stage (see `DESIGN.md` in the shared folder):
+//! The data flow, one module per stage (see `docs/architecture.md`):
 //!
 //! | stage     | module      | what it holds                                                        |
 //! |-----------|-------------|----------------------------------------------------------------------|

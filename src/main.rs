@@ -1,11 +1,11 @@
-//! The `m6e-track` command line (DESIGN.md "Command line").
+//! The `m6e-track` command line (docs/interfaces.md "Command line").
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
 
-/// Exit codes (DESIGN.md): 0 done, 1 runtime failure, 2 bad usage or configuration.
+/// Exit codes (docs/interfaces.md): 0 done, 1 runtime failure, 2 bad usage or configuration.
 const EXIT_RUNTIME: u8 = 1;
 #[allow(dead_code)]
 const EXIT_USAGE: u8 = 2;
@@ -132,7 +132,7 @@ fn main() -> ExitCode {
     }))
 }
 
-/// A calibrate or eval run: its text to stdout, or its error to stderr with DESIGN.md's exit
+/// A calibrate or eval run: its text to stdout, or its error to stderr with docs/interfaces.md's exit
 /// code.
 fn report_run(
     name: &str,
@@ -170,7 +170,7 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
     if let Some(p) = &header.problem {
         tracing::warn!("{}: {p}", path.display());
     }
-    // The configuration is validated before any input is read (DESIGN.md).
+    // The configuration is validated before any input is read (docs/interfaces.md).
     let name = path.display().to_string();
     let loaded = match config::load(cli.config.as_deref(), Some((&name, &header.text))) {
         Ok(l) => l,
@@ -199,7 +199,7 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
     };
     let reads = cli.reads || cfg.output.reads;
     // A replay serves a socket only when --socket is given, so it never collides with a live
-    // daemon (DESIGN.md).
+    // daemon (docs/interfaces.md).
     let socket = match cli.socket.as_deref().filter(|_| !cli.no_socket) {
         Some(path) => match SocketForReplay::bind(path, &cfg.output) {
             Ok(s) => Some(s),

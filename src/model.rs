@@ -22,7 +22,7 @@ use std::f64::consts::{LN_10, PI};
 /// Speed of light in vacuum, m/s.
 pub const SPEED_OF_LIGHT_MPS: f64 = 299_792_458.0;
 
-/// Parameters of the model, as in the configuration's `[pair.model]` (DESIGN.md).
+/// Parameters of the model, as in the configuration's `[pair.model]` (docs/interfaces.md).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ModelParams {
     /// D0: reader antenna to probe tag distance, metres (paper: 1.0 m).
@@ -52,7 +52,7 @@ pub struct ModelParams {
 }
 
 impl Default for ModelParams {
-    /// The paper's values (Sec. II, Figs. 3-4) and DESIGN.md's defaults.
+    /// The paper's values (Sec. II, Figs. 3-4) and docs/interfaces.md's defaults.
     fn default() -> ModelParams {
         ModelParams {
             d0_m: 1.0,
@@ -552,7 +552,7 @@ mod tests {
 
     #[test]
     fn paper_beta_is_866_5_mhz() {
-        // The paper's β = 18.16 1/m (DESIGN.md: that is 866.5 MHz).
+        // The paper's β = 18.16 1/m (docs/interfaces.md: that is 866.5 MHz).
         assert!((Model::beta(866_500) - 18.16).abs() < 0.005);
     }
 
@@ -592,7 +592,7 @@ mod tests {
 
     #[test]
     fn model_spans_about_7_db_beyond_5_cm() {
-        // DESIGN.md: "the whole model spans only about 7 dB beyond 5 cm".
+        // docs/interfaces.md: "the whole model spans only about 7 dB beyond 5 cm".
         let m = Model::new(ModelParams::default()).unwrap();
         let (mut lo, mut hi) = (f64::MAX, f64::MIN);
         let mut d = 0.05;

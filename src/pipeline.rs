@@ -1,6 +1,6 @@
 //! From reads to output objects: the part of the data flow that replay and the live daemon
 //! share. Each [`ReadEvent`] of the reads stage goes to the tracker and becomes the objects of
-//! DESIGN.md (`READ`, `DIST`, `PAIR`, `STATUS`).
+//! docs/interfaces.md (`READ`, `DIST`, `PAIR`, `STATUS`).
 //!
 //! Pure: no I/O, no clocks. The caller says where objects go.
 
@@ -37,8 +37,7 @@ pub struct Pipeline {
     /// reported once, not once per search cycle.
     cycle_status: Option<StatusWord>,
     /// The tracker's objects are written here and lent to `out`: a `DIST` reuses the last
-    /// one's strings, so that a read allocates nothing (issue 6: malloc and free brought their
-    /// code and libc's arena into every read's working set).
+    /// one's strings, so that a read allocates nothing once warm.
     object: Object,
 }
 

@@ -1,8 +1,8 @@
 //! The reads stage: stream messages from the reader become [`TagRead`]s with real times.
 //!
 //! Pure: host time stamps come in with the bytes (capture `t_us`, or the live clock), nothing
-//! here reads a clock. Time reconstruction follows DESIGN.md "Field conventions" (`t`) and
-//! mercury.md 6.3: a streamed read's time is the start of its search cycle plus the record's
+//! here reads a clock. Time reconstruction follows docs/interfaces.md "Field conventions" (`t`) and
+//! docs/protocol.md 6.3: a streamed read's time is the start of its search cycle plus the record's
 //! millisecond offset.
 
 use crate::mercury::decoder::{Decoder, DecoderStats};
@@ -26,7 +26,7 @@ pub enum ReadSource {
 /// One tag read, as the estimator and the outputs see it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TagRead {
-    /// Reconstructed time of the read on the run's clock, microseconds (DESIGN.md `t`).
+    /// Reconstructed time of the read on the run's clock, microseconds (docs/interfaces.md `t`).
     pub t_us: u64,
     pub epc: Epc,
     /// Logical antenna: the TX port, 1-based (the record's high nibble; 0 means port 16).
@@ -39,7 +39,7 @@ pub struct TagRead {
     pub phase_deg: u16,
     /// Carrier frequency of the read, kHz.
     pub freq_khz: u32,
-    /// The record's own millisecond time stamp (cycle- or command-relative, mercury.md 6.3).
+    /// The record's own millisecond time stamp (cycle- or command-relative, docs/protocol.md 6.3).
     pub timestamp_ms: u32,
     pub source: ReadSource,
 }
@@ -54,7 +54,7 @@ pub enum BadRead {
     #[error("tag record lacks the {0} metadata a read needs")]
     MissingMetadata(&'static str),
     /// The record's tag CRC does not match its PC + EPC: a damaged frame whose frame CRC passed
-    /// by chance (mercury.md 6.2); its EPC and metadata cannot be trusted.
+    /// by chance (docs/protocol.md 6.2); its EPC and metadata cannot be trusted.
     #[error("tag record's CRC 0x{0:04X} does not match its PC and EPC")]
     TagCrc(u16),
 }
@@ -131,7 +131,7 @@ impl ReadStats {
 }
 
 /// Turns decoded frames of both directions, each with the host time of the record that
-/// completed it, into [`ReadEvent`]s with reconstructed read times (DESIGN.md `t`):
+/// completed it, into [`ReadEvent`]s with reconstructed read times (docs/interfaces.md `t`):
 ///
 /// * a streamed read: start of its search cycle + the record's ms offset. A cycle starts at
 ///   the start acknowledgement (first cycle) or the previous end-of-cycle frame. With no cycle
@@ -212,7 +212,7 @@ impl ReadBuilder {
                     if ms < last {
                         // A new cycle began without its end-of-cycle frame (damaged on the
                         // line): its start is unknown, so frame times until the next one
-                        // (DESIGN.md `t`) rather than times a whole cycle early.
+                        // (docs/interfaces.md `t`) rather than times a whole cycle early.
                         self.stats.lost_cycle_starts += 1;
                         self.cycle_start_us = None;
                     }
@@ -276,7 +276,7 @@ impl ReadBuilder {
             return;
         }
         let data = frame.data();
-        // 0x29 with no request data answers two u16 indices, not records (mercury.md 4.12).
+        // 0x29 with no request data answers two u16 indices, not records (docs/protocol.md 4.12).
         if self.buffer_count_request {
             return;
         }

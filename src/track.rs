@@ -1,5 +1,5 @@
 //! The pairs stage: each tag read is routed by EPC to its probe/target pair; one estimator bank
-//! per pair (DESIGN.md "Data flow").
+//! per pair (docs/architecture.md).
 //!
 //! Pure: time comes in with the reads (`TagRead::t_us`) and with [`Tracker::tick`]; nothing here
 //! reads a clock. A pair whose probe is not seen for `stale_after_s` goes `stale` (a `PAIR`
@@ -178,8 +178,7 @@ struct PairTrack {
 }
 
 /// EPC -> pair index, sorted by the EPC's bytes: every read is looked up here, and a binary
-/// search over a handful of EPCs beats hashing one (SipHash was 2 % of the daemon's time per
-/// read, issue 6).
+/// search over a handful of EPCs is simpler and cheaper than hashing one.
 #[derive(Debug, Clone, Default)]
 struct EpcIndex(Vec<(Epc, usize)>);
 
@@ -375,7 +374,7 @@ impl Tracker {
                 reason: "probe seen again: re-initialised".to_string(),
             });
         }
-        // DIST times never go backwards within a pair (DESIGN.md `t`).
+        // DIST times never go backwards within a pair (docs/interfaces.md `t`).
         let t_us = p.last_t_us.map_or(read.t_us, |last| read.t_us.max(last));
         let bank_read = bank::ProbeRead {
             t_s: t_us as f64 * 1e-6,

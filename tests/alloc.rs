@@ -140,8 +140,7 @@ fn bank_steps_allocate_nothing() {
 
 /// A read's path from the reads stage's event to its `DIST` line, as the daemon runs it (the
 /// pipeline's object serialised into a kept buffer): no allocation per `DIST` once warm, the
-/// wall-clock `time` field included (issue 6: malloc and free put their code and libc's arena
-/// into every read's working set).
+/// wall-clock `time` field included.
 #[test]
 fn a_read_that_gives_only_a_dist_allocates_nothing() {
     use m6e_track::output::objects::Object;

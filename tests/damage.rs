@@ -116,7 +116,7 @@ struct Figures {
     /// Reads whose content no clean read has: must be 0.
     false_reads: usize,
     /// Reads the clean capture has, but at another reconstructed time (a cycle frame was lost,
-    /// so the read has its frame's time instead: DESIGN.md `t`).
+    /// so the read has its frame's time instead: docs/interfaces.md `t`).
     mistimed_reads: usize,
     /// Of those, reads more than [`TIME_TOLERANCE_US`] off: must be 0.
     misdated_reads: usize,
@@ -260,7 +260,7 @@ fn a_crc_passing_false_frame_makes_no_read() {
 
 /// Regression: a lost end-of-cycle frame put the next cycle's reads a whole cycle early (their
 /// offsets added to the previous cycle's start). Now the time stamp going backwards shows the
-/// lost cycle start, and those reads get their frames' times (DESIGN.md `t`).
+/// lost cycle start, and those reads get their frames' times (docs/interfaces.md `t`).
 #[test]
 fn a_lost_end_of_cycle_frame_does_not_shift_reads_by_a_cycle() {
     let (_, records) = load(&fixture("run1.bin"));

@@ -1,6 +1,6 @@
 //! `m6e-track eval`: its figures agree with an independent computation from the replay's own
 //! `DIST` output (`m6e-track --replay`) and the truth CSV, its `--json` has the documented
-//! shape, and bad truth files are named with DESIGN.md's exit codes.
+//! shape, and bad truth files are named with docs/interfaces.md's exit codes.
 
 use std::path::{Path, PathBuf};
 
@@ -17,7 +17,7 @@ fn bin() -> Command {
     Command::cargo_bin("m6e-track").unwrap()
 }
 
-/// The truth by DESIGN.md's rule, written here from scratch: linear between rows, held outside,
+/// The truth by docs/interfaces.md's rule, written here from scratch: linear between rows, held outside,
 /// the later row of a repeated time after the step.
 fn truth_at(rows: &[(f64, f64)], t: f64) -> f64 {
     if t <= rows[0].0 {

@@ -1,4 +1,4 @@
-//! Known-answer frames of mercury.md and vectors.md: each decodes to the values stated beside
+//! Known-answer frames of docs/protocol.md and vectors.md: each decodes to the values stated beside
 //! it in those documents (quoted in the comments).
 
 use m6e_track::mercury::commands::{region, Command, ContinuousRead};
@@ -36,7 +36,7 @@ fn tag(s: &str) -> m6e_track::mercury::stream::StreamedTag {
     }
 }
 
-/// mercury.md 5.2: "read count 1, RSSI -58 dBm, antenna 0x11, 920200 kHz, t = 629 ms, phase 0,
+/// docs/protocol.md 5.2: "read count 1, RSSI -58 dBm, antenna 0x11, 920200 kHz, t = 629 ms, phase 0,
 /// Gen2, no data, GPIO 0x0F, 128-bit EPC field, PC 3000, EPC E200206490090045180059A4, tag CRC
 /// 492A".
 #[test]
@@ -128,7 +128,7 @@ fn vendor_temperature_stats_frame() {
     assert_eq!(back, b);
 }
 
-/// vectors.md ACT-UG 4 and 5, mercury.md 5.3: end of cycle 0x0400 and 0x0504 (short form).
+/// vectors.md ACT-UG 4 and 5, docs/protocol.md 5.3: end of cycle 0x0400 and 0x0504 (short form).
 #[test]
 fn end_of_cycle_frames_0400_and_0504() {
     for (s, code, name) in [
@@ -144,7 +144,7 @@ fn end_of_cycle_frames_0400_and_0504() {
     }
 }
 
-/// vectors.md API 2 / mercury.md 5.1: start acknowledgement; mercury.md 5.6: stop acknowledgement.
+/// vectors.md API 2 / docs/protocol.md 5.1: start acknowledgement; docs/protocol.md 5.6: stop acknowledgement.
 #[test]
 fn start_and_stop_acknowledgements() {
     assert_eq!(
@@ -242,7 +242,7 @@ fn sparkfun_write_tag_data_command() {
     assert_eq!(f.data(), &hex("03 e8 00 00 00 00 00 03 00 ee")[..]);
 }
 
-/// mercury.md 4.1: "Nano fw 01.03.01.47" version reply.
+/// docs/protocol.md 4.1: "Nano fw 01.03.01.47" version reply.
 #[test]
 fn version_reply() {
     let b = rx("FF 14 03 00 00 14 12 08 00 30 00 00 02 20 15 03 10 01 03 01 47 00 00 00 10 EB FF");
@@ -267,7 +267,7 @@ fn version_reply() {
     );
 }
 
-/// mercury.md 4.3-4.12 replies quoted with their values.
+/// docs/protocol.md 4.3-4.12 replies quoted with their values.
 #[test]
 fn section_4_replies() {
     // Set baud rate reply, clear-buffer reply: success, no data.
@@ -289,7 +289,7 @@ fn section_4_replies() {
     assert_eq!((p.set_cdbm, p.max_cdbm, p.min_cdbm), (2700, 2700, 0));
 }
 
-/// mercury.md 4 and 8: commands with their CRCs.
+/// docs/protocol.md 4 and 8: commands with their CRCs.
 #[test]
 fn commands_with_their_crcs() {
     let cases: Vec<(Command, &str)> = vec![
@@ -379,7 +379,7 @@ fn commands_with_their_crcs() {
     }
 }
 
-/// mercury.md 2.4: the unsolicited boot frame (0x04) carries the version payload.
+/// docs/protocol.md 2.4: the unsolicited boot frame (0x04) carries the version payload.
 #[test]
 fn boot_frame_is_classified_with_its_version() {
     // sparkfun issue 29: bootloader 14.12.08.00, hardware 30.00.00.02, fw date 2022-08-04,
@@ -407,7 +407,7 @@ fn boot_frame_is_classified_with_its_version() {
 fn every_complete_frame_in_the_shared_documents_passes_its_crc() {
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/protocol");
     let mut checked = 0;
-    for name in ["mercury.md", "vectors.md"] {
+    for name in ["docs/protocol.md", "vectors.md"] {
         let Ok(text) = std::fs::read_to_string(format!("{dir}/{name}")) else {
             eprintln!("SKIP: {dir}/{name} not found");
             return;
@@ -436,7 +436,7 @@ fn every_complete_frame_in_the_shared_documents_passes_its_crc() {
                 {
                     continue;
                 }
-                // Responses SparkFun's printer quoted without their CRC (mercury.md 2.2, 5.4 say
+                // Responses SparkFun's printer quoted without their CRC (docs/protocol.md 2.2, 5.4 say
                 // so beside them): 5 bytes short, so their length looks like a command's.
                 const TRUNCATED: [&str; 2] = [
                     "FF 00 98 00 00",

@@ -171,7 +171,7 @@ async fn boots_streams_estimates_and_stops_with_the_ack() {
     .await;
     let summary = r.result.unwrap();
     let c = &r.log.commands;
-    // mercury.md 8: probe, program, limits, then the configuration and the start, in order.
+    // docs/protocol.md 8: probe, program, limits, then the configuration and the start, in order.
     let expect = [
         Command::GetVersion,
         Command::GetCurrentProgram,

@@ -4,7 +4,7 @@
 //! tests/accuracy.rs. The paper's four trajectories and the smooth one, dense case (ten reads
 //! per 1 s step over four channels), both filters, 100 runs each, fixed seeds.
 //!
-//! Requirement (DESIGN.md "The estimator": never report a distance it did not measure): a 2×
+//! Requirement (docs/estimator.md: never report a distance it did not measure): a 2×
 //! noise mismatch must not put any estimate after the first second more than 5 cm from the truth,
 //! nor keep the bank in `lost` (at most 0.5 % of the reads of a case, over all its runs).
 //! `cargo test --test noise_mismatch -- --nocapture` prints the table.

@@ -127,7 +127,7 @@ fn replay_totals_and_sources_match_expected_json() {
         assert_eq!(s.reads.stats_frames, n("stats_frames"), "{name}");
         assert_eq!(s.records, n("records"), "{name}: records");
         assert!(s.damage.is_none(), "{name}: {:?}", s.damage);
-        // Our end-of-cycle count is every 0x22 frame with a non-zero status (DESIGN.md); the
+        // Our end-of-cycle count is every 0x22 frame with a non-zero status (docs/interfaces.md); the
         // expected count excludes synchronous "no tags" replies, so ours is at least as large.
         assert!(s.reads.end_of_cycles >= n("end_of_cycle_frames"), "{name}");
         let want = exp["reads"].as_array().unwrap();

@@ -1,4 +1,4 @@
-//! Read times per DESIGN.md "Field conventions" `t`, through the pure reads stage.
+//! Read times per docs/interfaces.md "Field conventions" `t`, through the pure reads stage.
 
 use m6e_track::mercury::commands::{Command, ContinuousRead};
 use m6e_track::mercury::frame::Direction::{HostToModule as TX, ModuleToHost as RX};

@@ -1,6 +1,6 @@
 //! The inputs of `calibrate` and `eval`: a capture, its configuration (as a replay loads it:
 //! `--config`, else the capture header's `[config]`), and the ground-truth sidecar
-//! (DESIGN.md: `t_s,pair,d_m`, linear between rows, a repeated time is a step).
+//! (docs/interfaces.md: `t_s,pair,d_m`, linear between rows, a repeated time is a step).
 
 use std::path::{Path, PathBuf};
 
@@ -12,7 +12,7 @@ use crate::replay;
 use crate::sim::trajectory::Trajectory;
 use crate::sim::truth::{parse_truth_csv, TruthRow};
 
-/// Why the inputs could not be used. [`InputError::exit_code`] maps them onto DESIGN.md's exit
+/// Why the inputs could not be used. [`InputError::exit_code`] maps them onto docs/interfaces.md's exit
 /// codes.
 #[derive(Debug, thiserror::Error)]
 pub enum InputError {
@@ -183,7 +183,7 @@ impl AntennaFilter for Option<u8> {
 /// The reads of `pair` with their true distance, skipping those outside the truth's time span
 /// (before its first row or after its last: where the target was is not known), those within
 /// `guard_s` seconds of a step of the truth (the reconstructed read time may be a few ms off
-/// the true one, DESIGN.md `t`) and those below `d_floor_m`.
+/// the true one, docs/interfaces.md `t`) and those below `d_floor_m`.
 pub fn samples(
     reads: &[TagRead],
     truth: &Truth,

@@ -1,4 +1,4 @@
-//! The near-field correction table (DESIGN.md: "keep the near field as a calibration table"):
+//! The near-field correction table (docs/interfaces.md: "keep the near field as a calibration table"):
 //! below `near_field_below_m` the far-field formula (paper eqs. 1-3) is wrong, and the paper's
 //! near-field model is not given. From reads at known distances below that limit, the table's
 //! rows are the far-field model's mean residuals per distance bin — RSSI (dB) and phase (rad)

@@ -1,4 +1,4 @@
-//! Where the configuration comes from (DESIGN.md "Command line", `--config`): `--config FILE`,
+//! Where the configuration comes from (docs/interfaces.md "Command line", `--config`): `--config FILE`,
 //! else the capture header's `[config]` table (replay), else the system file if present, else
 //! built-in defaults. Every source is validated the same way; an invalid one is an error (exit 2).
 
@@ -43,7 +43,7 @@ pub struct Loaded {
     pub config: Config,
     pub source: Source,
     /// Something the user should know that did not stop loading (a capture header that is not
-    /// TOML is reported and ignored, DESIGN.md "Capture file format").
+    /// TOML is reported and ignored, docs/interfaces.md "Capture file format").
     pub warning: Option<String>,
 }
 
@@ -146,7 +146,7 @@ impl Config {
     }
 }
 
-/// The loading order of DESIGN.md, with the system file at [`SYSTEM_PATH`].
+/// The loading order of docs/interfaces.md, with the system file at [`SYSTEM_PATH`].
 /// `capture` is `(name, header text)` when replaying.
 pub fn load(
     config_flag: Option<&Path>,

@@ -1,4 +1,4 @@
-//! The TOML configuration (DESIGN.md "Configuration"), validated, with errors that name the file,
+//! The TOML configuration (docs/interfaces.md "Configuration"), validated, with errors that name the file,
 //! the line and what was expected.
 //!
 //! The structs are plain data: the daemon maps them onto the model's and the filter's parameters.
@@ -7,7 +7,7 @@
 //! - [`Config::from_toml_str`] / [`Config::from_file`]: parse, reject unknown keys and bad values,
 //!   then check ranges and cross-field rules ([`validate`]).
 //! - [`Config::validate_for_live`]: the extra rules for talking to a real reader (a region).
-//! - [`load`]: the loading order of DESIGN.md (`--config`, capture header, system file, defaults).
+//! - [`load`]: the loading order of docs/interfaces.md (`--config`, capture header, system file, defaults).
 
 mod error;
 mod load;
@@ -110,7 +110,7 @@ impl Default for SerialConfig {
     }
 }
 
-/// Baud rates an M6e-family module accepts (mercury.md 1, the Mercury API's probe list).
+/// Baud rates an M6e-family module accepts (docs/protocol.md 1, the Mercury API's probe list).
 pub const BAUD_RATES: &[u32] = &[
     9600, 19200, 38400, 57600, 115_200, 230_400, 460_800, 921_600,
 ];
@@ -119,19 +119,19 @@ pub const BAUD_RATES: &[u32] = &[
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ReaderConfig {
-    /// Mercury region name (mercury.md 4.4, see [`regions::regions`]); required when running live.
+    /// Mercury region name (docs/protocol.md 4.4, see [`regions::regions`]); required when running live.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub region: Option<String>,
-    /// Read TX power, dBm (sent as centi-dBm, mercury.md 4.8); checked against the module's limits.
+    /// Read TX power, dBm (sent as centi-dBm, docs/protocol.md 4.8); checked against the module's limits.
     pub power_dbm: f64,
     /// Logical antennas (TX ports, 1-based) to read on, in search order.
     pub antennas: Vec<u8>,
     /// Hop table, kHz. One entry = fixed frequency; empty = the region's own hop table.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub frequencies_khz: Vec<u32>,
-    /// Gen2 session (mercury.md 4.10 key 0x00).
+    /// Gen2 session (docs/protocol.md 4.10 key 0x00).
     pub session: Session,
-    /// Gen2 inventory target (mercury.md 4.10 key 0x01).
+    /// Gen2 inventory target (docs/protocol.md 4.10 key 0x01).
     pub target: Target,
 }
 
@@ -149,17 +149,17 @@ impl Default for ReaderConfig {
 }
 
 impl ReaderConfig {
-    /// The region code of the configured region (mercury.md 4.4), if one is configured.
+    /// The region code of the configured region (docs/protocol.md 4.4), if one is configured.
     pub fn region_code(&self) -> Option<u8> {
         self.region.as_deref().and_then(region_code)
     }
 }
 
-/// Most entries a hop table may have (mercury.md 4.5).
+/// Most entries a hop table may have (docs/protocol.md 4.5).
 pub const MAX_HOP_TABLE: usize = 62;
-/// Highest read power any M6e-family module allows, dBm (mercury.md 9: M6e-A 31.5 dBm).
+/// Highest read power any M6e-family module allows, dBm (docs/protocol.md 9: M6e-A 31.5 dBm).
 pub const MAX_POWER_DBM: f64 = 31.5;
-/// UHF RFID band accepted in `frequencies_khz` (the regions of mercury.md 4.4 all lie inside).
+/// UHF RFID band accepted in `frequencies_khz` (the regions of docs/protocol.md 4.4 all lie inside).
 pub const FREQ_MIN_KHZ: u32 = 840_000;
 pub const FREQ_MAX_KHZ: u32 = 960_000;
 
@@ -174,7 +174,7 @@ pub enum Session {
 }
 
 impl Session {
-    /// The wire value of Gen2 key 0x00 (mercury.md 4.10).
+    /// The wire value of Gen2 key 0x00 (docs/protocol.md 4.10).
     pub fn code(self) -> u8 {
         self as u8
     }
@@ -190,7 +190,7 @@ pub enum Target {
 }
 
 impl Target {
-    /// The two wire bytes of Gen2 key 0x01 (mercury.md 4.10).
+    /// The two wire bytes of Gen2 key 0x01 (docs/protocol.md 4.10).
     pub fn code(self) -> [u8; 2] {
         match self {
             Target::A => [0x01, 0x00],
@@ -498,7 +498,7 @@ impl Config {
     }
 
     /// The extra rules for running against a real reader: a region must be configured (the
-    /// module refuses to transmit without one, mercury.md 4.4).
+    /// module refuses to transmit without one, docs/protocol.md 4.4).
     pub fn validate_for_live(&self, origin: &str) -> Result<(), ConfigError> {
         if self.reader.region.is_none() {
             return Err(ConfigError::single(

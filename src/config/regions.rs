@@ -1,4 +1,4 @@
-//! Mercury region names and their region codes (mercury.md 4.4, from API-C `tmr_region.h`).
+//! Mercury region names and their region codes (docs/protocol.md 4.4, from API-C `tmr_region.h`).
 
 use crate::mercury::commands::region;
 

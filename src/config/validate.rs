@@ -82,7 +82,7 @@ fn serial(c: &mut Check, s: &SerialConfig) {
         c.push(
             &[Key("serial"), Key("baud")],
             format!(
-                "expected one of {BAUD_RATES:?} (mercury.md 1), got {}",
+                "expected one of {BAUD_RATES:?} (docs/protocol.md 1), got {}",
                 s.baud
             ),
         );
@@ -126,7 +126,7 @@ fn reader(c: &mut Check, r: &ReaderConfig) {
         c.push(
             &[Key("reader"), Key("frequencies_khz")],
             format!(
-                "a hop table has at most {MAX_HOP_TABLE} entries (mercury.md 4.5), got {}",
+                "a hop table has at most {MAX_HOP_TABLE} entries (docs/protocol.md 4.5), got {}",
                 r.frequencies_khz.len()
             ),
         );

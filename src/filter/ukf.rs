@@ -8,7 +8,7 @@
 //! The phase is known only modulo π: the predicted phase is a circular mean modulo π (each
 //! point's phase unwrapped around the centre point's before the weighted mean, so points on
 //! both sides of the wrap average to the wrap, not to the far side) and every phase residual is
-//! wrapped into (−π/2, π/2] (DESIGN.md "The estimator").
+//! wrapped into (−π/2, π/2] (docs/estimator.md).
 
 use super::linalg::{inv_sym2, Cov2};
 use super::{Filter, FilterError, Innovation, MeasNoise, Observation};

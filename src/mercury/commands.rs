@@ -1,4 +1,4 @@
-//! Typed requests (host -> module), mercury.md 4, 5 and 8.
+//! Typed requests (host -> module), docs/protocol.md 4, 5 and 8.
 //!
 //! [`Command::encode`] appends a complete frame; [`Command::parse`] turns a checked host ->
 //! module frame back into a `Command` (what a fake reader and a replay's time base need).
@@ -8,10 +8,10 @@ use super::frame::{encode_command, Frame, FrameError};
 use super::opcode as op;
 use super::tag::flags as meta;
 
-/// Gen2 protocol id (mercury.md 4.6).
+/// Gen2 protocol id (docs/protocol.md 4.6).
 pub const PROTOCOL_GEN2: u16 = 0x0005;
 
-/// Region codes (mercury.md 4.4, `tmr_region.h`).
+/// Region codes (docs/protocol.md 4.4, `tmr_region.h`).
 pub mod region {
     pub const NONE: u8 = 0x00;
     pub const NA: u8 = 0x01;
@@ -71,7 +71,7 @@ pub mod region {
         ("OPEN", OPEN),
     ];
 
-    /// Channel plans of the regions mercury.md 4.4 gives (kHz, inclusive, from the Nano's
+    /// Channel plans of the regions docs/protocol.md 4.4 gives (kHz, inclusive, from the Nano's
     /// release notes): the firmware refuses a channel outside its region's bands (0x0104 /
     /// 0x0105). Regions not listed are not checked.
     pub const BANDS_KHZ: &[(&str, &[(u32, u32)])] = &[
@@ -123,7 +123,7 @@ pub mod region {
     }
 }
 
-/// Reader configuration keys (mercury.md 4.9).
+/// Reader configuration keys (docs/protocol.md 4.9).
 pub mod config_key {
     pub const UNIQUE_BY_ANTENNA: u8 = 0x00;
     pub const TRANSMIT_POWER_SAVE: u8 = 0x01;
@@ -140,7 +140,7 @@ pub mod config_key {
     pub const SEND_CRC: u8 = 0x1B;
 }
 
-/// Gen2 protocol parameter keys (mercury.md 4.10).
+/// Gen2 protocol parameter keys (docs/protocol.md 4.10).
 pub mod gen2_key {
     pub const SESSION: u8 = 0x00;
     pub const TARGET: u8 = 0x01;
@@ -150,7 +150,7 @@ pub mod gen2_key {
     pub const Q: u8 = 0x12;
 }
 
-/// Search flags of read tag multiple (mercury.md 4.12).
+/// Search flags of read tag multiple (docs/protocol.md 4.12).
 pub mod search {
     pub const CONFIGURED_LIST: u16 = 0x0003;
     pub const EMBEDDED_COMMAND: u16 = 0x0004;
@@ -164,11 +164,11 @@ pub mod search {
     pub const STREAMING_DEFAULT: u16 = CONFIGURED_LIST | TAG_STREAMING | LARGE_TAG_POPULATION;
 }
 
-/// 0x2F option bytes (mercury.md 5.1, 5.6).
+/// 0x2F option bytes (docs/protocol.md 5.1, 5.6).
 pub const CONTINUOUS_START: u8 = 0x01;
 pub const CONTINUOUS_STOP: u8 = 0x02;
 
-/// Gen2 inventory target (mercury.md 4.10, key 0x01).
+/// Gen2 inventory target (docs/protocol.md 4.10, key 0x01).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Gen2Target {
     A,
@@ -198,7 +198,7 @@ impl Gen2Target {
     }
 }
 
-/// 0x2F start-continuous-read parameters (mercury.md 5.1) for a Gen2 embedded 0x22.
+/// 0x2F start-continuous-read parameters (docs/protocol.md 5.1) for a Gen2 embedded 0x22.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ContinuousRead {
     /// Search flags of the embedded 0x22 (e.g. [`search::STREAMING_DEFAULT`] = 0x001B).
@@ -415,7 +415,7 @@ impl Command {
             }
             Command::StartContinuousRead(c) => {
                 // timeout 0, option start, sub-opcode 0x22, wrapper search flags 0, Gen2, PLEN,
-                // then the embedded 0x22 (mercury.md 5.1; PLEN excludes the embedded opcode).
+                // then the embedded 0x22 (docs/protocol.md 5.1; PLEN excludes the embedded opcode).
                 out.extend_from_slice(&[0x00, 0x00, CONTINUOUS_START, op::READ_TAG_MULTIPLE]);
                 out.extend_from_slice(&[0x00, 0x00, PROTOCOL_GEN2 as u8, 0x07]);
                 out.extend_from_slice(&[op::READ_TAG_MULTIPLE, 0x10]);
@@ -592,7 +592,7 @@ mod tests {
         assert_eq!(region::check_channel("RU", 915_000), Ok(()));
     }
 
-    /// The minimum streaming sequence of mercury.md 8 and the other frames of section 4.
+    /// The minimum streaming sequence of docs/protocol.md 8 and the other frames of section 4.
     #[test]
     fn section_8_sequence_is_byte_exact() {
         let cases = [

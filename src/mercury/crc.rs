@@ -1,4 +1,4 @@
-//! The Mercury frame CRC (mercury.md 2.3).
+//! The Mercury frame CRC (docs/protocol.md 2.3).
 //!
 //! 16 bits, generator 0x1021, register preset 0xFFFF, no reflection, no final XOR, in the
 //! *direct* (non-augmented) shift-register form: each message bit, most significant first, is
@@ -11,7 +11,7 @@ pub const POLY: u16 = 0x1021;
 /// Register preset.
 pub const PRESET: u16 = 0xFFFF;
 
-/// Entry n = carry-less product n x 0x1021 (mercury.md 2.3: 0000, 1021, 2042, 3063, ...).
+/// Entry n = carry-less product n x 0x1021 (docs/protocol.md 2.3: 0000, 1021, 2042, 3063, ...).
 const NIBBLE_TABLE: [u16; 16] = {
     let mut t = [0u16; 16];
     let mut n = 0;
@@ -103,7 +103,7 @@ mod tests {
         }
     }
 
-    /// mercury.md 2.3's equivalent description: CRC-16/AUG-CCITT (preset 0x1D0F, normal MSB-first
+    /// docs/protocol.md 2.3's equivalent description: CRC-16/AUG-CCITT (preset 0x1D0F, normal MSB-first
     /// form) over all covered bytes but the last two, XORed with those two as a big-endian u16.
     #[test]
     fn equals_aug_ccitt_of_the_crc_crate_in_the_form_of_2_3() {

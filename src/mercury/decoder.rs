@@ -1,4 +1,4 @@
-//! Streaming frame decoder with resynchronisation (mercury.md 2.2, 10).
+//! Streaming frame decoder with resynchronisation (docs/protocol.md 2.2, 10).
 //!
 //! Bytes go in with [`Decoder::feed`] in chunks of any size; checked frames come out of
 //! [`Decoder::next_frame`], borrowed from the decoder's buffer. Anything that is not a frame is

@@ -1,4 +1,4 @@
-//! The EPC, a tag's identifier as a tag record carries it (mercury.md 6).
+//! The EPC, a tag's identifier as a tag record carries it (docs/protocol.md 6).
 
 use std::fmt;
 use std::str::FromStr;

@@ -1,4 +1,4 @@
-//! Frame encoding and the zero-copy frame view (mercury.md 2.1, 2.2).
+//! Frame encoding and the zero-copy frame view (docs/protocol.md 2.1, 2.2).
 //!
 //! Host -> module (command): `FF LEN OP DATA[LEN] CRC_HI CRC_LO`, total LEN + 5.
 //! Module -> host (response / streamed message): `FF LEN OP ST_HI ST_LO DATA[LEN] CRC_HI CRC_LO`,
@@ -9,9 +9,9 @@ use super::status::Status;
 
 /// Every frame starts with this byte.
 pub const HEADER: u8 = 0xFF;
-/// Largest LEN of a command (mercury.md 2.1).
+/// Largest LEN of a command (docs/protocol.md 2.1).
 pub const MAX_COMMAND_LEN: usize = 250;
-/// Largest LEN of a response; the API refuses byte 1 > 0xF8 (mercury.md 2.2).
+/// Largest LEN of a response; the API refuses byte 1 > 0xF8 (docs/protocol.md 2.2).
 pub const MAX_RESPONSE_LEN: usize = 248;
 /// Longest frame in either direction, bytes.
 pub const MAX_FRAME_BYTES: usize = MAX_COMMAND_LEN + 5;

@@ -1,4 +1,4 @@
-//! The ThingMagic Mercury serial protocol of M6e-family modules (`mercury.md` in the shared
+//! The ThingMagic Mercury serial protocol of M6e-family modules (`docs/protocol.md` in the shared
 //! folder). Pure: no I/O, no clocks; bytes in, typed values out, and back.
 //!
 //! | module       | what                                                                 |
@@ -69,7 +69,7 @@ pub use status::{DeviceError, Status};
 pub use stream::StreamMessage;
 pub use tag::TagRecord;
 
-/// Hex-string frames for the unit tests of this module's files (mercury.md quotes frames so).
+/// Hex-string frames for the unit tests of this module's files (docs/protocol.md quotes frames so).
 #[cfg(test)]
 pub(crate) fn hex(s: &str) -> Vec<u8> {
     s.split_whitespace()

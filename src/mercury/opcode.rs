@@ -1,8 +1,8 @@
-//! Opcodes (mercury.md 3), as plain `u8` constants so frames can carry any byte.
+//! Opcodes (docs/protocol.md 3), as plain `u8` constants so frames can carry any byte.
 
 pub const GET_VERSION: u8 = 0x03;
 /// Boot firmware (leave the bootloader); the module also sends an unsolicited 0x04 frame with a
-/// version payload after every reset (mercury.md 2.4).
+/// version payload after every reset (docs/protocol.md 2.4).
 pub const BOOT_FIRMWARE: u8 = 0x04;
 pub const SET_BAUD_RATE: u8 = 0x06;
 pub const BOOT_BOOTLOADER: u8 = 0x09;
@@ -48,7 +48,7 @@ pub const SET_PROTOCOL_PARAM: u8 = 0x9B;
 /// Autonomous-read / user-profile message (unsolicited after a reset in autonomous mode).
 pub const AUTONOMOUS_READ: u8 = 0x9D;
 
-/// A short name for logs, `None` for opcodes not in mercury.md 3.
+/// A short name for logs, `None` for opcodes not in docs/protocol.md 3.
 pub fn name(opcode: u8) -> Option<&'static str> {
     Some(match opcode {
         GET_VERSION => "get version",

@@ -1,4 +1,4 @@
-//! Typed response payloads (module -> host data after the status word), mercury.md 4.
+//! Typed response payloads (module -> host data after the status word), docs/protocol.md 4.
 //!
 //! Each type parses the data of a successful reply and encodes it back (simulators and fake
 //! readers produce them). A reply's status word is checked first with [`expect_reply`], which
@@ -87,7 +87,7 @@ fn be16(b: &[u8]) -> u16 {
     u16::from_be_bytes([b[0], b[1]])
 }
 
-/// Module family from the first hardware-version byte (mercury.md 4.1).
+/// Module family from the first hardware-version byte (docs/protocol.md 4.1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Model {
     M5e,
@@ -134,13 +134,13 @@ impl Model {
         }
     }
 
-    /// The M6e Nano reports no usable phase (mercury.md 6.4).
+    /// The M6e Nano reports no usable phase (docs/protocol.md 6.4).
     pub fn reports_phase(self) -> bool {
         !matches!(self, Model::M6eNano)
     }
 }
 
-/// Version payload of 0x03, 0x04 and the unsolicited boot frame (mercury.md 4.1), 20 bytes.
+/// Version payload of 0x03, 0x04 and the unsolicited boot frame (docs/protocol.md 4.1), 20 bytes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct VersionInfo {
     pub bootloader: [u8; 4],
@@ -488,7 +488,7 @@ impl ResponseData for Temperature {
 }
 
 /// Synchronous 0x22 reply: `option, search flags, tag count` with a u8 count (old firmware,
-/// 4 bytes) or a u32 count (large population, 7 bytes) (mercury.md 4.12).
+/// 4 bytes) or a u32 count (large population, 7 bytes) (docs/protocol.md 4.12).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ReadTagMultipleReply {
     pub option: u8,

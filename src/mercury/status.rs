@@ -1,4 +1,4 @@
-//! Status words (mercury.md 7) and the device error they make.
+//! Status words (docs/protocol.md 7) and the device error they make.
 //!
 //! A status word is what the *module* says about a command; it is never a framing problem.
 //! Framing problems are [`crate::mercury::frame::FrameError`] and decoder counters.
@@ -24,7 +24,7 @@ impl Status {
         self.0 == 0
     }
 
-    /// The code's name from mercury.md 7 (the API's `tmr_status.h`), if known.
+    /// The code's name from docs/protocol.md 7 (the API's `tmr_status.h`), if known.
     pub fn name(self) -> Option<&'static str> {
         Some(match self.0 {
             0x0000 => "success",

@@ -1,4 +1,4 @@
-//! Messages the module sends while streaming, and unsolicited frames (mercury.md 2.4, 5).
+//! Messages the module sends while streaming, and unsolicited frames (docs/protocol.md 2.4, 5).
 //!
 //! [`StreamMessage::parse`] classifies one checked module -> host frame. Frames it has no
 //! use for come back as [`StreamMessage::Other`]; a tag frame whose record is bad is an error
@@ -16,7 +16,7 @@ pub const OPTION_METADATA: u8 = 0x10;
 pub const RESPONSE_TAG: u8 = 0x01;
 /// Response type: stats / status report.
 pub const RESPONSE_STATS: u8 = 0x02;
-/// Stats flag: temperature (mercury.md 5.4).
+/// Stats flag: temperature (docs/protocol.md 5.4).
 pub const STATS_TEMPERATURE: u32 = 0x0100;
 
 /// Why a message frame (CRC fine) is refused.
@@ -33,7 +33,7 @@ pub enum StreamError {
     },
 }
 
-/// A streamed tag read: one 0x22 frame, status 0, response type 0x01 (mercury.md 5.2).
+/// A streamed tag read: one 0x22 frame, status 0, response type 0x01 (docs/protocol.md 5.2).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct StreamedTag {
     /// Option echo (0x10 = metadata flags present).
@@ -62,7 +62,7 @@ pub struct StatsEntry {
     pub value: Vec<u8>,
 }
 
-/// A stats / status report: 0x22 status 0, response type 0x02 (mercury.md 5.4).
+/// A stats / status report: 0x22 status 0, response type 0x02 (docs/protocol.md 5.4).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct StatsReport {
     pub option: u8,
@@ -98,7 +98,7 @@ impl StatsReport {
     }
 }
 
-/// End of a search cycle: a 0x22 frame with a non-zero status and no tag record (mercury.md
+/// End of a search cycle: a 0x22 frame with a non-zero status and no tag record (docs/protocol.md
 /// 5.3): 0x0400 normally, 0x0504 / 0x0505 / others for conditions; short (LEN 0) or long form.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct EndOfCycle {
@@ -229,7 +229,7 @@ fn parse_22(status: Status, d: &[u8]) -> Result<StreamMessage, StreamError> {
     }
     let malformed = |why| StreamError::Malformed { what: "0x22", why };
     if d.is_empty() {
-        // `FF 00 22 00 00`: how ISO protocols end a cycle (mercury.md 5.3); nothing to read.
+        // `FF 00 22 00 00`: how ISO protocols end a cycle (docs/protocol.md 5.3); nothing to read.
         return Ok(StreamMessage::Other);
     }
     if d.len() < 4 {

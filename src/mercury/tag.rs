@@ -1,4 +1,4 @@
-//! The tag record: metadata fields (mercury.md 6.1) then the EPC part (6.2).
+//! The tag record: metadata fields (docs/protocol.md 6.1) then the EPC part (6.2).
 //!
 //! Fields are present exactly when their bit is set in the echoed metadata flags, in ascending
 //! bit order. The EPC part is `<u16 length in bits, counting PC + XPC + EPC + tag CRC>`, the PC
@@ -8,7 +8,7 @@
 
 use crate::mercury::epc::{Epc, EPC_MAX_BYTES};
 
-/// Metadata flag bits (mercury.md 6.1, API `tmr_tag_data.h`).
+/// Metadata flag bits (docs/protocol.md 6.1, API `tmr_tag_data.h`).
 pub mod flags {
     pub const READ_COUNT: u16 = 0x0001;
     pub const RSSI: u16 = 0x0002;
@@ -35,11 +35,11 @@ pub mod flags {
 
 /// Gen2 protocol id in the PROTOCOL field.
 pub const PROTOCOL_GEN2: u8 = 0x05;
-/// Embedded-data length value that marks a failed embedded operation (mercury.md 6.1).
+/// Embedded-data length value that marks a failed embedded operation (docs/protocol.md 6.1).
 pub const DATA_FAILED: u16 = 0x8000;
 
 /// The Gen2 tag CRC over PC + EPC: CRC-16/GENIBUS (poly 0x1021, preset 0xFFFF, inverted).
-/// Matches the real records of mercury.md 5.2 and 6.2.
+/// Matches the real records of docs/protocol.md 5.2 and 6.2.
 pub fn gen2_crc(pc: u16, epc: &[u8]) -> u16 {
     const GEN2: crc::Crc<u16> = crc::Crc::<u16>::new(&crc::CRC_16_GENIBUS);
     let mut d = GEN2.digest();
@@ -85,7 +85,7 @@ impl EmbeddedData {
     }
 
     fn byte_len(bits: u16) -> usize {
-        // A failed operation carries no data bytes (mercury.md 6.1; confidence L).
+        // A failed operation carries no data bytes (docs/protocol.md 6.1; confidence L).
         if bits & DATA_FAILED != 0 {
             0
         } else {
@@ -239,7 +239,7 @@ impl TagRecord {
             r.brand_id = Some(c.u16("brand identifier")?);
         }
 
-        // EPC part (mercury.md 6.2).
+        // EPC part (docs/protocol.md 6.2).
         let bits = c.u16("EPC length")?;
         if bits % 8 != 0 {
             return Err(TagRecordError::EpcLengthNotBytes { bits });

@@ -1,4 +1,4 @@
-//! The outputs stage: the JSON objects of DESIGN.md ("Output objects"), stdout, the UNIX socket.
+//! The outputs stage: the JSON objects of docs/interfaces.md ("Output objects"), stdout, the UNIX socket.
 
 pub mod objects;
 pub mod request;

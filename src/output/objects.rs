@@ -1,4 +1,4 @@
-//! The output objects, one JSON object per line, gpsd style (DESIGN.md "Output objects").
+//! The output objects, one JSON object per line, gpsd style (docs/interfaces.md "Output objects").
 //!
 //! Every object has a `class`; fields without a value are omitted (never `null`); JSON is compact.
 //! Units: metres, seconds, m/s, except the reader's own dBm, degrees and kHz.
@@ -168,8 +168,8 @@ impl Dist {
     }
 
     /// The object as [`Object::to_json`] gives it, written field by field: the same bytes as
-    /// the derived serialisation (tested), without serde escaping each of the 16 keys, which
-    /// was a quarter of the cost of serialising a `DIST` (issue 6; one is made per probe read).
+    /// the derived serialisation (tested), without serde escaping each of the 16 keys (one is
+    /// made per probe read).
     /// Values still go through serde_json's own formatters (floats, escaping, non-finite as
     /// `null`).
     fn write_json(&self, out: &mut Vec<u8>) {

@@ -1,4 +1,4 @@
-//! The one-line socket requests, in gpsd's spirit (DESIGN.md "Output objects"). Pure.
+//! The one-line socket requests, in gpsd's spirit (docs/interfaces.md "Output objects"). Pure.
 //!
 //! - `?WATCH={"reads":true,"pairs":["gripper"]}` merges the given fields into the client's policy
 //!   and is answered with a `WATCH` object; `?WATCH;` only reports the policy.

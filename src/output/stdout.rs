@@ -1,4 +1,4 @@
-//! The stdout writer: data objects only (DESIGN.md: `DIST`, `PAIR`, `DEVICE`, `STATUS`, and
+//! The stdout writer: data objects only (docs/interfaces.md: `DIST`, `PAIR`, `DEVICE`, `STATUS`, and
 //! `READ` with `--reads`), NDJSON or text, one line per object. Live, each line is flushed as it
 //! is written, so that a pipe reader sees each estimate when it is made; a replay as fast as
 //! it goes defers flushing to its buffer (and [`StdoutWriter::flush`] at the end), one write per

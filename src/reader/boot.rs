@@ -1,4 +1,4 @@
-//! Probe, boot and configure (mercury.md 8), then start continuous reading (5.1).
+//! Probe, boot and configure (docs/protocol.md 8), then start continuous reading (5.1).
 //!
 //! [`StartPlan::from_config`] checks what needs no module (a region, hop-table channels inside
 //! the region's band) before any port is opened; [`start`] checks the rest against what the
@@ -19,7 +19,7 @@ use crate::mercury::responses::{
 use crate::mercury::status::DeviceError;
 use crate::mercury::stream::StreamMessage;
 
-/// The Mercury API's baud probe list, in its order (mercury.md 1, 8).
+/// The Mercury API's baud probe list, in its order (docs/protocol.md 1, 8).
 pub const PROBE_BAUDS: &[u32] = &[
     9600, 115_200, 921_600, 19200, 38400, 57600, 230_400, 460_800,
 ];
@@ -105,7 +105,7 @@ pub struct Started {
     pub was_streaming: bool,
 }
 
-/// Antenna ports of a module family (mercury.md 9); `None` where not known.
+/// Antenna ports of a module family (docs/protocol.md 9); `None` where not known.
 pub fn antenna_ports(model: Model) -> Option<u8> {
     match model {
         Model::M6e | Model::M6eI => Some(4),
@@ -182,7 +182,7 @@ async fn set_or_refuse<P: Port>(
 }
 
 /// Get Version at the configured rate twice, then the probe list, flushing input before each
-/// try; a timeout means the wrong rate (mercury.md 8 step 1).
+/// try; a timeout means the wrong rate (docs/protocol.md 8 step 1).
 async fn probe<P: Port>(
     s: &mut Session<'_, P>,
     plan: &StartPlan,
@@ -266,7 +266,7 @@ async fn sequence<P: Port>(
     let limits = PowerLimits::parse(frame.frame().data())?;
     check_module(plan, &version, &limits)?;
 
-    // Configure (mercury.md 8, minimum sequence, plus hop table and Gen2 settings).
+    // Configure (docs/protocol.md 8, minimum sequence, plus hop table and Gen2 settings).
     let region = format!("reader.region = \"{}\"", plan.region_name);
     set_or_refuse(
         s,

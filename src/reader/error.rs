@@ -30,13 +30,13 @@ pub enum TransportError {
 pub enum ReaderError {
     #[error(transparent)]
     Transport(#[from] TransportError),
-    /// The module refused or failed a command (non-zero status word, mercury.md 7).
+    /// The module refused or failed a command (non-zero status word, docs/protocol.md 7).
     #[error(transparent)]
     Device(#[from] DeviceError),
     /// A reply that is not the answer to the command, or does not parse.
     #[error("{0}")]
     Protocol(String),
-    /// The module (re)booted: an unsolicited 0x04 frame (mercury.md 2.4).
+    /// The module (re)booted: an unsolicited 0x04 frame (docs/protocol.md 2.4).
     #[error("the module reset (unsolicited boot frame) {during}")]
     Reset { during: &'static str },
     /// Stream frames came while a command waited for its reply: the module is streaming.

@@ -1,6 +1,6 @@
 //! The transport: what a serial port can do beyond reading and writing bytes ([`Port`]), the
 //! daemon's monotonic clock ([`Clock`]), and the tap every byte crosses ([`Tap`]): each read()
-//! and write() is stamped with the clock, written to the recording (`--record`, DESIGN.md
+//! and write() is stamped with the clock, written to the recording (`--record`, docs/interfaces.md
 //! "Capture file format") and fed to the same [`ReadPipeline`] a replay uses, so live and
 //! replay share the decoder and the time reconstruction exactly.
 
@@ -20,13 +20,13 @@ use crate::reads::{ReadEvent, ReadPipeline};
 /// A byte stream to the module. Serial ports set their baud rate and drop unread input; pipes,
 /// pseudo-terminals used as pipes and in-memory streams do nothing (the default methods).
 pub trait Port: AsyncRead + AsyncWrite + Unpin {
-    /// Switches the host side of the line to `baud` (mercury.md 1, 4.3).
+    /// Switches the host side of the line to `baud` (docs/protocol.md 1, 4.3).
     fn set_baud(&mut self, _baud: u32) -> io::Result<()> {
         Ok(())
     }
 
     /// Discards input received but not yet read (the Mercury API flushes before each probe
-    /// attempt, mercury.md 8 step 1). Discarded bytes were never read, so they are not recorded.
+    /// attempt, docs/protocol.md 8 step 1). Discarded bytes were never read, so they are not recorded.
     fn clear_input(&mut self) -> io::Result<()> {
         Ok(())
     }
@@ -46,7 +46,7 @@ impl Port for tokio_serial::SerialStream {
 impl Port for tokio::io::DuplexStream {}
 
 /// The run's clock: microseconds since the daemon started, monotonic. Live `t` values and a
-/// recording's `t_us` both come from it (DESIGN.md: "a recording and its replay agree to the
+/// recording's `t_us` both come from it (docs/interfaces.md: "a recording and its replay agree to the
 /// microsecond").
 #[derive(Debug, Clone, Copy)]
 pub struct Clock {
@@ -97,7 +97,7 @@ pub struct Recorder {
 }
 
 impl Recorder {
-    /// Creates `path` with the header of DESIGN.md: `started_unix_us`, `source`, `tool`, `baud`
+    /// Creates `path` with the header of docs/interfaces.md: `started_unix_us`, `source`, `tool`, `baud`
     /// and the running configuration as `[config]`.
     pub fn create(
         path: &Path,

@@ -1,4 +1,4 @@
-//! The async reader driver (DESIGN.md "Data flow"; mercury.md 1, 2.4, 4, 5, 8, 10): open the
+//! The async reader driver (docs/architecture.md; docs/protocol.md 1, 2.4, 4, 5, 8, 10): open the
 //! port, probe the baud rate, boot, configure, stream, stop; on loss, reconnect and start again.
 //!
 //! Generic over any [`Port`] (tokio-serial's `SerialStream`, a pseudo-terminal, an in-memory
@@ -146,7 +146,7 @@ pub trait Connect {
     fn connect(&mut self) -> impl Future<Output = Result<Self::Port, TransportError>>;
 }
 
-/// The real serial port: 8N1, no flow control, at `baud` first (mercury.md 1).
+/// The real serial port: 8N1, no flow control, at `baud` first (docs/protocol.md 1).
 #[derive(Debug, Clone)]
 pub struct SerialConnector {
     pub path: PathBuf,

@@ -2,7 +2,7 @@
 //! framed by a module -> host [`Decoder`] of its own, timeouts per command, and the reads-stage
 //! events forwarded to the daemon as they complete.
 //!
-//! The API's rules for a reply (mercury.md 2.2, 2.4): the expected opcode is the reply; an
+//! The API's rules for a reply (docs/protocol.md 2.2, 2.4): the expected opcode is the reply; an
 //! opcode 0x04 frame instead means the module was reset; 0x22 / 0x2F / 0x9D frames instead mean
 //! it is streaming. Anything else is a late reply to an earlier command and is skipped.
 
@@ -51,7 +51,7 @@ pub fn command_name(cmd: &Command) -> String {
     format!("{name} (0x{:02X})", cmd.opcode())
 }
 
-/// Whether a module -> host frame is the stop acknowledgement (mercury.md 5.6: 0x2F with
+/// Whether a module -> host frame is the stop acknowledgement (docs/protocol.md 5.6: 0x2F with
 /// data[0] = 0x02, or 0x2F with status 0x0100).
 pub fn is_stop_ack(frame: &OwnedFrame) -> bool {
     let f = frame.frame();

@@ -1,7 +1,7 @@
 //! Streaming: every chunk goes to the reads stage (through the session's tap) until the module
 //! resets (unsolicited 0x04), stops on its own, goes silent, or the line fails; or until the
 //! daemon shuts down, which sends the stop command and waits for its acknowledgement
-//! (mercury.md 5.6).
+//! (docs/protocol.md 5.6).
 
 use std::time::Duration;
 
@@ -33,7 +33,7 @@ pub async fn wait_shutdown(shutdown: &mut watch::Receiver<bool>) {
 
 /// Reads the stream until something ends it. `silence`: no complete frame for this long
 /// means the module or the line is gone (a healthy module sends an end-of-cycle frame per
-/// search cycle, mercury.md 5.3).
+/// search cycle, docs/protocol.md 5.3).
 
 pub async fn run<P: Port>(
     s: &mut Session<'_, P>,

@@ -1,6 +1,6 @@
 //! A fake M6e-family module in real time (tokio) for end-to-end tests of the live driver: a
 //! real counterpart, not a canned byte stream. It frames every command with the protocol's
-//! decoder (a bad CRC is counted and not answered), answers per mercury.md 4 (refusing what a module refuses: power outside its
+//! decoder (a bad CRC is counted and not answered), answers per docs/protocol.md 4 (refusing what a module refuses: power outside its
 //! limits, channels outside the region, start without a region, set commands in the
 //! bootloader), streams tag frames and end-of-cycle frames in real time only after a start
 //! command, and sends the stop acknowledgement only after a stop (after flushing an end of
@@ -47,7 +47,7 @@ use crate::sim::trajectory::Trajectory;
 pub enum FakeModel {
     /// An M6e (model 0x18), 4 ports, 31.5 dBm, reports phase.
     M6e,
-    /// An M6e Nano (model 0x30), 1 port, 27 dBm, phase always 0 (mercury.md 6.4).
+    /// An M6e Nano (model 0x30), 1 port, 27 dBm, phase always 0 (docs/protocol.md 6.4).
     Nano,
 }
 
@@ -55,7 +55,7 @@ impl FakeModel {
     pub fn version(self) -> VersionInfo {
         let mut v = crate::sim::stream::SIM_VERSION;
         if self == FakeModel::Nano {
-            // Nano fw 01.07.01.02 (mercury.md 4.1), Gen2 only.
+            // Nano fw 01.07.01.02 (docs/protocol.md 4.1), Gen2 only.
             v.hardware = [0x30, 0x00, 0x00, 0x02];
             v.firmware = [0x01, 0x07, 0x01, 0x02];
             v.firmware_date = [0x20, 0x16, 0x12, 0x13];
@@ -301,7 +301,7 @@ impl FakeModule {
 
     /// Power off and on (a USB reader unplugged and plugged back): back to [`FakeStart::Idle`]
     /// at its power-up baud rate; the next connection first gets the unsolicited boot frame
-    /// (mercury.md 2.4).
+    /// (docs/protocol.md 2.4).
     pub fn power_cycle(&mut self) {
         self.state = idle_state();
         self.baud = self.opts.baud;
@@ -353,7 +353,7 @@ impl FakeModule {
             b.as_ref().map_or(true, |h| h.host_baud() == Some(mine))
         };
         if std::mem::take(&mut self.boot_pending) {
-            // ~200 ms after power-up at 115200 (mercury.md 2.4); the host may already be
+            // ~200 ms after power-up at 115200 (docs/protocol.md 2.4); the host may already be
             // probing.
             tokio::time::sleep(Duration::from_millis(20)).await;
             let mut boot = Vec::new();
@@ -399,7 +399,7 @@ impl FakeModule {
                     self.stream_event(&mut out);
                 }
             }
-            // The reply to Set Baud Rate goes out at the old rate (mercury.md 4.3).
+            // The reply to Set Baud Rate goes out at the old rate (docs/protocol.md 4.3).
             let old_baud = self.baud;
             let pending_baud = self.pending_baud.take();
             let write = !out.is_empty() && matched(&host_baud, old_baud) && !silent;
@@ -565,9 +565,9 @@ impl FakeModule {
         let mut vdata = Vec::new();
         version.encode_data(&mut vdata);
         if self.state.streaming.is_some() {
-            // Old firmware answers nothing but the stop while streaming (mercury.md 5.5).
+            // Old firmware answers nothing but the stop while streaming (docs/protocol.md 5.5).
             if let Command::StopContinuousRead = cmd {
-                // Flush: an end of cycle, then the acknowledgement (mercury.md 5.6).
+                // Flush: an end of cycle, then the acknowledgement (docs/protocol.md 5.6).
                 StreamMessage::end_of_cycle()
                     .encode(out)
                     .expect("end of cycle fits");

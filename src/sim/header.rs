@@ -1,4 +1,4 @@
-//! The capture header a simulation writes (DESIGN.md "Capture file format"): the fixed keys
+//! The capture header a simulation writes (docs/interfaces.md "Capture file format"): the fixed keys
 //! (`source`, `tool`, `baud`, optionally `started_unix_us`), a `[sim]` table describing how the
 //! capture was made (ignored by the daemon), and `[config]`: the configuration a replay uses
 //! when no `--config` is given, laid out exactly like the configuration file.

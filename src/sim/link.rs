@@ -6,12 +6,12 @@
 //! other. Host `read()`: it blocks until a byte arrives, returns after a latency drawn uniformly
 //! from the scenario's range (the OS and the USB adapter), with every byte that has arrived by
 //! then (at most `read_max_bytes`); if bytes are already waiting it returns at once. The record's
-//! `t_us` is that return time (DESIGN.md: "taken when a read() returned"). Host -> module: one
+//! `t_us` is that return time (docs/interfaces.md: "taken when a read() returned"). Host -> module: one
 //! record per `write()`, stamped just before it.
 
 use crate::sim::rng::SimRng;
 
-/// One capture record (DESIGN.md "Capture file format"): `dir` 0 = host -> reader, 1 = reader ->
+/// One capture record (docs/interfaces.md "Capture file format"): `dir` 0 = host -> reader, 1 = reader ->
 /// host.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Record {

@@ -3,8 +3,8 @@
 //! Probe tags follow the paper's model (eqs. 2-3, [`crate::model::Model`], β from the read's own
 //! frequency) plus Gaussian noise `n_RS`, `n_φ`; target and stray tags get plausible values that
 //! do not follow the probe's model: a per-tag mean RSSI, a per-tag, per-channel phase, and
-//! noise. The reader then reports an integer dBm and integer degrees modulo 180 (mercury.md 6.4,
-//! 6.5; DESIGN.md "the reader quantizes").
+//! noise. The reader then reports an integer dBm and integer degrees modulo 180 (docs/protocol.md 6.4,
+//! 6.5; docs/estimator.md"the reader quantizes").
 
 use std::f64::consts::PI;
 
@@ -18,7 +18,7 @@ pub fn quantize_rssi_dbm(rssi_dbm: f64) -> i8 {
     rssi_dbm.round().clamp(i8::MIN as f64, i8::MAX as f64) as i8
 }
 
-/// Integer degrees modulo 180, in 0..180, as the reader reports the phase (mercury.md 6.4).
+/// Integer degrees modulo 180, in 0..180, as the reader reports the phase (docs/protocol.md 6.4).
 pub fn quantize_phase_deg(phase_rad: f64) -> u16 {
     let deg = phase_rad.to_degrees().rem_euclid(180.0).round();
     // Rounding can land on 180, which is 0 modulo 180.

@@ -1,5 +1,5 @@
 //! The simulator: trajectories + the paper's model + noise -> what an M6e puts on the wire while
-//! streaming -> a capture file (DESIGN.md "Capture file format") and its truth sidecar.
+//! streaming -> a capture file (docs/interfaces.md "Capture file format") and its truth sidecar.
 //!
 //! Deterministic from a seed: ChaCha8 streams ([`rng`]), no clock, no version or date in the
 //! output, so a fixture regenerates byte for byte (`tests/fixtures.rs` checks it).

@@ -37,7 +37,7 @@ pub struct StraySpec {
 /// The reader's configuration, as the daemon would set it and as `[config.reader]` records it.
 #[derive(Debug, Clone)]
 pub struct ReaderSpec {
-    /// Mercury region name (mercury.md 4.4), e.g. "EU3".
+    /// Mercury region name (docs/protocol.md 4.4), e.g. "EU3".
     pub region: String,
     pub power_dbm: f64,
     /// The antenna search list (logical antennas, 1-based).
@@ -46,7 +46,7 @@ pub struct ReaderSpec {
     pub frequencies_khz: Vec<u32>,
     /// Time the reader stays on one channel, ms.
     pub hop_dwell_ms: u32,
-    /// Search cycle length (the start command's timeout, mercury.md 5.1): one end-of-cycle frame
+    /// Search cycle length (the start command's timeout, docs/protocol.md 5.1): one end-of-cycle frame
     /// per cycle, record timestamps restart after it.
     pub cycle_ms: u16,
     /// UART rate: sets how long each byte takes on the wire.
@@ -168,7 +168,7 @@ pub enum ScenarioError {
     BadNearField(String),
 }
 
-/// Bytes of one streamed tag frame with metadata 0x01FF and a 96-bit EPC (mercury.md 5.2).
+/// Bytes of one streamed tag frame with metadata 0x01FF and a 96-bit EPC (docs/protocol.md 5.2).
 pub const TAG_FRAME_BYTES_96: usize = 47;
 
 impl Scenario {
@@ -358,7 +358,7 @@ pub fn scenario_names() -> Vec<&'static str> {
     SCENARIOS.iter().map(|(n, _)| *n).collect()
 }
 
-/// EPCs of the simulated tags (the probe/target pair of DESIGN.md's configuration example).
+/// EPCs of the simulated tags (the probe/target pair of docs/interfaces.md's configuration example).
 pub const PROBE_EPC: &str = "E28011700000020A0B0C0D01";
 pub const TARGET_EPC: &str = "E28011700000020A0B0C0D02";
 pub const PROBE2_EPC: &str = "E28011700000020A0B0C0D03";

@@ -1,6 +1,6 @@
 //! When the module reads which tag, on which channel, and where its search cycles end.
 //!
-//! The module's continuous read (mercury.md 5) is a sequence of search cycles of the start
+//! The module's continuous read (docs/protocol.md 5) is a sequence of search cycles of the start
 //! command's length; at the end of each it sends the end-of-cycle frame (5.3) and the record
 //! timestamps restart. Reads form one renewal process of all tags together: the interval to the
 //! next read is the mean (1 / total rate) times `1 + jitter * u`, u uniform in [-1, 1), and the
@@ -31,7 +31,7 @@ pub struct PlannedRead {
     /// Logical antenna (TX = RX port).
     pub antenna: u8,
     pub freq_khz: u32,
-    /// The record's timestamp: ms since the start of its search cycle (mercury.md 6.3).
+    /// The record's timestamp: ms since the start of its search cycle (docs/protocol.md 6.3).
     pub timestamp_ms: u32,
 }
 
@@ -46,7 +46,7 @@ pub enum Planned {
 }
 
 /// The module stops making reads this long before a cycle's end (it closes the cycle), ms.
-/// Real logs show the last timestamps of a 1000 ms cycle around 990 ms (mercury.md 5.3).
+/// Real logs show the last timestamps of a 1000 ms cycle around 990 ms (docs/protocol.md 5.3).
 pub const CYCLE_CLOSE_MS: f64 = 5.0;
 /// After an end-of-cycle frame the next cycle starts within this range, ms.
 pub const CYCLE_RESTART_MS: (f64, f64) = (1.0, 3.0);

@@ -1,5 +1,5 @@
 //! What crosses the wire in a simulated session, both directions, with times: the host's boot
-//! and configuration commands (mercury.md 8) and the module's replies, the start command and its
+//! and configuration commands (docs/protocol.md 8) and the module's replies, the start command and its
 //! acknowledgement, one 0x22 tag frame per read (5.2, metadata 0x01FF as real modules send), an
 //! end-of-cycle frame per search cycle (5.3), and at the end the stop command, the module's
 //! flush (an end of cycle) and the stop acknowledgement (5.6).
@@ -22,13 +22,13 @@ use crate::sim::scenario::{Scenario, ScenarioError};
 use crate::sim::schedule::{plan, Planned, PlannedRead, TagRef};
 
 /// The Gen2 tag CRC (StoredCRC over PC + EPC): CRC-16/GENIBUS. Matches the tag CRCs of the real
-/// records in mercury.md 5.2 and 6.2 (PC 3000, EPC E200206490090045180059A4 -> 492A).
+/// records in docs/protocol.md 5.2 and 6.2 (PC 3000, EPC E200206490090045180059A4 -> 492A).
 pub fn gen2_tag_crc(pc: u16, epc: &Epc) -> u16 {
     crate::mercury::tag::gen2_crc(pc, epc.as_bytes())
 }
 
 /// The simulated module's version reply: an M6e (model 0x18) with firmware 01.21.01.19, which
-/// reports phase and accepts commands while streaming (mercury.md 5.5, 9); protocols Gen2,
+/// reports phase and accepts commands while streaming (docs/protocol.md 5.5, 9); protocols Gen2,
 /// ISO18000-6B, IPX64 and IPX256 (bits of ids 3, 5, 7, 8).
 pub const SIM_VERSION: VersionInfo = VersionInfo {
     bootloader: [0x12, 0x11, 0x00, 0x00],
@@ -38,7 +38,7 @@ pub const SIM_VERSION: VersionInfo = VersionInfo {
     protocols: 0x0000_00D4,
 };
 
-/// Current-program reply in application mode, as real modules answer (mercury.md 4.2).
+/// Current-program reply in application mode, as real modules answer (docs/protocol.md 4.2).
 pub const SIM_CURRENT_PROGRAM: u8 = 0x52;
 
 /// GPIO byte of every record (all pins low).
@@ -110,7 +110,7 @@ pub enum SimError {
     Scenario(#[from] ScenarioError),
     #[error("pair model: {0}")]
     Model(#[from] ModelError),
-    #[error("unknown region '{0}' (mercury.md 4.4 names, e.g. EU3, NA2)")]
+    #[error("unknown region '{0}' (docs/protocol.md 4.4 names, e.g. EU3, NA2)")]
     UnknownRegion(String),
     #[error("read power {0} dBm does not fit the command's centi-dBm field")]
     BadPower(f64),
@@ -118,7 +118,7 @@ pub enum SimError {
     Frame(String),
 }
 
-/// The host's boot and configuration commands, mercury.md 8's minimum sequence plus the hop
+/// The host's boot and configuration commands, docs/protocol.md 8's minimum sequence plus the hop
 /// table, ending with the start of continuous reading. (The Gen2 session/target the daemon may
 /// also set, 4.10, are left at the module's defaults S0 / A: the configuration's defaults.)
 pub fn boot_commands(scenario: &Scenario) -> Result<Vec<Command>, SimError> {
@@ -175,7 +175,7 @@ pub(crate) fn reply_to(cmd: &Command) -> Result<(Vec<u8>, bool), SimError> {
     Ok((out, slow))
 }
 
-/// The 0x22 tag frame of a planned read (mercury.md 5.2, metadata 0x01FF), and what went in.
+/// The 0x22 tag frame of a planned read (docs/protocol.md 5.2, metadata 0x01FF), and what went in.
 pub fn encode_read(
     scenario: &Scenario,
     measurer: &mut Measurer<'_>,
@@ -259,7 +259,7 @@ pub fn simulate_session(scenario: &Scenario, seed: u64) -> Result<Session, SimEr
         counts.module_frames += 1;
         counts.module_bytes += reply.len() as u64;
         if let Command::StartContinuousRead(_) = cmd {
-            // The first search cycle starts when the module acknowledges (mercury.md 5.1).
+            // The first search cycle starts when the module acknowledges (docs/protocol.md 5.1).
             start_us = ready;
         }
         t = link.host_reads_all() + module_rng.uniform_in(HOST_GAP_US.0, HOST_GAP_US.1);
@@ -317,7 +317,7 @@ pub fn simulate_session(scenario: &Scenario, seed: u64) -> Result<Session, SimEr
         link.module_send(&frame, ready);
     }
 
-    // Stop: the module flushes an end of cycle, then acknowledges (mercury.md 5.6).
+    // Stop: the module flushes an end of cycle, then acknowledges (docs/protocol.md 5.6).
     link.host_write(&stop, t_stop);
     counts.host_frames += 1;
     let flush_at = stop_received + module_rng.uniform_in(REPLY_DELAY_US.0, REPLY_DELAY_US.1);

@@ -2,7 +2,7 @@
 //!
 //! A trajectory is a list of knots `(t_s, d_m)` with non-decreasing times, linearly interpolated
 //! between them, held constant before the first and after the last. Two knots at the same time
-//! express a step. This is exactly the truth sidecar's rule (DESIGN.md: `t_s,pair,d_m`, linear
+//! express a step. This is exactly the truth sidecar's rule (docs/interfaces.md: `t_s,pair,d_m`, linear
 //! between rows), so the knots *are* the truth rows and nothing is lost writing them.
 
 /// A piecewise-linear distance over time.

@@ -1,4 +1,4 @@
-//! The ground-truth sidecar `NAME.truth.csv` (DESIGN.md): header `t_s,pair,d_m`, seconds on the
+//! The ground-truth sidecar `NAME.truth.csv` (docs/interfaces.md): header `t_s,pair,d_m`, seconds on the
 //! capture clock, pair name, true distance in metres, linearly interpolated between rows (a
 //! repeated time expresses a step). The rows are the trajectories' knots, which is exact.
 

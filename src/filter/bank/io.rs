@@ -41,7 +41,7 @@ pub struct ProbeRead {
     pub freq_khz: u32,
 }
 
-/// The bank's state, as DESIGN.md's `DIST` `state`.
+/// The bank's state, as docs/interfaces.md's `DIST` `state`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BankState {
     /// No hypothesis yet clearly best.
@@ -61,7 +61,7 @@ impl BankState {
     }
 }
 
-/// The estimate after one read: maps 1:1 onto DESIGN.md's `DIST` fields.
+/// The estimate after one read: maps 1:1 onto docs/interfaces.md's `DIST` fields.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Estimate {
     /// `t`: the read's time, seconds.

@@ -65,7 +65,7 @@ pub const PHASE_AUTO_READS: usize = 24;
 /// Longest `lost_window` (and the recent-read buffer used to re-seed).
 pub const MAX_WINDOW: usize = 32;
 
-/// The bank's parameters: `[pair.filter]` in the configuration (DESIGN.md). The defaults are the
+/// The bank's parameters: `[pair.filter]` in the configuration (docs/interfaces.md). The defaults are the
 /// daemon's own, chosen for real motion rather than copied from one of the paper's runs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BankParams {

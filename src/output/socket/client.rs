@@ -27,7 +27,7 @@ const SHUTDOWN_FLUSH: Duration = Duration::from_millis(500);
 /// A client's socket. Registered with the reactor for reading only: lines go out from
 /// [`Server::publish`] by a plain non-blocking write, and a registration for writing too would
 /// wake the daemon each time the client has read a line (a writable edge), one wake-up per
-/// object for nothing (issue 6). Only while lines wait in the client's queue does its task
+/// object for nothing. Only while lines wait in the client's queue does its task
 /// register a second descriptor of the socket for writing ([`ClientSocket::writer`]).
 pub(super) struct ClientSocket {
     io: AsyncFd<std::os::unix::net::UnixStream>,

@@ -1,13 +1,12 @@
 //! The UNIX socket server: NDJSON objects to any number of clients, one-line requests back
-//! (DESIGN.md "Output objects"; requests in [`super::request`]).
+//! (docs/interfaces.md "Output objects"; requests in [`super::request`]).
 //!
 //! - Every client first gets `VERSION`, then by default `DIST`, `PAIR`, `DEVICE` and `STATUS`;
 //!   `READ` and a pair filter on request (`?WATCH=`); `?POLL;` answers with the last `DIST` of
 //!   each pair, `?DEVICES;` with the known readers.
 //! - [`Server::publish`] never waits: it serialises the object once and, for each client that
 //!   wants it and has nothing queued, writes it to the socket there and then (non-blocking:
-//!   the line is readable before `publish` returns, with no task in between; this is the
-//!   latency path of issue 6). What does not fit goes to the client's own queue of at most
+//!   the line is readable before `publish` returns, with no task in between). What does not fit goes to the client's own queue of at most
 //!   `queue` objects, which the client's task writes as the socket takes it. A client that
 //!   does not read fills the kernel's socket buffer and then its queue; from then on it misses
 //!   objects, counted exactly, until its queue has drained to half; then it gets
