@@ -22,8 +22,25 @@ pub fn listen_fds() -> io::Result<Vec<(RawFd, String)>> {
 /// The interval the service manager expects `WATCHDOG=1` within, if it watches this process
 /// (`WATCHDOG_USEC`, and `WATCHDOG_PID` if set). Ping at half of it.
 pub fn watchdog_interval() -> Option<Duration> {
-    let mut usec = 0;
-    (sd_notify::watchdog_enabled(false, &mut usec) && usec > 0).then(|| Duration::from_micros(usec))
+    parse_watchdog_env(
+        std::env::var("WATCHDOG_USEC").ok().as_deref(),
+        std::env::var("WATCHDOG_PID").ok().as_deref(),
+        std::process::id(),
+    )
+}
+
+/// [`watchdog_interval`] from the variables' values, as sd_watchdog_enabled(3) reads them:
+/// `WATCHDOG_PID` is optional, and when set must name `pid`. (The crate's own
+/// `watchdog_enabled` requires it, so a watchdog set by hand with `WATCHDOG_USEC` alone would
+/// never be pinged.)
+pub fn parse_watchdog_env(usec: Option<&str>, pid_var: Option<&str>, pid: u32) -> Option<Duration> {
+    if let Some(p) = pid_var {
+        if p.trim().parse::<u32>().ok()? != pid {
+            return None;
+        }
+    }
+    let usec: u64 = usec?.trim().parse().ok()?;
+    (usec > 0).then(|| Duration::from_micros(usec))
 }
 
 /// Sends sd_notify(3) messages; does nothing when not run by a service manager.
@@ -76,5 +93,26 @@ impl Notifier {
     /// `STOPPING=1`: shutting down.
     pub fn stopping(&self) -> io::Result<()> {
         self.send(&[NotifyState::Stopping])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_watchdog_interval_follows_sd_watchdog_enabled() {
+        let d = |usec, pid_var| parse_watchdog_env(usec, pid_var, 42);
+        assert_eq!(d(Some("400000"), None), Some(Duration::from_millis(400)));
+        assert_eq!(
+            d(Some("400000"), Some("42")),
+            Some(Duration::from_millis(400))
+        );
+        // Another process's watchdog, none, zero or junk: not ours.
+        assert_eq!(d(Some("400000"), Some("43")), None);
+        assert_eq!(d(None, Some("42")), None);
+        assert_eq!(d(Some("0"), None), None);
+        assert_eq!(d(Some("soon"), None), None);
+        assert_eq!(d(Some("400000"), Some("x")), None);
     }
 }

@@ -201,9 +201,9 @@ stale_after_s = 30.0
     // The service manager heard READY=1 and the reader state.
     let mut buf = [0u8; 512];
     let n = notify.recv(&mut buf).unwrap();
-    assert_eq!(&buf[..n], b"READY=1");
+    assert_eq!(buf[..n].trim_ascii_end(), b"READY=1");
     let n = notify.recv(&mut buf).unwrap();
-    let status = String::from_utf8_lossy(&buf[..n]).to_string();
+    let status = String::from_utf8_lossy(buf[..n].trim_ascii_end()).to_string();
     assert!(status.starts_with("STATUS=streaming from "), "{status}");
 
     // A socket client: the banner, then ?DEVICES; lists the reader as activated.
@@ -299,7 +299,7 @@ stale_after_s = 30.0
     let mut heard = Vec::new();
     notify.set_nonblocking(true).unwrap();
     while let Ok(n) = notify.recv(&mut buf) {
-        heard.push(String::from_utf8_lossy(&buf[..n]).to_string());
+        heard.push(String::from_utf8_lossy(buf[..n].trim_ascii_end()).to_string());
     }
     assert!(heard.iter().any(|m| m == "STOPPING=1"), "{heard:?}");
     assert!(!sock.exists(), "the socket file is removed at exit");
@@ -557,7 +557,7 @@ async fn the_watchdog_is_pinged_while_streaming() {
         let mut buf = [0u8; 256];
         while start.elapsed() < Duration::from_secs(2) {
             if let Ok(n) = notify.recv(&mut buf) {
-                pings += usize::from(&buf[..n] == b"WATCHDOG=1");
+                pings += usize::from(buf[..n].trim_ascii_end() == b"WATCHDOG=1");
             }
         }
         pings

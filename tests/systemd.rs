@@ -202,7 +202,7 @@ fn socket_activation_by_name_and_ready_notification() {
     let n = notify
         .recv(&mut buf)
         .expect("READY=1 on the fake NOTIFY_SOCKET");
-    assert_eq!(&buf[..n], b"READY=1");
+    assert_eq!(buf[..n].trim_ascii_end(), b"READY=1");
     assert!(
         child.wait().unwrap().success(),
         "the activated child failed"
