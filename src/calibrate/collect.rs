@@ -176,7 +176,7 @@ trait AntennaFilter {
 
 impl AntennaFilter for Option<u8> {
     fn is_none_or_eq(&self, a: u8) -> bool {
-        self.map_or(true, |x| x == a)
+        self.is_none_or(|x| x == a)
     }
 }
 

@@ -530,7 +530,7 @@ pub fn fit(samples: &[Sample], opts: &FitOptions) -> Result<FitResult, FitError>
         let sc = *common.get_or_insert(scales);
         let Some(res) = p.residuals(&x) else { continue };
         let c = p.cost(&res, sc);
-        if best.as_ref().map_or(true, |b| c < b.0) {
+        if best.as_ref().is_none_or(|b| c < b.0) {
             best = Some((c, x, scales, steps));
         }
     }

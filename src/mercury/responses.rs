@@ -386,7 +386,7 @@ pub struct HopTable {
 
 impl ResponseData for HopTable {
     fn parse(data: &[u8]) -> Result<HopTable, ResponseError> {
-        if data.len() % 4 != 0 {
+        if !data.len().is_multiple_of(4) {
             return Err(ResponseError::WrongLength {
                 what: "hop table",
                 got: data.len(),

@@ -350,7 +350,7 @@ impl FakeModule {
         let mut out = Vec::new();
         let mut silent = false;
         let matched = |b: &Option<Arc<dyn HostBaud>>, mine: u32| {
-            b.as_ref().map_or(true, |h| h.host_baud() == Some(mine))
+            b.as_ref().is_none_or(|h| h.host_baud() == Some(mine))
         };
         if std::mem::take(&mut self.boot_pending) {
             // ~200 ms after power-up at 115200 (docs/protocol.md 2.4); the host may already be
@@ -413,8 +413,7 @@ impl FakeModule {
                 log.tag_frames_written += n;
                 if record {
                     let now = Instant::now();
-                    log.write_times
-                        .extend(std::iter::repeat(now).take(n as usize));
+                    log.write_times.extend(std::iter::repeat_n(now, n as usize));
                 }
             }
             self.tags_in_out = 0;

@@ -103,7 +103,7 @@ pub fn five_to_fifty() -> Trajectory {
 /// start at 0.25 cm/step (slower).
 pub fn piecewise() -> Trajectory {
     let mut d = ramp(0.05, 0.30, 50);
-    d.extend(std::iter::repeat(0.30).take(20));
+    d.extend(std::iter::repeat_n(0.30, 20));
     d.extend(ramp(0.30, 0.05, 100).into_iter().skip(1));
     Trajectory {
         name: "piecewise",

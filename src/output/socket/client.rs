@@ -318,7 +318,7 @@ impl Conn {
         let p = &self.policy;
         p.enable
             && match kind {
-                Kind::Dist | Kind::Pair => pair.map_or(true, |n| p.watches_pair(n)),
+                Kind::Dist | Kind::Pair => pair.is_none_or(|n| p.watches_pair(n)),
                 Kind::Device | Kind::Status => true,
                 Kind::Read => p.reads,
             }
