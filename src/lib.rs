@@ -13,7 +13,8 @@
 //!
 //! [`sim`] produces realistic captures with ground truth; [`config`] is the TOML configuration.
 //! [`calibrate`] fits a pair's model to a sweep at known distances, [`eval`] scores the estimates
-//! against a truth, and [`plot`] draws them (SVG).
+//! against a truth, and [`plot`] draws them (SVG). [`watch`] is the live terminal view, a client
+//! of the socket.
 
 pub mod calibrate;
 pub mod capture;
@@ -34,3 +35,4 @@ pub mod series;
 pub mod sim;
 pub mod systemd;
 pub mod track;
+pub mod watch;

@@ -87,6 +87,9 @@ enum Command {
     /// Run the estimator over a capture and score it against the truth, per pair (table or
     /// --json; --plot draws it).
     Eval(m6e_track::eval::cli::EvalArgs),
+    /// A live terminal view of every pair, a client of the daemon's socket (as text lines when
+    /// stdout is not a terminal).
+    Watch(m6e_track::watch::WatchArgs),
 }
 
 fn main() -> ExitCode {
@@ -111,6 +114,7 @@ fn main() -> ExitCode {
     match &cli.command {
         Some(Command::Calibrate(args)) => return report_run("calibrate", args.run()),
         Some(Command::Eval(args)) => return report_run("eval", args.run()),
+        Some(Command::Watch(args)) => return args.run(),
         _ => {}
     }
     if cli.check_config {

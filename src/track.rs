@@ -127,7 +127,7 @@ pub struct PairSummary {
 }
 
 /// A pair's tracking state (the `state` of `DIST` and `PAIR` objects).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum TrackState {
     /// No hypothesis yet clearly best.

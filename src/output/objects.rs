@@ -2,8 +2,10 @@
 //!
 //! Every object has a `class`; fields without a value are omitted (never `null`); JSON is compact.
 //! Units: metres, seconds, m/s, except the reader's own dBm, degrees and kHz.
+//! They also parse back (`Deserialize`), for the socket's clients (`m6e-track watch`); fields an
+//! object does not know are ignored, so a client reads a newer daemon's objects.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::reads::TagRead;
 pub use crate::track::TrackState;
@@ -13,7 +15,7 @@ pub const PROTO_MAJOR: u32 = 1;
 pub const PROTO_MINOR: u32 = 0;
 
 /// One output object. Serialises as `{"class":"DIST",...}`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "class", rename_all = "UPPERCASE")]
 pub enum Object {
     Version(Version),
@@ -63,7 +65,7 @@ impl Object {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Version {
     pub release: String,
     pub proto_major: u32,
@@ -81,7 +83,7 @@ impl Version {
 }
 
 /// `DIST`: one accepted probe read and the estimate after it.
-#[derive(Debug, PartialEq, Serialize)]
+#[derive(Debug, PartialEq, Serialize, Deserialize)]
 pub struct Dist {
     pub pair: String,
     /// Seconds on the run's clock.
@@ -199,7 +201,7 @@ impl Dist {
 }
 
 /// `READ`: one decoded tag read.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Read {
     pub t: f64,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -227,7 +229,7 @@ impl Read {
 }
 
 /// `PAIR`: a pair changed state.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Pair {
     pub pair: String,
     pub t: f64,
@@ -236,7 +238,7 @@ pub struct Pair {
 }
 
 /// `DEVICE`: the reader was attached or lost.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Device {
     pub path: String,
     pub activated: bool,
@@ -247,7 +249,7 @@ pub struct Device {
 }
 
 /// `STATUS`: a reader-side condition worth a human's attention.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Status {
     pub t: f64,
     /// The status word, e.g. 1284 for 0x0504.
@@ -257,19 +259,19 @@ pub struct Status {
 }
 
 /// `LAG`: to a socket client that fell behind.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Lag {
     pub dropped: u64,
 }
 
 /// `ERROR`: to a socket client whose request was not understood.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ErrorObj {
     pub message: String,
 }
 
 /// `WATCH`: a client's current policy.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Watch {
     /// Whether the client receives the data objects at all (`"enable":false` to only poll).
     pub enable: bool,
@@ -281,14 +283,14 @@ pub struct Watch {
 
 /// `POLL`: the last `DIST` of each pair, each a whole `DIST` object with its `class` (as gpsd's
 /// `POLL` carries whole `TPV` objects), so a client parses them like streamed ones.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Poll {
     #[serde(serialize_with = "with_class")]
     pub dists: Vec<Dist>,
 }
 
 /// `DEVICES`: the known readers, each a whole `DEVICE` object.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Devices {
     #[serde(serialize_with = "with_class")]
     pub devices: Vec<Device>,
