@@ -47,7 +47,8 @@ pub struct WatchArgs {
     #[arg(long, value_name = "PATH")]
     pub socket: Option<PathBuf>,
 
-    /// The pair shown in detail first (Tab switches). Default: the first pair seen.
+    /// The pair shown in detail first (Tab switches). Default: the first pair seen. When stdout
+    /// is not a terminal: only this pair's lines.
     #[arg(long, value_name = "NAME")]
     pub pair: Option<String>,
 }

@@ -310,7 +310,7 @@ fn render_selected(frame: &mut Frame, area: Rect, view: &View, now_s: f64) {
                 )),
             ]));
             let mut second = format!(
-                "t {:.2} s  hyp slot {} of {} live, conf {:.2}  ant {}",
+                "t {:.2} s  hyp #{}, {} live, conf {:.2}  ant {}",
                 d.t, d.hyp, d.hyps, d.conf, d.ant
             );
             if let Some(r) = &pair.reason {
