@@ -93,6 +93,8 @@ fn checked(
 }
 
 /// What a capture header says about the configuration.
+// Made once per run: the size of the largest variant does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum HeaderConfig {
     /// The header has no `[config]` table.

@@ -420,7 +420,7 @@ impl<F: Filter> HypothesisBank<F> {
             self.reseed();
         }
         if !self.lost && self.sel().age >= PROBATION_READS {
-            let due = self.t_spawn.map_or(true, |t| read.t_s - t >= SPAWN_EVERY_S);
+            let due = self.t_spawn.is_none_or(|t| read.t_s - t >= SPAWN_EVERY_S);
             if due {
                 self.spawn();
                 self.t_spawn = Some(read.t_s);
