@@ -194,7 +194,8 @@ fn watch_in_tmux_shows_the_last_dist_survives_the_daemon_and_reconnects() {
     tmux.start(
         80,
         24,
-        &format!("{BIN} watch --socket {} --pair gripper", sock.display()),
+        // Quoted for the shell tmux runs it in.
+        &format!("'{BIN}' watch --socket '{}' --pair gripper", sock.display()),
     );
     let long = Duration::from_secs(10);
     tmux.wait_for("the first estimate", long, |s| s.contains("d = "));

@@ -159,7 +159,7 @@ fn render_link(frame: &mut Frame, area: Rect, view: &View, now_s: f64) {
             retry_at_s,
         } => Line::styled(
             format!(
-                "no daemon: {e}; {}",
+                "cannot connect: {e}; {}",
                 retry_text(*retry_at_s, *attempt, now_s)
             ),
             Style::new().fg(Color::Yellow),

@@ -224,7 +224,7 @@ fn before_any_daemon_it_says_what_it_waits_for() {
     assert!(
         has(
             &lines,
-            "no daemon: No such file or directory; reconnecting in 0.1 s (try 2)"
+            "cannot connect: No such file or directory; reconnecting in 0.1 s (try 2)"
         ),
         "{screen}"
     );
@@ -332,4 +332,23 @@ fn pause_freezes_the_chart_and_says_so() {
     v.on_key(Key::PauseChart, 12.0);
     let (resumed, _) = draw(&v, 80, 24, 12.0);
     assert_ne!(resumed[11..22], after[11..22]);
+}
+
+#[test]
+fn small_terminals_get_what_fits_without_a_panic() {
+    let mut v = two_pairs();
+    v.on_key(Key::ToggleReads, 10.0);
+    for (w, h) in [(1, 1), (20, 5), (40, 10), (80, 12), (80, 14)] {
+        let (lines, _) = draw(&v, w, h, 10.1);
+        assert_eq!(lines.len(), h as usize);
+        if w >= 40 {
+            assert!(
+                lines[0].starts_with(" m6e-track watch"),
+                "{w}x{h}:\n{}",
+                lines.join("\n")
+            );
+        }
+    }
+    let (lines, _) = draw(&v, 80, 14, 10.1);
+    assert!(has(&lines, "d = 12.0 cm ± 0.2"), "{}", lines.join("\n"));
 }
