@@ -96,7 +96,7 @@ impl FromStr for Epc {
         if let Some(c) = s.chars().find(|c| !c.is_ascii_hexdigit()) {
             return Err(EpcParseError::NotHex(c));
         }
-        if s.len() % 2 != 0 {
+        if !s.len().is_multiple_of(2) {
             return Err(EpcParseError::OddLength(s.len()));
         }
         let n = s.len() / 2;
