@@ -34,7 +34,6 @@ pub async fn wait_shutdown(shutdown: &mut watch::Receiver<bool>) {
 /// Reads the stream until something ends it. `silence`: no complete frame for this long
 /// means the module or the line is gone (a healthy module sends an end-of-cycle frame per
 /// search cycle, docs/protocol.md 5.3).
-
 pub async fn run<P: Port>(
     s: &mut Session<'_, P>,
     silence: Duration,
