@@ -24,6 +24,7 @@ pub mod filter;
 pub mod logging;
 pub mod mercury;
 pub mod model;
+pub mod mqtt;
 pub mod output;
 pub mod pipeline;
 pub mod plot;

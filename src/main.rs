@@ -87,6 +87,8 @@ enum Command {
     /// Run the estimator over a capture and score it against the truth, per pair (table or
     /// --json; --plot draws it).
     Eval(m6e_track::eval::cli::EvalArgs),
+    /// Publish the daemon's estimates (read from its socket) to an MQTT broker.
+    Mqtt(m6e_track::mqtt::MqttArgs),
 }
 
 fn main() -> ExitCode {
@@ -111,6 +113,7 @@ fn main() -> ExitCode {
     match &cli.command {
         Some(Command::Calibrate(args)) => return report_run("calibrate", args.run()),
         Some(Command::Eval(args)) => return report_run("eval", args.run()),
+        Some(Command::Mqtt(args)) => return ExitCode::from(args.run()),
         _ => {}
     }
     if cli.check_config {

@@ -238,3 +238,61 @@ fn activated_child() {
         server.shutdown().await;
     });
 }
+
+/// The MQTT bridge's unit (README "Many readers"): it verifies silently beside the daemon's
+/// units, is as hardened as the daemon's but for the network, runs after the socket in the
+/// socket's group, and does not loop on a refused configuration.
+#[test]
+fn mqtt_bridge_unit_verifies_and_is_hardened() {
+    let unit = std::fs::read_to_string(format!("{UNITS}/m6e-track-mqtt.service")).unwrap();
+    assert!(unit_setting(&unit, "After").is_some_and(|a| a.contains("m6e-track.socket")));
+    assert_eq!(unit_setting(&unit, "SupplementaryGroups"), Some("m6e-track"));
+    assert_eq!(unit_setting(&unit, "RestartPreventExitStatus"), Some("2"));
+    assert!(unit_setting(&unit, "ExecStart").is_some_and(|e| e.contains(" mqtt ")));
+    let Some(analyze) = tool("systemd-analyze") else {
+        return skip("systemd-analyze");
+    };
+    let dir = units_copy();
+    assert!(unit.contains("ExecStart=/usr/bin/m6e-track "));
+    let unit = unit.replace(
+        "ExecStart=/usr/bin/m6e-track ",
+        &format!("ExecStart={} ", env!("CARGO_BIN_EXE_m6e-track")),
+    );
+    std::fs::write(dir.path().join("m6e-track-mqtt.service"), unit).unwrap();
+    let out = Command::new(&analyze)
+        .current_dir(dir.path())
+        .args([
+            "verify",
+            "--man=no",
+            "./m6e-track.socket",
+            "./m6e-track.service",
+            "./m6e-track-mqtt.service",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success() && out.stdout.is_empty() && out.stderr.is_empty(),
+        "systemd-analyze verify: {}\n{}{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = Command::new(&analyze)
+        .current_dir(dir.path())
+        .args(["security", "--offline=yes", "./m6e-track-mqtt.service"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text
+        .lines()
+        .find(|l| l.contains("Overall exposure level"))
+        .unwrap_or_else(|| panic!("no exposure level in:\n{text}"));
+    let score: f64 = line
+        .split(':')
+        .nth(1)
+        .and_then(|s| s.split_whitespace().next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("cannot read the score in {line:?}"));
+    // The network alone costs about 1 point of exposure.
+    assert!(score <= 1.5, "{line}");
+}

@@ -12,6 +12,7 @@
 mod error;
 mod load;
 mod locate;
+pub mod mqtt;
 pub mod regions;
 mod validate;
 
@@ -36,6 +37,9 @@ pub struct Config {
     /// `[[pair]]`: one probe/target pair each, with its own model and filter parameters.
     #[serde(rename = "pair", skip_serializing_if = "Vec::is_empty")]
     pub pairs: Vec<PairConfig>,
+    /// `[mqtt]`: for `m6e-track mqtt` only; with it, pair names are topic levels.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mqtt: Option<mqtt::MqttConfig>,
 }
 
 /// `[serial]`.

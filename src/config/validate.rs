@@ -68,6 +68,10 @@ pub fn validate(config: &Config) -> Problems {
     reader(&mut c, &config.reader);
     output(&mut c, &config.output);
     pairs(&mut c, &config.pairs);
+    if let Some(m) = &config.mqtt {
+        let names: Vec<&str> = config.pairs.iter().map(|p| p.name.as_str()).collect();
+        c.problems.extend(super::mqtt::validate(m, &names));
+    }
     c.problems
 }
 
