@@ -2,14 +2,15 @@
 """Measures the MQTT bridge (scripts/mqtt_bench.sh starts the broker, daemons and bridges).
 
 For each reader it reads the daemon's socket itself (a second client beside the bridge) and
-stamps every DIST line on arrival; a mosquitto_sub subscriber stamps every DIST message on
-arrival. The same (reader, pair, t) on both sides gives the added latency socket line ->
+stamps every DIST line on arrival; a subscriber (examples/mqtt_sub.rs, SUB in the environment)
+stamps every DIST message on arrival. The same (reader, pair, t) on both sides gives the added latency socket line ->
 subscriber; the subscriber's count over its first-to-last arrival gives messages/s.
 
 usage: mqtt_bench.py PORT PREFIX SECONDS READER=SOCKET...
 Prints one JSON object.
 """
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -40,10 +41,9 @@ def main():
     port, prefix, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
     readers = dict(a.split("=", 1) for a in sys.argv[4:])
     sub = subprocess.Popen(
-        ["mosquitto_sub", "-h", "127.0.0.1", "-p", port, "-t", f"{prefix}/+/+/dist",
-         "-q", "0", "-F", "%t %p"],
-        stdout=subprocess.PIPE)
-    time.sleep(0.3)
+        [os.environ["SUB"], port, f"{prefix}/+/+/dist", f"sub-{prefix}", "3"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    sub.stderr.readline()
     print("ready", file=sys.stderr, flush=True)
     sock_t, stop, threads = {}, threading.Event(), []
     for r, p in readers.items():
@@ -55,8 +55,8 @@ def main():
 
     def read_sub():
         for line in sub.stdout:
-            now = time.time_ns()
-            topic, payload = line.split(b" ", 1)
+            ns, topic, payload = line.split(b" ", 2)
+            now = int(ns)
             o = json.loads(payload)
             reader = topic.split(b"/")[-3].decode()
             sub_t[(reader, o["pair"], o["t"])] = now
@@ -65,9 +65,8 @@ def main():
     threading.Thread(target=read_sub, daemon=True).start()
     for t in threads:
         t.join(seconds + 30)
-    time.sleep(1.0)
+    done.wait(60)
     sub.terminate()
-    done.wait(5)
     lat = sorted((sub_t[k] - v) / 1000.0 for k, v in sock_t.items() if k in sub_t)
     arrivals = sorted(sub_t.values())
     span = (arrivals[-1] - arrivals[0]) / 1e9 if len(arrivals) > 1 else 0.0

@@ -204,7 +204,8 @@ fn subscribe(port: u16, id: &str, filter: &str, login: Option<(&str, &str)>) -> 
 }
 
 /// A `--realtime` replay of the first `seconds` of the stationary fixture, serving `socket`.
-/// Returns once the socket exists.
+/// Returns once the socket exists. The capture is shifted 1 s later, so that the bridge started
+/// next is connected before the first estimate.
 fn start_replay(dir: &Path, socket: &Path, seconds: f64) -> Child {
     use m6e_track::capture::{CaptureReader, CaptureWriter};
     let short = dir.join("short.bin");
@@ -218,7 +219,7 @@ fn start_replay(dir: &Path, socket: &Path, seconds: f64) -> Child {
         if rec.t_us as f64 > seconds * 1e6 {
             break;
         }
-        w.record(rec.t_us, rec.dir, &rec.bytes).unwrap();
+        w.record(rec.t_us + 1_000_000, rec.dir, &rec.bytes).unwrap();
     }
     w.flush().unwrap();
     let child = Command::new(BIN)
@@ -318,9 +319,12 @@ fn every_dist_of_a_replay_reaches_a_subscriber() {
     let Some(exe) = mosquitto() else { return };
     let dir = tempfile::tempdir().unwrap();
     let port = free_port();
-    let _broker = Broker::start(exe, dir.path(), port, &format!(
-        "listener {port} 127.0.0.1\nallow_anonymous true"
-    ));
+    let _broker = Broker::start(
+        exe,
+        dir.path(),
+        port,
+        &format!("listener {port} 127.0.0.1\nallow_anonymous true"),
+    );
     let inbox = subscribe(port, "sub-every", "t1/#", None);
     let socket = dir.path().join("m6e.sock");
     let replay = start_replay(dir.path(), &socket, 4.0);
@@ -360,9 +364,12 @@ fn retained_state_and_the_last_will() {
     let Some(exe) = mosquitto() else { return };
     let dir = tempfile::tempdir().unwrap();
     let port = free_port();
-    let _broker = Broker::start(exe, dir.path(), port, &format!(
-        "listener {port} 127.0.0.1\nallow_anonymous true"
-    ));
+    let _broker = Broker::start(
+        exe,
+        dir.path(),
+        port,
+        &format!("listener {port} 127.0.0.1\nallow_anonymous true"),
+    );
     let live = subscribe(port, "sub-live", "t2/#", None);
     let socket = dir.path().join("m6e.sock");
     let replay = start_replay(dir.path(), &socket, 4.0);
@@ -410,7 +417,9 @@ fn retained_state_and_the_last_will() {
         live.last(avail).as_deref() == Some("online")
     });
     assert_eq!(stop(bridge), Some(0), "{}", log_of(dir.path(), "second"));
-    assert_eq!(live.last(avail).as_deref(), Some("offline"));
+    wait_for("offline from the bridge", Duration::from_secs(5), || {
+        live.last(avail).as_deref() == Some("offline")
+    });
     let _ = replay_lines(replay);
 }
 
@@ -419,9 +428,12 @@ fn a_broker_restart_loses_at_most_the_queue_bound_and_says_so() {
     let Some(exe) = mosquitto() else { return };
     let dir = tempfile::tempdir().unwrap();
     let port = free_port();
-    let mut broker = Broker::start(exe, dir.path(), port, &format!(
-        "listener {port} 127.0.0.1\nallow_anonymous true"
-    ));
+    let mut broker = Broker::start(
+        exe,
+        dir.path(),
+        port,
+        &format!("listener {port} 127.0.0.1\nallow_anonymous true"),
+    );
     let inbox = subscribe(port, "sub-restart", "t3/#", None);
     let socket = dir.path().join("m6e.sock");
     let replay = start_replay(dir.path(), &socket, 5.0);
@@ -467,8 +479,14 @@ fn a_broker_restart_loses_at_most_the_queue_bound_and_says_so() {
         .as_u64()
         .unwrap();
     let lost = dists.len() as u64 - received() as u64;
-    // What was lost is what the bridge says it dropped: nothing silently.
-    assert!(dropped > 0 && lost <= dropped, "lost {lost}, reported {dropped}\n{log}");
+    eprintln!(
+        "{} DIST, lost {lost} across the restart, the bridge reported {dropped} dropped (queue {queue})",
+        dists.len()
+    );
+    // What was lost is what the bridge says it dropped (with dist_qos 1 nothing in flight is
+    // lost): nothing silently, and nothing dropped that could have been kept.
+    assert!(dropped > 0, "{log}");
+    assert_eq!(lost, dropped, "{log}");
     // And it kept the queue's worth: the outage produced about dropped + queue DIST.
     assert!(
         dists.len() as u64 - dropped >= queue as u64,
@@ -508,10 +526,15 @@ fn username_and_password_work_and_a_wrong_password_exits_2() {
     };
     assert!(ok, "mosquitto_passwd");
     let port = free_port();
-    let _broker = Broker::start(exe, dir.path(), port, &format!(
-        "listener {port} 127.0.0.1\nallow_anonymous false\npassword_file {}",
-        passwd.display()
-    ));
+    let _broker = Broker::start(
+        exe,
+        dir.path(),
+        port,
+        &format!(
+            "listener {port} 127.0.0.1\nallow_anonymous false\npassword_file {}",
+            passwd.display()
+        ),
+    );
     let inbox = subscribe(port, "sub-login", "t4/#", Some(("cell-4", "s3cret")));
     let good = dir.path().join("good");
     std::fs::write(&good, "s3cret\n").unwrap();
@@ -531,7 +554,10 @@ fn username_and_password_work_and_a_wrong_password_exits_2() {
     wait_for("the bridge's state", Duration::from_secs(10), || {
         inbox.last("t4/cell-4/bridge").is_some()
     });
-    assert_eq!(inbox.last("t4/cell-4/availability").as_deref(), Some("offline"));
+    assert_eq!(
+        inbox.last("t4/cell-4/availability").as_deref(),
+        Some("offline")
+    );
     assert_eq!(stop(bridge), Some(0));
     let mut refused = start_bridge(dir.path(), "bad", &config(&bad), &args);
     assert_eq!(wait_exit(&mut refused, Duration::from_secs(10)), Some(2));
@@ -570,13 +596,18 @@ fn tls_with_a_generated_ca_works_and_an_unknown_ca_exits_2() {
     let cert = write("server.pem", server.pem());
     let key = write("server.key", server_key.serialize_pem());
     let (plain, tls) = (free_port(), free_port());
-    let _broker = Broker::start(exe, dir.path(), tls, &format!(
-        "allow_anonymous true\nlistener {plain} 127.0.0.1\nlistener {tls} 127.0.0.1\n\
+    let _broker = Broker::start(
+        exe,
+        dir.path(),
+        tls,
+        &format!(
+            "allow_anonymous true\nlistener {plain} 127.0.0.1\nlistener {tls} 127.0.0.1\n\
          cafile {}\ncertfile {}\nkeyfile {}",
-        ca_file.display(),
-        cert.display(),
-        key.display()
-    ));
+            ca_file.display(),
+            cert.display(),
+            key.display()
+        ),
+    );
     let inbox = subscribe(plain, "sub-tls", "t5/#", None);
     let config = |ca: &Path| {
         format!(
@@ -588,14 +619,19 @@ fn tls_with_a_generated_ca_works_and_an_unknown_ca_exits_2() {
     let missing = dir.path().join("no-daemon.sock");
     let args = ["--socket", missing.to_str().unwrap()];
     let bridge = start_bridge(dir.path(), "good", &config(&ca_file), &args);
-    wait_for("the bridge's state over TLS", Duration::from_secs(10), || {
-        inbox.last("t5/cell-5/bridge").is_some()
-    });
+    wait_for(
+        "the bridge's state over TLS",
+        Duration::from_secs(10),
+        || inbox.last("t5/cell-5/bridge").is_some(),
+    );
     assert_eq!(stop(bridge), Some(0), "{}", log_of(dir.path(), "good"));
     let mut refused = start_bridge(dir.path(), "bad", &config(&other_ca), &args);
     assert_eq!(wait_exit(&mut refused, Duration::from_secs(10)), Some(2));
     let log = log_of(dir.path(), "bad");
-    assert!(log.contains("certificate") && log.contains("mqtt.ca_file"), "{log}");
+    assert!(
+        log.contains("certificate") && log.contains("mqtt.ca_file"),
+        "{log}"
+    );
 }
 
 /// `--check-config` reads the `[mqtt]` table like the rest: a bad value is named with its line.

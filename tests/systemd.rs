@@ -246,7 +246,10 @@ fn activated_child() {
 fn mqtt_bridge_unit_verifies_and_is_hardened() {
     let unit = std::fs::read_to_string(format!("{UNITS}/m6e-track-mqtt.service")).unwrap();
     assert!(unit_setting(&unit, "After").is_some_and(|a| a.contains("m6e-track.socket")));
-    assert_eq!(unit_setting(&unit, "SupplementaryGroups"), Some("m6e-track"));
+    assert_eq!(
+        unit_setting(&unit, "SupplementaryGroups"),
+        Some("m6e-track")
+    );
     assert_eq!(unit_setting(&unit, "RestartPreventExitStatus"), Some("2"));
     assert!(unit_setting(&unit, "ExecStart").is_some_and(|e| e.contains(" mqtt ")));
     let Some(analyze) = tool("systemd-analyze") else {

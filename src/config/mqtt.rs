@@ -115,20 +115,19 @@ impl std::str::FromStr for BrokerUrl {
                 "expected a host name or address in \"{url}\" (no path, user or query)"
             ));
         }
-        let port = match port {
-            None => {
-                if tls {
-                    8883
-                } else {
-                    1883
+        let port =
+            match port {
+                None => {
+                    if tls {
+                        8883
+                    } else {
+                        1883
+                    }
                 }
-            }
-            Some(p) => p
-                .parse::<u16>()
-                .ok()
-                .filter(|&p| p != 0)
-                .ok_or_else(|| format!("expected a port 1..=65535 in \"{url}\", got \"{p}\""))?,
-        };
+                Some(p) => p.parse::<u16>().ok().filter(|&p| p != 0).ok_or_else(|| {
+                    format!("expected a port 1..=65535 in \"{url}\", got \"{p}\"")
+                })?,
+            };
         Ok(BrokerUrl {
             tls,
             host: host.to_string(),
@@ -272,7 +271,10 @@ mod tests {
     #[test]
     fn broker_urls() {
         let u: BrokerUrl = "mqtt://broker.local:1884".parse().unwrap();
-        assert_eq!((u.tls, u.host.as_str(), u.port), (false, "broker.local", 1884));
+        assert_eq!(
+            (u.tls, u.host.as_str(), u.port),
+            (false, "broker.local", 1884)
+        );
         let u: BrokerUrl = "mqtts://10.0.0.2".parse().unwrap();
         assert_eq!((u.tls, u.host.as_str(), u.port), (true, "10.0.0.2", 8883));
         let u: BrokerUrl = "mqtt://[::1]:1883".parse().unwrap();
@@ -350,7 +352,8 @@ mod tests {
         let section = &shipped[shipped.find("\n[mqtt]").unwrap()..];
         for key in table.keys() {
             assert!(
-                section.contains(&format!("\n{key} = ")) || section.contains(&format!("# {key} = ")),
+                section.contains(&format!("\n{key} = "))
+                    || section.contains(&format!("# {key} = ")),
                 "[mqtt] {key} is not in config/m6e-track.toml"
             );
         }

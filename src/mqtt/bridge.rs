@@ -2,7 +2,7 @@
 //! to the MQTT client while the broker is connected; availability and the bridge's own state
 //! follow both connections.
 
-use std::collections::{BTreeMap, HashMap, HashSet};
+use std::collections::{BTreeMap, HashSet};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use rumqttc::{AsyncClient, ClientError, QoS, Request};
@@ -13,6 +13,7 @@ use super::broker_link::{self, FromBroker};
 use super::daemon_link::{self, FromDaemon};
 use super::queue::Outbox;
 use super::settings::Settings;
+use super::thin::Thinner;
 use super::topics::{Message, Routed, Topics};
 
 /// How a bridge run ended.
@@ -41,14 +42,15 @@ struct Bridge {
     /// The last retained message of each pair-state and device topic, sent again when the
     /// broker comes back (a broker that restarted without persistence forgot them).
     retained: BTreeMap<String, Message>,
-    /// Per pair: `t` of the last `DIST` published, for `dist_min_interval_ms`.
-    last_dist_t: HashMap<String, f64>,
-    thinned: u64,
+    thin: Thinner,
     /// Objects the daemon says this bridge missed (`LAG`).
     missed: u64,
     bad_pairs: HashSet<String>,
     /// The bridge state last published: (dropped, missed).
     reported: Option<(u64, u64)>,
+    /// Availability and the bridge's state are to be published (made when sent, so never
+    /// stale).
+    announce: bool,
     last_broker_problem: Option<String>,
 }
 
@@ -56,13 +58,20 @@ struct Bridge {
 pub async fn run(settings: Settings) -> Exit {
     let topics = Topics::new(&settings.prefix, &settings.reader, settings.dist_qos);
     let options = broker_link::options(&settings, &topics.availability());
-    let (client, events) = AsyncClient::new(options, CLIENT_CHANNEL);
+    let (client, mut events) = AsyncClient::new(options, CLIENT_CHANNEL);
+    // Each DIST is a small write of its own: Nagle's algorithm would hold one back until the
+    // broker's (delayed) ACK of the previous one, tens of milliseconds.
+    let mut network = rumqttc::NetworkOptions::new();
+    network.set_tcp_nodelay(true);
+    events.set_network_options(network);
     let (broker_tx, mut from_broker) = mpsc::channel(64);
     let (daemon_tx, mut from_daemon) = mpsc::channel(4096);
     tokio::spawn(broker_link::run(events, broker_tx));
     tokio::spawn(daemon_link::run(settings.socket.clone(), daemon_tx));
-    let (mut term, mut int) = match (signal(SignalKind::terminate()), signal(SignalKind::interrupt()))
-    {
+    let (mut term, mut int) = match (
+        signal(SignalKind::terminate()),
+        signal(SignalKind::interrupt()),
+    ) {
         (Ok(t), Ok(i)) => (t, i),
         (Err(e), _) | (_, Err(e)) => return Exit::Failed(format!("signal handlers: {e}")),
     };
@@ -76,6 +85,7 @@ pub async fn run(settings: Settings) -> Exit {
         settings.reader,
         settings.client_id
     );
+    let thin = Thinner::new(settings.dist_min_interval);
     let mut b = Bridge {
         outbox: Outbox::new(settings.queue),
         settings,
@@ -85,11 +95,11 @@ pub async fn run(settings: Settings) -> Exit {
         ever_connected: false,
         daemon_since: None,
         retained: BTreeMap::new(),
-        last_dist_t: HashMap::new(),
-        thinned: 0,
+        thin,
         missed: 0,
         bad_pairs: HashSet::new(),
         reported: None,
+        announce: false,
         last_broker_problem: None,
     };
     // While the client's channel is full, retry this often; the state topic at most once a second.
@@ -103,7 +113,7 @@ pub async fn run(settings: Settings) -> Exit {
                 }
             }
             Some(ev) = from_daemon.recv() => b.on_daemon(ev),
-            _ = retry.tick(), if b.broker_since.is_some() && !b.outbox.is_empty() => {}
+            _ = retry.tick(), if b.broker_since.is_some() && b.pending() => {}
             _ = housekeeping.tick() => b.report_if_changed(),
             _ = term.recv() => break,
             _ = int.recv() => break,
@@ -137,18 +147,21 @@ impl Bridge {
                         self.outbox.len()
                     );
                 } else {
-                    tracing::info!("broker connected; {} messages queued to send", self.outbox.len());
+                    tracing::info!(
+                        "broker connected; {} messages queued to send",
+                        self.outbox.len()
+                    );
                 }
-                // State first: availability, the bridge (with the drop count), the retained
-                // topics not about to be replaced by a queued message.
-                let mut first = vec![self.availability(), self.bridge_state()];
-                first.extend(
-                    self.retained
-                        .values()
-                        .filter(|m| !self.outbox.has_topic(&m.topic))
-                        .cloned(),
-                );
-                self.outbox.requeue_front(first);
+                // State first: availability and the bridge (with the drop count), then the
+                // retained topics not about to be replaced by a queued message.
+                self.announce = true;
+                let again: Vec<Message> = self
+                    .retained
+                    .values()
+                    .filter(|m| !self.outbox.has_topic(&m.topic))
+                    .cloned()
+                    .collect();
+                self.outbox.requeue_front(again);
                 None
             }
             FromBroker::Lost {
@@ -183,7 +196,10 @@ impl Bridge {
     fn on_daemon(&mut self, ev: FromDaemon) {
         match ev {
             FromDaemon::Connected => {
-                tracing::info!("connected to the daemon at {}", self.settings.socket.display());
+                tracing::info!(
+                    "connected to the daemon at {}",
+                    self.settings.socket.display()
+                );
                 self.daemon_since = Some(now_rfc3339());
                 self.state_changed();
             }
@@ -214,19 +230,9 @@ impl Bridge {
                 }
             }
             Routed::Dist { message, pair, t_s } => {
-                let interval_s = self.settings.dist_min_interval.as_secs_f64();
-                if let (true, Some(t)) = (interval_s > 0.0, t_s) {
-                    match self.last_dist_t.get(&pair) {
-                        Some(&last) if t - last < interval_s && t >= last => {
-                            self.thinned += 1;
-                            return;
-                        }
-                        _ => {
-                            self.last_dist_t.insert(pair, t);
-                        }
-                    }
+                if self.thin.keep(&pair, t_s) {
+                    self.outbox.push(message);
                 }
-                self.outbox.push(message);
             }
             Routed::Lag { dropped } => {
                 self.missed += dropped;
@@ -244,19 +250,21 @@ impl Bridge {
         }
     }
 
-    /// Availability or the connections changed: say so (queued; sent when the broker is up).
+    /// Availability or the connections changed: say so when the broker is up.
     fn state_changed(&mut self) {
-        let (a, s) = (self.availability(), self.bridge_state());
-        self.outbox.push(a);
-        self.outbox.push(s);
+        self.announce = true;
     }
 
     fn report_if_changed(&mut self) {
         let now = (self.outbox.dropped_total(), self.missed);
         if self.broker_since.is_some() && self.reported != Some(now) {
-            let s = self.bridge_state();
-            self.outbox.push(s);
+            self.announce = true;
         }
+    }
+
+    /// Whether anything waits for the broker.
+    fn pending(&self) -> bool {
+        self.announce || !self.outbox.is_empty()
     }
 
     fn availability(&self) -> Message {
@@ -279,7 +287,7 @@ impl Bridge {
             "socket": self.settings.socket.display().to_string(),
             "dropped": dropped,
             "missed": self.missed,
-            "thinned": self.thinned,
+            "thinned": self.thin.thinned,
             "queue": self.settings.queue,
         });
         if let Some(t) = &self.broker_since {
@@ -301,6 +309,18 @@ impl Bridge {
     fn flush(&mut self) {
         if self.broker_since.is_none() {
             return;
+        }
+        if self.announce {
+            let (a, s) = (self.availability(), self.bridge_state());
+            let sent = [a, s].into_iter().all(|m| {
+                self.client
+                    .try_publish(m.topic, m.qos, m.retain, m.payload)
+                    .is_ok()
+            });
+            if !sent {
+                return;
+            }
+            self.announce = false;
         }
         while let Some(m) = self.outbox.pop_front() {
             match self.client.try_publish(m.topic, m.qos, m.retain, m.payload) {
@@ -331,16 +351,16 @@ impl Bridge {
         self.state_changed();
         self.flush();
         if self.broker_since.is_none() {
-            if self.outbox.len() > 2 {
+            if !self.outbox.is_empty() {
                 tracing::warn!(
                     "stopping while the broker is away: {} queued messages are not sent",
-                    self.outbox.len() - 2
+                    self.outbox.len()
                 );
             }
             return;
         }
         let deadline = tokio::time::Instant::now() + Duration::from_secs(3);
-        while !self.outbox.is_empty() && tokio::time::Instant::now() < deadline {
+        while self.pending() && tokio::time::Instant::now() < deadline {
             tokio::time::sleep(Duration::from_millis(5)).await;
             self.flush();
         }

@@ -103,9 +103,10 @@ pub fn describe(e: &ConnectionError) -> (String, bool) {
     match e {
         ConnectionError::ConnectionRefused(code) => {
             let (what, refused) = match code {
-                ConnectReturnCode::BadUserNamePassword => {
-                    ("bad username or password (mqtt.username, mqtt.password_file)", true)
-                }
+                ConnectReturnCode::BadUserNamePassword => (
+                    "bad username or password (mqtt.username, mqtt.password_file)",
+                    true,
+                ),
                 ConnectReturnCode::NotAuthorized => {
                     ("not authorised (mqtt.username, mqtt.password_file)", true)
                 }
@@ -114,7 +115,10 @@ pub fn describe(e: &ConnectionError) -> (String, bool) {
                 ConnectReturnCode::ServiceUnavailable => ("service unavailable", false),
                 ConnectReturnCode::Success => ("no reason given", false),
             };
-            (format!("the broker refused the connection: {what}"), refused)
+            (
+                format!("the broker refused the connection: {what}"),
+                refused,
+            )
         }
         ConnectionError::Tls(t) => {
             let rustls_error = match t {

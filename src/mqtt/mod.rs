@@ -4,7 +4,8 @@
 //!
 //! - [`settings`]: the `[mqtt]` table and the command line, resolved (password, TLS files read).
 //! - [`topics`]: which topic, QoS and retain flag each object gets.
-//! - [`queue`]: the bounded queue while the broker is away (oldest `DIST` dropped first).
+//! - [`queue`]: the bounded queue while the broker is away (oldest `DIST` dropped first);
+//!   [`thin`]: `dist_min_interval_ms`.
 //! - [`daemon_link`] / [`broker_link`]: the two connections, each reconnecting with backoff.
 //! - [`bridge`]: the loop between them, availability and the bridge's own state.
 
@@ -14,6 +15,7 @@ pub mod broker_link;
 pub mod daemon_link;
 pub mod queue;
 pub mod settings;
+pub mod thin;
 pub mod tls;
 pub mod topics;
 

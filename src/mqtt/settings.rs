@@ -42,11 +42,7 @@ pub struct Overrides {
 impl Settings {
     /// `mqtt` (the validated `[mqtt]` table, or its defaults) with `over` applied; `socket` is
     /// the configuration's `output.socket`. The error is one line for the user.
-    pub fn resolve(
-        mqtt: &MqttConfig,
-        socket: &Path,
-        over: &Overrides,
-    ) -> Result<Settings, String> {
+    pub fn resolve(mqtt: &MqttConfig, socket: &Path, over: &Overrides) -> Result<Settings, String> {
         let broker_text = over.broker.as_deref().unwrap_or(&mqtt.broker);
         let broker: BrokerUrl = broker_text.parse().map_err(|e| format!("--broker: {e}"))?;
         let prefix = over.prefix.clone().unwrap_or_else(|| mqtt.prefix.clone());

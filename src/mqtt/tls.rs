@@ -62,7 +62,10 @@ fn read_certs(path: &Path, key: &str) -> Result<Vec<CertificateDer<'static>>, St
         .collect::<Result<_, _>>()
         .map_err(|e| format!("{key} {}: {e}", path.display()))?;
     if certs.is_empty() {
-        return Err(format!("{key} {}: no PEM certificate in it", path.display()));
+        return Err(format!(
+            "{key} {}: no PEM certificate in it",
+            path.display()
+        ));
     }
     Ok(certs)
 }

@@ -196,7 +196,10 @@ mod tests {
             panic!()
         };
         assert_eq!(m.topic, "site/a/cell-1/gripper/state");
-        assert_eq!((m.qos, m.retain, m.kind()), (QoS::AtLeastOnce, true, Kind::State));
+        assert_eq!(
+            (m.qos, m.retain, m.kind()),
+            (QoS::AtLeastOnce, true, Kind::State)
+        );
         let Routed::Publish(m) = t.route(r#"{"class":"DEVICE","activated":true}"#) else {
             panic!()
         };
@@ -204,9 +207,15 @@ mod tests {
         let Routed::Publish(m) = t.route(r#"{"class":"STATUS","code":1284}"#) else {
             panic!()
         };
-        assert_eq!((m.topic.as_str(), m.retain), ("site/a/cell-1/notice", false));
+        assert_eq!(
+            (m.topic.as_str(), m.retain),
+            ("site/a/cell-1/notice", false)
+        );
         assert_eq!(m.kind(), Kind::Notice);
-        assert_eq!(t.route(r#"{"class":"LAG","dropped":7}"#), Routed::Lag { dropped: 7 });
+        assert_eq!(
+            t.route(r#"{"class":"LAG","dropped":7}"#),
+            Routed::Lag { dropped: 7 }
+        );
         assert_eq!(
             t.route(r#"{"class":"VERSION","release":"x"}"#),
             Routed::Ignored(None)
