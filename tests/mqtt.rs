@@ -571,20 +571,21 @@ fn username_and_password_work_and_a_wrong_password_exits_2() {
 #[test]
 fn tls_with_a_generated_ca_works_and_an_unknown_ca_exits_2() {
     let Some(exe) = mosquitto() else { return };
-    use rcgen::{BasicConstraints, CertificateParams, CertifiedIssuer, IsCa, KeyPair};
+    use rcgen::{BasicConstraints, CertificateParams, IsCa, KeyPair};
     let dir = tempfile::tempdir().unwrap();
     let ca = |name: &str| {
         let mut p = CertificateParams::new(Vec::<String>::new()).unwrap();
         p.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
         p.distinguished_name
             .push(rcgen::DnType::CommonName, name.to_string());
-        CertifiedIssuer::self_signed(p, KeyPair::generate().unwrap()).unwrap()
+        let key = KeyPair::generate().unwrap();
+        (p.self_signed(&key).unwrap(), key)
     };
-    let (ours, theirs) = (ca("test CA"), ca("another CA"));
+    let ((ours, ours_key), (theirs, _)) = (ca("test CA"), ca("another CA"));
     let server_key = KeyPair::generate().unwrap();
     let server = CertificateParams::new(vec!["127.0.0.1".to_string(), "localhost".into()])
         .unwrap()
-        .signed_by(&server_key, &ours)
+        .signed_by(&server_key, &ours, &ours_key)
         .unwrap();
     let write = |name: &str, text: String| {
         let p = dir.path().join(name);

@@ -37,9 +37,10 @@ pub struct Config {
     /// `[[pair]]`: one probe/target pair each, with its own model and filter parameters.
     #[serde(rename = "pair", skip_serializing_if = "Vec::is_empty")]
     pub pairs: Vec<PairConfig>,
-    /// `[mqtt]`: for `m6e-track mqtt` only; with it, pair names are topic levels.
+    /// `[mqtt]`: for `m6e-track mqtt` only; with it, pair names are topic levels. Boxed: the
+    /// daemon carries it along unused.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub mqtt: Option<mqtt::MqttConfig>,
+    pub mqtt: Option<Box<mqtt::MqttConfig>>,
 }
 
 /// `[serial]`.

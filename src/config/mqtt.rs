@@ -337,7 +337,7 @@ mod tests {
     fn shipped_file_documents_every_key() {
         let shipped = include_str!("../../config/m6e-track.toml");
         let config = Config::from_toml_str(shipped, "config/m6e-track.toml").unwrap();
-        assert_eq!(config.mqtt, Some(MqttConfig::default()));
+        assert_eq!(config.mqtt, Some(Box::default()));
         let all = MqttConfig {
             client_id: Some(String::new()),
             username: Some(String::new()),

@@ -69,7 +69,7 @@ impl MqttArgs {
             }
         };
         crate::logging::apply_level(loaded.config.log.level);
-        let mqtt = loaded.config.mqtt.clone().unwrap_or_default();
+        let mqtt = loaded.config.mqtt.as_deref().cloned().unwrap_or_default();
         let over = settings::Overrides {
             socket: self.socket.clone(),
             broker: self.broker.clone(),
