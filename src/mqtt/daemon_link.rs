@@ -18,7 +18,7 @@ pub enum FromDaemon {
     Lost(String),
 }
 
-/// Lines longer than this are not the daemon's (DESIGN.md: at most 4096 bytes a request; an
+/// Lines longer than this are not the daemon's (docs/interfaces.md: at most 4096 bytes a request; an
 /// object is a few hundred bytes).
 const MAX_LINE: usize = 64 * 1024;
 

@@ -54,7 +54,7 @@ pub struct MqttArgs {
     pub client_id: Option<String>,
 }
 
-/// Exit codes (DESIGN.md).
+/// Exit codes (docs/interfaces.md).
 const EXIT_RUNTIME: u8 = 1;
 const EXIT_USAGE: u8 = 2;
 

@@ -1,5 +1,5 @@
 //! From a line of the daemon's socket to the MQTT message it becomes: which topic, QoS and
-//! retain flag each class gets (DESIGN.md "Commands around the daemon", `m6e-track mqtt`).
+//! retain flag each class gets (docs/interfaces.md "Commands around the daemon", `m6e-track mqtt`).
 
 use rumqttc::QoS;
 use serde::Deserialize;
