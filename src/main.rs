@@ -90,6 +90,8 @@ enum Command {
     /// A live terminal view of every pair, a client of the daemon's socket (as text lines when
     /// stdout is not a terminal).
     Watch(m6e_track::watch::WatchArgs),
+    /// Publish the daemon's estimates (read from its socket) to an MQTT broker.
+    Mqtt(m6e_track::mqtt::MqttArgs),
 }
 
 fn main() -> ExitCode {
@@ -115,6 +117,7 @@ fn main() -> ExitCode {
         Some(Command::Calibrate(args)) => return report_run("calibrate", args.run()),
         Some(Command::Eval(args)) => return report_run("eval", args.run()),
         Some(Command::Watch(args)) => return args.run(),
+        Some(Command::Mqtt(args)) => return ExitCode::from(args.run()),
         _ => {}
     }
     if cli.check_config {
