@@ -21,6 +21,10 @@ pub const MAGIC: &[u8; 8] = b"M6ECAP01";
 pub const MAX_RECORD_BYTES: usize = 65535;
 /// Bytes of a record before its payload: t_us, dir, len.
 pub const RECORD_HEADER_BYTES: usize = 8 + 1 + 2;
+/// Longest header a capture may have. A header holds a few keys and a `[config]` of at most
+/// [`crate::config::MAX_PAIRS`] pairs (well under 1 MiB); `header_len` is checked against this
+/// before any of the header is read, so a damaged or hostile `header_len` costs no memory.
+pub const MAX_HEADER_BYTES: u32 = 1 << 20;
 
 /// Record direction byte.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -172,6 +176,11 @@ impl HeaderFields {
 pub enum CaptureError {
     #[error("not a capture file (no M6ECAP01 magic)")]
     NotACapture,
+    #[error(
+        "capture header_len is {0} bytes, more than the {MAX_HEADER_BYTES} a capture header may \
+         have: not read"
+    )]
+    HeaderTooLong(u32),
     #[error("capture header truncated: header_len says {want} bytes, file has {have}")]
     TruncatedHeader { want: u32, have: usize },
     #[error("reading the capture: {0}")]
@@ -256,6 +265,9 @@ impl<R: Read> CaptureReader<R> {
             return Err(CaptureError::NotACapture);
         }
         let header_len = u32::from_le_bytes([magic[8], magic[9], magic[10], magic[11]]);
+        if header_len > MAX_HEADER_BYTES {
+            return Err(CaptureError::HeaderTooLong(header_len));
+        }
         let mut hb = Vec::new();
         let have = (&mut r).take(u64::from(header_len)).read_to_end(&mut hb)?;
         if have < header_len as usize {
@@ -351,7 +363,14 @@ impl<W: Write> CaptureWriter<W> {
     /// Writes the magic and `header_text` (TOML, e.g. [`HeaderFields::to_text`]).
     pub fn new(mut w: W, header_text: &str) -> io::Result<CaptureWriter<W>> {
         let len = u32::try_from(header_text.len())
-            .map_err(|_| io::Error::new(io::ErrorKind::InvalidInput, "header over 4 GiB"))?;
+            .ok()
+            .filter(|&l| l <= MAX_HEADER_BYTES)
+            .ok_or_else(|| {
+                io::Error::new(
+                    io::ErrorKind::InvalidInput,
+                    format!("capture header over {MAX_HEADER_BYTES} bytes"),
+                )
+            })?;
         w.write_all(MAGIC)?;
         w.write_all(&len.to_le_bytes())?;
         w.write_all(header_text.as_bytes())?;
@@ -432,6 +451,23 @@ mod tests {
         assert_eq!(r.next_record().unwrap().unwrap().t_us, 5);
         assert_eq!(r.next_record().unwrap().unwrap().bytes, vec![1, 2]);
         assert_eq!(r.damage(), None);
+    }
+
+    #[test]
+    fn a_header_len_over_the_limit_is_refused_before_it_is_read() {
+        let mut bytes = MAGIC.to_vec();
+        bytes.extend_from_slice(&u32::MAX.to_le_bytes());
+        // An endless source: reading the header would never end (nor stop growing).
+        let endless = bytes.as_slice().chain(io::repeat(0));
+        match CaptureReader::new(endless) {
+            Err(CaptureError::HeaderTooLong(n)) => assert_eq!(n, u32::MAX),
+            other => panic!("expected HeaderTooLong, got {other:?}"),
+        }
+        // The largest allowed header still reads.
+        let text = "#".repeat(MAX_HEADER_BYTES as usize);
+        let w = CaptureWriter::new(Vec::new(), &text).unwrap().into_inner();
+        assert_eq!(CaptureReader::new(&w[..]).unwrap().header().text.len(), text.len());
+        assert!(CaptureWriter::new(Vec::new(), &format!("{text}#")).is_err());
     }
 
     #[test]

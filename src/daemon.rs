@@ -287,28 +287,49 @@ pub struct DaemonArgs {
     pub record: Option<PathBuf>,
 }
 
-/// Resolves on SIGINT or SIGTERM. The handlers are installed when this is called, not when the
-/// future is first polled: from the moment the socket exists a SIGTERM must stop the daemon
-/// cleanly (removing the socket), not kill it with the default action.
+/// Resolves on SIGTERM, SIGINT, SIGQUIT or SIGUSR1 (logged), which all stop the daemon cleanly;
+/// SIGHUP is logged and does not stop it (it asks for a configuration reload). The handlers are
+/// installed when this is called, not when the future is first polled: from the moment the
+/// socket exists a signal must stop the daemon cleanly (removing the socket), not kill it with
+/// the default action.
 fn signals() -> impl Future<Output = ()> {
     use tokio::signal::unix::{signal, SignalKind};
-    let term = signal(SignalKind::terminate());
-    let int = signal(SignalKind::interrupt());
-    async move {
-        match (term, int) {
-            (Ok(mut term), Ok(mut int)) => {
-                tokio::select! {
-                    _ = term.recv() => {}
-                    _ = int.recv() => {}
-                }
-            }
-            (term, int) => {
-                for e in [term.err(), int.err()].into_iter().flatten() {
-                    tracing::warn!("cannot watch SIGTERM or SIGINT: {e}");
-                }
-                let _ = tokio::signal::ctrl_c().await;
-            }
+    let stopping = [
+        (SignalKind::terminate(), "SIGTERM"),
+        (SignalKind::interrupt(), "SIGINT"),
+        (SignalKind::quit(), "SIGQUIT"),
+        (SignalKind::user_defined1(), "SIGUSR1"),
+    ];
+    let mut watched = Vec::new();
+    for (kind, name) in stopping {
+        match signal(kind) {
+            Ok(s) => watched.push((s, name)),
+            Err(e) => tracing::warn!("cannot watch {name}: {e}"),
         }
+    }
+    let hangup = signal(SignalKind::hangup());
+    async move {
+        let mut hangup = hangup.ok();
+        let name = std::future::poll_fn(|cx| {
+            while let Some(h) = hangup.as_mut() {
+                match h.poll_recv(cx) {
+                    std::task::Poll::Ready(Some(())) => tracing::warn!(
+                        "SIGHUP: this daemon does not reload its configuration; restart it to \
+                         apply a change"
+                    ),
+                    std::task::Poll::Ready(None) => hangup = None,
+                    std::task::Poll::Pending => break,
+                }
+            }
+            for (s, name) in watched.iter_mut() {
+                if s.poll_recv(cx).is_ready() {
+                    return std::task::Poll::Ready(*name);
+                }
+            }
+            std::task::Poll::Pending
+        })
+        .await;
+        tracing::info!("{name}: stopping");
     }
 }
 
@@ -318,7 +339,7 @@ pub fn main(args: DaemonArgs) -> u8 {
     let loaded = match config::load(args.config.as_deref(), None) {
         Ok(l) => l,
         Err(e) => {
-            eprintln!("{e}");
+            crate::say!("{e}");
             return EXIT_USAGE;
         }
     };
@@ -329,15 +350,15 @@ pub fn main(args: DaemonArgs) -> u8 {
     let cfg = loaded.config;
     crate::logging::apply_level(cfg.log.level);
     if let Err(e) = cfg.validate_for_live(&source) {
-        eprintln!("{e}");
+        crate::say!("{e}");
         return EXIT_USAGE;
     }
     if let Err(e) = StartPlan::from_config(&cfg, &DriverOptions::default()) {
-        eprintln!("m6e-track: {source}: {e}");
+        crate::say!("m6e-track: {source}: {e}");
         return EXIT_USAGE;
     }
     if let Err(e) = Tracker::from_config(&cfg) {
-        eprintln!("m6e-track: {source}: {e}");
+        crate::say!("m6e-track: {source}: {e}");
         return EXIT_USAGE;
     }
     tracing::info!("configuration: {source}");
@@ -347,14 +368,14 @@ pub fn main(args: DaemonArgs) -> u8 {
     {
         Ok(r) => r,
         Err(e) => {
-            eprintln!("m6e-track: cannot start the runtime: {e}");
+            crate::say!("m6e-track: cannot start the runtime: {e}");
             return EXIT_RUNTIME;
         }
     };
     match runtime.block_on(live(args, cfg)) {
         Ok(()) => 0,
         Err(e) => {
-            eprintln!("m6e-track: {e}");
+            crate::say!("m6e-track: {e}");
             e.exit_code()
         }
     }
@@ -402,10 +423,9 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
         }
         if !stdout_failed {
             if let Err(e) = out.write(obj) {
+                // Said once; the socket (and the recording) go on.
                 stdout_failed = true;
-                if e.kind() != std::io::ErrorKind::BrokenPipe {
-                    tracing::error!("writing stdout: {e}; going on with the socket only");
-                }
+                tracing::error!("writing stdout: {e}; no more objects to stdout, going on without it");
             }
         }
     };
@@ -414,7 +434,7 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
         s.shutdown().await;
     }
     let summary = result?;
-    eprintln!(
+    crate::say!(
         "live: {} connections, {} starts, {} losses, stop {}; {} bytes read, {} written; \
          {} frames, {} CRC errors, {} bytes skipped; {} reads, {} DIST, {} PAIR, {} STATUS ({} repeats not sent)",
         summary.driver.connections,

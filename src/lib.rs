@@ -33,6 +33,7 @@ pub mod reader;
 pub mod reads;
 pub mod replay;
 pub mod series;
+pub mod signals;
 pub mod sim;
 pub mod systemd;
 pub mod track;

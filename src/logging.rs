@@ -3,6 +3,10 @@
 //! Logging starts before the configuration is read (its errors are logged too), at `info`; once
 //! a configuration is loaded, [`apply_level`] switches to its level. The environment variable
 //! `M6E_TRACK_LOG` (a full `tracing` filter, e.g. `m6e_track::reader=debug`) overrides both.
+//!
+//! A stderr that cannot be written (closed, `/dev/full`, a pipe whose reader has gone) loses
+//! lines and never panics: the log ignores write errors, and the command line's own lines go
+//! through [`say!`](crate::say) instead of `eprintln!`, which panics on them.
 
 use std::sync::OnceLock;
 
@@ -24,7 +28,9 @@ pub fn init() {
     let (filter, handle) = reload::Layer::new(from_env.unwrap_or_else(|| EnvFilter::new("info")));
     let fmt = tracing_subscriber::fmt::layer()
         .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()));
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        // Else a failed write is reported with eprintln!, which panics on a broken stderr.
+        .log_internal_errors(false);
     if tracing_subscriber::registry()
         .with(filter)
         .with(fmt)
@@ -41,4 +47,19 @@ pub fn apply_level(level: LogLevel) {
     if let Some(handle) = LEVEL.get() {
         let _ = handle.reload(EnvFilter::new(level.as_str()));
     }
+}
+
+/// One line on stderr, as `eprintln!` writes it, except that a failed write is ignored.
+pub fn line(args: std::fmt::Arguments<'_>) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr().lock(), "{args}");
+}
+
+/// `eprintln!` that never panics: a line on stderr, lost if stderr cannot be written
+/// ([`line`]).
+#[macro_export]
+macro_rules! say {
+    ($($arg:tt)*) => {
+        $crate::logging::line(format_args!($($arg)*))
+    };
 }

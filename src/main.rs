@@ -7,7 +7,6 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 /// Exit codes (docs/interfaces.md): 0 done, 1 runtime failure, 2 bad usage or configuration.
 const EXIT_RUNTIME: u8 = 1;
-#[allow(dead_code)]
 const EXIT_USAGE: u8 = 2;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -100,15 +99,15 @@ fn main() -> ExitCode {
     if let Some(Command::Simulate(args)) = &cli.command {
         return match args.run() {
             Ok(summary) => {
-                eprintln!("{summary}");
+                m6e_track::say!("{summary}");
                 ExitCode::SUCCESS
             }
             Err(e @ m6e_track::sim::options::SimulateError::Usage(_)) => {
-                eprintln!("m6e-track simulate: {e}");
+                m6e_track::say!("m6e-track simulate: {e}");
                 ExitCode::from(EXIT_USAGE)
             }
             Err(e) => {
-                eprintln!("m6e-track simulate: {e}");
+                m6e_track::say!("m6e-track simulate: {e}");
                 ExitCode::from(EXIT_RUNTIME)
             }
         };
@@ -147,11 +146,13 @@ fn report_run(
 ) -> ExitCode {
     match result {
         Ok(text) => {
-            print!("{text}");
+            use std::io::Write;
+            // A reader that went away early (`| head`) is no failure of the run.
+            let _ = std::io::stdout().lock().write_all(text.as_bytes());
             ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("m6e-track {name}: {e}");
+            m6e_track::say!("m6e-track {name}: {e}");
             ExitCode::from(e.exit_code())
         }
     }
@@ -169,7 +170,7 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
     let mut reader = match replay::open(path) {
         Ok(r) => r,
         Err(e) => {
-            eprintln!("m6e-track: {}: {e}", path.display());
+            m6e_track::say!("m6e-track: {}: {e}", path.display());
             return ExitCode::from(EXIT_RUNTIME);
         }
     };
@@ -182,7 +183,7 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
     let loaded = match config::load(cli.config.as_deref(), Some((&name, &header.text))) {
         Ok(l) => l,
         Err(e) => {
-            eprintln!("{e}");
+            m6e_track::say!("{e}");
             return ExitCode::from(EXIT_USAGE);
         }
     };
@@ -195,7 +196,7 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
     let tracker = match Tracker::from_config(&cfg) {
         Ok(t) => t,
         Err(e) => {
-            eprintln!("m6e-track: {}: {e}", loaded.source);
+            m6e_track::say!("m6e-track: {}: {e}", loaded.source);
             return ExitCode::from(EXIT_USAGE);
         }
     };
@@ -205,34 +206,50 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
         None => cfg.output.format,
     };
     let reads = cli.reads || cfg.output.reads;
+    // Before the socket exists: from then on a signal must stop the replay cleanly (summary,
+    // socket file removed), not kill it.
+    let signals = match m6e_track::signals::Stop::install() {
+        Ok(s) => s,
+        Err(e) => {
+            m6e_track::say!("m6e-track: cannot watch signals: {e}");
+            return ExitCode::from(EXIT_RUNTIME);
+        }
+    };
     // A replay serves a socket only when --socket is given, so it never collides with a live
     // daemon (docs/interfaces.md).
     let socket = match cli.socket.as_deref().filter(|_| !cli.no_socket) {
         Some(path) => match SocketForReplay::bind(path, &cfg.output) {
             Ok(s) => Some(s),
-            Err(e) => {
-                eprintln!("m6e-track: {e}");
-                return ExitCode::from(EXIT_RUNTIME);
+            Err((e, code)) => {
+                m6e_track::say!("m6e-track: {e}");
+                return ExitCode::from(code);
             }
         },
         None => None,
     };
+    let reads_wanted = socket.as_ref().map(|s| s.server.reads_wanted());
     let mut pipeline = Pipeline::new(tracker, reads, header.started_unix_us);
     let stdout = std::io::stdout();
     let mut out = StdoutWriter::new(std::io::BufWriter::new(stdout.lock()), format, reads);
     // As fast as it goes, no one waits for each line: one write per buffer-full.
     out.set_flush_each_line(cli.realtime);
     let mut write_failed: Option<std::io::Error> = None;
+    // Nothing more to do once stdout is gone, unless a socket or a plot still takes the run.
+    let stdout_gone = std::cell::Cell::new(false);
+    let stdout_only = socket.is_none() && cli.plot.is_none();
     let mut plotted = cli
         .plot
         .as_ref()
         .map(|_| m6e_track::eval::Collector::default());
-    let result = replay::replay(
+    let result = replay::replay_until(
         &mut reader,
         replay::ReplayOptions {
             realtime: cli.realtime,
         },
+        &|| signals.caught().is_some() || stdout_gone.get(),
         &mut |ev| {
+            // As live: READ objects while a socket client asks for them (?WATCH={"reads":true}).
+            pipeline.reads = reads || reads_wanted.as_ref().is_some_and(|r| r.now());
             pipeline.on_event(&ev, &mut |obj| {
                 if let (Some(c), m6e_track::output::objects::Object::Dist(d)) = (&mut plotted, obj)
                 {
@@ -243,6 +260,7 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
                 }
                 if write_failed.is_none() {
                     if let Err(e) = out.write(obj) {
+                        note_stdout_failure(&e, &stdout_gone, stdout_only);
                         write_failed = Some(e);
                     }
                 }
@@ -260,13 +278,16 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
     let summary = match result {
         Ok(s) => s,
         Err(e) => {
-            eprintln!("m6e-track: {}: {e}", path.display());
+            m6e_track::say!("m6e-track: {}: {e}", path.display());
             return ExitCode::from(EXIT_RUNTIME);
         }
     };
-    eprintln!("{}", summary.line());
+    if let Some(sig) = signals.caught() {
+        m6e_track::say!("m6e-track: {}: replay stopped", m6e_track::signals::name(sig));
+    }
+    m6e_track::say!("{}", summary.line());
     let tc = pipeline.track_counters();
-    eprintln!(
+    m6e_track::say!(
         "tracker: {} reads: {} probe ({} accepted, {} refused, {} on another antenna), {} target, \
          {} other tags; {} DIST, {} PAIR, {} STATUS ({} repeats of a lasting status not sent)",
         tc.reads,
@@ -294,7 +315,7 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
                 )
             },
         );
-        eprintln!(
+        m6e_track::say!(
             "pair {}: {} estimates, {} refused, {} re-initialisations, phase {}; {last}",
             p.name,
             p.accepted,
@@ -309,17 +330,32 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
     }
     if let (Some(path), Some(c)) = (&cli.plot, &plotted) {
         if let Err(e) = write_plot(path, &cfg, c) {
-            eprintln!("m6e-track: --plot {}: {e}", path.display());
+            m6e_track::say!("m6e-track: --plot {}: {e}", path.display());
             return ExitCode::from(EXIT_RUNTIME);
         }
     }
     if let Some(e) = write_failed {
         if e.kind() != std::io::ErrorKind::BrokenPipe {
-            eprintln!("m6e-track: writing stdout: {e}");
             return ExitCode::from(EXIT_RUNTIME);
         }
     }
     ExitCode::SUCCESS
+}
+
+/// Stdout could not be written: a reader that went away (EPIPE, e.g. `| head -1`) ends the
+/// replay quietly; another failure (a closed stdout, a full disk) is said once, and ends the
+/// replay when nothing else (a socket, a plot) takes its objects.
+fn note_stdout_failure(e: &std::io::Error, gone: &std::cell::Cell<bool>, stdout_only: bool) {
+    if e.kind() == std::io::ErrorKind::BrokenPipe {
+        gone.set(true);
+        return;
+    }
+    if stdout_only {
+        m6e_track::say!("m6e-track: writing stdout: {e}; stopping the replay");
+        gone.set(true);
+    } else {
+        m6e_track::say!("m6e-track: writing stdout: {e}; going on without it");
+    }
 }
 
 /// `--replay --plot FILE`: the run's estimates drawn without a truth.
@@ -361,19 +397,27 @@ struct SocketForReplay {
 }
 
 impl SocketForReplay {
+    /// Or the error and its exit code (2 for a path the daemon refuses to serve, as live).
     fn bind(
         path: &std::path::Path,
         output: &m6e_track::config::OutputConfig,
-    ) -> Result<SocketForReplay, String> {
+    ) -> Result<SocketForReplay, (String, u8)> {
         use m6e_track::output::socket::{Server, ServerOptions};
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(1)
             .enable_all()
             .build()
-            .map_err(|e| format!("starting the socket server: {e}"))?;
+            .map_err(|e| (format!("starting the socket server: {e}"), EXIT_RUNTIME))?;
         let server = {
             let _guard = runtime.enter();
-            Server::bind(path, ServerOptions::from(output)).map_err(|e| e.to_string())?
+            Server::bind(path, ServerOptions::from(output)).map_err(|e| {
+                let code = if e.is_config() {
+                    EXIT_USAGE
+                } else {
+                    EXIT_RUNTIME
+                };
+                (e.to_string(), code)
+            })?
         };
         Ok(SocketForReplay { runtime, server })
     }
@@ -393,7 +437,7 @@ fn check_config(cli: &Cli) -> ExitCode {
         Some(path) => match m6e_track::replay::open(path) {
             Ok(r) => Some((path.display().to_string(), r.header().text.clone())),
             Err(e) => {
-                eprintln!("m6e-track: {}: {e}", path.display());
+                m6e_track::say!("m6e-track: {}: {e}", path.display());
                 return ExitCode::from(EXIT_RUNTIME);
             }
         },
@@ -403,19 +447,26 @@ fn check_config(cli: &Cli) -> ExitCode {
     let loaded = match m6e_track::config::load(cli.config.as_deref(), capture) {
         Ok(l) => l,
         Err(e) => {
-            eprintln!("{e}");
+            m6e_track::say!("{e}");
             return ExitCode::from(EXIT_USAGE);
         }
     };
     if let Some(w) = &loaded.warning {
-        eprintln!("m6e-track: {w}");
+        m6e_track::say!("m6e-track: {w}");
     }
     if cli.replay.is_none() {
         if let Err(e) = loaded.config.validate_for_live(&loaded.source.to_string()) {
-            eprintln!("{e}");
+            m6e_track::say!("{e}");
             return ExitCode::from(EXIT_USAGE);
         }
     }
-    println!("{}: configuration is valid", loaded.source);
+    {
+        use std::io::Write;
+        let _ = writeln!(
+            std::io::stdout().lock(),
+            "{}: configuration is valid",
+            loaded.source
+        );
+    }
     ExitCode::SUCCESS
 }

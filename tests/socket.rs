@@ -327,6 +327,7 @@ async fn a_client_that_does_not_read_gets_lag_and_slows_nobody() {
     let opts = ServerOptions {
         queue: 64,
         max_dropped: 1_000_000,
+        ..ServerOptions::default()
     };
     let (server, path) = serve(dir.path(), opts);
     let mut slow = Client::connect(&path).await;
@@ -390,6 +391,7 @@ async fn a_client_that_misses_too_much_is_dropped() {
     let opts = ServerOptions {
         queue: 16,
         max_dropped: 500,
+        ..ServerOptions::default()
     };
     let (server, path) = serve(dir.path(), opts);
     let mut slow = Client::connect(&path).await;

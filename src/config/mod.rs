@@ -10,6 +10,8 @@
 //! - [`load`]: the loading order of docs/interfaces.md (`--config`, capture header, system file, defaults).
 
 mod error;
+mod file;
+pub mod limits;
 mod load;
 mod locate;
 pub mod mqtt;
@@ -23,6 +25,8 @@ use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use crate::mercury::Epc;
 
 pub use error::{ConfigError, Problem};
+pub use file::MAX_CONFIG_BYTES;
+pub use limits::{MAX_HYPOTHESES, MAX_PAIRS, MAX_TOTAL_HYPOTHESES};
 pub use load::{load, load_from, HeaderConfig, Loaded, Source, SYSTEM_PATH};
 pub use regions::{region_code, region_name};
 
@@ -231,6 +235,10 @@ pub struct OutputConfig {
     pub client_queue: usize,
     /// A client that has missed more than this many objects without catching up is dropped.
     pub client_max_dropped: u64,
+    /// Socket clients at once; the next one gets an `ERROR` line and is closed.
+    pub max_clients: usize,
+    /// Socket clients at once of one account (by the peer's uid).
+    pub max_clients_per_uid: usize,
 }
 
 impl Default for OutputConfig {
@@ -241,6 +249,8 @@ impl Default for OutputConfig {
             reads: false,
             client_queue: 1024,
             client_max_dropped: 10_000,
+            max_clients: 64,
+            max_clients_per_uid: 16,
         }
     }
 }
@@ -475,8 +485,7 @@ impl Config {
     /// Reads, parses and validates a configuration file.
     pub fn from_file(path: &std::path::Path) -> Result<Config, ConfigError> {
         let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| ConfigError::single(&origin, None, format!("cannot read: {e}")))?;
+        let text = file::read(path, &origin)?;
         Config::from_toml_str(&text, &origin)
     }
 

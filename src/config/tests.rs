@@ -180,8 +180,8 @@ fn bad_files_are_refused_with_line_and_reason() {
         (format!("{pair}target_epc = \"e200\"\n"), 4, "the target cannot be the probe itself"),
         ("[[pair]]\nname = \"\"\nprobe_epc = \"E200\"\n".into(), 2, "expected a non-empty name"),
         (format!("{pair}antenna = 0\n"), 4, "pair[0].antenna: expected an antenna port 1..=16, got 0"),
-        (format!("{pair}stale_after_s = 0.0\n"), 4, "pair[0].stale_after_s: expected a value > 0 s"),
-        (format!("{pair}[pair.model]\nd0_m = -1\n"), 5, "pair[0].model.d0_m: expected a value > 0 m"),
+        (format!("{pair}stale_after_s = 0.0\n"), 4, "pair[0].stale_after_s: expected 0.05..=3600 s, got 0"),
+        (format!("{pair}[pair.model]\nd0_m = -1\n"), 5, "pair[0].model.d0_m: expected 0.01..=30 m, got -1"),
         (format!("{pair}[pair.model]\ngamma0 = 1.5\n"), 5, "0 <= gamma0 < 1"),
         (format!("{pair}[pair.model]\nchannel_phi0_rad = [[867500, 0.1], [867500, 0.2]]\n"), 5, "channel 867500 kHz is listed twice"),
         (format!("{pair}[pair.model]\nchannel_phi0_rad = [[1, 0.1]]\n"), 5, "expected [freq_khz, offset_rad]"),
@@ -189,11 +189,20 @@ fn bad_files_are_refused_with_line_and_reason() {
         (format!("{pair}[pair.model]\nnear_field = [[0.02, 1.0, 0.0]]\n"), 5, "at least 2 rows"),
         (format!("{pair}[pair.filter]\nhypotheses = 0\n"), 5, "pair[0].filter.hypotheses: expected at least 1 hypothesis"),
         (format!("{pair}[pair.filter]\nd_min_m = 0.3\nd_max_m = 0.2\n"), 6, "pair[0].filter.d_max_m: expected d_max_m > d_min_m (0.3), got 0.2"),
-        (format!("{pair}[pair.filter]\nd_min_m = 0.001\n"), 5, "expected d_min_m >= d_floor_m (0.005), got 0.001"),
+        (format!("{pair}[pair.filter]\nd_min_m = 0.001\n"), 5, "expected d_min_m > d_floor_m (0.005), got 0.001"),
         (format!("{pair}[pair.filter]\nd_max_m = 2.0\n"), 5, "expected d_max_m <= d_ceiling_m (1), got 2"),
-        (format!("{pair}[pair.filter]\nd_floor_m = 0.0\nd_min_m = 0.01\n"), 5, "pair[0].filter.d_floor_m: expected a value > 0 m"),
-        (format!("{pair}[pair.filter]\nsigma_phase_deg = -1.0\n"), 5, "sigma_phase_deg: expected a value > 0 degrees"),
-        (format!("{pair}[pair.filter]\nsigma_dv_mps = 0\n"), 5, "sigma_dv_mps: expected a value > 0 m/s"),
+        (format!("{pair}[pair.filter]\nd_floor_m = 0.0\nd_min_m = 0.01\n"), 5, "pair[0].filter.d_floor_m: expected 0.0001..=30 m, got 0"),
+        (format!("{pair}[pair.filter]\nsigma_phase_deg = -1.0\n"), 5, "sigma_phase_deg: expected 0.01..=90 degrees, got -1"),
+        (format!("{pair}[pair.filter]\nsigma_dv_mps = 0\n"), 5, "sigma_dv_mps: expected 1e-7..=10 m/s, got 0"),
+        // What the running estimator would refuse, or silently get wrong (issue 28).
+        (format!("{pair}[pair.filter]\nhypotheses = 4097\n"), 5, "pair[0].filter.hypotheses: expected at most 4096 hypotheses, got 4097"),
+        (format!("{pair}[pair.filter]\nsigma_rssi_db = 1e308\n"), 5, "sigma_rssi_db: expected 0.01..=30 dB, got 1e308"),
+        (format!("{pair}[pair.model]\nd0_m = 1e308\n"), 5, "pair[0].model.d0_m: expected 0.01..=30 m, got 1e308"),
+        (format!("{pair}stale_after_s = 1e-300\n"), 4, "pair[0].stale_after_s: expected 0.05..=3600 s, got 1e-300"),
+        (format!("{pair}[pair.filter]\nd_min_m = 0.005\n"), 5, "expected d_min_m > d_floor_m (0.005), got 0.005"),
+        ("[reader]\nregion = \"EU3\"\nfrequencies_khz = [867500,\n 915000]\n".into(), 4, "reader.frequencies_khz[1]: 915000 kHz is not a channel of region EU3 (865600..=867600 kHz)"),
+        ("[output]\nmax_clients = 0\n".into(), 2, "output.max_clients: expected 1..=1024 clients, got 0"),
+        ("[output]\nclient_queue = 1000000\n".into(), 2, "output.client_queue: expected 1..=65536 objects, got 1000000"),
     ];
     for (text, line, expected) in &cases {
         let e = err(text);
@@ -363,4 +372,39 @@ fn removed_keys_in_a_capture_header_are_ignored() {
     let e = Config::from_toml_str(file, "old.toml").unwrap_err();
     assert_eq!(e.problems.len(), 2, "{e}");
     assert!(e.to_string().starts_with("old.toml:3:"), "{e}");
+}
+
+/// The limits on how much configuration there is: pairs, and hypotheses over all pairs, each
+/// named at the line where it is exceeded.
+#[test]
+fn pair_and_hypothesis_totals_are_bounded_at_their_line() {
+    let pair = |i: usize, n: u32| {
+        format!("[[pair]]\nname = \"p{i}\"\nprobe_epc = \"{i:024X}\"\n[pair.filter]\nhypotheses = {n}\n")
+    };
+    // 16 banks of 4096 are exactly the total allowed.
+    let full: String = (0..16).map(|i| pair(i, 4096)).collect();
+    Config::from_toml_str(&full, "test.toml").unwrap();
+    let over = format!("{full}{}", pair(16, 1));
+    let e = Config::from_toml_str(&over, "test.toml").unwrap_err();
+    assert_eq!(e.problems.len(), 1, "{e}");
+    assert_eq!(e.line(), Some(16 * 5 + 5), "{e}");
+    assert!(e.to_string().contains("65537 hypotheses in all"), "{e}");
+
+    let many: String = (0..=MAX_PAIRS).map(|i| pair(i, 1)).collect();
+    let e = Config::from_toml_str(&many, "test.toml").unwrap_err();
+    assert_eq!(e.problems.len(), 1, "{e}");
+    assert_eq!(e.line(), Some(MAX_PAIRS * 5 + 1), "{e}");
+    assert!(e.to_string().contains("at most 256 pairs, got 257"), "{e}");
+    let enough: String = (0..MAX_PAIRS).map(|i| pair(i, 1)).collect();
+    Config::from_toml_str(&enough, "test.toml").unwrap();
+}
+
+/// The configuration's hypothesis limit is the bank's own: both take 4096 and refuse 4097.
+#[test]
+fn the_hypothesis_limit_is_the_banks() {
+    let mut b = crate::filter::bank::BankParams::default();
+    b.hypotheses = MAX_HYPOTHESES as usize;
+    assert!(b.validate().is_ok());
+    b.hypotheses += 1;
+    assert!(b.validate().is_err());
 }

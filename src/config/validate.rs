@@ -3,6 +3,7 @@
 
 use std::collections::HashMap;
 
+use super::limits::*;
 use super::locate::Seg::{self, Index, Key};
 use super::*;
 
@@ -26,16 +27,25 @@ impl Check {
         }
     }
 
-    fn positive(&mut self, path: &[Seg], x: f64, unit: &str) {
-        if self.finite(path, x) && x <= 0.0 {
-            self.push(path, format!("expected a value > 0 {unit}, got {x}"));
+    fn in_range(&mut self, path: &[Seg], x: f64, lo: f64, hi: f64, unit: &str) {
+        if self.finite(path, x) && !(lo..=hi).contains(&x) {
+            let (lo, hi, x) = (num(lo), num(hi), num(x));
+            self.push(path, format!("expected {lo}..={hi} {unit}, got {x}"));
         }
     }
 
-    fn in_range(&mut self, path: &[Seg], x: f64, lo: f64, hi: f64, unit: &str) {
-        if self.finite(path, x) && !(lo..=hi).contains(&x) {
-            self.push(path, format!("expected {lo}..={hi} {unit}, got {x}"));
-        }
+    /// [`Check::in_range`] over one of [`super::limits`]' ranges.
+    fn within(&mut self, path: &[Seg], x: f64, range: &std::ops::RangeInclusive<f64>, unit: &str) {
+        self.in_range(path, x, *range.start(), *range.end(), unit);
+    }
+}
+
+/// A number as people write it: 1e308, not 309 digits.
+fn num(x: f64) -> String {
+    if x != 0.0 && !(1e-4..1e6).contains(&x.abs()) {
+        format!("{x:e}")
+    } else {
+        format!("{x}")
     }
 }
 
@@ -136,13 +146,22 @@ fn reader(c: &mut Check, r: &ReaderConfig) {
         );
     }
     for (i, &f) in r.frequencies_khz.iter().enumerate() {
+        let path = [Key("reader"), Key("frequencies_khz"), Index(i)];
         if !(FREQ_MIN_KHZ..=FREQ_MAX_KHZ).contains(&f) {
             c.push(
-                &[Key("reader"), Key("frequencies_khz"), Index(i)],
+                &path,
                 format!(
                     "expected a frequency in kHz within {FREQ_MIN_KHZ}..={FREQ_MAX_KHZ}, got {f}"
                 ),
             );
+        } else if let Some(region) = r.region.as_deref().filter(|r| region_code(r).is_some()) {
+            // As the reader (and the simulator) would refuse it at start-up.
+            if let Err(bands) = crate::mercury::commands::region::check_channel(region.trim(), f) {
+                c.push(
+                    &path,
+                    format!("{f} kHz is not a channel of region {region} ({bands})"),
+                );
+            }
         }
     }
 }
@@ -154,18 +173,66 @@ fn output(c: &mut Check, o: &OutputConfig) {
             "expected a socket path (use --no-socket to serve none)".into(),
         );
     }
-    if o.client_queue == 0 {
+    if !CLIENT_QUEUE.contains(&o.client_queue) {
         c.push(
             &[Key("output"), Key("client_queue")],
-            "expected at least 1 object".into(),
+            format!(
+                "expected {}..={} objects, got {}",
+                CLIENT_QUEUE.start(),
+                CLIENT_QUEUE.end(),
+                o.client_queue
+            ),
+        );
+    }
+    if !MAX_CLIENTS.contains(&o.max_clients) {
+        c.push(
+            &[Key("output"), Key("max_clients")],
+            format!(
+                "expected {}..={} clients, got {}",
+                MAX_CLIENTS.start(),
+                MAX_CLIENTS.end(),
+                o.max_clients
+            ),
+        );
+    }
+    if !MAX_CLIENTS.contains(&o.max_clients_per_uid) {
+        c.push(
+            &[Key("output"), Key("max_clients_per_uid")],
+            format!(
+                "expected {}..={} clients, got {}",
+                MAX_CLIENTS.start(),
+                MAX_CLIENTS.end(),
+                o.max_clients_per_uid
+            ),
         );
     }
 }
 
 fn pairs(c: &mut Check, pairs: &[PairConfig]) {
+    if pairs.len() > MAX_PAIRS {
+        c.push(
+            &[Key("pair"), Index(MAX_PAIRS)],
+            format!(
+                "at most {MAX_PAIRS} pairs, got {}; the pairs past the limit are not checked",
+                pairs.len()
+            ),
+        );
+    }
+    let mut total_hypotheses = 0u64;
     let mut names: HashMap<&str, usize> = HashMap::new();
     let mut probes: HashMap<Epc, usize> = HashMap::new();
-    for (i, pair) in pairs.iter().enumerate() {
+    for (i, pair) in pairs.iter().enumerate().take(MAX_PAIRS) {
+        let before = total_hypotheses;
+        total_hypotheses += u64::from(pair.filter.hypotheses);
+        if before <= MAX_TOTAL_HYPOTHESES && total_hypotheses > MAX_TOTAL_HYPOTHESES {
+            c.push(
+                &[Key("pair"), Index(i), Key("filter"), Key("hypotheses")],
+                format!(
+                    "the pairs up to this one have {total_hypotheses} hypotheses in all, more \
+                     than the {MAX_TOTAL_HYPOTHESES} all pairs together may have"
+                ),
+            );
+        }
         let at = |k: &'static str| vec![Key("pair"), Index(i), Key(k)];
         let name = pair.name.as_str();
         if name.trim().is_empty() {
@@ -201,7 +268,7 @@ fn pairs(c: &mut Check, pairs: &[PairConfig]) {
                 );
             }
         }
-        c.positive(&at("stale_after_s"), pair.stale_after_s, "s");
+        c.within(&at("stale_after_s"), pair.stale_after_s, &STALE_AFTER_S, "s");
         model(c, i, &pair.model);
         filter(c, i, &pair.filter);
     }
@@ -209,8 +276,8 @@ fn pairs(c: &mut Check, pairs: &[PairConfig]) {
 
 fn model(c: &mut Check, i: usize, m: &ModelConfig) {
     let at = |k: &'static str| vec![Key("pair"), Index(i), Key("model"), Key(k)];
-    c.positive(&at("d0_m"), m.d0_m, "m");
-    c.in_range(&at("rssi0_dbm"), m.rssi0_dbm, -150.0, 30.0, "dBm");
+    c.within(&at("d0_m"), m.d0_m, &D0_M, "m");
+    c.within(&at("rssi0_dbm"), m.rssi0_dbm, &RSSI0_DBM, "dBm");
     if c.finite(&at("gamma0"), m.gamma0) && !(0.0..1.0).contains(&m.gamma0) {
         c.push(
             &at("gamma0"),
@@ -220,8 +287,8 @@ fn model(c: &mut Check, i: usize, m: &ModelConfig) {
             ),
         );
     }
-    c.finite(&at("phi_gamma0_rad"), m.phi_gamma0_rad);
-    c.finite(&at("phi0_rad"), m.phi0_rad);
+    c.within(&at("phi_gamma0_rad"), m.phi_gamma0_rad, &ANGLE_RAD, "rad");
+    c.within(&at("phi0_rad"), m.phi0_rad, &ANGLE_RAD, "rad");
     for (j, &(f, off)) in m.channel_phi0_rad.iter().enumerate() {
         let mut path = at("channel_phi0_rad");
         path.push(Index(j));
@@ -233,15 +300,40 @@ fn model(c: &mut Check, i: usize, m: &ModelConfig) {
         } else if m.channel_phi0_rad[..j].iter().any(|&(g, _)| g == f) {
             c.push(&path, format!("channel {f} kHz is listed twice"));
         }
-        c.finite(&path, off);
+        c.within(&path, off, &ANGLE_RAD, "rad");
     }
     let mut prev: Option<f64> = None;
     for (j, &(d, rssi_off, phase_off)) in m.near_field.iter().enumerate() {
         let mut path = at("near_field");
         path.push(Index(j));
         if c.finite(&path, d) && c.finite(&path, rssi_off) && c.finite(&path, phase_off) {
-            if d <= 0.0 {
-                c.push(&path, format!("expected d_m > 0, got {d}"));
+            if !NEAR_FIELD_M.contains(&d) {
+                c.push(
+                    &path,
+                    format!(
+                        "expected d_m within {}..={} m, got {d}",
+                        NEAR_FIELD_M.start(),
+                        NEAR_FIELD_M.end()
+                    ),
+                );
+            } else if !NEAR_FIELD_RSSI_DB.contains(&rssi_off) {
+                c.push(
+                    &path,
+                    format!(
+                        "expected rssi_offset_db within {}..={} dB, got {rssi_off}",
+                        NEAR_FIELD_RSSI_DB.start(),
+                        NEAR_FIELD_RSSI_DB.end()
+                    ),
+                );
+            } else if !ANGLE_RAD.contains(&phase_off) {
+                c.push(
+                    &path,
+                    format!(
+                        "expected phase_offset_rad within {}..={} rad, got {phase_off}",
+                        ANGLE_RAD.start(),
+                        ANGLE_RAD.end()
+                    ),
+                );
             } else if prev.is_some_and(|q| d <= q) {
                 c.push(
                     &path,
@@ -260,25 +352,30 @@ fn model(c: &mut Check, i: usize, m: &ModelConfig) {
             "a near-field table needs at least 2 rows (it is interpolated)".into(),
         );
     }
-    c.positive(&at("near_field_below_m"), m.near_field_below_m, "m");
+    c.within(&at("near_field_below_m"), m.near_field_below_m, &NEAR_FIELD_M, "m");
 }
 
 fn filter(c: &mut Check, i: usize, f: &FilterConfig) {
     let at = |k: &'static str| vec![Key("pair"), Index(i), Key("filter"), Key(k)];
     if f.hypotheses == 0 {
         c.push(&at("hypotheses"), "expected at least 1 hypothesis".into());
-    } else if f.hypotheses > 10_000 {
+    } else if f.hypotheses > MAX_HYPOTHESES {
         c.push(
             &at("hypotheses"),
-            format!("expected at most 10000 hypotheses, got {}", f.hypotheses),
+            format!(
+                "expected at most {MAX_HYPOTHESES} hypotheses, got {}",
+                f.hypotheses
+            ),
         );
     }
-    c.positive(&at("d_floor_m"), f.d_floor_m, "m");
-    let all_finite = [f.d_min_m, f.d_max_m, f.d_floor_m, f.d_ceiling_m]
-        .iter()
-        .zip(["d_min_m", "d_max_m", "d_floor_m", "d_ceiling_m"])
-        .fold(true, |ok, (&x, k)| c.finite(&at(k), x) && ok);
-    if all_finite {
+    let problems = c.problems.len();
+    for (x, k) in [f.d_floor_m, f.d_min_m, f.d_max_m, f.d_ceiling_m]
+        .into_iter()
+        .zip(["d_floor_m", "d_min_m", "d_max_m", "d_ceiling_m"])
+    {
+        c.within(&at(k), x, &DISTANCE_M, "m");
+    }
+    if c.problems.len() == problems {
         if f.d_ceiling_m <= f.d_floor_m {
             c.push(
                 &at("d_ceiling_m"),
@@ -297,11 +394,12 @@ fn filter(c: &mut Check, i: usize, f: &FilterConfig) {
                 ),
             );
         }
-        if f.d_min_m < f.d_floor_m {
+        // Strictly: the bank trusts no hypothesis at the floor itself.
+        if f.d_min_m <= f.d_floor_m {
             c.push(
                 &at("d_min_m"),
                 format!(
-                    "expected d_min_m >= d_floor_m ({}), got {}",
+                    "expected d_min_m > d_floor_m ({}), got {}",
                     f.d_floor_m, f.d_min_m
                 ),
             );
@@ -316,11 +414,11 @@ fn filter(c: &mut Check, i: usize, f: &FilterConfig) {
             );
         }
     }
-    c.positive(&at("sigma_rssi_db"), f.sigma_rssi_db, "dB");
-    c.positive(&at("sigma_phase_deg"), f.sigma_phase_deg, "degrees");
-    c.positive(&at("sigma_v0_mps"), f.sigma_v0_mps, "m/s");
-    c.positive(&at("sigma_dv_mps"), f.sigma_dv_mps, "m/s");
-    c.positive(&at("prune_nats"), f.prune_nats, "nats");
+    c.within(&at("sigma_rssi_db"), f.sigma_rssi_db, &SIGMA_RSSI_DB, "dB");
+    c.within(&at("sigma_phase_deg"), f.sigma_phase_deg, &SIGMA_PHASE_DEG, "degrees");
+    c.within(&at("sigma_v0_mps"), f.sigma_v0_mps, &SIGMA_V0_MPS, "m/s");
+    c.within(&at("sigma_dv_mps"), f.sigma_dv_mps, &SIGMA_DV_MPS, "m/s");
+    c.within(&at("prune_nats"), f.prune_nats, &PRUNE_NATS, "nats");
     let max_window = crate::filter::bank::MAX_WINDOW as u32;
     if f.lost_window < 2 || f.lost_window > max_window {
         c.push(

@@ -488,6 +488,7 @@ mod tests {
         Shared::new(ServerOptions {
             queue,
             max_dropped: u64::MAX,
+            ..ServerOptions::default()
         })
     }
 

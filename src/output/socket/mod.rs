@@ -16,14 +16,17 @@
 //!   to its newline (never buffered); a bad request gets `ERROR`; the client stays. While a
 //!   client's queue is full its requests are not read (so requests cannot grow the queue either).
 //! - One client's connection (its socket, queue, requests and task) is in `client.rs`.
-//! - The socket file gets mode 0660. [`Server::bind`] removes a stale socket file (nobody answers
+//! - At most `max_clients` clients, `max_clients_per_uid` of one account ([`admission`]); the
+//!   next gets one `ERROR` line and is closed.
+//! - The socket file gets mode 0660, and is never seen with a wider one: it is bound in a
+//!   private directory beside its path, set to its mode there, and renamed into place. [`Server::bind`] removes a stale socket file (nobody answers
 //!   a connect), refuses one a live daemon serves, and refuses symlinks and non-sockets.
 //!   [`Server::from_systemd`] takes a socket-activated listener by its `FileDescriptorName=`.
 
 use std::collections::BTreeMap;
 use std::io;
 use std::os::fd::{FromRawFd, RawFd};
-use std::os::unix::fs::{FileTypeExt, MetadataExt, PermissionsExt};
+use std::os::unix::fs::{DirBuilderExt, FileTypeExt, MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
@@ -33,10 +36,12 @@ use tokio::net::UnixListener;
 use tokio::sync::watch;
 use tokio::task::{JoinHandle, JoinSet};
 
+use self::admission::{Admission, Limits};
 use self::client::{ClientSocket, Peer, Registered};
 use super::objects::{Device, Dist, Object};
 use crate::config::OutputConfig;
 
+pub mod admission;
 mod client;
 
 /// Mode of the socket file: the daemon's user and group read and write.
@@ -52,6 +57,8 @@ pub struct ServerOptions {
     pub queue: usize,
     /// A client that misses more than this many objects in a row is disconnected.
     pub max_dropped: u64,
+    /// Clients at once, in all and per account ([`admission`]).
+    pub limits: Limits,
 }
 
 impl Default for ServerOptions {
@@ -65,6 +72,10 @@ impl From<&OutputConfig> for ServerOptions {
         ServerOptions {
             queue: o.client_queue.max(1),
             max_dropped: o.client_max_dropped,
+            limits: Limits {
+                max_clients: o.max_clients.max(1),
+                max_clients_per_uid: o.max_clients_per_uid.max(1),
+            },
         }
     }
 }
@@ -86,6 +97,8 @@ pub enum SocketError {
         dir: PathBuf,
         mode: u32,
     },
+    #[error("{path}: the socket's directory {} does not exist", dir.display())]
+    NoDir { path: PathBuf, dir: PathBuf },
     #[error("{0}: a live daemon already serves this socket")]
     InUse(PathBuf),
     #[error("{path}: {source}")]
@@ -100,7 +113,10 @@ impl SocketError {
     pub fn is_config(&self) -> bool {
         matches!(
             self,
-            SocketError::Symlink(_) | SocketError::NotSocket(_) | SocketError::InsecureDir { .. }
+            SocketError::Symlink(_)
+                | SocketError::NotSocket(_)
+                | SocketError::InsecureDir { .. }
+                | SocketError::NoDir { .. }
         )
     }
 }
@@ -191,9 +207,7 @@ impl Server {
     /// Serves a socket at `path` (mode 0660). Must be called inside a tokio runtime.
     pub fn bind(path: &Path, opts: ServerOptions) -> Result<Server, SocketError> {
         prepare_path(path)?;
-        let listener = UnixListener::bind(path).map_err(io_err(path))?;
-        std::fs::set_permissions(path, std::fs::Permissions::from_mode(SOCKET_MODE))
-            .map_err(io_err(path))?;
+        let listener = bind_private(path)?;
         let meta = std::fs::symlink_metadata(path).map_err(io_err(path))?;
         let mut server = Server::start(listener, opts);
         server.bound = Some((path.to_path_buf(), meta.dev(), meta.ino()));
@@ -368,7 +382,16 @@ fn prepare_path(path: &Path) -> Result<(), SocketError> {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
-    let mode = std::fs::metadata(dir).map_err(io_err(dir))?.mode();
+    let mode = match std::fs::metadata(dir) {
+        Ok(m) => m.mode(),
+        Err(e) if e.kind() == io::ErrorKind::NotFound => {
+            return Err(SocketError::NoDir {
+                path: path.to_path_buf(),
+                dir: dir.to_path_buf(),
+            })
+        }
+        Err(e) => return Err(io_err(dir)(e)),
+    };
     if mode & 0o002 != 0 && mode & 0o1000 == 0 {
         return Err(SocketError::InsecureDir {
             path: path.to_path_buf(),
@@ -401,6 +424,39 @@ fn prepare_path(path: &Path) -> Result<(), SocketError> {
     }
 }
 
+/// Binds `path` so that it is never visible with a wider mode than [`SOCKET_MODE`], whatever
+/// the umask (which is shared by all threads, so it is not changed): the socket is bound in a
+/// new directory of mode 0700 beside `path` (on the same file system), set to its mode there,
+/// and renamed into place; the directory is removed.
+fn bind_private(path: &Path) -> Result<UnixListener, SocketError> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let name = path.file_name().unwrap_or_default().to_string_lossy();
+    let private = (0..100)
+        .find_map(|i| {
+            let p = dir.join(format!(".{name}.{}.{i}", std::process::id()));
+            match std::fs::DirBuilder::new().mode(0o700).create(&p) {
+                Ok(()) => Some(Ok(p)),
+                Err(e) if e.kind() == io::ErrorKind::AlreadyExists => None,
+                Err(e) => Some(Err(e)),
+            }
+        })
+        .unwrap_or_else(|| Err(io::Error::from(io::ErrorKind::AlreadyExists)))
+        .map_err(io_err(path))?;
+    let inner = private.join("s");
+    let bound = (|| {
+        let listener = UnixListener::bind(&inner)?;
+        std::fs::set_permissions(&inner, std::fs::Permissions::from_mode(SOCKET_MODE))?;
+        std::fs::rename(&inner, path)?;
+        Ok(listener)
+    })();
+    let _ = std::fs::remove_file(&inner);
+    let _ = std::fs::remove_dir(&private);
+    bound.map_err(io_err(path))
+}
+
 /// A passed descriptor as a listener, after checking it is a socket.
 fn listener_from_fd(fd: RawFd) -> Result<std::os::unix::net::UnixListener, SocketError> {
     // SAFETY: fstat and fcntl on a descriptor number only read/modify its flags; a closed or
@@ -425,17 +481,38 @@ async fn accept_loop(
     mut shutdown: watch::Receiver<bool>,
 ) {
     let mut clients = JoinSet::new();
+    let admission = Admission::new(shared.opts.limits);
+    let mut refused = 0u64;
     loop {
         tokio::select! {
             _ = shutdown.changed() => break,
             r = listener.accept() => match r {
-                Ok((stream, _)) => match ClientSocket::new(stream) {
-                    Ok(stream) => {
-                        let reg = Registered::new(shared.clone(), stream);
-                        clients.spawn(client::run(reg, shutdown.clone()));
+                Ok((stream, _)) => {
+                    let uid = stream.peer_cred().ok().map(|c| c.uid());
+                    let slot = match admission.admit(uid) {
+                        Ok(slot) => slot,
+                        Err(why) => {
+                            // Said once per burst, not once per refused client.
+                            refused += 1;
+                            if refused.is_power_of_two() {
+                                tracing::warn!("socket client refused: {why} ({refused} so far)");
+                            }
+                            admission::refuse(&stream, &why);
+                            continue;
+                        }
+                    };
+                    match ClientSocket::new(stream) {
+                        Ok(stream) => {
+                            let reg = Registered::new(shared.clone(), stream);
+                            let shutdown = shutdown.clone();
+                            clients.spawn(async move {
+                                let _slot = slot;
+                                client::run(reg, shutdown).await
+                            });
+                        }
+                        Err(e) => tracing::warn!("socket client not served: {e}"),
                     }
-                    Err(e) => tracing::warn!("socket client not served: {e}"),
-                },
+                }
                 Err(e) => {
                     // E.g. out of descriptors: keep serving the others, try again shortly.
                     tracing::warn!("socket accept failed: {e}");
