@@ -352,6 +352,31 @@ impl<R: Read> CaptureReader<R> {
     }
 }
 
+/// Creates the file of a new capture at `path` for writing. It never follows a symbolic link
+/// (`O_NOFOLLOW`: the link itself is refused, its target is left alone), and an existing path
+/// is refused (`O_EXCL`) unless `overwrite`, when a regular file there is truncated.
+pub fn create_file(path: &std::path::Path, overwrite: bool) -> io::Result<std::fs::File> {
+    use std::os::unix::fs::OpenOptionsExt;
+    let mut o = std::fs::OpenOptions::new();
+    o.write(true).custom_flags(libc::O_NOFOLLOW).mode(0o644);
+    if overwrite {
+        o.create(true).truncate(true);
+    } else {
+        o.create_new(true);
+    }
+    o.open(path).map_err(|e| match e.raw_os_error() {
+        Some(libc::EEXIST) => io::Error::new(
+            io::ErrorKind::AlreadyExists,
+            "exists; refusing to overwrite it (--force overwrites a regular file)",
+        ),
+        Some(libc::ELOOP) => io::Error::new(
+            io::ErrorKind::InvalidInput,
+            "is a symbolic link; refusing to write through it",
+        ),
+        _ => e,
+    })
+}
+
 /// Writes a capture: the magic and header at creation, then one record per call, so a file
 /// cut short by a crash reads back to its last whole record.
 #[derive(Debug)]

@@ -61,10 +61,12 @@ pub enum DaemonError {
 }
 
 impl DaemonError {
-    /// 2 for what the user must fix in the configuration, 1 otherwise.
+    /// 2 for what the user must fix in the configuration or a path given, 1 otherwise.
     pub fn exit_code(&self) -> u8 {
         match self {
-            DaemonError::Config(_) | DaemonError::Refused(_) => EXIT_USAGE,
+            DaemonError::Config(_) | DaemonError::Refused(_) | DaemonError::Record { .. } => {
+                EXIT_USAGE
+            }
             DaemonError::Socket(e) if e.is_config() => EXIT_USAGE,
             _ => EXIT_RUNTIME,
         }
@@ -80,6 +82,8 @@ pub struct LiveOptions {
     pub reads_wanted: Option<ReadsWanted>,
     /// `--record FILE`.
     pub record: Option<PathBuf>,
+    /// `--force`: `--record` may overwrite an existing file.
+    pub record_overwrite: bool,
     pub driver: DriverOptions,
 }
 
@@ -113,7 +117,15 @@ pub async fn run_live<C: Connect>(
     let tracker = Tracker::from_config(config).map_err(|e| DaemonError::Runtime(e.to_string()))?;
     let recorder = match &opts.record {
         Some(path) => Some(
-            Recorder::create(path, &clock, &connector.path(), config.serial.baud, config).map_err(
+            Recorder::create(
+                path,
+                opts.record_overwrite,
+                &clock,
+                &connector.path(),
+                config.serial.baud,
+                config,
+            )
+            .map_err(
                 |source| DaemonError::Record {
                     path: path.clone(),
                     source,
@@ -285,6 +297,8 @@ pub struct DaemonArgs {
     pub no_socket: bool,
     pub format: Option<Format>,
     pub record: Option<PathBuf>,
+    /// `--force`: `--record` may overwrite an existing file.
+    pub force: bool,
 }
 
 /// Resolves on SIGTERM, SIGINT, SIGQUIT or SIGUSR1 (logged), which all stop the daemon cleanly;
@@ -414,6 +428,7 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
         // Socket clients may ask for READ objects at any time.
         reads_wanted: server.as_ref().map(Server::reads_wanted),
         record: args.record.clone(),
+        record_overwrite: args.force,
         driver: DriverOptions::default(),
     };
     let clock = Clock::start();

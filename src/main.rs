@@ -59,9 +59,14 @@ struct Cli {
     #[arg(long, value_enum)]
     format: Option<Format>,
 
-    /// While running live, write everything that crosses the wire to this capture file.
+    /// While running live, write everything that crosses the wire to this capture file. An
+    /// existing file is refused (exit 2) unless --force is given; a symbolic link always.
     #[arg(long, value_name = "FILE", conflicts_with = "replay")]
     record: Option<PathBuf>,
+
+    /// With --record: overwrite an existing file (e.g. in a service that restarts).
+    #[arg(long, requires = "record")]
+    force: bool,
 
     /// With --replay: draw the run to this SVG file (distance estimate with a +-2 sd band, RSSI
     /// and phase reads against the model curve at the estimated distance, the selected
@@ -135,6 +140,7 @@ fn main() -> ExitCode {
             Format::Text => m6e_track::config::Format::Text,
         }),
         record: cli.record.clone(),
+        force: cli.force,
     }))
 }
 

@@ -112,6 +112,7 @@ async fn run_reader(
             emit_reads: false,
             reads_wanted: None,
             record: None,
+            record_overwrite: false,
             driver,
         },
         &Notifier::none(),

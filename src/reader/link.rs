@@ -97,10 +97,12 @@ pub struct Recorder {
 }
 
 impl Recorder {
-    /// Creates `path` with the header of docs/interfaces.md: `started_unix_us`, `source`, `tool`, `baud`
-    /// and the running configuration as `[config]`.
+    /// Creates `path` with the header of docs/interfaces.md: `started_unix_us`, `source`,
+    /// `tool`, `baud` and the running configuration as `[config]`. An existing `path` is refused
+    /// unless `overwrite`, and a symbolic link always ([`crate::capture::create_file`]).
     pub fn create(
         path: &Path,
+        overwrite: bool,
         clock: &Clock,
         source: &str,
         baud: u32,
@@ -115,7 +117,7 @@ impl Recorder {
             baud: Some(baud),
             config: Some(config),
         };
-        let file = File::create(path)?;
+        let file = crate::capture::create_file(path, overwrite)?;
         let mut writer = CaptureWriter::new(BufWriter::new(file), &header.to_text())?;
         writer.flush()?;
         Ok(Recorder {
@@ -274,7 +276,7 @@ mod tests {
         let clock = Clock::start();
         let mut cfg = crate::config::Config::default();
         cfg.reader.region = Some("EU3".into());
-        let rec = Recorder::create(&path, &clock, "/dev/ttyX", 115_200, &cfg).unwrap();
+        let rec = Recorder::create(&path, false, &clock, "/dev/ttyX", 115_200, &cfg).unwrap();
         let mut tap = Tap::new(clock, Some(rec));
         let t0 = tap.on_write(&[0xFF, 0x00, 0x03, 0x1D, 0x0C]);
         let t1 = tap.on_read(&[0xFF, 0x00, 0x22, 0x04, 0x00, 0x84]);
