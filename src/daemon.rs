@@ -84,6 +84,8 @@ pub struct LiveOptions {
     pub record: Option<PathBuf>,
     /// `--force`: `--record` may overwrite an existing file.
     pub record_overwrite: bool,
+    /// Configurations whose pairs changed (SIGHUP, [`crate::reload`]): applied as they come.
+    pub reload: Option<watch::Receiver<Option<std::sync::Arc<Config>>>>,
     pub driver: DriverOptions,
 }
 
@@ -115,6 +117,7 @@ pub async fn run_live<C: Connect>(
         other => DaemonError::Runtime(other.to_string()),
     })?;
     let tracker = Tracker::from_config(config).map_err(|e| DaemonError::Runtime(e.to_string()))?;
+    let source = connector.path();
     let recorder = match &opts.record {
         Some(path) => Some(
             Recorder::create(
@@ -148,14 +151,18 @@ pub async fn run_live<C: Connect>(
         reads_wanted: opts.reads_wanted.clone(),
     });
     let (stop_tx, stop_rx) = watch::channel(false);
+    let tap = Tap::new(clock, recorder);
+    let next_recording = tap.next_recording();
     let driver = Driver::new(
         connector,
         plan,
         opts.driver.clone(),
-        Tap::new(clock, recorder),
+        tap,
         LiveSink(&live),
         stop_rx,
     );
+    let mut reload = opts.reload.clone();
+    let mut parts = 0u32;
 
     let watchdog = crate::systemd::watchdog_interval().map(|w| w / 2);
     let mut tick = tokio::time::interval(TICK_INTERVAL);
@@ -187,6 +194,45 @@ pub async fn run_live<C: Connect>(
                         reads_at_status = reads;
                         last_status = Instant::now();
                         let _ = notifier.status(&format!("{}; {rate:.0} reads/s", live.state));
+                    }
+                }
+                Ok(()) = async { reload.as_mut().expect("guarded").changed().await }, if reload.is_some() => {
+                    let Some(new) = reload.as_mut().and_then(|r| r.borrow_and_update().clone()) else {
+                        continue;
+                    };
+                    let done = live.borrow_mut().pipeline.tracker_mut().reconfigure(
+                        new.pairs.iter().map(crate::track::PairSpec::from_config).collect(),
+                    );
+                    match done {
+                        Ok(done) => {
+                            tracing::info!(
+                                "SIGHUP: pairs added {:?}, removed {:?}, changed (started afresh) {:?}, kept {:?}",
+                                done.added, done.removed, done.changed, done.kept
+                            );
+                            if let (true, Some(base)) = (done.any(), &opts.record) {
+                                parts += 1;
+                                let path = crate::reload::part_path(base, parts);
+                                match Recorder::create_part(
+                                    &path,
+                                    opts.record_overwrite,
+                                    &clock,
+                                    &source,
+                                    config.serial.baud,
+                                    &new,
+                                    clock.now_us(),
+                                ) {
+                                    Ok(r) => {
+                                        next_recording.switch_to(r);
+                                        tracing::info!("recording continues in {}", path.display());
+                                    }
+                                    Err(e) => tracing::error!(
+                                        "--record {}: {e}; the recording goes on in the previous part",
+                                        path.display()
+                                    ),
+                                }
+                            }
+                        }
+                        Err(e) => tracing::error!("SIGHUP: pairs refused: {e}; the running ones are kept"),
                     }
                 }
                 () = &mut shutdown, if !stopping => {
@@ -301,11 +347,11 @@ pub struct DaemonArgs {
     pub force: bool,
 }
 
-/// Resolves on SIGTERM, SIGINT, SIGQUIT or SIGUSR1 (logged), which all stop the daemon cleanly;
-/// SIGHUP is logged and does not stop it (it asks for a configuration reload). The handlers are
-/// installed when this is called, not when the future is first polled: from the moment the
-/// socket exists a signal must stop the daemon cleanly (removing the socket), not kill it with
-/// the default action.
+/// Resolves on SIGTERM, SIGINT, SIGQUIT or SIGUSR1 (logged), which all stop the daemon
+/// cleanly (SIGHUP reloads the configuration: [`crate::reload`]). The handlers are installed
+/// when this is called, not when the future is first polled: from the moment the socket exists
+/// a signal must stop the daemon cleanly (removing the socket), not kill it with the default
+/// action.
 fn signals() -> impl Future<Output = ()> {
     use tokio::signal::unix::{signal, SignalKind};
     let stopping = [
@@ -321,20 +367,8 @@ fn signals() -> impl Future<Output = ()> {
             Err(e) => tracing::warn!("cannot watch {name}: {e}"),
         }
     }
-    let hangup = signal(SignalKind::hangup());
     async move {
-        let mut hangup = hangup.ok();
         let name = std::future::poll_fn(|cx| {
-            while let Some(h) = hangup.as_mut() {
-                match h.poll_recv(cx) {
-                    std::task::Poll::Ready(Some(())) => tracing::warn!(
-                        "SIGHUP: this daemon does not reload its configuration; restart it to \
-                         apply a change"
-                    ),
-                    std::task::Poll::Ready(None) => hangup = None,
-                    std::task::Poll::Pending => break,
-                }
-            }
             for (s, name) in watched.iter_mut() {
                 if s.poll_recv(cx).is_ready() {
                     return std::task::Poll::Ready(*name);
@@ -398,6 +432,8 @@ pub fn main(args: DaemonArgs) -> u8 {
 async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
     // Before anything another process can see (the socket).
     let stop = signals();
+    let (reload_tx, reload_rx) = watch::channel(None);
+    let reloader = crate::reload::on_sighup(args.config.clone(), cfg.clone(), reload_tx);
     let server_opts = ServerOptions::from(&cfg.output);
     // Socket activation first; else the configured path (or --socket); --no-socket: none.
     let server = if args.no_socket {
@@ -429,6 +465,7 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
         reads_wanted: server.as_ref().map(Server::reads_wanted),
         record: args.record.clone(),
         record_overwrite: args.force,
+        reload: Some(reload_rx),
         driver: DriverOptions::default(),
     };
     let clock = Clock::start();
@@ -444,7 +481,10 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
             }
         }
     };
-    let result = run_live(&cfg, connector, clock, opts, &notifier, stop, &mut emit).await;
+    let result = tokio::select! {
+        r = run_live(&cfg, connector, clock, opts, &notifier, stop, &mut emit) => r,
+        () = reloader => unreachable!("the reloader runs for the life of the daemon"),
+    };
     if let Some(s) = server {
         s.shutdown().await;
     }

@@ -31,6 +31,7 @@ pub mod pipeline;
 pub mod plot;
 pub mod reader;
 pub mod reads;
+pub mod reload;
 pub mod replay;
 pub mod series;
 pub mod signals;

@@ -59,6 +59,11 @@ impl Pipeline {
         &self.tracker
     }
 
+    /// The pairs stage, to reconfigure its pairs (a configuration reload).
+    pub fn tracker_mut(&mut self) -> &mut Tracker {
+        &mut self.tracker
+    }
+
     pub fn counters(&self) -> PipelineCounters {
         self.counters
     }

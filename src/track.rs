@@ -208,10 +208,34 @@ pub struct Tracker {
     probes: EpcIndex,
     targets: EpcIndex,
     counters: TrackCounters,
+    /// Each pair as configured (before [`Tracker::set_phase_less`]), for
+    /// [`Tracker::reconfigure`] to tell an unchanged pair.
+    configured: Vec<PairSpec>,
+    /// [`Tracker::set_phase_less`] was called: pairs added later run on RSSI alone too.
+    phase_less: bool,
+}
+
+/// What [`Tracker::reconfigure`] did, by pair name.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Reconfigured {
+    pub added: Vec<String>,
+    pub removed: Vec<String>,
+    /// Same name, other parameters: started afresh.
+    pub changed: Vec<String>,
+    /// Unchanged: filter state and counters kept.
+    pub kept: Vec<String>,
+}
+
+impl Reconfigured {
+    /// Whether any pair was added, removed or changed.
+    pub fn any(&self) -> bool {
+        !(self.added.is_empty() && self.removed.is_empty() && self.changed.is_empty())
+    }
 }
 
 impl Tracker {
     pub fn new(specs: Vec<PairSpec>) -> Result<Tracker, TrackError> {
+        let configured = specs.clone();
         let mut pairs = Vec::with_capacity(specs.len());
         let mut probes = EpcIndex::default();
         let mut targets = EpcIndex::default();
@@ -252,7 +276,49 @@ impl Tracker {
             probes,
             targets,
             counters: TrackCounters::default(),
+            configured,
+            phase_less: false,
         })
+    }
+
+    /// New pairs (a configuration reload): a pair whose name and parameters are unchanged
+    /// keeps its filter state and counters; an added or changed one starts afresh; a removed
+    /// one is dropped. On an error nothing changes.
+    pub fn reconfigure(&mut self, specs: Vec<PairSpec>) -> Result<Reconfigured, TrackError> {
+        let mut next = Tracker::new(specs)?;
+        let mut old: Vec<Option<PairTrack>> =
+            std::mem::take(&mut self.pairs).into_iter().map(Some).collect();
+        let mut done = Reconfigured::default();
+        for (i, spec) in next.configured.iter().enumerate() {
+            match self.configured.iter().position(|s| s.name == spec.name) {
+                Some(j) if self.configured[j] == *spec => {
+                    next.pairs[i] = old[j].take().expect("names are unique");
+                    done.kept.push(spec.name.clone());
+                }
+                Some(_) => done.changed.push(spec.name.clone()),
+                None => done.added.push(spec.name.clone()),
+            }
+        }
+        done.removed = self
+            .configured
+            .iter()
+            .filter(|s| !next.configured.iter().any(|n| n.name == s.name))
+            .map(|s| s.name.clone())
+            .collect();
+        if self.phase_less {
+            let fresh = |p: &&mut PairTrack| !done.kept.contains(&p.spec.name);
+            for p in next.pairs.iter_mut().filter(fresh) {
+                p.spec.filter.phase = PhaseMode::Off;
+                let model = Model::new(p.spec.model.clone()).expect("validated in Tracker::new");
+                p.bank = Bank::new(model, p.spec.filter.clone())
+                    .expect("the same parameters with the phase off are valid");
+                p.phase_announced = true;
+            }
+        }
+        next.counters = self.counters;
+        next.phase_less = self.phase_less;
+        *self = next;
+        Ok(done)
     }
 
     /// The pairs of a configuration.
@@ -290,6 +356,7 @@ impl Tracker {
     /// Runs every pair on RSSI alone from now on (the reader reports no phase: an M6e Nano).
     /// Banks restart, since what they learnt from the phase was junk.
     pub fn set_phase_less(&mut self, t_us: u64, reason: &str, sink: &mut dyn FnMut(TrackEvent)) {
+        self.phase_less = true;
         for (i, p) in self.pairs.iter_mut().enumerate() {
             if p.spec.filter.phase == PhaseMode::Off {
                 continue;
@@ -509,6 +576,53 @@ mod tests {
                 proptest::prop_assert_eq!(index.get(&Epc::from_slice(bytes).unwrap()), Some(*pair));
             }
         }
+    }
+
+    /// A reload keeps an unchanged pair's state (its reads so far), starts a changed one
+    /// afresh, adds and drops pairs, and changes nothing when the new pairs are refused.
+    #[test]
+    fn reconfigure_keeps_unchanged_pairs_and_restarts_changed_ones() {
+        let other = |name: &str, probe: &str| PairSpec {
+            name: name.into(),
+            probe_epc: probe.parse().unwrap(),
+            target_epc: None,
+            ..spec()
+        };
+        let mut t = Tracker::new(vec![spec(), other("b", "AA01")]).unwrap();
+        let reads: Vec<_> = (0..20).map(|i| read(PROBE, i * 10_000, 0.1, 1)).collect();
+        collect(&mut t, &reads);
+        collect(&mut t, &[read("AA01", 300_000, 0.1, 1)]);
+        let accepted = |t: &Tracker, name: &str| {
+            t.summaries()
+                .into_iter()
+                .find(|p| p.name == name)
+                .map(|p| p.accepted)
+        };
+        assert_eq!(accepted(&t, "gripper"), Some(20));
+        let mut changed_b = other("b", "AA01");
+        changed_b.stale_after_us = 5_000_000;
+        let done = t
+            .reconfigure(vec![changed_b.clone(), other("c", "AA02"), spec()])
+            .unwrap();
+        assert_eq!(done.kept, vec!["gripper".to_string()]);
+        assert_eq!(done.changed, vec!["b".to_string()]);
+        assert_eq!(done.added, vec!["c".to_string()]);
+        assert!(done.removed.is_empty() && done.any());
+        assert_eq!(accepted(&t, "gripper"), Some(20), "state kept");
+        assert_eq!(accepted(&t, "b"), Some(0), "started afresh");
+        // Routing follows the new order: the kept pair's next read still gives its DIST.
+        let events = collect(&mut t, &[read(PROBE, 400_000, 0.1, 1)]);
+        assert!(events
+            .iter()
+            .any(|e| matches!(e, TrackEvent::Dist { pair, .. } if t.pair_name(*pair) == "gripper")));
+        assert_eq!(t.counters().reads, 22, "counters carry over");
+        // Refused (a shared probe): nothing changes.
+        assert!(t.reconfigure(vec![spec(), other("x", PROBE)]).is_err());
+        assert_eq!(t.pair_count(), 3);
+        let done = t.reconfigure(vec![spec()]).unwrap();
+        assert_eq!(done.removed, vec!["b".to_string(), "c".to_string()]);
+        assert_eq!(accepted(&t, "gripper"), Some(21));
+        assert!(!t.reconfigure(vec![spec()]).unwrap().any());
     }
 
     #[test]

@@ -113,6 +113,7 @@ async fn run_reader(
             reads_wanted: None,
             record: None,
             record_overwrite: false,
+            reload: None,
             driver,
         },
         &Notifier::none(),

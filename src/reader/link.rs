@@ -8,6 +8,8 @@ use std::collections::VecDeque;
 use std::fs::File;
 use std::io::{self, BufWriter};
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Mutex;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use tokio::io::{AsyncRead, AsyncWrite};
@@ -90,6 +92,8 @@ pub const RECORD_FLUSH_INTERVAL: Duration = Duration::from_millis(100);
 #[derive(Debug)]
 pub struct Recorder {
     writer: CaptureWriter<BufWriter<File>>,
+    /// The run's time at this capture's `t_us = 0` (a later part of a recording starts at 0).
+    t0_us: u64,
     last_flush: Instant,
     /// The first write error; recording stops then, the daemon goes on.
     failed: Option<io::Error>,
@@ -108,10 +112,24 @@ impl Recorder {
         baud: u32,
         config: &crate::config::Config,
     ) -> io::Result<Recorder> {
+        Recorder::create_part(path, overwrite, clock, source, baud, config, 0)
+    }
+
+    /// A capture that continues a recording from the run's time `t0_us` (its `t_us = 0` and
+    /// `started_unix_us`), e.g. after a reload changed the configuration in its header.
+    pub fn create_part(
+        path: &Path,
+        overwrite: bool,
+        clock: &Clock,
+        source: &str,
+        baud: u32,
+        config: &crate::config::Config,
+        t0_us: u64,
+    ) -> io::Result<Recorder> {
         let config: toml::Table = toml::from_str(&config.to_toml_string())
             .map_err(|e| io::Error::other(format!("configuration as TOML: {e}")))?;
         let header = HeaderFields {
-            started_unix_us: Some(clock.started_unix_us()),
+            started_unix_us: Some(clock.started_unix_us() + t0_us as i64),
             source: Some(source.to_string()),
             tool: Some(format!("m6e-track {}", env!("CARGO_PKG_VERSION"))),
             baud: Some(baud),
@@ -122,6 +140,7 @@ impl Recorder {
         writer.flush()?;
         Ok(Recorder {
             writer,
+            t0_us,
             last_flush: Instant::now(),
             failed: None,
             records: 0,
@@ -132,6 +151,7 @@ impl Recorder {
         if self.failed.is_some() {
             return;
         }
+        let t_us = t_us.saturating_sub(self.t0_us);
         let r = self.writer.record(t_us, dir, bytes).and_then(|()| {
             if self.last_flush.elapsed() >= RECORD_FLUSH_INTERVAL {
                 self.last_flush = Instant::now();
@@ -171,6 +191,28 @@ impl Recorder {
     }
 }
 
+/// A recorder to take over from the running one at the tap's next bytes (a reload changed the
+/// configuration: the recording goes on in a new part). Shared by the tap and whoever
+/// switches.
+#[derive(Debug, Clone, Default)]
+pub struct NextRecording(std::sync::Arc<(AtomicBool, Mutex<Option<Recorder>>)>);
+
+impl NextRecording {
+    /// From the next bytes on, record into `r` (the running recording is flushed and closed).
+    pub fn switch_to(&self, r: Recorder) {
+        *self.0 .1.lock().expect("recording lock") = Some(r);
+        self.0 .0.store(true, Ordering::Release);
+    }
+
+    fn take(&self) -> Option<Recorder> {
+        // One load per chunk of bytes; the lock only when a switch is waiting.
+        if !self.0 .0.swap(false, Ordering::Acquire) {
+            return None;
+        }
+        self.0 .1.lock().expect("recording lock").take()
+    }
+}
+
 /// Where every byte of every connection goes, for the whole run: the recording and the reads
 /// stage. One `Tap` lives across reconnects, as one replay reads one capture.
 #[derive(Debug)]
@@ -178,6 +220,7 @@ pub struct Tap {
     clock: Clock,
     pipeline: ReadPipeline,
     recorder: Option<Recorder>,
+    next_recording: NextRecording,
     pending: VecDeque<ReadEvent>,
     bytes_read: u64,
     bytes_written: u64,
@@ -189,6 +232,7 @@ impl Tap {
             clock,
             pipeline: ReadPipeline::new(),
             recorder,
+            next_recording: NextRecording::default(),
             pending: VecDeque::new(),
             bytes_read: 0,
             bytes_written: 0,
@@ -199,8 +243,23 @@ impl Tap {
         &self.clock
     }
 
+    /// Where to hand a recorder that takes over from the running one.
+    pub fn next_recording(&self) -> NextRecording {
+        self.next_recording.clone()
+    }
+
+    fn switch_recording(&mut self) {
+        if let Some(next) = self.next_recording.take() {
+            if let Some(old) = &mut self.recorder {
+                old.flush();
+            }
+            self.recorder = Some(next);
+        }
+    }
+
     /// Bytes a read() returned, stamped when it returned.
     pub fn on_read(&mut self, bytes: &[u8]) -> u64 {
+        self.switch_recording();
         let t_us = self.clock.now_us();
         self.bytes_read += bytes.len() as u64;
         if let Some(r) = &mut self.recorder {
@@ -216,6 +275,7 @@ impl Tap {
 
     /// Bytes about to be written, stamped just before the write().
     pub fn on_write(&mut self, bytes: &[u8]) -> u64 {
+        self.switch_recording();
         let t_us = self.clock.now_us();
         self.bytes_written += bytes.len() as u64;
         if let Some(r) = &mut self.recorder {

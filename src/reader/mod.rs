@@ -29,7 +29,7 @@ use tokio::sync::watch;
 
 pub use boot::{StartPlan, Started};
 pub use error::{ReaderError, TransportError};
-pub use link::{Clock, Port, Recorder, Tap};
+pub use link::{Clock, NextRecording, Port, Recorder, Tap};
 pub use session::Session;
 
 use crate::mercury::commands::ContinuousRead;
