@@ -491,7 +491,10 @@ mod tests {
         // The largest allowed header still reads.
         let text = "#".repeat(MAX_HEADER_BYTES as usize);
         let w = CaptureWriter::new(Vec::new(), &text).unwrap().into_inner();
-        assert_eq!(CaptureReader::new(&w[..]).unwrap().header().text.len(), text.len());
+        assert_eq!(
+            CaptureReader::new(&w[..]).unwrap().header().text.len(),
+            text.len()
+        );
         assert!(CaptureWriter::new(Vec::new(), &format!("{text}#")).is_err());
     }
 

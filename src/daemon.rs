@@ -128,12 +128,10 @@ pub async fn run_live<C: Connect>(
                 config.serial.baud,
                 config,
             )
-            .map_err(
-                |source| DaemonError::Record {
-                    path: path.clone(),
-                    source,
-                },
-            )?,
+            .map_err(|source| DaemonError::Record {
+                path: path.clone(),
+                source,
+            })?,
         ),
         None => None,
     };
@@ -477,7 +475,9 @@ async fn live(args: DaemonArgs, cfg: Config) -> Result<(), DaemonError> {
             if let Err(e) = out.write(obj) {
                 // Said once; the socket (and the recording) go on.
                 stdout_failed = true;
-                tracing::error!("writing stdout: {e}; no more objects to stdout, going on without it");
+                tracing::error!(
+                    "writing stdout: {e}; no more objects to stdout, going on without it"
+                );
             }
         }
     };

@@ -289,7 +289,10 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
         }
     };
     if let Some(sig) = signals.caught() {
-        m6e_track::say!("m6e-track: {}: replay stopped", m6e_track::signals::name(sig));
+        m6e_track::say!(
+            "m6e-track: {}: replay stopped",
+            m6e_track::signals::name(sig)
+        );
     }
     m6e_track::say!("{}", summary.line());
     let tc = pipeline.track_counters();

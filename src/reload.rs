@@ -140,7 +140,10 @@ mod tests {
 
     #[test]
     fn parts_are_numbered_before_the_extension() {
-        assert_eq!(part_path(Path::new("/var/x/run.bin"), 1), Path::new("/var/x/run.1.bin"));
+        assert_eq!(
+            part_path(Path::new("/var/x/run.bin"), 1),
+            Path::new("/var/x/run.1.bin")
+        );
         assert_eq!(part_path(Path::new("run"), 2), Path::new("run.2"));
     }
 

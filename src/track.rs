@@ -286,8 +286,10 @@ impl Tracker {
     /// one is dropped. On an error nothing changes.
     pub fn reconfigure(&mut self, specs: Vec<PairSpec>) -> Result<Reconfigured, TrackError> {
         let mut next = Tracker::new(specs)?;
-        let mut old: Vec<Option<PairTrack>> =
-            std::mem::take(&mut self.pairs).into_iter().map(Some).collect();
+        let mut old: Vec<Option<PairTrack>> = std::mem::take(&mut self.pairs)
+            .into_iter()
+            .map(Some)
+            .collect();
         let mut done = Reconfigured::default();
         for (i, spec) in next.configured.iter().enumerate() {
             match self.configured.iter().position(|s| s.name == spec.name) {
@@ -612,9 +614,9 @@ mod tests {
         assert_eq!(accepted(&t, "b"), Some(0), "started afresh");
         // Routing follows the new order: the kept pair's next read still gives its DIST.
         let events = collect(&mut t, &[read(PROBE, 400_000, 0.1, 1)]);
-        assert!(events
-            .iter()
-            .any(|e| matches!(e, TrackEvent::Dist { pair, .. } if t.pair_name(*pair) == "gripper")));
+        assert!(events.iter().any(
+            |e| matches!(e, TrackEvent::Dist { pair, .. } if t.pair_name(*pair) == "gripper")
+        ));
         assert_eq!(t.counters().reads, 22, "counters carry over");
         // Refused (a shared probe): nothing changes.
         assert!(t.reconfigure(vec![spec(), other("x", PROBE)]).is_err());

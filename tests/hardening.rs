@@ -157,7 +157,10 @@ fn a_huge_capture_header_is_refused_before_it_is_read() {
     });
     let start = Instant::now();
     while child.try_wait().unwrap().is_none() {
-        assert!(start.elapsed() < Duration::from_secs(10), "still reading the pipe");
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "still reading the pipe"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
     let o = child.wait_with_output().unwrap();
@@ -175,8 +178,14 @@ fn only_regular_configuration_files_of_bounded_size_are_read() {
     let big = dir.path().join("big.toml");
     std::fs::write(&big, "# padding\n".repeat(110_000)).unwrap();
     for (path, expect) in [
-        (Path::new("/dev/zero"), "is a device: a configuration must be a regular file"),
-        (fifo.as_path(), "is a FIFO: a configuration must be a regular file"),
+        (
+            Path::new("/dev/zero"),
+            "is a device: a configuration must be a regular file",
+        ),
+        (
+            fifo.as_path(),
+            "is a FIFO: a configuration must be a regular file",
+        ),
         (dir.path(), "is a directory"),
         (big.as_path(), "is 1100000 bytes, more than the 1048576"),
     ] {
@@ -238,7 +247,10 @@ fn check_config_refuses_what_the_runtime_would_with_file_and_line() {
 
 #[test]
 fn an_unwritable_stderr_or_a_closed_pipe_is_no_panic() {
-    let full = std::fs::OpenOptions::new().write(true).open("/dev/full").unwrap();
+    let full = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/full")
+        .unwrap();
     let o = run_bounded(
         m6e()
             .args(["--replay", RUN1])
@@ -344,9 +356,7 @@ fn a_replay_sends_read_objects_to_a_client_that_asks() {
     let (mut child, sock) = replay_with_socket(dir.path(), &[]);
     let mut c = connect(&sock);
     assert_eq!(line(&mut c)["class"], "VERSION");
-    c.get_mut()
-        .write_all(b"?WATCH={\"reads\":true}\n")
-        .unwrap();
+    c.get_mut().write_all(b"?WATCH={\"reads\":true}\n").unwrap();
     let mut reads = 0;
     for _ in 0..400 {
         if line(&mut c)["class"] == "READ" {
@@ -365,8 +375,14 @@ fn a_replay_sends_read_objects_to_a_client_that_asks() {
 fn socket_clients_are_limited_in_all_and_per_account() {
     let dir = tempfile::tempdir().unwrap();
     for (limits, refusal) in [
-        ("max_clients = 2\nmax_clients_per_uid = 2\n", "too many clients (at most 2)"),
-        ("max_clients = 8\nmax_clients_per_uid = 2\n", "at most 2 per account"),
+        (
+            "max_clients = 2\nmax_clients_per_uid = 2\n",
+            "too many clients (at most 2)",
+        ),
+        (
+            "max_clients = 8\nmax_clients_per_uid = 2\n",
+            "at most 2 per account",
+        ),
     ] {
         let cfg = dir.path().join("limits.toml");
         std::fs::write(
@@ -386,7 +402,11 @@ fn socket_clients_are_limited_in_all_and_per_account() {
         assert_eq!(e["class"], "ERROR", "{e}");
         assert!(e["message"].as_str().unwrap().contains(refusal), "{e}");
         let mut rest = String::new();
-        assert_eq!(c.read_to_string(&mut rest).unwrap(), 0, "closed after the ERROR");
+        assert_eq!(
+            c.read_to_string(&mut rest).unwrap(),
+            0,
+            "closed after the ERROR"
+        );
         // A place given back is taken again.
         drop(a);
         let mut served = false;
@@ -440,7 +460,12 @@ fn the_socket_is_never_visible_with_a_wider_mode() {
     let mode = std::fs::metadata(&sock).unwrap().permissions().mode() & 0o777;
     assert_eq!(mode, 0o660);
     for (path, mode) in &seen {
-        assert_eq!(*mode & !0o660, 0, "{} seen with mode {mode:o}", path.display());
+        assert_eq!(
+            *mode & !0o660,
+            0,
+            "{} seen with mode {mode:o}",
+            path.display()
+        );
     }
     let names: Vec<_> = std::fs::read_dir(dir.path())
         .unwrap()
@@ -500,7 +525,11 @@ fn record_refuses_an_existing_path_or_a_symlink() {
     for (path, force, expect) in [
         (&existing, false, "exists; refusing to overwrite it"),
         (&link, false, "exists; refusing to overwrite it"),
-        (&link, true, "is a symbolic link; refusing to write through it"),
+        (
+            &link,
+            true,
+            "is a symbolic link; refusing to write through it",
+        ),
     ] {
         let o = run_bounded(&mut live(path, force), Duration::from_secs(10));
         assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
@@ -519,5 +548,8 @@ fn record_refuses_an_existing_path_or_a_symlink() {
     });
     signal(&child, libc::SIGTERM);
     assert_eq!(child.wait().unwrap().code(), Some(0));
-    let _ = child.stdout.take().map(|mut s| s.read_to_end(&mut Vec::new()));
+    let _ = child
+        .stdout
+        .take()
+        .map(|mut s| s.read_to_end(&mut Vec::new()));
 }

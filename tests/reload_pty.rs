@@ -119,7 +119,11 @@ async fn sighup_reloads_pairs_and_log_keeps_the_rest_and_splits_the_recording() 
     let second = "\n[[pair]]\nname = \"second\"\nprobe_epc = \"E28011700000020A0B0C0DFF\"\n";
     std::fs::write(
         &cfg,
-        config(&link, 21.0, &format!("{second}\n[log]\nlevel = \"debug\"\n")),
+        config(
+            &link,
+            21.0,
+            &format!("{second}\n[log]\nlevel = \"debug\"\n"),
+        ),
     )
     .unwrap();
     let hup = |sig| {
@@ -134,7 +138,9 @@ async fn sighup_reloads_pairs_and_log_keeps_the_rest_and_splits_the_recording() 
     assert_eq!(err.count("[reader] changed in"), 1, "{:#?}", err.seen);
     assert_eq!(err.count("needs a restart"), 1);
     assert_eq!(
-        err.count(r#"pairs added ["second"], removed [], changed (started afresh) [], kept ["gripper"]"#),
+        err.count(
+            r#"pairs added ["second"], removed [], changed (started afresh) [], kept ["gripper"]"#
+        ),
         1,
         "{:#?}",
         err.seen
@@ -151,7 +157,8 @@ async fn sighup_reloads_pairs_and_log_keeps_the_rest_and_splits_the_recording() 
     std::fs::write(&cfg, "[reader]\nregion = \"nowhere\"\n").unwrap();
     hup(libc::SIGHUP);
     err.until("the refusal", |l| {
-        l.iter().any(|l| l.contains("configuration refused; the running one is kept"))
+        l.iter()
+            .any(|l| l.contains("configuration refused; the running one is kept"))
     })
     .await;
     assert!(err.count("reader.region") >= 1, "{:#?}", err.seen);
@@ -164,7 +171,8 @@ async fn sighup_reloads_pairs_and_log_keeps_the_rest_and_splits_the_recording() 
     hup(libc::SIGQUIT);
     let status = child.wait().unwrap();
     assert_eq!(status.code(), Some(0), "{:#?}", err.seen);
-    err.until("the summary", |l| l.iter().any(|l| l.starts_with("live: "))).await;
+    err.until("the summary", |l| l.iter().any(|l| l.starts_with("live: ")))
+        .await;
     assert!(!sock.exists(), "socket removed");
     while let Ok(l) = out.rx.recv_timeout(Duration::from_secs(2)) {
         out.seen.push(l);
@@ -190,7 +198,10 @@ async fn sighup_reloads_pairs_and_log_keeps_the_rest_and_splits_the_recording() 
     assert!(!header(&rec).contains("second"));
     let h1 = header(&part);
     assert!(h1.contains("name = \"second\""), "{h1}");
-    assert!(h1.contains("power_dbm = 20.0"), "the running power, not the unapplied one: {h1}");
+    assert!(
+        h1.contains("power_dbm = 20.0"),
+        "the running power, not the unapplied one: {h1}"
+    );
     let replayed = Command::new(BIN)
         .arg("--replay")
         .arg(&part)
@@ -198,5 +209,8 @@ async fn sighup_reloads_pairs_and_log_keeps_the_rest_and_splits_the_recording() 
         .unwrap();
     assert_eq!(replayed.status.code(), Some(0));
     let text = String::from_utf8_lossy(&replayed.stdout);
-    assert!(text.contains(r#""pair":"gripper""#), "the second part replays");
+    assert!(
+        text.contains(r#""pair":"gripper""#),
+        "the second part replays"
+    );
 }

@@ -49,6 +49,12 @@ pub struct Loaded {
 
 /// Parse + validate; `prefix` is where the configuration sits inside `text` (for lines).
 pub(crate) fn parse_text(text: &str, origin: &str, prefix: &[Seg]) -> Result<Config, ConfigError> {
+    let table: toml::Table = toml::from_str(text).map_err(|e| de_error(origin, text, &e))?;
+    if let Some(e) = too_many_pairs(&table, origin, text, prefix) {
+        return Err(e);
+    }
+    drop(table);
+    // Parsed again as the types: its errors carry the spans (lines) the table lost.
     let config: Config = toml::from_str(text).map_err(|e| de_error(origin, text, &e))?;
     checked(config, origin, Some(text), prefix, Removed::Refuse)
 }
@@ -60,6 +66,31 @@ enum Removed {
     Refuse,
     /// A capture header: a warning, and the key ignored (every recording still replays).
     Warn,
+}
+
+/// More `[[pair]]` tables than [`super::MAX_PAIRS`], refused before they are made into pairs
+/// (each costs far more as a `PairConfig` than as text).
+fn too_many_pairs(
+    table: &toml::Table,
+    origin: &str,
+    text: &str,
+    prefix: &[Seg],
+) -> Option<ConfigError> {
+    let n = table.get("pair")?.as_array()?.len();
+    (n > super::MAX_PAIRS).then(|| {
+        ConfigError::from_problems(
+            origin,
+            vec![(
+                vec![Seg::Key("pair"), Seg::Index(super::MAX_PAIRS)],
+                format!(
+                    "at most {} pairs, got {n}; the pairs past the limit are not checked",
+                    super::MAX_PAIRS
+                ),
+            )],
+            Some(text),
+            prefix,
+        )
+    })
 }
 
 fn de_error(origin: &str, text: &str, e: &toml::de::Error) -> ConfigError {
@@ -113,23 +144,25 @@ impl Config {
             Ok(t) => t,
             Err(e) => return Ok(HeaderConfig::NotToml(e.message().trim().to_string())),
         };
-        if !table.contains_key("config") {
+        let Some(config) = table.get("config") else {
             return Ok(HeaderConfig::Absent);
+        };
+        let origin = format!("{capture} (capture header)");
+        let prefix = [Seg::Key("config")];
+        if let Some(e) = config
+            .as_table()
+            .and_then(|c| too_many_pairs(c, &origin, header, &prefix))
+        {
+            return Err(e);
         }
         #[derive(Deserialize)]
         struct Header {
             config: Config,
         }
-        let origin = format!("{capture} (capture header)");
+        drop(table);
         let parsed: Header = toml::from_str(header).map_err(|e| de_error(&origin, header, &e))?;
-        checked(
-            parsed.config,
-            &origin,
-            Some(header),
-            &[Seg::Key("config")],
-            Removed::Warn,
-        )
-        .map(HeaderConfig::Found)
+        checked(parsed.config, &origin, Some(header), &prefix, Removed::Warn)
+            .map(HeaderConfig::Found)
     }
 
     /// The `[config]` table of an already parsed capture header (no line numbers available).

@@ -268,7 +268,12 @@ fn pairs(c: &mut Check, pairs: &[PairConfig]) {
                 );
             }
         }
-        c.within(&at("stale_after_s"), pair.stale_after_s, &STALE_AFTER_S, "s");
+        c.within(
+            &at("stale_after_s"),
+            pair.stale_after_s,
+            &STALE_AFTER_S,
+            "s",
+        );
         model(c, i, &pair.model);
         filter(c, i, &pair.filter);
     }
@@ -352,7 +357,12 @@ fn model(c: &mut Check, i: usize, m: &ModelConfig) {
             "a near-field table needs at least 2 rows (it is interpolated)".into(),
         );
     }
-    c.within(&at("near_field_below_m"), m.near_field_below_m, &NEAR_FIELD_M, "m");
+    c.within(
+        &at("near_field_below_m"),
+        m.near_field_below_m,
+        &NEAR_FIELD_M,
+        "m",
+    );
 }
 
 fn filter(c: &mut Check, i: usize, f: &FilterConfig) {
@@ -415,7 +425,12 @@ fn filter(c: &mut Check, i: usize, f: &FilterConfig) {
         }
     }
     c.within(&at("sigma_rssi_db"), f.sigma_rssi_db, &SIGMA_RSSI_DB, "dB");
-    c.within(&at("sigma_phase_deg"), f.sigma_phase_deg, &SIGMA_PHASE_DEG, "degrees");
+    c.within(
+        &at("sigma_phase_deg"),
+        f.sigma_phase_deg,
+        &SIGMA_PHASE_DEG,
+        "degrees",
+    );
     c.within(&at("sigma_v0_mps"), f.sigma_v0_mps, &SIGMA_V0_MPS, "m/s");
     c.within(&at("sigma_dv_mps"), f.sigma_dv_mps, &SIGMA_DV_MPS, "m/s");
     c.within(&at("prune_nats"), f.prune_nats, &PRUNE_NATS, "nats");

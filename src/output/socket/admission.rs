@@ -91,6 +91,21 @@ impl Drop for Slot {
     }
 }
 
+/// Whether the peer closed its socket before it was accepted (both directions shut: the kernel
+/// says `POLLHUP`). A connect/close flood leaves such connections in the listen queue; they are
+/// dropped at once instead of taking a place and a task until their end of file is read.
+pub(super) fn gone_already(stream: &tokio::net::UnixStream) -> bool {
+    use std::os::fd::AsRawFd;
+    let mut pfd = libc::pollfd {
+        fd: stream.as_raw_fd(),
+        events: libc::POLLOUT,
+        revents: 0,
+    };
+    // SAFETY: one pollfd on a descriptor `stream` owns and keeps open for the call; timeout 0.
+    let n = unsafe { libc::poll(&mut pfd, 1, 0) };
+    n < 0 || pfd.revents & (libc::POLLHUP | libc::POLLERR) != 0
+}
+
 /// Tells a refused client why, if its socket takes the line at once (never waits), then
 /// closes it (the stream is dropped by the caller).
 pub(super) fn refuse(stream: &tokio::net::UnixStream, why: &Refusal) {

@@ -488,8 +488,20 @@ async fn accept_loop(
             _ = shutdown.changed() => break,
             r = listener.accept() => match r {
                 Ok((stream, _)) => {
+                    if admission::gone_already(&stream) {
+                        continue;
+                    }
                     let uid = stream.peer_cred().ok().map(|c| c.uid());
-                    let slot = match admission.admit(uid) {
+                    let mut admitted = admission.admit(uid);
+                    if admitted.is_err() {
+                        // Clients that have just hung up may still hold places: let their
+                        // tasks end, then ask once more.
+                        while clients.try_join_next().is_some() {}
+                        tokio::task::yield_now().await;
+                        while clients.try_join_next().is_some() {}
+                        admitted = admission.admit(uid);
+                    }
+                    let slot = match admitted {
                         Ok(slot) => slot,
                         Err(why) => {
                             // Said once per burst, not once per refused client.
