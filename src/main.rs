@@ -23,7 +23,18 @@ enum Format {
 ///
 /// Without --replay it runs against the serial port named in the configuration.
 #[derive(Debug, Parser)]
-#[command(name = "m6e-track", version, about, long_about)]
+#[command(
+    name = "m6e-track",
+    version,
+    about,
+    long_about,
+    after_long_help = "Exit status: 0 done (also when stopped by a signal), 1 runtime failure, 2 bad \
+usage, a configuration that does not validate, or a refused path (--config not a regular file, \
+--socket a symlink or in a missing or unsafe directory, --record existing without --force).\n\n\
+Signals: SIGTERM, SIGINT and SIGQUIT stop cleanly (the summary on stderr, the socket file \
+removed); live, SIGHUP reloads the configuration ([[pair]] and [log] at once; [serial], \
+[reader] and [output] need a restart), in a replay it stops it too."
+)]
 struct Cli {
     /// Read this capture file instead of a serial port, as fast as possible, and exit at its end.
     #[arg(long, value_name = "FILE")]
