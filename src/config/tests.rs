@@ -402,8 +402,10 @@ fn pair_and_hypothesis_totals_are_bounded_at_their_line() {
 /// The configuration's hypothesis limit is the bank's own: both take 4096 and refuse 4097.
 #[test]
 fn the_hypothesis_limit_is_the_banks() {
-    let mut b = crate::filter::bank::BankParams::default();
-    b.hypotheses = MAX_HYPOTHESES as usize;
+    let mut b = crate::filter::bank::BankParams {
+        hypotheses: MAX_HYPOTHESES as usize,
+        ..Default::default()
+    };
     assert!(b.validate().is_ok());
     b.hypotheses += 1;
     assert!(b.validate().is_err());
