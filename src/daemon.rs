@@ -124,7 +124,7 @@ pub async fn run_live<C: Connect>(
                 path,
                 opts.record_overwrite,
                 &clock,
-                &connector.path(),
+                &source,
                 config.serial.baud,
                 config,
             )
@@ -150,7 +150,14 @@ pub async fn run_live<C: Connect>(
     });
     let (stop_tx, stop_rx) = watch::channel(false);
     let tap = Tap::new(clock, recorder);
-    let next_recording = tap.next_recording();
+    let mut parts = opts.record.as_ref().map(|base| crate::reload::Parts {
+        base: base.clone(),
+        overwrite: opts.record_overwrite,
+        next: tap.next_recording(),
+        source: source.clone(),
+        baud: config.serial.baud,
+        written: 0,
+    });
     let driver = Driver::new(
         connector,
         plan,
@@ -160,7 +167,6 @@ pub async fn run_live<C: Connect>(
         stop_rx,
     );
     let mut reload = opts.reload.clone();
-    let mut parts = 0u32;
 
     let watchdog = crate::systemd::watchdog_interval().map(|w| w / 2);
     let mut tick = tokio::time::interval(TICK_INTERVAL);
@@ -195,42 +201,9 @@ pub async fn run_live<C: Connect>(
                     }
                 }
                 Ok(()) = async { reload.as_mut().expect("guarded").changed().await }, if reload.is_some() => {
-                    let Some(new) = reload.as_mut().and_then(|r| r.borrow_and_update().clone()) else {
-                        continue;
-                    };
-                    let done = live.borrow_mut().pipeline.tracker_mut().reconfigure(
-                        new.pairs.iter().map(crate::track::PairSpec::from_config).collect(),
-                    );
-                    match done {
-                        Ok(done) => {
-                            tracing::info!(
-                                "SIGHUP: pairs added {:?}, removed {:?}, changed (started afresh) {:?}, kept {:?}",
-                                done.added, done.removed, done.changed, done.kept
-                            );
-                            if let (true, Some(base)) = (done.any(), &opts.record) {
-                                parts += 1;
-                                let path = crate::reload::part_path(base, parts);
-                                match Recorder::create_part(
-                                    &path,
-                                    opts.record_overwrite,
-                                    &clock,
-                                    &source,
-                                    config.serial.baud,
-                                    &new,
-                                    clock.now_us(),
-                                ) {
-                                    Ok(r) => {
-                                        next_recording.switch_to(r);
-                                        tracing::info!("recording continues in {}", path.display());
-                                    }
-                                    Err(e) => tracing::error!(
-                                        "--record {}: {e}; the recording goes on in the previous part",
-                                        path.display()
-                                    ),
-                                }
-                            }
-                        }
-                        Err(e) => tracing::error!("SIGHUP: pairs refused: {e}; the running ones are kept"),
+                    if let Some(new) = reload.as_mut().and_then(|r| r.borrow_and_update().clone()) {
+                        let pipeline = &mut live.borrow_mut().pipeline;
+                        crate::reload::apply_pairs(pipeline, &new, parts.as_mut(), &clock);
                     }
                 }
                 () = &mut shutdown, if !stopping => {

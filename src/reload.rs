@@ -12,7 +12,9 @@ use std::sync::Arc;
 use tokio::sync::watch;
 
 use crate::config::{self, Config};
-use crate::track::Tracker;
+use crate::pipeline::Pipeline;
+use crate::reader::{Clock, NextRecording, Recorder};
+use crate::track::{PairSpec, Tracker};
 
 /// What differs between the running configuration and a new one.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -65,6 +67,73 @@ pub fn part_path(base: &Path, n: u32) -> PathBuf {
             s.push(format!(".{n}"));
             PathBuf::from(s)
         }
+    }
+}
+
+/// Where a `--record` goes on after a reload that changed the pairs.
+#[derive(Debug)]
+pub struct Parts {
+    /// The `--record` path: part `n` is [`part_path`]`(base, n)`.
+    pub base: PathBuf,
+    /// `--force`.
+    pub overwrite: bool,
+    /// The running tap's hand-over ([`crate::reader::Tap::next_recording`]).
+    pub next: NextRecording,
+    /// The header's `source` and `baud`, as in the first part.
+    pub source: String,
+    pub baud: u32,
+    /// Parts begun after the first.
+    pub written: u32,
+}
+
+/// Applies the pairs of `new` to the running pipeline (unchanged pairs keep their state) and,
+/// when they changed and a recording runs, continues it in its next part, whose header holds
+/// `new` and whose time starts now. Everything is logged; a refusal leaves the pairs as they
+/// were.
+pub fn apply_pairs(
+    pipeline: &mut Pipeline,
+    new: &Config,
+    parts: Option<&mut Parts>,
+    clock: &Clock,
+) {
+    let specs = new.pairs.iter().map(PairSpec::from_config).collect();
+    let done = match pipeline.tracker_mut().reconfigure(specs) {
+        Ok(done) => done,
+        Err(e) => {
+            tracing::error!("SIGHUP: pairs refused: {e}; the running ones are kept");
+            return;
+        }
+    };
+    tracing::info!(
+        "SIGHUP: pairs added {:?}, removed {:?}, changed (started afresh) {:?}, kept {:?}",
+        done.added,
+        done.removed,
+        done.changed,
+        done.kept
+    );
+    let Some(parts) = parts.filter(|_| done.any()) else {
+        return;
+    };
+    let path = part_path(&parts.base, parts.written + 1);
+    let t0_us = clock.now_us();
+    match Recorder::create_part(
+        &path,
+        parts.overwrite,
+        clock,
+        &parts.source,
+        parts.baud,
+        new,
+        t0_us,
+    ) {
+        Ok(r) => {
+            parts.written += 1;
+            parts.next.switch_to(r);
+            tracing::info!("recording continues in {}", path.display());
+        }
+        Err(e) => tracing::error!(
+            "--record {}: {e}; the recording goes on in the previous part",
+            path.display()
+        ),
     }
 }
 

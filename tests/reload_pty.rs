@@ -1,8 +1,9 @@
 //! SIGHUP in the live daemon (issue 28), on the real binary against the fake module on a pty:
-//! an added pair takes effect, an unchanged one keeps its filter state (its estimates are
-//! counted on across the reload), a `[reader]` change is logged as needing a restart, the
+//! an added pair takes effect, an unchanged one keeps its filter state (no fresh start: its
+//! first state is announced once), a `[reader]` change is logged as needing a restart, the
 //! recording goes on in `NAME.1.bin` whose header holds the new pairs, a bad configuration is
 //! refused and the running one kept; SIGQUIT then stops it cleanly (exit 0, socket removed).
+//! And outputs that fail live: a closed stdout is said once, an unwritable stderr is no panic.
 
 use std::io::BufRead;
 use std::os::fd::AsRawFd;
@@ -213,4 +214,72 @@ async fn sighup_reloads_pairs_and_log_keeps_the_rest_and_splits_the_recording() 
         text.contains(r#""pair":"gripper""#),
         "the second part replays"
     );
+}
+
+/// Live, a stdout whose reader has gone is said once in the log and the socket goes on; a
+/// stderr that cannot be written does not stop the daemon either, and SIGTERM still ends it
+/// with status 0.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn live_outputs_that_fail_do_not_stop_the_daemon() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("m6e");
+    let (_task, _slave) = plug(&link);
+    let cfg = dir.path().join("m6e-track.toml");
+    std::fs::write(&cfg, config(&link, 20.0, "")).unwrap();
+    let sock = dir.path().join("m6e.sock");
+    let daemon = |stdout: Stdio, stderr: Stdio| {
+        Command::new(BIN)
+            .arg("--config")
+            .arg(&cfg)
+            .arg("--socket")
+            .arg(&sock)
+            .env("M6E_TRACK_LOG", "info")
+            .stdout(stdout)
+            .stderr(stderr)
+            .spawn()
+            .unwrap()
+    };
+    let dists_on_socket = |n: usize| {
+        let mut s = None;
+        let start = Instant::now();
+        while s.is_none() {
+            assert!(start.elapsed() < Duration::from_secs(10), "no socket");
+            s = std::os::unix::net::UnixStream::connect(&sock).ok();
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let s = s.unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        let got = std::io::BufReader::new(s)
+            .lines()
+            .map_while(Result::ok)
+            .filter(|l| l.contains(r#""class":"DIST""#))
+            .take(n)
+            .count();
+        assert_eq!(got, n, "DIST on the socket");
+    };
+
+    // Stdout: a pipe whose reader is gone at once.
+    let mut child = daemon(Stdio::piped(), Stdio::piped());
+    drop(child.stdout.take());
+    let mut err = Lines::of(child.stderr.take().unwrap());
+    dists_on_socket(50);
+    // SAFETY: kill(2) on our own child.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    assert_eq!(child.wait().unwrap().code(), Some(0));
+    err.until("the summary", |l| l.iter().any(|l| l.starts_with("live: ")))
+        .await;
+    assert_eq!(err.count("writing stdout"), 1, "{:#?}", err.seen);
+    assert!(!sock.exists());
+
+    // Stderr: a full device.
+    let full = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/full")
+        .unwrap();
+    let mut child = daemon(Stdio::null(), Stdio::from(full));
+    dists_on_socket(20);
+    // SAFETY: kill(2) on our own child.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    assert_eq!(child.wait().unwrap().code(), Some(0), "no panic on stderr");
+    assert!(!sock.exists());
 }
