@@ -19,8 +19,9 @@
 //! - At most `max_clients` clients, `max_clients_per_uid` of one account ([`admission`]); the
 //!   next gets one `ERROR` line and is closed.
 //! - The socket file gets mode 0660, and is never seen with a wider one: it is bound in a
-//!   private directory beside its path, set to its mode there, and renamed into place. [`Server::bind`] removes a stale socket file (nobody answers
-//!   a connect), refuses one a live daemon serves, and refuses symlinks and non-sockets.
+//!   private directory beside its path, set to its mode there, and renamed into place.
+//!   [`Server::bind`] removes a stale socket file (nobody answers a connect), refuses one a
+//!   live daemon serves, and refuses symlinks and non-sockets.
 //!   [`Server::from_systemd`] takes a socket-activated listener by its `FileDescriptorName=`.
 
 use std::collections::BTreeMap;
@@ -504,7 +505,8 @@ async fn accept_loop(
                     let slot = match admitted {
                         Ok(slot) => slot,
                         Err(why) => {
-                            // Said once per burst, not once per refused client.
+                            // Logged at the 1st, 2nd, 4th, 8th... refusal: a flood does not
+                            // flood the log.
                             refused += 1;
                             if refused.is_power_of_two() {
                                 tracing::warn!("socket client refused: {why} ({refused} so far)");
