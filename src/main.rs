@@ -286,6 +286,9 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
     );
     if write_failed.is_none() {
         if let Err(e) = out.flush() {
+            if e.kind() != std::io::ErrorKind::BrokenPipe {
+                m6e_track::say!("m6e-track: writing stdout: {e}");
+            }
             write_failed = Some(e);
         }
     }
