@@ -127,8 +127,6 @@ fn checked(
 // Made once per run: the size of the largest variant does not matter.
 #[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
-// One per run: the size of the configuration does not matter here.
-#[allow(clippy::large_enum_variant)]
 pub enum HeaderConfig {
     /// The header has no `[config]` table.
     Absent,
