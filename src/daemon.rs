@@ -280,6 +280,8 @@ fn device_object(d: &DeviceInfo, activated: bool) -> Device {
 #[derive(Debug, Clone, Default)]
 pub struct DaemonArgs {
     pub config: Option<PathBuf>,
+    /// `--port PATH`: the reader's device instead of the configuration's `[serial] port`.
+    pub port: Option<PathBuf>,
     pub reads: bool,
     pub socket: Option<PathBuf>,
     pub no_socket: bool,
@@ -326,7 +328,10 @@ pub fn main(args: DaemonArgs) -> u8 {
         tracing::warn!("{w}");
     }
     let source = loaded.source.to_string();
-    let cfg = loaded.config;
+    let mut cfg = loaded.config;
+    if let Some(port) = &args.port {
+        cfg.serial.port = port.clone();
+    }
     crate::logging::apply_level(cfg.log.level);
     if let Err(e) = cfg.validate_for_live(&source) {
         eprintln!("{e}");

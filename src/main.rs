@@ -52,6 +52,11 @@ struct Cli {
     #[arg(long, value_name = "PATH", conflicts_with = "no_socket")]
     socket: Option<PathBuf>,
 
+    /// The reader's serial device (overrides the configuration's `[serial] port`), e.g. a
+    /// `fake-reader --link` path.
+    #[arg(long, value_name = "PATH", conflicts_with = "replay")]
+    port: Option<PathBuf>,
+
     /// Serve no UNIX socket.
     #[arg(long)]
     no_socket: bool,
@@ -92,6 +97,9 @@ enum Command {
     Watch(m6e_track::watch::WatchArgs),
     /// Publish the daemon's estimates (read from its socket) to an MQTT broker.
     Mqtt(m6e_track::mqtt::MqttArgs),
+    /// A simulated M6e on a pseudo-terminal, to try the daemon live without hardware: prints
+    /// the pty's path, then streams a scenario's tags to whoever drives it, until stopped.
+    FakeReader(m6e_track::sim::fake_reader::FakeReaderArgs),
 }
 
 fn main() -> ExitCode {
@@ -118,6 +126,7 @@ fn main() -> ExitCode {
         Some(Command::Eval(args)) => return report_run("eval", args.run()),
         Some(Command::Watch(args)) => return args.run(),
         Some(Command::Mqtt(args)) => return ExitCode::from(args.run()),
+        Some(Command::FakeReader(args)) => return ExitCode::from(args.run()),
         _ => {}
     }
     if cli.check_config {
@@ -128,6 +137,7 @@ fn main() -> ExitCode {
     }
     ExitCode::from(m6e_track::daemon::main(m6e_track::daemon::DaemonArgs {
         config: cli.config.clone(),
+        port: cli.port.clone(),
         reads: cli.reads,
         socket: cli.socket.clone(),
         no_socket: cli.no_socket,

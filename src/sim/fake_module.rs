@@ -38,6 +38,9 @@ use crate::mercury::tag::TagRecord;
 use crate::mercury::Epc;
 use crate::model::{Model, ModelParams};
 use crate::reader::{Connect, Port, TransportError};
+use crate::sim::fake_field::{
+    dwell_channel, garbled, ping_pong_s, strip_preamble, FakeSignal, FakeTag, Signal, SlotPicker,
+};
 use crate::sim::measure::{quantize_phase_deg, quantize_rssi_dbm};
 use crate::sim::rng::{SimRng, Stream};
 use crate::sim::trajectory::Trajectory;
@@ -126,7 +129,23 @@ pub struct FakeOptions {
     /// Keep the instant each tag frame was written ([`FakeLog::write_times`]), to measure the
     /// host's latency from the wire to its output.
     pub record_write_times: bool,
+    /// More tags in the field (targets, strays, more probes), sharing the search cycle's read
+    /// slots with the first probe in proportion to their rates.
+    pub others: Vec<FakeTag>,
+    /// How long the module stays on each channel of its hop table, as a hopping reader does;
+    /// `None`: the next channel at every read.
+    pub dwell: Option<Duration>,
+    /// Play the probes' trajectories back and forth for ever instead of holding at their end.
+    pub ping_pong: bool,
+    /// While the host's baud rate differs from the module's, what the module sends reaches the
+    /// host as garbage (as on a UART) instead of not at all.
+    pub garbage_at_wrong_baud: bool,
+    /// The serial number the module reports (hardware version command 0x10).
+    pub serial_number: String,
 }
+
+/// The serial number a fake module reports unless told otherwise.
+pub const FAKE_SERIAL_NUMBER: &str = "FAKE0000M6E00001";
 
 impl FakeOptions {
     /// An M6e at 115200 baud, idle; the probe holds at `d_m` with 60 reads/s.
@@ -150,6 +169,11 @@ impl FakeOptions {
             cycle_statuses: Vec::new(),
             garbage_every_frames: None,
             record_write_times: false,
+            others: Vec::new(),
+            dwell: None,
+            ping_pong: false,
+            garbage_at_wrong_baud: false,
+            serial_number: FAKE_SERIAL_NUMBER.to_string(),
         }
     }
 }
@@ -179,6 +203,12 @@ pub struct FakeLog {
     pub tag_frames_written: u64,
     /// With `record_write_times`: when each written tag frame was written, in order.
     pub write_times: Vec<Instant>,
+    /// Commands answered while streaming (wrapped in 0x2F option 0x04, mercury.md 5.5).
+    pub wrapped_commands: u64,
+    /// Bytes of wake-up preamble ignored.
+    pub preamble_bytes: u64,
+    /// Tag frames per EPC (hex), every tag of the field.
+    pub frames_by_epc: std::collections::BTreeMap<String, u64>,
 }
 
 impl FakeLog {
@@ -234,6 +264,10 @@ pub struct FakeModule {
     garbage_rng: SimRng,
     /// Tag frames in the output buffer not yet written.
     tags_in_out: u64,
+    /// Read slots: 0 the first probe, then `opts.others` in order.
+    picker: SlotPicker,
+    others: Vec<Signal>,
+    others_rng: SimRng,
 }
 
 fn idle_state() -> ModuleState {
@@ -273,7 +307,17 @@ impl FakeModule {
         let model = Model::new(opts.model_params.clone()).expect("valid model parameters");
         let rng = SimRng::new(opts.seed, Stream::ProbeNoise);
         let garbage_rng = SimRng::new(opts.seed, Stream::Corruption);
+        let picker = SlotPicker::new(
+            std::iter::once(opts.reads_per_s)
+                .chain(opts.others.iter().map(|t| t.reads_per_s))
+                .collect(),
+        );
+        let others = opts.others.iter().map(|t| Signal::new(&t.signal)).collect();
+        let others_rng = SimRng::new(opts.seed, Stream::OtherTags);
         let mut f = FakeModule {
+            picker,
+            others,
+            others_rng,
             baud: opts.baud,
             opts,
             state,
@@ -288,8 +332,9 @@ impl FakeModule {
             garbage_rng,
             tags_in_out: 0,
         };
+        let rate = f.picker.total();
         if let Some(s) = &mut f.state.streaming {
-            s.reads_in_cycle = reads_per_cycle(f.opts.reads_per_s, s.read.cycle_ms);
+            s.reads_in_cycle = reads_per_cycle(rate, s.read.cycle_ms);
         }
         f
     }
@@ -311,7 +356,7 @@ impl FakeModule {
     /// What a module streaming without a line does: the reads due meanwhile went nowhere.
     /// Its stream goes on from now (a new search cycle), instead of catching up in a burst.
     pub fn skip_lost_time(&mut self) {
-        let n = reads_per_cycle(self.opts.reads_per_s, self.cycle_ms());
+        let n = reads_per_cycle(self.picker.total(), self.cycle_ms());
         if let Some(s) = &mut self.state.streaming {
             s.cycle_start = Instant::now();
             s.next_read = 0;
@@ -387,7 +432,13 @@ impl FakeModule {
                         self.log_mut().garbled_writes += 1;
                         continue;
                     }
-                    decoder.feed(&buf[..n]);
+                    let bytes = if decoder.pending() == 0 {
+                        strip_preamble(&buf[..n])
+                    } else {
+                        &buf[..n]
+                    };
+                    self.log_mut().preamble_bytes += (n - bytes.len()) as u64;
+                    decoder.feed(bytes);
                     while let Some(f) = decoder.next_frame() {
                         let cmd = Command::parse(&f);
                         self.log_mut().commands.push(cmd.clone());
@@ -405,6 +456,17 @@ impl FakeModule {
             let write = !out.is_empty() && matched(&host_baud, old_baud) && !silent;
             if write && (io.write_all(&out).await.is_err() || io.flush().await.is_err()) {
                 break ServeEnd::WriteFailed;
+            }
+            let host_rate = host_baud.as_ref().and_then(|h| h.host_baud());
+            if let (false, true, Some(host_rate)) = (
+                write || out.is_empty() || silent,
+                self.opts.garbage_at_wrong_baud,
+                host_rate,
+            ) {
+                let noise = garbled(&out, old_baud, host_rate, &mut self.garbage_rng);
+                if io.write_all(&noise).await.is_err() || io.flush().await.is_err() {
+                    break ServeEnd::WriteFailed;
+                }
             }
             if write {
                 let n = std::mem::take(&mut self.tags_in_out);
@@ -449,7 +511,10 @@ impl FakeModule {
         })
     }
 
-    fn freq_khz(&mut self) -> u32 {
+    fn freq_khz(&mut self, at: Instant) -> u32 {
+        if let (Some(dwell), false) = (self.opts.dwell, self.state.hop_khz.is_empty()) {
+            return dwell_channel(&self.state.hop_khz, dwell, at - self.origin);
+        }
         if !self.state.hop_khz.is_empty() {
             self.channel = (self.channel + 1) % self.state.hop_khz.len();
             return self.state.hop_khz[self.channel];
@@ -466,23 +531,22 @@ impl FakeModule {
         let cycle = Duration::from_millis(u64::from(s.read.cycle_ms));
         if s.next_read < s.reads_in_cycle {
             let offset = read_offset(s.next_read, s.reads_in_cycle, cycle);
-            let t_s = (s.cycle_start + offset - self.origin).as_secs_f64();
-            let d_m = self.opts.trajectory.distance_at(t_s);
-            let freq_khz = self.freq_khz();
-            let p = self.model.predict(d_m, freq_khz);
-            let rssi = quantize_rssi_dbm(self.rng.gaussian(p.rssi_dbm, self.opts.sigma_rssi_db));
-            let phase = quantize_phase_deg(
-                self.rng
-                    .gaussian(p.phase_rad, self.opts.sigma_phase_deg.to_radians()),
-            );
+            let at = s.cycle_start + offset;
+            let slot = self.picker.next();
+            let Some((epc, (tx, rx), rssi, phase, freq_khz)) = self.measure_slot(slot, at) else {
+                // That tag's antenna is not in the search list: nothing read in this slot.
+                if let Some(st) = &mut self.state.streaming {
+                    st.next_read += 1;
+                }
+                return;
+            };
             let phase = if self.opts.model == FakeModel::Nano {
                 0
             } else {
                 phase
             };
-            let (tx, rx) = self.state.antennas.first().copied().unwrap_or((1, 1));
             let record = TagRecord::streamed(
-                self.opts.probe_epc,
+                epc,
                 rssi,
                 (tx << 4) | (rx & 0x0F),
                 freq_khz,
@@ -505,6 +569,7 @@ impl FakeModule {
             let frames = {
                 let mut log = self.log_mut();
                 log.tag_frames += 1;
+                *log.frames_by_epc.entry(epc.to_hex()).or_default() += 1;
                 log.tag_frames
             };
             if self
@@ -537,13 +602,47 @@ impl FakeModule {
             .encode(out)
             .expect("an end-of-cycle frame fits");
             self.log_mut().end_of_cycles += 1;
-            let n = reads_per_cycle(self.opts.reads_per_s, s.read.cycle_ms);
+            let n = reads_per_cycle(self.picker.total(), s.read.cycle_ms);
             if let Some(st) = &mut self.state.streaming {
                 st.cycle_start += cycle;
                 st.next_read = 0;
                 st.reads_in_cycle = n;
             }
         }
+    }
+
+    /// The tag of read slot `slot` at `at`: its EPC, TX/RX ports, RSSI, phase and channel;
+    /// `None` when its antenna is not in the search list.
+    #[allow(clippy::type_complexity)]
+    fn measure_slot(&mut self, slot: usize, at: Instant) -> Option<(Epc, (u8, u8), i8, u16, u32)> {
+        let t_s = (at - self.origin).as_secs_f64();
+        let freq_khz = self.freq_khz(at);
+        if slot == 0 {
+            let t_s = if self.opts.ping_pong {
+                ping_pong_s(t_s, self.opts.trajectory.end_s())
+            } else {
+                t_s
+            };
+            let d_m = self.opts.trajectory.distance_at(t_s);
+            let p = self.model.predict(d_m, freq_khz);
+            let rssi = quantize_rssi_dbm(self.rng.gaussian(p.rssi_dbm, self.opts.sigma_rssi_db));
+            let phase = quantize_phase_deg(
+                self.rng
+                    .gaussian(p.phase_rad, self.opts.sigma_phase_deg.to_radians()),
+            );
+            let ports = self.state.antennas.first().copied().unwrap_or((1, 1));
+            return Some((self.opts.probe_epc, ports, rssi, phase, freq_khz));
+        }
+        let tag = &self.opts.others[slot - 1];
+        let ports = *self.state.antennas.iter().find(|p| p.0 == tag.antenna)?;
+        let t_s = match (&tag.signal, self.opts.ping_pong) {
+            (FakeSignal::Probe { trajectory, .. }, true) => ping_pong_s(t_s, trajectory.end_s()),
+            _ => t_s,
+        };
+        let noise = (self.opts.sigma_rssi_db, self.opts.sigma_phase_deg);
+        let (rssi, phase) =
+            self.others[slot - 1].measure(&tag.epc, t_s, freq_khz, noise, &mut self.others_rng);
+        Some((tag.epc, ports, rssi, phase, freq_khz))
     }
 
     /// A reset: the unsolicited boot frame, then an unconfigured application.
@@ -556,15 +655,17 @@ impl FakeModule {
     }
 
     fn answer(&mut self, cmd: &Command, out: &mut Vec<u8>) {
-        let opcode = cmd.opcode();
-        let reply = |out: &mut Vec<u8>, status: u16, data: &[u8]| {
-            encode_response(opcode, status, data, out).expect("a reply fits");
-        };
         let version = self.opts.model.version();
-        let mut vdata = Vec::new();
-        version.encode_data(&mut vdata);
         if self.state.streaming.is_some() {
-            // Old firmware answers nothing but the stop while streaming (docs/protocol.md 5.5).
+            // Firmware that takes commands while streaming takes them wrapped in 0x2F option
+            // 0x04 and answers in the same wrapper (docs/protocol.md 5.5); anything else but the
+            // stop goes unanswered, as on older firmware.
+            if let Some(inner) = wrapped_command(cmd) {
+                if accepts_commands_while_streaming(&version) {
+                    self.answer_wrapped(&inner, out);
+                }
+                return;
+            }
             if let Command::StopContinuousRead = cmd {
                 // Flush: an end of cycle, then the acknowledgement (docs/protocol.md 5.6).
                 StreamMessage::end_of_cycle()
@@ -580,15 +681,99 @@ impl FakeModule {
             }
             return;
         }
+        self.answer_command(cmd, out);
+    }
+
+    /// The reply to a command wrapped in 0x2F option 0x04 while streaming: the inner reply's
+    /// status, then `04`, the inner opcode and its data. Starting, stopping or changing the
+    /// baud rate that way is refused.
+    fn answer_wrapped(&mut self, inner: &Command, out: &mut Vec<u8>) {
+        self.log_mut().wrapped_commands += 1;
+        let (status, data) = if matches!(
+            inner,
+            Command::StartContinuousRead(_)
+                | Command::StopContinuousRead
+                | Command::SetBaudRate { .. }
+                | Command::BootFirmware
+        ) {
+            (0x0105, Vec::new())
+        } else {
+            let mut reply = Vec::new();
+            self.answer_command(inner, &mut reply);
+            let mut d = Decoder::module_to_host();
+            d.feed(&reply);
+            match d.next_frame() {
+                Some(f) => (f.status().map_or(0, |s| s.0), f.data().to_vec()),
+                None => (Status::INVALID_OPCODE.0, Vec::new()),
+            }
+        };
+        let mut wrapped = vec![WRAPPED_COMMAND, inner.opcode()];
+        wrapped.extend_from_slice(&data);
+        encode_response(0x2F, status, &wrapped, out).expect("a wrapped reply fits");
+    }
+
+    /// A command outside streaming (or wrapped while streaming).
+    fn answer_command(&mut self, cmd: &Command, out: &mut Vec<u8>) {
+        let opcode = cmd.opcode();
+        let reply = |out: &mut Vec<u8>, status: u16, data: &[u8]| {
+            encode_response(opcode, status, data, out).expect("a reply fits");
+        };
+        let version = self.opts.model.version();
+        let mut vdata = Vec::new();
+        version.encode_data(&mut vdata);
         let bootloader_ok = matches!(
             cmd,
             Command::GetVersion | Command::GetCurrentProgram | Command::BootFirmware
+        ) || matches!(
+            cmd,
+            Command::Other {
+                opcode: HARDWARE_VERSION,
+                ..
+            }
         );
         if self.state.bootloader && !bootloader_ok {
             reply(out, Status::INVALID_OPCODE.0, &[]);
             return;
         }
         match cmd {
+            Command::GetRegion => reply(out, 0, &[self.state.region]),
+            Command::GetProtocol => reply(out, 0, &PROTOCOL_GEN2.to_be_bytes()),
+            Command::GetReadPower => {
+                let mut d = vec![0x00];
+                d.extend_from_slice(&self.state.power_cdbm.to_be_bytes());
+                reply(out, 0, &d);
+            }
+            Command::GetFrequencyHopTable => {
+                let d: Vec<u8> = self
+                    .state
+                    .hop_khz
+                    .iter()
+                    .flat_map(|f| f.to_be_bytes())
+                    .collect();
+                reply(out, 0, &d);
+            }
+            Command::GetAntennaPort { option: 0x00 } => {
+                let (tx, rx) = self.state.antennas.first().copied().unwrap_or((1, 1));
+                reply(out, 0, &[tx, rx]);
+            }
+            // Antenna detection: every port of the model has an antenna.
+            Command::GetAntennaPort { option: 0x05 } => {
+                let mut d = Vec::new();
+                crate::mercury::responses::AntennaDetection {
+                    ports: (1..=self.opts.model.ports()).map(|p| (p, true)).collect(),
+                }
+                .encode_data(&mut d);
+                reply(out, 0, &d);
+            }
+            Command::Other {
+                opcode: HARDWARE_VERSION,
+                data,
+            } if data.as_slice() == [0x00, 0x40] => {
+                let serial = self.opts.serial_number.as_bytes();
+                let mut d = vec![0x00, 0x40, 0x40, serial.len() as u8];
+                d.extend_from_slice(serial);
+                reply(out, 0, &d);
+            }
             Command::GetVersion => reply(out, 0, &vdata),
             Command::GetCurrentProgram => {
                 reply(out, 0, &[if self.state.bootloader { 0x51 } else { 0x52 }])
@@ -682,7 +867,7 @@ impl FakeModule {
                     read: *read,
                     cycle_start: Instant::now(),
                     next_read: 0,
-                    reads_in_cycle: reads_per_cycle(self.opts.reads_per_s, read.cycle_ms),
+                    reads_in_cycle: reads_per_cycle(self.picker.total(), read.cycle_ms),
                 });
                 self.log_mut().start_acks += 1;
             }
@@ -695,6 +880,37 @@ impl FakeModule {
             _ => reply(out, Status::INVALID_OPCODE.0, &[]),
         }
     }
+}
+
+/// Hardware version / serial number (mercury.md 4.14).
+const HARDWARE_VERSION: u8 = 0x10;
+/// The 0x2F option of a command wrapped while streaming (docs/protocol.md 5.5).
+const WRAPPED_COMMAND: u8 = 0x04;
+
+/// The command inside `2F 00 00 04 <inner LEN> <inner opcode> <inner data>`.
+fn wrapped_command(cmd: &Command) -> Option<Command> {
+    let Command::Other { opcode: 0x2F, data } = cmd else {
+        return None;
+    };
+    match data.as_slice() {
+        [0x00, 0x00, WRAPPED_COMMAND, len, op, inner @ ..] if usize::from(*len) == inner.len() => {
+            Some(Command::from_parts(*op, inner))
+        }
+        _ => None,
+    }
+}
+
+/// Whether this firmware answers commands wrapped while streaming: M6e from 01.21.01.19,
+/// Micro from 01.09.00.14, Nano from 01.07.00.0E (mercury.md 9).
+pub fn accepts_commands_while_streaming(v: &VersionInfo) -> bool {
+    use crate::mercury::responses::Model;
+    let since = match v.model() {
+        Model::M6e | Model::M6eI => [0x01, 0x21, 0x01, 0x19],
+        Model::M6eMicro => [0x01, 0x09, 0x00, 0x14],
+        Model::M6eNano => [0x01, 0x07, 0x00, 0x0E],
+        _ => return false,
+    };
+    v.firmware >= since
 }
 
 fn reads_per_cycle(reads_per_s: f64, cycle_ms: u16) -> u32 {

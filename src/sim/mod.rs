@@ -19,8 +19,10 @@
 //! | [`truth`]      | the `NAME.truth.csv` sidecar                                          |
 
 pub mod corrupt;
+pub mod fake_field;
 pub mod fake_module;
 pub mod fake_pty;
+pub mod fake_reader;
 pub mod fixtures;
 pub mod header;
 pub mod link;
