@@ -134,6 +134,7 @@ pub async fn run_live<C: Connect>(
         emit,
         emit_reads: opts.emit_reads,
         reads_wanted: opts.reads_wanted.clone(),
+        unreachable_for: None,
     });
     let (stop_tx, stop_rx) = watch::channel(false);
     let driver = Driver::new(
@@ -212,6 +213,9 @@ struct Live<'a> {
     /// Always make `READ` objects (stdout carries them).
     emit_reads: bool,
     reads_wanted: Option<ReadsWanted>,
+    /// The reason of the last `DEVICE` with `activated: false`, while the reader is not
+    /// streaming.
+    unreachable_for: Option<String>,
 }
 
 /// The driver's sink: the events into [`Live`].
@@ -233,7 +237,8 @@ impl Live<'_> {
                 self.pipeline.on_event(&e, &mut |o| emit(o));
             }
             ReaderEvent::Attached(d) => {
-                (self.emit)(&Object::Device(device_object(&d, true)));
+                self.unreachable_for = None;
+                (self.emit)(&Object::Device(device_object(&d, true, None)));
                 self.state = format!(
                     "streaming from {} ({} {})",
                     d.path,
@@ -244,11 +249,28 @@ impl Live<'_> {
                 let _ = self.notifier.status(&self.state);
             }
             ReaderEvent::Lost { device, reason, .. } => {
-                (self.emit)(&Object::Device(device_object(&device, false)));
+                (self.emit)(&Object::Device(device_object(
+                    &device,
+                    false,
+                    Some(reason.clone()),
+                )));
+                self.unreachable_for = Some(reason.clone());
                 self.state = format!("reader lost: {reason}; reconnecting");
                 let _ = self.notifier.status(&self.state);
             }
             ReaderEvent::Waiting { path, reason } => {
+                // Once per change of reason, not per retry: a client learns why the daemon
+                // waits, and that it still does, without a line every few seconds.
+                if self.unreachable_for.as_deref() != Some(reason.as_str()) {
+                    (self.emit)(&Object::Device(Device {
+                        path: path.clone(),
+                        activated: false,
+                        model: None,
+                        firmware: None,
+                        reason: Some(reason.clone()),
+                    }));
+                    self.unreachable_for = Some(reason.clone());
+                }
                 self.state = format!("waiting for the reader at {path}: {reason}");
                 // Waiting for an unplugged reader is a healthy state: the daemon is up and
                 // serves its socket.
@@ -266,13 +288,15 @@ impl Live<'_> {
     }
 }
 
-/// The `DEVICE` object of the module the driver streams (or streamed) from.
-fn device_object(d: &DeviceInfo, activated: bool) -> Device {
+/// The `DEVICE` object of the module the driver streams (or streamed) from; `reason` goes
+/// with `activated: false`.
+fn device_object(d: &DeviceInfo, activated: bool, reason: Option<String>) -> Device {
     Device {
         path: d.path.clone(),
         activated,
         model: Some(d.version.model().name().to_string()),
         firmware: Some(d.version.firmware_string()),
+        reason,
     }
 }
 

@@ -102,6 +102,7 @@ fn device(path: &str, activated: bool) -> Object {
         activated,
         model: Some("M6e".into()),
         firmware: Some("01.21.01.02".into()),
+        reason: (!activated).then(|| "the port was closed (end of file)".into()),
     })
 }
 

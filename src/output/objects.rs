@@ -237,7 +237,7 @@ pub struct Pair {
     pub reason: String,
 }
 
-/// `DEVICE`: the reader was attached or lost.
+/// `DEVICE`: the reader was attached or lost, or cannot be reached.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Device {
     pub path: String,
@@ -246,6 +246,10 @@ pub struct Device {
     pub model: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub firmware: Option<String>,
+    /// With `activated: false`: why (the port is missing, cannot be opened, no module answers,
+    /// the stream was lost...).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
 }
 
 /// `STATUS`: a reader-side condition worth a human's attention.

@@ -122,6 +122,7 @@ mod tests {
                 activated: true,
                 model: Some("M6e".into()),
                 firmware: None,
+                reason: None,
             }),
         ]
     }

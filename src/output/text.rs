@@ -67,6 +67,9 @@ pub fn to_text(obj: &Object) -> String {
             if let Some(f) = &d.firmware {
                 s.push_str(&format!(" firmware {f}"));
             }
+            if let Some(r) = &d.reason {
+                s.push_str(&format!(": {r}"));
+            }
             s
         }
         Object::Status(st) => format!(
@@ -133,8 +136,12 @@ mod tests {
             activated: false,
             model: None,
             firmware: None,
+            reason: Some("cannot open /dev/m6e: No such file or directory".into()),
         });
-        assert_eq!(to_text(&dev), "DEVICE /dev/m6e lost");
+        assert_eq!(
+            to_text(&dev),
+            "DEVICE /dev/m6e lost: cannot open /dev/m6e: No such file or directory"
+        );
         let read = Object::Read(Read {
             t: 0.25,
             time: Some("1970-01-01T00:00:00.250000Z".into()),
