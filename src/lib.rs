@@ -35,5 +35,6 @@ pub mod replay;
 pub mod series;
 pub mod sim;
 pub mod systemd;
+pub mod tools;
 pub mod track;
 pub mod watch;

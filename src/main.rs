@@ -100,6 +100,15 @@ enum Command {
     /// A simulated M6e on a pseudo-terminal, to try the daemon live without hardware: prints
     /// the pty's path, then streams a scenario's tags to whoever drives it, until stopped.
     FakeReader(m6e_track::sim::fake_reader::FakeReaderArgs),
+    /// The serial ports, USB first, with vendor/product, manufacturer and serial number: which
+    /// one is the reader.
+    Ports(m6e_track::tools::ports::PortsArgs),
+    /// What module is on the port: model, hardware and firmware versions, serial number,
+    /// region, power limits, antenna ports (does not transmit).
+    Info(m6e_track::tools::info::InfoArgs),
+    /// A short inventory: every EPC seen with its read count, RSSI and antenna; --toml prints
+    /// a [[pair]] table of the two strongest tags (transmits: needs a region).
+    Tags(m6e_track::tools::tags::TagsArgs),
 }
 
 fn main() -> ExitCode {
@@ -127,6 +136,9 @@ fn main() -> ExitCode {
         Some(Command::Watch(args)) => return args.run(),
         Some(Command::Mqtt(args)) => return ExitCode::from(args.run()),
         Some(Command::FakeReader(args)) => return ExitCode::from(args.run()),
+        Some(Command::Ports(args)) => return ExitCode::from(args.run()),
+        Some(Command::Info(args)) => return report_tool("info", args.run()),
+        Some(Command::Tags(args)) => return report_tool("tags", args.run()),
         _ => {}
     }
     if cli.check_config {
@@ -163,6 +175,20 @@ fn report_run(
         Err(e) => {
             eprintln!("m6e-track {name}: {e}");
             ExitCode::from(e.exit_code())
+        }
+    }
+}
+
+/// An info or tags run: its text to stdout, or its error to stderr with its exit code.
+fn report_tool(name: &str, result: Result<String, m6e_track::tools::ToolError>) -> ExitCode {
+    match result {
+        Ok(text) => {
+            print!("{text}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("m6e-track {name}: {}", e.message);
+            ExitCode::from(e.code)
         }
     }
 }

@@ -103,9 +103,11 @@ fn the_daemon_attaches_to_the_fake_reader_loses_it_and_attaches_again() {
     // The fake goes: the stream is lost, then the port is missing.
     assert!(terminate(fake.child()).success());
     fake.0 = None;
-    let lost = json(&out.next_matching("DEVICE false", Duration::from_secs(10), |l| {
-        is_device(l, false)
-    }));
+    let lost = json(
+        &out.next_matching("DEVICE false", Duration::from_secs(10), |l| {
+            is_device(l, false)
+        }),
+    );
     assert!(!lost["reason"].as_str().unwrap().is_empty(), "{lost}");
     let missing = json(&out.next_matching(
         "DEVICE false for the missing port",

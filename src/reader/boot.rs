@@ -151,7 +151,7 @@ pub async fn start<P: Port>(
 }
 
 /// The data of a successful reply to `cmd`, or the device's status as an error.
-async fn exchange<P: Port>(
+pub async fn exchange<P: Port>(
     s: &mut Session<'_, P>,
     cmd: &Command,
     timeout: Duration,
@@ -181,6 +181,75 @@ async fn set_or_refuse<P: Port>(
     }
 }
 
+/// The module as found: what a host learns before it configures anything.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Identified {
+    /// The rate it answered at.
+    pub baud: u32,
+    pub version: VersionInfo,
+    /// It was in the bootloader and the application was booted.
+    pub booted_firmware: bool,
+    /// It was streaming and was stopped first.
+    pub was_streaming: bool,
+}
+
+/// Finds the module's baud rate (trying `baud` first), stops a stream a previous host left
+/// running, and boots the application out of the bootloader if needed (mercury.md 8 steps
+/// 1-2). Nothing is configured and nothing transmits.
+pub async fn identify<P: Port>(
+    s: &mut Session<'_, P>,
+    baud: u32,
+    opts: &DriverOptions,
+) -> Result<Identified, ReaderError> {
+    let mut was_streaming = false;
+    let mut attempt = 0;
+    loop {
+        attempt += 1;
+        let found = async {
+            let (probed, version) = probe_at(s, baud, opts).await?;
+            let (version, booted) = boot_application(s, version, opts).await?;
+            Ok::<_, ReaderError>((probed, version, booted))
+        }
+        .await;
+        match found {
+            Err(ReaderError::Streaming { .. }) if attempt < START_ATTEMPTS => {
+                was_streaming = true;
+                s.stop_and_drain(opts.stop_timeout).await?;
+            }
+            Err(ReaderError::Reset { .. }) if attempt < START_ATTEMPTS => {}
+            Err(e) => return Err(e),
+            Ok((baud, version, booted_firmware)) => {
+                return Ok(Identified {
+                    baud,
+                    version,
+                    booted_firmware,
+                    was_streaming,
+                })
+            }
+        }
+    }
+}
+
+/// Get Current Program; in the bootloader, Boot Firmware (its reply is the version).
+async fn boot_application<P: Port>(
+    s: &mut Session<'_, P>,
+    mut version: VersionInfo,
+    opts: &DriverOptions,
+) -> Result<(VersionInfo, bool), ReaderError> {
+    let frame = exchange(s, &Command::GetCurrentProgram, opts.command_timeout).await?;
+    let program = CurrentProgram::parse(frame.frame().data())?;
+    if !program.in_bootloader() {
+        return Ok((version, false));
+    }
+    tracing::info!("the module is in its bootloader: booting the firmware");
+    let frame = exchange(s, &Command::BootFirmware, opts.boot_timeout).await?;
+    match StreamMessage::parse(&frame.frame()) {
+        Ok(StreamMessage::Boot(v)) => version = v,
+        _ => version = VersionInfo::parse(frame.frame().data())?,
+    }
+    Ok((version, true))
+}
+
 /// Get Version at the configured rate twice, then the probe list, flushing input before each
 /// try; a timeout means the wrong rate (docs/protocol.md 8 step 1).
 async fn probe<P: Port>(
@@ -188,8 +257,17 @@ async fn probe<P: Port>(
     plan: &StartPlan,
     opts: &DriverOptions,
 ) -> Result<(u32, VersionInfo), ReaderError> {
-    let mut rates = vec![plan.baud, plan.baud];
-    rates.extend(opts.probe_bauds.iter().filter(|&&b| b != plan.baud));
+    probe_at(s, plan.baud, opts).await
+}
+
+async fn probe_at<P: Port>(
+    s: &mut Session<'_, P>,
+    baud: u32,
+    opts: &DriverOptions,
+) -> Result<(u32, VersionInfo), ReaderError> {
+    let plan_baud = baud;
+    let mut rates = vec![plan_baud, plan_baud];
+    rates.extend(opts.probe_bauds.iter().filter(|&&b| b != plan_baud));
     let mut tried = Vec::new();
     let mut i = 0;
     let mut boot_retries = 0;
@@ -225,7 +303,7 @@ async fn sequence<P: Port>(
     opts: &DriverOptions,
 ) -> Result<Started, ReaderError> {
     let t = opts.command_timeout;
-    let (probed_baud, mut version) = probe(s, plan, opts).await?;
+    let (probed_baud, version) = probe(s, plan, opts).await?;
     tracing::debug!(
         "module answers at {probed_baud} baud: {} firmware {}",
         version.model().name(),
@@ -233,18 +311,7 @@ async fn sequence<P: Port>(
     );
 
     // 2. Bootloader? Then boot the application firmware (its reply is the version).
-    let frame = exchange(s, &Command::GetCurrentProgram, t).await?;
-    let program = CurrentProgram::parse(frame.frame().data())?;
-    let mut booted_firmware = false;
-    if program.in_bootloader() {
-        tracing::info!("the module is in its bootloader: booting the firmware");
-        let frame = exchange(s, &Command::BootFirmware, opts.boot_timeout).await?;
-        match StreamMessage::parse(&frame.frame()) {
-            Ok(StreamMessage::Boot(v)) => version = v,
-            _ => version = VersionInfo::parse(frame.frame().data())?,
-        }
-        booted_firmware = true;
-    }
+    let (version, booted_firmware) = boot_application(s, version, opts).await?;
 
     // 5. The configured rate, if the module runs at another (reply at the old rate).
     let mut baud = probed_baud;
