@@ -1171,6 +1171,100 @@ mod tests {
     }
 
     #[tokio::test]
+    async fn every_tag_of_the_field_dwelling_and_commands_wrapped_while_streaming() {
+        use crate::sim::fake_field::{FakeSignal, FakeTag};
+        let epc = |h: &str| h.parse::<Epc>().unwrap();
+        let mut o = FakeOptions::stationary(epc("E28011700000020A0B0C0D01"), 0.1);
+        o.reads_per_s = 100.0;
+        o.dwell = Some(Duration::from_millis(100));
+        let steady = FakeSignal::Steady { rssi_dbm: -60.0 };
+        o.others = vec![
+            FakeTag {
+                epc: epc("E28011700000020A0B0C0D02"),
+                antenna: 1,
+                reads_per_s: 50.0,
+                signal: steady.clone(),
+            },
+            // On a port the host does not search: never read.
+            FakeTag {
+                epc: epc("E2801170000002FF00000011"),
+                antenna: 2,
+                reads_per_s: 50.0,
+                signal: steady,
+            },
+        ];
+        let mut fake = FakeModule::new(o);
+        let log = fake.log();
+        let (mut host, module) = tokio::io::duplex(64 * 1024);
+        tokio::spawn(async move { fake.serve(module, None).await });
+        let setup = [
+            Command::SetRegion {
+                region: region::EU3,
+            },
+            Command::SetFrequencyHopTable {
+                freqs_khz: vec![865_700, 866_300],
+            },
+        ];
+        for c in &setup {
+            assert_eq!(frames(&exchange(&mut host, &frame_of(c), 50).await)[0].1, 0);
+        }
+        // A preamble first, as the API sends to a module that may sleep: ignored.
+        let mut start = vec![0xFF; 16];
+        start.extend(frame_of(&Command::StartContinuousRead(ContinuousRead {
+            cycle_ms: 100,
+            ..ContinuousRead::default()
+        })));
+        let bytes = exchange(&mut host, &start, 450).await;
+        let mut d = Decoder::module_to_host();
+        d.feed(&bytes);
+        let mut tags = Vec::new();
+        while let Some(f) = d.next_frame() {
+            if let Ok(StreamMessage::Tag(t)) = StreamMessage::parse(&f) {
+                tags.push(t.record);
+            }
+        }
+        let of = |h: &str| tags.iter().filter(|t| t.epc == epc(h)).count() as f64;
+        let (probe, target) = (
+            of("E28011700000020A0B0C0D01"),
+            of("E28011700000020A0B0C0D02"),
+        );
+        assert!(
+            probe > 20.0 && (probe / target - 2.0).abs() < 0.3,
+            "{probe} {target}"
+        );
+        assert_eq!(of("E2801170000002FF00000011"), 0.0);
+        // 100 ms on each channel: the channel changes between runs of reads, not at each.
+        let changes = tags
+            .windows(2)
+            .filter(|w| w[0].freq_khz != w[1].freq_khz)
+            .count();
+        assert!(
+            (2..=6).contains(&changes),
+            "{changes} channel changes in {}",
+            tags.len()
+        );
+        assert_eq!(log.lock().unwrap().preamble_bytes, 16);
+
+        // While streaming: a plain Get Version goes unanswered, a wrapped one is answered in
+        // the wrapper.
+        let plain = frames(&exchange(&mut host, &frame_of(&Command::GetVersion), 120).await);
+        assert!(plain.iter().all(|f| f.0 == 0x22), "{plain:?}");
+        let wrapped = Command::Other {
+            opcode: 0x2F,
+            data: vec![0x00, 0x00, 0x04, 0x00, 0x03],
+        };
+        let got = frames(&exchange(&mut host, &frame_of(&wrapped), 120).await);
+        let reply = got.iter().find(|f| f.0 == 0x2F).expect("a wrapped reply");
+        assert_eq!((reply.1, &reply.2[..2]), (0, &[0x04, 0x03][..]));
+        assert_eq!(
+            VersionInfo::parse(&reply.2[2..]).unwrap(),
+            FakeModel::M6e.version()
+        );
+        let log = log.lock().unwrap();
+        assert_eq!((log.wrapped_commands, log.frames_by_epc.len()), (1, 2));
+    }
+
+    #[tokio::test]
     async fn the_bootloader_refuses_set_commands_until_booted() {
         let epc: Epc = "E28011700000020A0B0C0D01".parse().unwrap();
         let mut o = FakeOptions::stationary(epc, 0.1);
