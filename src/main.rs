@@ -109,6 +109,13 @@ enum Command {
     /// A short inventory: every EPC seen with its read count, RSSI and antenna; --toml prints
     /// a [[pair]] table of the two strongest tags (transmits: needs a region).
     Tags(m6e_track::tools::tags::TagsArgs),
+    /// Print a shell completion script for SHELL to stdout (see systemd/README.md).
+    Completions {
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
+    /// Print the manual page (roff) to stdout: `m6e-track man > m6e-track.1`.
+    Man,
 }
 
 fn main() -> ExitCode {
@@ -139,6 +146,27 @@ fn main() -> ExitCode {
         Some(Command::Ports(args)) => return ExitCode::from(args.run()),
         Some(Command::Info(args)) => return report_tool("info", args.run()),
         Some(Command::Tags(args)) => return report_tool("tags", args.run()),
+        Some(Command::Completions { shell }) => {
+            use clap::CommandFactory;
+            clap_complete::generate(
+                *shell,
+                &mut Cli::command(),
+                "m6e-track",
+                &mut std::io::stdout(),
+            );
+            return ExitCode::SUCCESS;
+        }
+        Some(Command::Man) => {
+            use clap::CommandFactory;
+            let man = clap_mangen::Man::new(Cli::command());
+            return match man.render(&mut std::io::stdout()) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("m6e-track man: {e}");
+                    ExitCode::from(EXIT_RUNTIME)
+                }
+            };
+        }
         _ => {}
     }
     if cli.check_config {

@@ -234,3 +234,29 @@ fn tags_lists_the_fields_tags_and_prints_a_pair_for_the_configuration() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     stop(f);
 }
+
+#[test]
+fn completions_and_the_manual_page_come_from_the_command_line() {
+    let o = run(&["completions", "bash"]);
+    assert!(o.status.success());
+    let bash = stdout(&o);
+    assert!(bash.contains("complete -F _m6e__track"), "{bash}");
+    for sub in [
+        "fake-reader",
+        "ports",
+        "info",
+        "tags",
+        "calibrate",
+        "--port",
+    ] {
+        assert!(bash.contains(sub), "no {sub} in the bash completions");
+    }
+    let o = run(&["completions", "zsh"]);
+    assert!(o.status.success() && stdout(&o).starts_with("#compdef m6e-track"));
+    assert_eq!(run(&["completions", "tcsh"]).status.code(), Some(2));
+    let o = run(&["man"]);
+    assert!(o.status.success());
+    let man = stdout(&o);
+    assert!(man.contains(".TH m6e-track 1"), "{man}");
+    assert!(man.contains("fake\\-reader") && man.contains("\\-\\-port"));
+}
