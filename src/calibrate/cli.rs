@@ -5,7 +5,9 @@ use std::path::PathBuf;
 use clap::Args;
 
 use crate::calibrate::bins::{summarise, BinSummary};
-use crate::calibrate::collect::{load_config, probe_reads, samples, InputError, Truth};
+use crate::calibrate::collect::{
+    check_overlap, load_config, probe_reads, samples, InputError, Truth,
+};
 use crate::calibrate::fit::{fit, FitOptions, FitResult};
 use crate::calibrate::near_field::build_table;
 use crate::calibrate::report::{render, PairReport};
@@ -117,7 +119,23 @@ impl PairCalibration {
 impl CalibrateArgs {
     /// Runs the subcommand: the text for stdout (also written to `--out`).
     pub fn run(&self) -> Result<String, InputError> {
-        let out: String = self.calibrate()?.iter().map(|c| c.render()).collect();
+        let cals = self.calibrate()?;
+        // One pair: its [pair.model] table, to paste under its [[pair]]. Several: one
+        // [[pair]] table each, named, so that the whole is still one valid TOML document.
+        let out: String = if cals.len() == 1 {
+            cals[0].render()
+        } else {
+            let mut s = format!(
+                "# m6e-track calibrate: {} pairs. Each [[pair]] below names its pair; move its \
+                 [pair.model]\n# table under that pair's [[pair]] in the configuration \
+                 (replacing the one there).\n",
+                cals.len()
+            );
+            for c in &cals {
+                s.push_str(&format!("\n[[pair]]\nname = {:?}\n{}", c.pair, c.render()));
+            }
+            s
+        };
         if let Some(path) = &self.out {
             std::fs::write(path, &out).map_err(|e| InputError::Capture {
                 path: path.clone(),
@@ -164,6 +182,8 @@ impl CalibrateArgs {
         for i in wanted {
             let pc = &cfg.pairs[i];
             let spec = PairSpec::from_config(pc);
+            let times: Vec<f64> = reads[i].iter().map(|r| r.t_us as f64 * 1e-6).collect();
+            check_overlap(&truth, &pc.name, "reads of its probe", &times)?;
             let floor = spec.model.d_floor_m;
             let all = samples(&reads[i], &truth, &pc.name, 0.0, floor);
             let used = samples(&reads[i], &truth, &pc.name, self.guard_s, floor);

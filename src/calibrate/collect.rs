@@ -125,9 +125,34 @@ impl Truth {
         })
     }
 
-    /// Checks that every pair of `config` listed in `wanted` (all when empty) has truth rows,
-    /// and returns the indices of the configuration's pairs that do.
+    /// Refuses a truth that names a pair `config` lacks (a mistyped name would silently drop
+    /// its rows), and returns the indices of the configuration's pairs the truth has rows for.
     pub fn matching_pairs(&self, config: &Config) -> Result<Vec<usize>, InputError> {
+        let cfg: Vec<&str> = config.pairs.iter().map(|p| p.name.as_str()).collect();
+        let unknown: Vec<String> = self
+            .pair_names()
+            .into_iter()
+            .filter(|n| !cfg.contains(n))
+            .map(|n| format!("'{n}'"))
+            .collect();
+        if !unknown.is_empty() {
+            return Err(InputError::TruthMismatch {
+                path: self.path.clone(),
+                message: format!(
+                    "it names {} {} that the configuration does not have (its pairs: {})",
+                    if unknown.len() == 1 { "pair" } else { "pairs" },
+                    unknown.join(", "),
+                    if cfg.is_empty() {
+                        "none".to_string()
+                    } else {
+                        cfg.iter()
+                            .map(|n| format!("'{n}'"))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    }
+                ),
+            });
+        }
         let have: Vec<usize> = config
             .pairs
             .iter()
@@ -178,6 +203,38 @@ impl AntennaFilter for Option<u8> {
     fn is_none_or_eq(&self, a: u8) -> bool {
         self.is_none_or(|x| x == a)
     }
+}
+
+/// Refuses a pair whose truth rows cover none of `times_s` (its probe's reads or estimates, on
+/// the capture clock): a truth written on another clock, or for another recording.
+pub fn check_overlap(
+    truth: &Truth,
+    pair: &str,
+    what: &str,
+    times_s: &[f64],
+) -> Result<(), InputError> {
+    let Some(tr) = truth.trajectory(pair) else {
+        return Ok(());
+    };
+    let (first, last) = (tr.knots()[0].0, tr.end_s());
+    if times_s.iter().any(|&t| t >= first && t <= last) {
+        return Ok(());
+    }
+    let message = match (
+        times_s.iter().copied().reduce(f64::min),
+        times_s.iter().copied().reduce(f64::max),
+    ) {
+        (Some(a), Some(b)) => format!(
+            "pair '{pair}': its rows span t_s = {first} .. {last} s, but the capture's {what} \
+             are at {a:.3} .. {b:.3} s: none is covered. t_s is on the capture's clock: \
+             seconds since the capture was opened (t = 0 then, as the DIST objects' t)"
+        ),
+        _ => format!("pair '{pair}': the capture has no {what} at all"),
+    };
+    Err(InputError::TruthMismatch {
+        path: truth.path.clone(),
+        message,
+    })
 }
 
 /// The reads of `pair` with their true distance, skipping those outside the truth's time span

@@ -101,12 +101,22 @@ pub fn render(r: &PairReport) -> String {
     } else {
         let _ = writeln!(s, "# d0_m             {:>10.4}    (held)", f.d0_m.value);
     }
-    if !f.channels.is_empty() {
+    if !f.channels.is_empty() && f.d0_m.sd > 0.0 {
+        // phi0 is only defined modulo pi, and with D0 free it slides along -2 beta D0: a
+        // standard deviation of it says nothing.
+        let _ = writeln!(
+            s,
+            "# phi0_rad         {:>10.4}    (modulo pi; no sd with D0 fitted: they trade off)",
+            f.phi0_rad.value
+        );
+    } else if !f.channels.is_empty() {
         let _ = writeln!(
             s,
             "# phi0_rad         {:>10.4}    {:>9.4} rad  (circular mean of the channels)",
             f.phi0_rad.value, f.phi0_rad.sd
         );
+    }
+    if !f.channels.is_empty() {
         for c in &f.channels {
             let _ = writeln!(
                 s,

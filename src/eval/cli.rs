@@ -123,6 +123,10 @@ impl EvalArgs {
         for &i in &wanted {
             let pc = &cfg.pairs[i];
             let tr = truth.trajectory(&pc.name).expect("matching pair");
+            let times: Vec<f64> = runs
+                .series(&pc.name)
+                .map_or_else(Vec::new, |s| s.points.iter().map(|p| p.t_s).collect());
+            crate::calibrate::collect::check_overlap(&truth, &pc.name, "estimates", &times)?;
             let opts = MetricOptions {
                 converge_m: self.converge_m,
                 final_s: self.final_s,

@@ -35,11 +35,12 @@ pub fn parse_truth_csv(text: &str) -> Result<Vec<TruthRow>, String> {
     let mut lines = text.lines().enumerate();
     match lines.next() {
         Some((_, "t_s,pair,d_m")) => {}
-        other => {
+        Some((_, other)) => {
             return Err(format!(
-                "line 1: expected header t_s,pair,d_m, got {other:?}"
+                "line 1: expected the header 't_s,pair,d_m', got '{other}'"
             ))
         }
+        None => return Err("the file is empty: expected the header 't_s,pair,d_m'".into()),
     }
     let mut rows = Vec::new();
     for (i, line) in lines {
