@@ -372,7 +372,7 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
         );
     }
     if let (Some(path), Some(c)) = (&cli.plot, &plotted) {
-        if let Err(e) = write_plot(path, &cfg, c) {
+        if let Err(e) = write_plot(&name, path, &cfg, c) {
             eprintln!("m6e-track: --plot {}: {e}", path.display());
             return ExitCode::from(EXIT_RUNTIME);
         }
@@ -388,6 +388,7 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
 
 /// `--replay --plot FILE`: the run's estimates drawn without a truth.
 fn write_plot(
+    capture: &str,
     path: &std::path::Path,
     cfg: &m6e_track::config::Config,
     runs: &m6e_track::eval::Collector,
@@ -410,11 +411,15 @@ fn write_plot(
                 points: &s.points,
                 truth: None,
                 model,
+                compare: None,
             })
         })
         .collect();
-    let svg = render_svg(&plots).map_err(|e| e.to_string())?;
-    std::fs::write(path, svg).map_err(|e| e.to_string())
+    let svg =
+        render_svg(&format!("m6e-track --replay {capture}"), &plots).map_err(|e| e.to_string())?;
+    std::fs::write(path, svg).map_err(|e| e.to_string())?;
+    eprintln!("m6e-track: plot written to {}", path.display());
+    Ok(())
 }
 
 /// The socket server during a (synchronous) replay: its tasks run on a small runtime of their

@@ -168,3 +168,52 @@ fn replay_plot_needs_no_truth() {
         .unwrap();
     assert_eq!(bad.status.code(), Some(2));
 }
+
+#[test]
+fn the_plot_names_its_capture_says_where_it_went_and_draws_both_runs_compared() {
+    let dir = tempfile::tempdir().unwrap();
+    let svg_path = dir.path().join("cmp.svg");
+    let capture = fixture("mismatch.bin");
+    let out = Command::cargo_bin("m6e-track")
+        .unwrap()
+        .arg("eval")
+        .arg(&capture)
+        .arg("--truth")
+        .arg(fixture("mismatch.truth.csv"))
+        .arg("--compare-near-field")
+        .arg("--plot")
+        .arg(&svg_path)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains(&format!("plot written to {}", svg_path.display())),
+        "{stderr}"
+    );
+    let svg = std::fs::read_to_string(&svg_path).unwrap();
+    let doc = roxmltree::Document::parse(&svg).unwrap();
+    let t = texts(&doc);
+    assert!(
+        t.iter()
+            .any(|x| x.starts_with("m6e-track eval") && x.contains("mismatch.bin")),
+        "no title naming the capture"
+    );
+    // The RSSI panel draws every channel's reads and says so.
+    assert!(
+        t.iter().any(|x| x.contains("RSSI reads on 4 channels")),
+        "{t:?}"
+    );
+    // Both runs: the estimate and the one without the near-field table, a point per DIST.
+    let n = dist_count(&capture);
+    let (name, c) = m6e_track::plot::COMPARE_SERIES;
+    let gray = format!("#{:02X}{:02X}{:02X}", c.0, c.1, c.2);
+    let lines: Vec<usize> = doc
+        .descendants()
+        .filter(|x| x.has_tag_name("polyline") && x.attribute("stroke") == Some(gray.as_str()))
+        .map(|x| x.attribute("points").unwrap().split_whitespace().count())
+        .collect();
+    assert_eq!(lines.iter().max(), Some(&n));
+    assert!(t.iter().any(|x| x == name));
+    assert_eq!(polylines(&doc, "estimate").iter().max(), Some(&n));
+}

@@ -167,14 +167,24 @@ impl EvalArgs {
                         points: &s.points,
                         truth: truth.trajectory(name),
                         model,
+                        compare: without
+                            .as_ref()
+                            .and_then(|r| r.series(name))
+                            .map(|w| w.points.as_slice()),
                     })
                 })
                 .collect();
-            let svg = render_svg(&plots).map_err(|e| InputError::Usage(e.to_string()))?;
+            let title = format!(
+                "m6e-track eval {} --truth {}",
+                self.capture.display(),
+                self.truth.display()
+            );
+            let svg = render_svg(&title, &plots).map_err(|e| InputError::Usage(e.to_string()))?;
             std::fs::write(path, svg).map_err(|e| InputError::Capture {
                 path: path.clone(),
                 message: format!("cannot write: {e}"),
             })?;
+            eprintln!("m6e-track eval: plot written to {}", path.display());
         }
         if self.json {
             let out = JsonOut {

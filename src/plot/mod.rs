@@ -33,6 +33,11 @@ pub const SERIES: [(&str, RGBColor); 8] = [
     ("hypothesis", RGBColor(23, 190, 207)),
 ];
 
+/// With `eval --compare-near-field`: the run without the near-field table, in the distance
+/// panel beside the estimate (not in [`SERIES`]: only drawn when asked for).
+pub const COMPARE_SERIES: (&str, RGBColor) =
+    ("estimate without near field", RGBColor(127, 127, 127));
+
 /// Most points drawn per scatter series, and per line.
 pub const MAX_SCATTER: usize = 5000;
 pub const MAX_LINE: usize = 20000;
@@ -54,6 +59,8 @@ pub struct PairPlot<'a> {
     pub truth: Option<&'a Trajectory>,
     /// The pair's model (the model curves, and the phase referral between channels).
     pub model: &'a Model,
+    /// Another run's estimates to draw beside these ([`COMPARE_SERIES`]).
+    pub compare: Option<&'a [DistPoint]>,
 }
 
 /// Why nothing was drawn.
@@ -87,18 +94,19 @@ fn range(values: impl Iterator<Item = f64>, min_span: f64) -> (f64, f64) {
     (lo - pad, hi + pad.max(1e-9))
 }
 
-/// The SVG of `pairs` (four panels each, stacked).
-pub fn render_svg(pairs: &[PairPlot]) -> Result<String, PlotError> {
+/// The SVG of `pairs` (four panels each, stacked) under `title` (the capture it draws).
+pub fn render_svg(title: &str, pairs: &[PairPlot]) -> Result<String, PlotError> {
     let pairs: Vec<&PairPlot> = pairs.iter().filter(|p| !p.points.is_empty()).collect();
     if pairs.is_empty() {
         return Err(PlotError::Empty);
     }
     let mut svg = String::new();
     {
-        let root = SVGBackend::with_string(&mut svg, (1000, 1200 * pairs.len() as u32))
+        let root = SVGBackend::with_string(&mut svg, (1000, 40 + 1200 * pairs.len() as u32))
             .into_drawing_area();
         root.fill(&WHITE).map_err(draw_err)?;
-        let panels = root.split_evenly((4 * pairs.len(), 1));
+        let body = root.titled(title, ("sans-serif", 22)).map_err(draw_err)?;
+        let panels = body.split_evenly((4 * pairs.len(), 1));
         for (k, p) in pairs.iter().enumerate() {
             distance_panel(&panels[4 * k], p)?;
             rssi_panel(&panels[4 * k + 1], p)?;
@@ -170,6 +178,19 @@ fn distance_panel(area: &Area, p: &PairPlot) -> Result<(), PlotError> {
         .map_err(draw_err)?
         .label("estimate +-2 sd")
         .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], band_c.filled()));
+    // Under the estimate: where the two runs agree, the estimate shows.
+    if let Some(other) = p.compare {
+        let c = COMPARE_SERIES.1;
+        chart
+            .draw_series(LineSeries::new(
+                thin(other, MAX_LINE).iter().map(|q| (q.t_s, q.d_m * 100.0)),
+                // Wider: it shows on both sides of the estimate where they agree.
+                c.stroke_width(4),
+            ))
+            .map_err(draw_err)?
+            .label(COMPARE_SERIES.0)
+            .legend(move |(x, y)| legend(x, y, c));
+    }
     let est_c = color("estimate");
     chart
         .draw_series(LineSeries::new(
@@ -235,11 +256,20 @@ fn rssi_panel(area: &Area, p: &PairPlot) -> Result<(), PlotError> {
         .map(|d| (d * 100.0, p.model.predict(d, f_ref).rssi_dbm))
         .collect();
     let (r0, r1) = range(xs.iter().map(|x| x.1).chain(curve.iter().map(|c| c.1)), 2.0);
-    let mut chart = ChartBuilder::on(area)
-        .caption(
-            format!("{}: RSSI reads and model ({} kHz)", p.name, f_ref),
-            ("sans-serif", 18),
+    let mut channels: Vec<u32> = p.points.iter().map(|q| q.freq_khz).collect();
+    channels.sort_unstable();
+    channels.dedup();
+    let caption = if channels.len() == 1 {
+        format!("{}: RSSI reads and model ({f_ref} kHz)", p.name)
+    } else {
+        format!(
+            "{}: RSSI reads on {} channels, model at {f_ref} kHz (the most read)",
+            p.name,
+            channels.len()
         )
+    };
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 18))
         .margin(12)
         .x_label_area_size(35)
         .y_label_area_size(55)
@@ -361,7 +391,9 @@ fn phase_panel(area: &Area, p: &PairPlot) -> Result<(), PlotError> {
 fn hypothesis_panel(area: &Area, p: &PairPlot) -> Result<(), PlotError> {
     let pts = thin(p.points, MAX_LINE);
     let (t0, t1) = range(pts.iter().map(|q| q.t_s), 1.0);
-    let hmax = pts.iter().map(|q| q.hyp).max().unwrap_or(0) as f64;
+    // Slots are integers: an integer axis (labels 0, 1, 2, ... not 2.0, 4.0), with room above
+    // the highest slot for the legend, so that it covers no part of the line.
+    let hmax = pts.iter().map(|q| q.hyp).max().unwrap_or(0) as i32;
     let mut chart = ChartBuilder::on(area)
         .caption(
             format!("{}: selected hypothesis", p.name),
@@ -370,7 +402,7 @@ fn hypothesis_panel(area: &Area, p: &PairPlot) -> Result<(), PlotError> {
         .margin(12)
         .x_label_area_size(35)
         .y_label_area_size(55)
-        .build_cartesian_2d(t0..t1, -0.5..hmax + 1.5)
+        .build_cartesian_2d(t0..t1, -1..hmax + 2 + (hmax / 3).max(3))
         .map_err(draw_err)?;
     chart
         .configure_mesh()
@@ -381,7 +413,7 @@ fn hypothesis_panel(area: &Area, p: &PairPlot) -> Result<(), PlotError> {
     let hc = color("hypothesis");
     chart
         .draw_series(LineSeries::new(
-            pts.iter().map(|q| (q.t_s, f64::from(q.hyp))),
+            pts.iter().map(|q| (q.t_s, q.hyp as i32)),
             hc.stroke_width(2),
         ))
         .map_err(draw_err)?
