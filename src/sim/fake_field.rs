@@ -40,7 +40,7 @@ pub struct FakeTag {
 pub(crate) enum Signal {
     Probe {
         trajectory: Trajectory,
-        model: Model,
+        model: Box<Model>,
     },
     Steady {
         rssi_dbm: f64,
@@ -52,7 +52,7 @@ impl Signal {
         match s {
             FakeSignal::Probe { trajectory, model } => Signal::Probe {
                 trajectory: trajectory.clone(),
-                model: Model::new(model.clone()).expect("valid model parameters"),
+                model: Box::new(Model::new(model.clone()).expect("valid model parameters")),
             },
             FakeSignal::Steady { rssi_dbm } => Signal::Steady {
                 rssi_dbm: *rssi_dbm,
@@ -116,7 +116,7 @@ impl SlotPicker {
     }
 
     /// The tag of the next slot (an index into the weights).
-    pub fn next(&mut self) -> usize {
+    pub fn next_slot(&mut self) -> usize {
         let total = self.total();
         let mut best = 0;
         for (i, w) in self.weights.iter().enumerate() {
@@ -190,11 +190,11 @@ mod tests {
         let mut p = SlotPicker::new(vec![100.0, 25.0, 10.0, 10.0]);
         let mut n = [0usize; 4];
         for _ in 0..145 {
-            n[p.next()] += 1;
+            n[p.next_slot()] += 1;
         }
         assert_eq!(n, [100, 25, 10, 10]);
         let mut one = SlotPicker::new(vec![60.0]);
-        assert!((0..50).all(|_| one.next() == 0));
+        assert!((0..50).all(|_| one.next_slot() == 0));
     }
 
     #[test]

@@ -532,7 +532,7 @@ impl FakeModule {
         if s.next_read < s.reads_in_cycle {
             let offset = read_offset(s.next_read, s.reads_in_cycle, cycle);
             let at = s.cycle_start + offset;
-            let slot = self.picker.next();
+            let slot = self.picker.next_slot();
             let Some((epc, (tx, rx), rssi, phase, freq_khz)) = self.measure_slot(slot, at) else {
                 // That tag's antenna is not in the search list: nothing read in this slot.
                 if let Some(st) = &mut self.state.streaming {

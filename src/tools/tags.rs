@@ -207,13 +207,7 @@ impl TagsArgs {
                 let _ = stop_tx.send(true);
             };
             let (streamed, ()) = tokio::join!(
-                stream::run(
-                    &mut s,
-                    opts.silence(),
-                    opts.stop_timeout,
-                    &mut stop_rx,
-                    false
-                ),
+                stream::run(&mut s, opts.silence(), opts.stop_timeout, &mut stop_rx,),
                 timer
             );
             let stopped = streamed.map_err(fail)?;
