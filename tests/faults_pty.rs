@@ -144,10 +144,18 @@ async fn every_reader_fault_on_a_pty_keeps_the_filter() {
         stderr.contains("no frame from the module for 3500 ms while streaming"),
         "{stderr}"
     );
-    let devices: Vec<(usize, bool)> = (0..seen.len())
-        .filter(|&i| class(&seen[i].1) == "DEVICE")
-        .map(|i| (i, seen[i].1["activated"] == true))
-        .collect();
+    // Attached and lost: a DEVICE that says the same as the one before (the reader still not
+    // reachable while the daemon retries, with another reason) is no change.
+    let mut devices: Vec<(usize, bool)> = Vec::new();
+    for i in (0..seen.len()).filter(|&i| class(&seen[i].1) == "DEVICE") {
+        let activated = seen[i].1["activated"] == true;
+        if devices.last().is_none_or(|d| d.1 != activated) {
+            devices.push((i, activated));
+        } else {
+            assert!(!activated, "two attachments in a row");
+            assert!(seen[i].1["reason"].is_string(), "{}", seen[i].1);
+        }
+    }
     let states: Vec<bool> = devices.iter().map(|d| d.1).collect();
     assert_eq!(states, [true, false, true, false, true, false], "{stderr}");
 
