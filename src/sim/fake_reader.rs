@@ -38,10 +38,11 @@ pub enum StartArg {
     Streaming,
 }
 
-/// Mean RSSI of a target tag, dBm: weaker than its probe, which sits close to the antenna.
-const TARGET_RSSI_DBM: f64 = -62.0;
+/// Mean RSSI of a target tag, dBm: weaker than its probe (which sits close to the antenna; the
+/// model keeps it above -64 dBm over the scenarios' distances), as `tags --toml` expects.
+const TARGET_RSSI_DBM: f64 = -66.0;
 /// Mean RSSI of a stray tag somewhere in the room, dBm.
-const STRAY_RSSI_DBM: f64 = -68.0;
+const STRAY_RSSI_DBM: f64 = -70.0;
 
 /// Simulates an M6e reader on a pseudo-terminal, to try the daemon without hardware: prints
 /// the pty's path as its first line, then serves it until stopped (Ctrl-C or SIGTERM).
