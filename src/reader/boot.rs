@@ -194,7 +194,7 @@ pub struct Identified {
 }
 
 /// Finds the module's baud rate (trying `baud` first), stops a stream a previous host left
-/// running, and boots the application out of the bootloader if needed (mercury.md 8 steps
+/// running, and boots the application out of the bootloader if needed (docs/protocol.md 8 steps
 /// 1-2). Nothing is configured and nothing transmits.
 pub async fn identify<P: Port>(
     s: &mut Session<'_, P>,

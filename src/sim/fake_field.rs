@@ -6,8 +6,8 @@
 
 use std::time::Duration;
 
+use crate::mercury::Epc;
 use crate::model::{Model, ModelParams};
-use crate::reads::Epc;
 use crate::sim::measure::{quantize_phase_deg, quantize_rssi_dbm};
 use crate::sim::rng::SimRng;
 use crate::sim::trajectory::Trajectory;
@@ -166,7 +166,7 @@ pub fn garbled(bytes: &[u8], module_baud: u32, host_baud: u32, rng: &mut SimRng)
 }
 
 /// `bytes` read while no command frame is under way, without the wake-up preamble the Mercury
-/// API sends to a module that may sleep (bursts of 0xFF, mercury.md 2.4): a run of two or more
+/// API sends to a module that may sleep (bursts of 0xFF, docs/protocol.md 2.4): a run of two or more
 /// 0xFF is filler (no command is 255 bytes long), the last 0xFF before other bytes may start a
 /// frame.
 pub fn strip_preamble(bytes: &[u8]) -> &[u8] {

@@ -203,7 +203,7 @@ pub struct FakeLog {
     pub tag_frames_written: u64,
     /// With `record_write_times`: when each written tag frame was written, in order.
     pub write_times: Vec<Instant>,
-    /// Commands answered while streaming (wrapped in 0x2F option 0x04, mercury.md 5.5).
+    /// Commands answered while streaming (wrapped in 0x2F option 0x04, docs/protocol.md 5.5).
     pub wrapped_commands: u64,
     /// Bytes of wake-up preamble ignored.
     pub preamble_bytes: u64,
@@ -882,7 +882,7 @@ impl FakeModule {
     }
 }
 
-/// Hardware version / serial number (mercury.md 4.14).
+/// Hardware version / serial number (docs/protocol.md 4.14).
 const HARDWARE_VERSION: u8 = 0x10;
 /// The 0x2F option of a command wrapped while streaming (docs/protocol.md 5.5).
 const WRAPPED_COMMAND: u8 = 0x04;
@@ -901,7 +901,7 @@ fn wrapped_command(cmd: &Command) -> Option<Command> {
 }
 
 /// Whether this firmware answers commands wrapped while streaming: M6e from 01.21.01.19,
-/// Micro from 01.09.00.14, Nano from 01.07.00.0E (mercury.md 9).
+/// Micro from 01.09.00.14, Nano from 01.07.00.0E (docs/protocol.md 9).
 pub fn accepts_commands_while_streaming(v: &VersionInfo) -> bool {
     use crate::mercury::responses::Model;
     let since = match v.model() {

@@ -205,7 +205,7 @@ pub async fn inspect<P: crate::reader::Port>(
 }
 
 /// The serial number in a 0x10 reply: option and flags echoed, a type byte, a length, then
-/// ASCII (mercury.md 4.14).
+/// ASCII (docs/protocol.md 4.14).
 fn serial_number(data: &[u8]) -> Option<String> {
     let (&len, rest) = data.get(3..)?.split_first()?;
     let text = rest.get(..usize::from(len))?;
@@ -251,7 +251,7 @@ mod tests {
 
     #[test]
     fn the_serial_number_of_a_real_reply() {
-        // mercury.md 4.14, the HS params log's reply to `FF 02 10 00 40`.
+        // docs/protocol.md 4.14, the HS params log's reply to `FF 02 10 00 40`.
         let data = [
             0x00, 0x40, 0x40, 0x12, 0x34, 0x35, 0x31, 0x36, 0x30, 0x30, 0x36, 0x37, 0x37, 0x30,
             0x31, 0x31, 0x33, 0x30, 0x33, 0x32, 0x34, 0x41,

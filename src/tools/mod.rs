@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use crate::config::Config;
 use crate::reader::{Clock, Connect, ReaderEvent, SerialConnector, Session, Tap};
 
-/// Exit codes (DESIGN.md): 1 runtime failure, 2 bad usage or configuration.
+/// Exit codes (docs/interfaces.md): 1 runtime failure, 2 bad usage or configuration.
 pub const EXIT_RUNTIME: u8 = 1;
 pub const EXIT_USAGE: u8 = 2;
 
