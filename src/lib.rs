@@ -37,5 +37,6 @@ pub mod series;
 pub mod signals;
 pub mod sim;
 pub mod systemd;
+pub mod tools;
 pub mod track;
 pub mod watch;

@@ -62,6 +62,11 @@ struct Cli {
     #[arg(long, value_name = "PATH", conflicts_with = "no_socket")]
     socket: Option<PathBuf>,
 
+    /// The reader's serial device (overrides the configuration's `[serial] port`), e.g. a
+    /// `fake-reader --link` path.
+    #[arg(long, value_name = "PATH", conflicts_with = "replay")]
+    port: Option<PathBuf>,
+
     /// Serve no UNIX socket.
     #[arg(long)]
     no_socket: bool,
@@ -107,6 +112,25 @@ enum Command {
     Watch(m6e_track::watch::WatchArgs),
     /// Publish the daemon's estimates (read from its socket) to an MQTT broker.
     Mqtt(m6e_track::mqtt::MqttArgs),
+    /// A simulated M6e on a pseudo-terminal, to try the daemon live without hardware: prints
+    /// the pty's path, then streams a scenario's tags to whoever drives it, until stopped.
+    FakeReader(m6e_track::sim::fake_reader::FakeReaderArgs),
+    /// The serial ports, USB first, with vendor/product, manufacturer and serial number: which
+    /// one is the reader.
+    Ports(m6e_track::tools::ports::PortsArgs),
+    /// What module is on the port: model, hardware and firmware versions, serial number,
+    /// region, power limits, antenna ports (does not transmit).
+    Info(m6e_track::tools::info::InfoArgs),
+    /// A short inventory: every EPC seen with its read count, RSSI and antenna; --toml prints
+    /// a [[pair]] table of the two strongest tags (transmits: needs a region).
+    Tags(m6e_track::tools::tags::TagsArgs),
+    /// Print a shell completion script for SHELL to stdout (see systemd/README.md).
+    Completions {
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
+    /// Print the manual page (roff) to stdout: `m6e-track man > m6e-track.1`.
+    Man,
 }
 
 fn main() -> ExitCode {
@@ -133,6 +157,31 @@ fn main() -> ExitCode {
         Some(Command::Eval(args)) => return report_run("eval", args.run()),
         Some(Command::Watch(args)) => return args.run(),
         Some(Command::Mqtt(args)) => return ExitCode::from(args.run()),
+        Some(Command::FakeReader(args)) => return ExitCode::from(args.run()),
+        Some(Command::Ports(args)) => return ExitCode::from(args.run()),
+        Some(Command::Info(args)) => return report_tool("info", args.run()),
+        Some(Command::Tags(args)) => return report_tool("tags", args.run()),
+        Some(Command::Completions { shell }) => {
+            use clap::CommandFactory;
+            clap_complete::generate(
+                *shell,
+                &mut Cli::command(),
+                "m6e-track",
+                &mut std::io::stdout(),
+            );
+            return ExitCode::SUCCESS;
+        }
+        Some(Command::Man) => {
+            use clap::CommandFactory;
+            let man = clap_mangen::Man::new(Cli::command());
+            return match man.render(&mut std::io::stdout()) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    m6e_track::say!("m6e-track man: {e}");
+                    ExitCode::from(EXIT_RUNTIME)
+                }
+            };
+        }
         _ => {}
     }
     if cli.check_config {
@@ -143,6 +192,7 @@ fn main() -> ExitCode {
     }
     ExitCode::from(m6e_track::daemon::main(m6e_track::daemon::DaemonArgs {
         config: cli.config.clone(),
+        port: cli.port.clone(),
         reads: cli.reads,
         socket: cli.socket.clone(),
         no_socket: cli.no_socket,
@@ -171,6 +221,20 @@ fn report_run(
         Err(e) => {
             m6e_track::say!("m6e-track {name}: {e}");
             ExitCode::from(e.exit_code())
+        }
+    }
+}
+
+/// An info or tags run: its text to stdout, or its error to stderr with its exit code.
+fn report_tool(name: &str, result: Result<String, m6e_track::tools::ToolError>) -> ExitCode {
+    match result {
+        Ok(text) => {
+            print!("{text}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            m6e_track::say!("m6e-track {name}: {}", e.message);
+            ExitCode::from(e.code)
         }
     }
 }
@@ -352,7 +416,7 @@ fn run_replay(cli: &Cli, path: &std::path::Path) -> ExitCode {
         );
     }
     if let (Some(path), Some(c)) = (&cli.plot, &plotted) {
-        if let Err(e) = write_plot(path, &cfg, c) {
+        if let Err(e) = write_plot(&name, path, &cfg, c) {
             m6e_track::say!("m6e-track: --plot {}: {e}", path.display());
             return ExitCode::from(EXIT_RUNTIME);
         }
@@ -383,6 +447,7 @@ fn note_stdout_failure(e: &std::io::Error, gone: &std::cell::Cell<bool>, stdout_
 
 /// `--replay --plot FILE`: the run's estimates drawn without a truth.
 fn write_plot(
+    capture: &str,
     path: &std::path::Path,
     cfg: &m6e_track::config::Config,
     runs: &m6e_track::eval::Collector,
@@ -405,11 +470,15 @@ fn write_plot(
                 points: &s.points,
                 truth: None,
                 model,
+                compare: None,
             })
         })
         .collect();
-    let svg = render_svg(&plots).map_err(|e| e.to_string())?;
-    std::fs::write(path, svg).map_err(|e| e.to_string())
+    let svg =
+        render_svg(&format!("m6e-track --replay {capture}"), &plots).map_err(|e| e.to_string())?;
+    std::fs::write(path, svg).map_err(|e| e.to_string())?;
+    m6e_track::say!("m6e-track: plot written to {}", path.display());
+    Ok(())
 }
 
 /// The socket server during a (synchronous) replay: its tasks run on a small runtime of their

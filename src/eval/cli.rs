@@ -123,6 +123,10 @@ impl EvalArgs {
         for &i in &wanted {
             let pc = &cfg.pairs[i];
             let tr = truth.trajectory(&pc.name).expect("matching pair");
+            let times: Vec<f64> = runs
+                .series(&pc.name)
+                .map_or_else(Vec::new, |s| s.points.iter().map(|p| p.t_s).collect());
+            crate::calibrate::collect::check_overlap(&truth, &pc.name, "estimates", &times)?;
             let opts = MetricOptions {
                 converge_m: self.converge_m,
                 final_s: self.final_s,
@@ -163,14 +167,24 @@ impl EvalArgs {
                         points: &s.points,
                         truth: truth.trajectory(name),
                         model,
+                        compare: without
+                            .as_ref()
+                            .and_then(|r| r.series(name))
+                            .map(|w| w.points.as_slice()),
                     })
                 })
                 .collect();
-            let svg = render_svg(&plots).map_err(|e| InputError::Usage(e.to_string()))?;
+            let title = format!(
+                "m6e-track eval {} --truth {}",
+                self.capture.display(),
+                self.truth.display()
+            );
+            let svg = render_svg(&title, &plots).map_err(|e| InputError::Usage(e.to_string()))?;
             std::fs::write(path, svg).map_err(|e| InputError::Capture {
                 path: path.clone(),
                 message: format!("cannot write: {e}"),
             })?;
+            crate::say!("m6e-track eval: plot written to {}", path.display());
         }
         if self.json {
             let out = JsonOut {

@@ -64,7 +64,7 @@ impl MqttArgs {
         let loaded = match crate::config::load(self.config.as_deref(), None) {
             Ok(l) => l,
             Err(e) => {
-                eprintln!("{e}");
+                crate::say!("{e}");
                 return EXIT_USAGE;
             }
         };
@@ -81,7 +81,7 @@ impl MqttArgs {
         {
             Ok(s) => s,
             Err(e) => {
-                eprintln!("m6e-track mqtt: {}: {e}", loaded.source);
+                crate::say!("m6e-track mqtt: {}: {e}", loaded.source);
                 return EXIT_USAGE;
             }
         };
@@ -91,18 +91,18 @@ impl MqttArgs {
         {
             Ok(r) => r,
             Err(e) => {
-                eprintln!("m6e-track mqtt: starting the runtime: {e}");
+                crate::say!("m6e-track mqtt: starting the runtime: {e}");
                 return EXIT_RUNTIME;
             }
         };
         match runtime.block_on(bridge::run(settings)) {
             bridge::Exit::Stopped => 0,
             bridge::Exit::Refused(why) => {
-                eprintln!("m6e-track mqtt: {why}");
+                crate::say!("m6e-track mqtt: {why}");
                 EXIT_USAGE
             }
             bridge::Exit::Failed(why) => {
-                eprintln!("m6e-track mqtt: {why}");
+                crate::say!("m6e-track mqtt: {why}");
                 EXIT_RUNTIME
             }
         }

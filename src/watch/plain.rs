@@ -41,18 +41,18 @@ pub fn run(socket: &Path, pair: Option<&str>) -> ExitCode {
         let line = match event {
             Event::Line(line) => line,
             Event::Link(LinkEvent::Connected) => {
-                eprintln!("m6e-track watch: connected to {name}");
+                crate::say!("m6e-track watch: connected to {name}");
                 said_failing = false;
                 continue;
             }
             Event::Link(LinkEvent::Lost { reason }) => {
-                eprintln!("m6e-track watch: {name}: {reason}; reconnecting");
+                crate::say!("m6e-track watch: {name}: {reason}; reconnecting");
                 continue;
             }
             Event::Link(LinkEvent::Failed { error, .. }) => {
                 // Once per outage, not every retry.
                 if !said_failing {
-                    eprintln!("m6e-track watch: {name}: {error}; retrying every 2 s at most");
+                    crate::say!("m6e-track watch: {name}: {error}; retrying every 2 s at most");
                     said_failing = true;
                 }
                 continue;
@@ -70,7 +70,7 @@ pub fn run(socket: &Path, pair: Option<&str>) -> ExitCode {
                 }
             }
             Ok(_) => {}
-            Err(e) => eprintln!("m6e-track watch: skipped a line: {e}"),
+            Err(e) => crate::say!("m6e-track watch: skipped a line: {e}"),
         }
     }
     ExitCode::SUCCESS

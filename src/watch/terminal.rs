@@ -47,7 +47,7 @@ pub fn run(socket: &Path, pair: Option<&str>) -> ExitCode {
     let mut terminal = match ratatui::try_init() {
         Ok(t) => t,
         Err(e) => {
-            eprintln!("m6e-track watch: cannot take over the terminal: {e}");
+            crate::say!("m6e-track watch: cannot take over the terminal: {e}");
             return ExitCode::FAILURE;
         }
     };
@@ -56,7 +56,7 @@ pub fn run(socket: &Path, pair: Option<&str>) -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("m6e-track watch: the terminal: {e}");
+            crate::say!("m6e-track watch: the terminal: {e}");
             ExitCode::FAILURE
         }
     }
