@@ -366,8 +366,6 @@ impl<F: Filter> HypothesisBank<F> {
                 for r in &seen {
                     est = self.step_inner(r);
                 }
-                self.first_reads = seen;
-                self.first_reads.clear();
                 return est;
             }
         }
