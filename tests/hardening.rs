@@ -467,11 +467,19 @@ fn the_socket_is_never_visible_with_a_wider_mode() {
             path.display()
         );
     }
-    let names: Vec<_> = std::fs::read_dir(dir.path())
-        .unwrap()
-        .map(|e| e.unwrap().file_name())
-        .collect();
-    assert_eq!(names, vec![std::ffi::OsString::from("m6e.sock")]);
+    // The private directory it was bound in goes right after the rename (the daemon removes it
+    // a moment after the socket appears under its name).
+    let names = || -> Vec<_> {
+        std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect()
+    };
+    let until = Instant::now() + Duration::from_secs(5);
+    while names().len() > 1 && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert_eq!(names(), vec![std::ffi::OsString::from("m6e.sock")]);
     child.kill().unwrap();
     child.wait().unwrap();
 }
