@@ -177,15 +177,8 @@ impl Pipeline {
     }
 }
 
-/// The output object of a tracker event; `started_unix_us` is the wall clock at `t = 0`, if
-/// known.
-pub fn track_object(tracker: &Tracker, event: &TrackEvent, started_unix_us: Option<i64>) -> Object {
-    let mut object = Object::Dist(objects::Dist::blank());
-    write_track_object(tracker, event, started_unix_us, &mut object);
-    object
-}
-
-/// [`track_object`] into `slot`. A `DIST` written over a `DIST` keeps its strings' buffers (the
+/// The output object of a tracker event, written into `slot`; `started_unix_us` is the wall clock
+/// at `t = 0`, if known. A `DIST` written over a `DIST` keeps its strings' buffers (the
 /// pair's name, the time), so that the read path allocates nothing.
 pub fn write_track_object(
     tracker: &Tracker,
@@ -502,20 +495,11 @@ mod tests {
     fn a_dist_object_carries_the_pair_the_read_and_the_estimate() {
         let mut p = pipeline();
         p.started_unix_us = Some(0);
-        let model = crate::model::Model::new(crate::model::ModelParams::default()).unwrap();
-        let z = model.predict(0.1, 867_500);
-        let read = TagRead {
-            t_us: 1_500_000,
-            epc: "E28011700000020A0B0C0D01".parse().unwrap(),
-            antenna: 1,
-            antenna_byte: 0x11,
-            rssi_dbm: z.rssi_dbm.round() as i8,
-            phase_deg: (z.phase_rad.to_degrees().round() as u16) % 180,
-            freq_khz: 867_500,
-            timestamp_ms: 0,
-            source: crate::reads::ReadSource::Stream,
+        let event = probe_read(1_500_000);
+        let ReadEvent::Read(read) = event else {
+            unreachable!("probe_read makes a tag read")
         };
-        let out = run(&mut p, &[ReadEvent::Read(read)]);
+        let out = run(&mut p, &[event]);
         let dist = out
             .iter()
             .find(|o| matches!(o, Object::Dist(_)))

@@ -62,10 +62,6 @@ impl Notifier {
         Notifier { enabled: false }
     }
 
-    pub fn is_enabled(&self) -> bool {
-        self.enabled
-    }
-
     fn send(&self, state: &[NotifyState]) -> io::Result<()> {
         if self.enabled {
             sd_notify::notify(false, state)
