@@ -49,6 +49,10 @@ pub struct ModelParams {
     /// Physical lower bound on d, metres: the model is evaluated at `max(d, d_floor_m)`, away
     /// from the far-field pole at d = 0.
     pub d_floor_m: f64,
+    /// β for every carrier, 1/m, instead of each read's own 2πf/c. The paper's simulations fix
+    /// β = 18.16 rad/m (866.5 MHz) whatever the channel; `None` (the daemon, always): from
+    /// each read's frequency. Not a configuration key.
+    pub fixed_beta_rad_per_m: Option<f64>,
 }
 
 impl Default for ModelParams {
@@ -64,6 +68,7 @@ impl Default for ModelParams {
             near_field: Vec::new(),
             near_field_below_m: 0.05,
             d_floor_m: 0.005,
+            fixed_beta_rad_per_m: None,
         }
     }
 }
@@ -202,6 +207,9 @@ impl Model {
         finite("phi0_rad", params.phi0_rad)?;
         positive("near_field_below_m", params.near_field_below_m)?;
         positive("d_floor_m", params.d_floor_m)?;
+        if let Some(beta) = params.fixed_beta_rad_per_m {
+            positive("fixed_beta_rad_per_m", beta)?;
+        }
         for (i, &(f, off)) in params.channel_phi0_rad.iter().enumerate() {
             if !off.is_finite() {
                 return Err(ModelError::ChannelNotFinite { freq_khz: f });
@@ -247,6 +255,13 @@ impl Model {
     /// β = 2πf/c, 1/m, for a carrier of `freq_khz`.
     pub fn beta(freq_khz: u32) -> f64 {
         2.0 * PI * (freq_khz as f64 * 1e3) / SPEED_OF_LIGHT_MPS
+    }
+
+    /// The β this model uses for a carrier of `freq_khz`: [`Model::beta`], unless fixed.
+    fn beta_for(&self, freq_khz: u32) -> f64 {
+        self.params
+            .fixed_beta_rad_per_m
+            .unwrap_or_else(|| Self::beta(freq_khz))
     }
 
     /// The constant part of the phase for a channel: -2βD0 + φ0 + the channel's offset, rad.
@@ -308,7 +323,7 @@ impl Model {
     /// As [`Model::predict`], but the phase is not reduced modulo π (continuous in d).
     pub fn predict_unwrapped(&self, d_m: f64, freq_khz: u32) -> (f64, f64) {
         let d = d_m.max(self.params.d_floor_m);
-        let beta = Self::beta(freq_khz);
+        let beta = self.beta_for(freq_khz);
         let (ln_mag2, arg2, _, _) = self.far_field(d, beta);
         let (nr, np, _, _) = self.near(d);
         (
@@ -326,7 +341,7 @@ impl Model {
                 dphase_dd: 0.0,
             };
         }
-        let beta = Self::beta(freq_khz);
+        let beta = self.beta_for(freq_khz);
         let (_, _, dln, darg2) = self.far_field(d_m, beta);
         let (_, _, dnr, dnp) = self.near(d_m);
         Jacobian {
@@ -348,7 +363,7 @@ impl Model {
     /// A channel's evaluator with β and the phase offset precomputed, for the filters' inner
     /// loops (the same numbers as [`Model::predict`]).
     pub fn channel(&self, freq_khz: u32) -> Channel<'_> {
-        let beta = Self::beta(freq_khz);
+        let beta = self.beta_for(freq_khz);
         Channel {
             model: self,
             beta,

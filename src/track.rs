@@ -46,9 +46,11 @@ impl PairSpec {
             near_field: m.near_field.clone(),
             near_field_below_m: m.near_field_below_m,
             d_floor_m: p.filter.d_floor_m,
+            fixed_beta_rad_per_m: None,
         };
         let f = &p.filter;
         let filter = BankParams {
+            bank: bank::BankMode::Robust,
             kind: match f.kind {
                 config::FilterKind::Mhukf => bank::FilterKind::Mhukf,
                 config::FilterKind::Mhekf => bank::FilterKind::Mhekf,

@@ -158,6 +158,7 @@ impl Layout {
             near_field: Vec::new(),
             near_field_below_m: 0.05,
             d_floor_m: opts.d_floor_m,
+            fixed_beta_rad_per_m: None,
         }
     }
 }
@@ -644,6 +645,7 @@ fn finish(
         near_field: Vec::new(),
         near_field_below_m: 0.05,
         d_floor_m: p.opts.d_floor_m,
+        fixed_beta_rad_per_m: None,
     };
     Ok(FitResult {
         rssi0_dbm: Fitted {

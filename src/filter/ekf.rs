@@ -57,6 +57,7 @@ impl Filter for Ekf {
         let nis;
         let nis_rssi;
         let nis_phase;
+        let ln_det_s;
         let dim;
         match obs.phase_rad {
             Some(phase) => {
@@ -88,6 +89,7 @@ impl Filter for Ekf {
                 nis = dr * (ia * dr + ib * dp) + dp * (ib * dr + ic * dp);
                 nis_rssi = dr * dr / srr;
                 nis_phase = dp * dp / spp;
+                ln_det_s = (srr * spp - srp * srp).ln();
                 dim = 2;
             }
             None => {
@@ -110,6 +112,7 @@ impl Filter for Ekf {
                 nis = dr * dr / srr;
                 nis_rssi = nis;
                 nis_phase = 0.0;
+                ln_det_s = srr.ln();
                 dim = 1;
             }
         }
@@ -128,6 +131,7 @@ impl Filter for Ekf {
             dim,
             nis_rssi,
             nis_phase,
+            ln_det_s,
         })
     }
 }

@@ -52,7 +52,7 @@ pub mod linalg;
 pub mod ukf;
 
 pub use bank::{
-    Bank, BankCounters, BankError, BankParams, BankState, Estimate, FilterKind, HypothesisBank,
+    Bank, BankCounters, BankError, BankMode, BankParams, BankState, Estimate, FilterKind, HypothesisBank,
     HypothesisView, PhaseMode, ProbeRead, ReadError,
 };
 pub use ekf::Ekf;
@@ -90,6 +90,9 @@ pub struct Innovation {
     pub nis_rssi: f64,
     /// Δz_φ² / S_φφ (0 phase-less).
     pub nis_phase: f64,
+    /// ln det S: with the NIS, the Gaussian log-likelihood of the read,
+    /// −½(Δzᵀ S⁻¹ Δz + ln det S + dim·ln 2π).
+    pub ln_det_s: f64,
 }
 
 /// Why a filter step failed. The filter is left unchanged when this is returned.

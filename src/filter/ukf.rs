@@ -5,14 +5,13 @@
 //! factor), κ = 3 − n_a = 0 (Julier & Uhlmann's choice for a Gaussian prior, the paper's
 //! ref. [18]), so the centre point has weight κ/(n_a + κ) = 0 and the others 1/(2(n_a + κ)) = 1/6.
 //!
-//! The phase is known only modulo π: the predicted phase is a circular mean modulo π (each
-//! point's phase unwrapped around the centre point's before the weighted mean, so points on
-//! both sides of the wrap average to the wrap, not to the far side) and every phase residual is
-//! wrapped into (−π/2, π/2] (docs/estimator.md).
+//! The phase is known only modulo π: the predicted phase is the weighted circular mean modulo π
+//! (points on both sides of the wrap average to the wrap, not to the far side) and every phase
+//! residual is wrapped into (−π/2, π/2] (docs/estimator.md).
 
 use super::linalg::{inv_sym2, Cov2};
 use super::{Filter, FilterError, Innovation, MeasNoise, Observation};
-use crate::model::{wrap_phase_residual, Channel};
+use crate::model::{mean_mod_pi_from_directions, wrap_phase_residual, Channel};
 
 /// Dimension of the augmented state [d, v, n_Δv].
 pub const N_A: usize = 3;
@@ -105,14 +104,23 @@ impl Filter for Ukf {
             z[1 + N_A + k] = zpm[k].1;
         }
         let mut zr_mean = 0.0;
-        // The phase mean is circular modulo π: each point's phase is unwrapped around the
-        // centre's (residual in (−π/2, π/2]) before averaging.
-        let mut zp_dev = 0.0;
+        let (mut zp_cos, mut zp_sin) = (0.0, 0.0);
         for (i, zi) in z.iter().enumerate() {
             zr_mean += weight(i) * zi.0;
-            zp_dev += weight(i) * wrap_phase_residual(zi.1 - zc.1);
+            let (s, c) = (2.0 * zi.1).sin_cos();
+            zp_cos += weight(i) * c;
+            zp_sin += weight(i) * s;
         }
-        let zp_mean = zc.1 + zp_dev;
+        // The predicted phase is the weighted circular mean modulo π, arg(Σ ω_i e^{2jZ_i})/2
+        // (points on both sides of the wrap average to the wrap). When the points cover the
+        // whole circle that mean does not exist: then each point's phase is unwrapped around
+        // the centre point's and averaged.
+        let zp_mean = mean_mod_pi_from_directions(zp_cos, zp_sin, 1.0).unwrap_or_else(|| {
+            let dev: f64 = (0..N_SIGMA)
+                .map(|i| weight(i) * wrap_phase_residual(z[i].1 - zc.1))
+                .sum();
+            zc.1 + dev
+        });
         let mut zr = [0.0; N_SIGMA];
         let mut ep = [0.0; N_SIGMA];
         for (i, zi) in z.iter().enumerate() {
@@ -125,6 +133,7 @@ impl Filter for Ukf {
         let nis;
         let nis_rssi;
         let nis_phase;
+        let ln_det_s;
         let dim;
         match obs.phase_rad {
             Some(phase) => {
@@ -167,6 +176,7 @@ impl Filter for Ukf {
                 nis = dr * (ia * dr + ib * dp) + dp * (ib * dr + ic * dp);
                 nis_rssi = dr * dr / srr;
                 nis_phase = dp * dp / spp;
+                ln_det_s = (srr * spp - srp * srp).ln();
                 dim = 2;
             }
             None => {
@@ -193,6 +203,7 @@ impl Filter for Ukf {
                 nis = dr * dr / srr;
                 nis_rssi = nis;
                 nis_phase = 0.0;
+                ln_det_s = srr.ln();
                 dim = 1;
             }
         }
@@ -212,6 +223,7 @@ impl Filter for Ukf {
             dim,
             nis_rssi,
             nis_phase,
+            ln_det_s,
         })
     }
 }

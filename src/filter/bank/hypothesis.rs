@@ -40,9 +40,10 @@ impl<F: Filter> Hypothesis<F> {
         self.filter.mean()[0]
     }
 
-    /// Credits one step's innovation: the weight update of eqs. 12/20 and the window.
-    pub(super) fn credit(&mut self, inn: &Innovation) {
-        self.log_w -= 0.5 * inn.nis;
+    /// Credits one step's innovation: the weight update −½(NIS + `ln_det_s`) (eqs. 12/20 with
+    /// `ln_det_s` = 0) and the window.
+    pub(super) fn credit(&mut self, inn: &Innovation, ln_det_s: f64) {
+        self.log_w -= 0.5 * (inn.nis + ln_det_s);
         self.window.push(inn.nis, inn.dim);
         self.last_nis = [inn.nis_rssi, inn.nis_phase];
         self.age = self.age.saturating_add(1);

@@ -57,7 +57,10 @@ pub use io::{
     FREQ_MIN_KHZ,
 };
 pub use lost::NOISE_SCALE_MAX;
-pub use params::{BankError, BankParams, FilterKind, PhaseMode, MAX_WINDOW, PHASE_AUTO_READS};
+pub use params::{
+    BankError, BankMode, BankParams, FilterKind, PhaseMode, MAX_WINDOW, PAPER_DT_S, PAPER_D_FLOOR_M,
+    PHASE_AUTO_READS,
+};
 
 use super::linalg::Cov2;
 use super::{Ekf, Filter, FilterError, MeasNoise, Observation, Ukf};
@@ -183,12 +186,18 @@ impl<F: Filter> HypothesisBank<F> {
     /// raised to `d_floor_m` if lower, so no hypothesis is ever evaluated nearer the pole.
     pub fn new(model: Model, params: BankParams) -> Result<HypothesisBank<F>, BankError> {
         params.validate()?;
-        let model = if model.d_floor_m() < params.d_floor_m {
+        // The robust bank raises the model's floor to its own, so no hypothesis is ever
+        // evaluated nearer the pole; the paper's clamps it at 1 mm.
+        let floor = match params.bank {
+            BankMode::Robust => model.d_floor_m().max(params.d_floor_m),
+            BankMode::Paper => PAPER_D_FLOOR_M,
+        };
+        let model = if model.d_floor_m() != floor {
             Model::new(ModelParams {
-                d_floor_m: params.d_floor_m,
+                d_floor_m: floor,
                 ..model.params().clone()
             })
-            .expect("raising a valid model's floor keeps it valid")
+            .expect("a valid model with a positive floor is valid")
         } else {
             model
         };
@@ -205,8 +214,8 @@ impl<F: Filter> HypothesisBank<F> {
         let mut bank = HypothesisBank {
             model,
             slots: vec![None; params.hypotheses],
-            phase_on: params.phase != PhaseMode::Off,
-            phase_undecided: params.phase == PhaseMode::Auto,
+            phase_on: true,
+            phase_undecided: false,
             first_reads: Vec::with_capacity(PHASE_AUTO_READS),
             noise,
             noise_base: noise,
@@ -254,8 +263,10 @@ impl<F: Filter> HypothesisBank<F> {
         self.t_prev = None;
         self.t_spawn = None;
         self.reads_since_reseed = 0;
-        self.phase_on = p.phase != PhaseMode::Off;
-        self.phase_undecided = p.phase == PhaseMode::Auto;
+        // The paper's bank always uses the phase.
+        let paper = p.bank == BankMode::Paper;
+        self.phase_on = paper || p.phase != PhaseMode::Off;
+        self.phase_undecided = !paper && p.phase == PhaseMode::Auto;
         self.first_reads.clear();
         self.recent.clear();
         self.selected = 0;
@@ -373,8 +384,11 @@ impl<F: Filter> HypothesisBank<F> {
     }
 
     fn step_inner(&mut self, read: &ProbeRead) -> Result<Estimate, ReadError> {
+        let paper = self.params.bank == BankMode::Paper;
         let dt = match self.t_prev {
             Some(t0) => (read.t_s - t0).max(0.0),
+            // The paper predicts before every update, the first one included.
+            None if paper => PAPER_DT_S,
             None => 0.0,
         };
         let q_vv = self.params.sigma_dv_mps.powi(2) * dt;
@@ -394,6 +408,14 @@ impl<F: Filter> HypothesisBank<F> {
             self.counters = counters;
             self.t_prev = Some(read.t_s);
             return Err(ReadError::NoHypothesis);
+        }
+        if paper {
+            // Weights relative to the leader (bounded), the largest selected: nothing else.
+            for h in self.slots.iter_mut().flatten() {
+                h.log_w -= wmax;
+            }
+            self.selected = self.best_slot();
+            return Ok(self.estimate(read.t_s));
         }
         let leader = self.rebase_and_prune(wmax);
         self.selected = self.select(leader);
@@ -438,7 +460,11 @@ impl<F: Filter> HypothesisBank<F> {
         freq_khz: u32,
     ) -> (f64, bool) {
         let ch = self.model.channel(freq_khz);
-        let (floor, ceiling) = (self.params.d_floor_m, self.params.d_ceiling_m);
+        let paper = self.params.bank == BankMode::Paper;
+        let (floor, ceiling) = match self.params.bank {
+            BankMode::Robust => (self.params.d_floor_m, self.params.d_ceiling_m),
+            BankMode::Paper => (f64::NEG_INFINITY, f64::INFINITY),
+        };
         // A P_dd beyond the physical range squared knows nothing any more.
         let span2 = (ceiling - floor).powi(2);
         let (mut wmax, mut dropped) = (f64::NEG_INFINITY, false);
@@ -452,7 +478,11 @@ impl<F: Filter> HypothesisBank<F> {
                         self.counters.out_of_range += 1;
                         dropped = true;
                     } else {
-                        h.credit(&inn);
+                        // The paper's weights are −½·NIS (eqs. 12/20); the robust bank's the
+                        // whole Gaussian log-likelihood, so that a vague hypothesis (large S,
+                        // small NIS) cannot overtake a tight one that explains the read.
+                        let ln_det = if paper { 0.0 } else { inn.ln_det_s };
+                        h.credit(&inn, ln_det);
                         wmax = wmax.max(h.log_w);
                     }
                 }
@@ -497,9 +527,11 @@ impl<F: Filter> HypothesisBank<F> {
         let [d, v] = sel.filter.mean();
         let p = sel.filter.cov();
         let conf = ((sel.log_w - wmax).exp() / total).clamp(0.0, 1.0);
+        // The paper's bank has no innovation test: its state is the weights' alone.
+        let explains = self.params.bank == BankMode::Paper || self.window_ok(self.selected) == Some(true);
         let state = if self.lost {
             BankState::Lost
-        } else if self.window_ok(self.selected) == Some(true)
+        } else if explains
             && (conf >= CONF_TRACKING || self.agreement(d, p.dd, wmax) >= CONF_TRACKING * total)
         {
             BankState::Tracking

@@ -26,6 +26,43 @@ impl FilterKind {
     }
 }
 
+/// Which multi-hypothesis algorithm runs over the filters (`[pair.filter] bank`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BankMode {
+    /// `"robust"` (default): the paper's bank with what real reads need added
+    /// (docs/estimator.md): physical hypotheses, the full Gaussian likelihood in the weights,
+    /// inferred noise, lost detection and recovery, "motion changed" hypotheses, merging.
+    Robust,
+    /// `"paper"`: the paper's algorithm exactly (Sec. III): n_f instances over
+    /// [d_min, d_max], a predict before every update (the first over the paper's ΔT = 1 s),
+    /// the weight update of eqs. 12/20, the largest weight selected; nothing added, dropped,
+    /// merged, re-seeded or adapted, the phase always used, the model clamped at
+    /// [`PAPER_D_FLOOR_M`].
+    Paper,
+}
+
+impl BankMode {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            BankMode::Robust => "robust",
+            BankMode::Paper => "paper",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<BankMode> {
+        match s {
+            "robust" => Some(BankMode::Robust),
+            "paper" => Some(BankMode::Paper),
+            _ => None,
+        }
+    }
+}
+
+/// Where the paper's bank clamps the model (its far-field formula has a pole at d = 0), metres.
+pub const PAPER_D_FLOOR_M: f64 = 0.001;
+/// The paper's step ΔT, seconds: what the paper's bank predicts over before its first read.
+pub const PAPER_DT_S: f64 = 1.0;
+
 /// Whether the phase is used (`[pair.filter] phase`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PhaseMode {
@@ -69,6 +106,8 @@ pub const MAX_WINDOW: usize = 32;
 /// daemon's own, chosen for real motion rather than copied from one of the paper's runs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BankParams {
+    /// `bank`: the robust bank (default) or the paper's own.
+    pub bank: BankMode,
     /// `kind`: MHUKF or MHEKF. Default MHUKF (the paper's better one).
     pub kind: FilterKind,
     /// `hypotheses`: n_f. Default 50 (paper Sec. IV-E, V).
@@ -121,6 +160,7 @@ pub struct BankParams {
 impl Default for BankParams {
     fn default() -> BankParams {
         BankParams {
+            bank: BankMode::Robust,
             kind: FilterKind::Mhukf,
             hypotheses: 50,
             d_min_m: 0.01,
@@ -178,10 +218,16 @@ impl BankParams {
         check_positive("d_min_m", self.d_min_m)?;
         check_positive("d_max_m", self.d_max_m)?;
         check_positive("d_ceiling_m", self.d_ceiling_m)?;
-        if !(self.d_floor_m < self.d_min_m
-            && self.d_min_m < self.d_max_m
-            && self.d_max_m <= self.d_ceiling_m)
-        {
+        // The paper's bank has no physical range: only where the hypotheses start matters.
+        let range_ok = match self.bank {
+            BankMode::Robust => {
+                self.d_floor_m < self.d_min_m
+                    && self.d_min_m < self.d_max_m
+                    && self.d_max_m <= self.d_ceiling_m
+            }
+            BankMode::Paper => self.d_min_m < self.d_max_m,
+        };
+        if !range_ok {
             return Err(BankError::Range {
                 d_floor_m: self.d_floor_m,
                 d_min_m: self.d_min_m,
