@@ -36,6 +36,7 @@ impl PairSpec {
     /// The pair as the configuration describes it (`[[pair]]`, `[pair.model]`, `[pair.filter]`).
     pub fn from_config(p: &PairConfig) -> PairSpec {
         let m = &p.model;
+        let filter = p.filter.bank_params();
         let model = ModelParams {
             d0_m: m.d0_m,
             rssi0_dbm: m.rssi0_dbm,
@@ -45,34 +46,8 @@ impl PairSpec {
             channel_phi0_rad: m.channel_phi0_rad.clone(),
             near_field: m.near_field.clone(),
             near_field_below_m: m.near_field_below_m,
-            d_floor_m: p.filter.d_floor_m,
+            d_floor_m: filter.d_floor_m,
             fixed_beta_rad_per_m: None,
-        };
-        let f = &p.filter;
-        let filter = BankParams {
-            bank: bank::BankMode::Robust,
-            kind: match f.kind {
-                config::FilterKind::Mhukf => bank::FilterKind::Mhukf,
-                config::FilterKind::Mhekf => bank::FilterKind::Mhekf,
-            },
-            hypotheses: f.hypotheses as usize,
-            d_min_m: f.d_min_m,
-            d_max_m: f.d_max_m,
-            d_floor_m: f.d_floor_m,
-            d_ceiling_m: f.d_ceiling_m,
-            sigma_rssi_db: f.sigma_rssi_db,
-            sigma_phase_deg: f.sigma_phase_deg,
-            sigma_v0_mps: f.sigma_v0_mps,
-            sigma_dv_mps: f.sigma_dv_mps,
-            phase: match f.phase {
-                config::PhaseSetting::Auto => PhaseMode::Auto,
-                config::PhaseSetting::On => PhaseMode::On,
-                config::PhaseSetting::Off => PhaseMode::Off,
-            },
-            prune: f.prune,
-            prune_nats: f.prune_nats,
-            lost_window: f.lost_window as usize,
-            lost_p: f.lost_p,
         };
         PairSpec {
             name: p.name.clone(),

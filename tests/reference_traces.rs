@@ -37,7 +37,11 @@ fn csv(path: &Path) -> Vec<Vec<f64>> {
         .filter(|l| !l.trim().is_empty())
         .map(|l| {
             l.split(',')
-                .map(|x| x.trim().parse::<f64>().unwrap_or_else(|e| panic!("{x}: {e}")))
+                .map(|x| {
+                    x.trim()
+                        .parse::<f64>()
+                        .unwrap_or_else(|e| panic!("{x}: {e}"))
+                })
                 .collect()
         })
         .collect()
@@ -120,7 +124,11 @@ fn compare(dir: &Path, scenario: &str, kind: &str) -> Comparison {
     let meas = csv(&dir.join(format!("{scenario}.measurements.csv")));
     let hyps = csv(&dir.join(format!("{scenario}.{kind}.hypotheses.csv")));
     let ests = csv(&dir.join(format!("{scenario}.{kind}.estimates.csv")));
-    assert_eq!(hyps.len(), meas.len() * n_f, "{scenario} {kind}: hypothesis rows");
+    assert_eq!(
+        hyps.len(),
+        meas.len() * n_f,
+        "{scenario} {kind}: hypothesis rows"
+    );
     assert_eq!(ests.len(), meas.len());
 
     let mut bank = Bank::new(model, params).unwrap();
@@ -139,10 +147,7 @@ fn compare(dir: &Path, scenario: &str, kind: &str) -> Comparison {
         };
         let est = bank.step(&read).expect("the reference's reads are valid");
         let rows = &hyps[k * n_f..(k + 1) * n_f];
-        let leader = rows
-            .iter()
-            .map(|r| r[7])
-            .fold(f64::NEG_INFINITY, f64::max);
+        let leader = rows.iter().map(|r| r[7]).fold(f64::NEG_INFINITY, f64::max);
         for (i, r) in rows.iter().enumerate() {
             assert_eq!((r[0] as usize, r[1] as usize), (k, i));
             let h = bank
@@ -200,7 +205,16 @@ fn the_paper_bank_reproduces_the_reference_traces() {
     };
     println!(
         "\n{:<13} {:<4} {:>5} {:>6} {:>11} {:>6} {:>11} {:>4} {:>10} {:>8}",
-        "scenario", "kind", "steps", "near", "near rel", "far", "far rel", "sel≠", "d̂ diff m", "MAE mm"
+        "scenario",
+        "kind",
+        "steps",
+        "near",
+        "near rel",
+        "far",
+        "far rel",
+        "sel≠",
+        "d̂ diff m",
+        "MAE mm"
     );
     for scenario in SCENARIOS {
         for kind in ["ekf", "ukf"] {
@@ -231,10 +245,9 @@ fn the_robust_bank_does_not_reproduce_them() {
     let Some(dir) = reference_dir() else {
         return;
     };
-    let settings: Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.join("s1_noisy.settings.json")).unwrap(),
-    )
-    .unwrap();
+    let settings: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("s1_noisy.settings.json")).unwrap())
+            .unwrap();
     let (model, params) = setup(&settings, "ukf");
     let mut bank = Bank::new(
         model,
@@ -262,5 +275,8 @@ fn the_robust_bank_does_not_reproduce_them() {
             }
         }
     }
-    assert!(worst > 1e-6, "the robust bank matched the paper's traces: {worst:e}");
+    assert!(
+        worst > 1e-6,
+        "the robust bank matched the paper's traces: {worst:e}"
+    );
 }

@@ -40,6 +40,8 @@ pub const SIGMA_V0_MPS: RangeInclusive<f64> = 1e-6..=10.0;
 pub const SIGMA_DV_MPS: RangeInclusive<f64> = 1e-7..=10.0;
 /// `prune_nats`: behind by less than a nat is no evidence; by thousands, nothing is ever pruned.
 pub const PRUNE_NATS: RangeInclusive<f64> = 1.0..=10_000.0;
+/// `lost_window_s`: from a millisecond to a minute.
+pub const LOST_WINDOW_S: RangeInclusive<f64> = 0.001..=60.0;
 
 /// `[output] client_queue`: objects queued per socket client. Each client may hold this many,
 /// so the bound keeps `max_clients` queues within memory.

@@ -22,6 +22,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
+use crate::filter::bank::{BankMode, BankParams};
 use crate::mercury::Epc;
 
 pub use error::{ConfigError, Problem};
@@ -378,19 +379,19 @@ pub enum FilterKind {
     Mhekf,
 }
 
-/// `[pair.filter]`: the multi-hypothesis bank.
+/// `[pair.filter]`: the multi-hypothesis bank. The keys that only the robust bank has are
+/// optional (unset: the bank's default), so that `bank = "paper"` can refuse them when set.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FilterConfig {
+    /// The robust bank (default) or the paper's own algorithm.
+    pub bank: BankMode,
     pub kind: FilterKind,
     /// n_f: hypotheses in the bank.
     pub hypotheses: u32,
     /// Hypotheses start (and are re-seeded) evenly over [d_min_m, d_max_m], metres.
     pub d_min_m: f64,
     pub d_max_m: f64,
-    /// Physical range, metres: no hypothesis is trusted outside [d_floor_m, d_ceiling_m].
-    pub d_floor_m: f64,
-    pub d_ceiling_m: f64,
     /// Measurement noise assumed by the filter: RSSI, dB.
     pub sigma_rssi_db: f64,
     /// Measurement noise assumed by the filter: phase, degrees.
@@ -399,16 +400,29 @@ pub struct FilterConfig {
     pub sigma_v0_mps: f64,
     /// Velocity random walk, m/s per √s: over Δt the change has sd sigma_dv_mps·√(Δt/1 s).
     pub sigma_dv_mps: f64,
+    /// Physical range, metres: no hypothesis is trusted outside [d_floor_m, d_ceiling_m].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub d_floor_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub d_ceiling_m: Option<f64>,
     /// Use the phase ("on"), not ("off"), or decide from the first reads ("auto").
-    pub phase: PhaseSetting,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub phase: Option<PhaseSetting>,
     /// Drop hypotheses more than `prune_nats` behind the leader (saves time).
-    pub prune: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub prune: Option<bool>,
     /// How far behind, in log-weight (nats), a hypothesis is hopeless when pruning.
-    pub prune_nats: f64,
-    /// Reads in the windowed normalised-innovation test that detects a lost track.
-    pub lost_window: u32,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub prune_nats: Option<f64>,
+    /// The span of read time of the lost test's innovation window, seconds.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lost_window_s: Option<f64>,
+    /// The fewest reads in that window.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lost_window: Option<u32>,
     /// False-alarm probability per read of that test when the selection is right.
-    pub lost_p: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lost_p: Option<f64>,
 }
 
 /// `phase` of `[pair.filter]`.
@@ -423,11 +437,12 @@ pub enum PhaseSetting {
 }
 
 impl Default for FilterConfig {
-    /// The estimator's own defaults ([`crate::filter::bank::BankParams`]), chosen for real
-    /// motion; `config/m6e-track.toml` documents why each is what it is.
+    /// The estimator's own defaults ([`BankParams`]), chosen for real motion;
+    /// `config/m6e-track.toml` documents why each is what it is.
     fn default() -> Self {
-        let b = crate::filter::bank::BankParams::default();
+        let b = BankParams::default();
         FilterConfig {
+            bank: b.bank,
             kind: match b.kind {
                 crate::filter::bank::FilterKind::Mhukf => FilterKind::Mhukf,
                 crate::filter::bank::FilterKind::Mhekf => FilterKind::Mhekf,
@@ -435,21 +450,91 @@ impl Default for FilterConfig {
             hypotheses: b.hypotheses as u32,
             d_min_m: b.d_min_m,
             d_max_m: b.d_max_m,
-            d_floor_m: b.d_floor_m,
-            d_ceiling_m: b.d_ceiling_m,
             sigma_rssi_db: b.sigma_rssi_db,
             sigma_phase_deg: b.sigma_phase_deg,
             sigma_v0_mps: b.sigma_v0_mps,
             sigma_dv_mps: b.sigma_dv_mps,
-            phase: match b.phase {
-                crate::filter::bank::PhaseMode::Auto => PhaseSetting::Auto,
-                crate::filter::bank::PhaseMode::On => PhaseSetting::On,
-                crate::filter::bank::PhaseMode::Off => PhaseSetting::Off,
+            d_floor_m: None,
+            d_ceiling_m: None,
+            phase: None,
+            prune: None,
+            prune_nats: None,
+            lost_window_s: None,
+            lost_window: None,
+            lost_p: None,
+        }
+    }
+}
+
+/// The `[pair.filter]` keys that only the robust bank has, and why the paper's has none.
+pub const ROBUST_ONLY_KEYS: &[(&str, &str)] = &[
+    (
+        "d_floor_m",
+        "the paper's bank keeps every hypothesis wherever it goes (its model is clamped at 1 mm)",
+    ),
+    (
+        "d_ceiling_m",
+        "the paper's bank keeps every hypothesis wherever it goes",
+    ),
+    ("phase", "the paper's bank always uses the phase"),
+    ("prune", "the paper's bank drops no hypothesis"),
+    ("prune_nats", "the paper's bank drops no hypothesis"),
+    ("lost_window_s", "the paper's bank has no lost test"),
+    ("lost_window", "the paper's bank has no lost test"),
+    ("lost_p", "the paper's bank has no lost test"),
+];
+
+impl FilterConfig {
+    /// The robust-only keys this table sets ([`ROBUST_ONLY_KEYS`] order). `phase = "on"` is
+    /// what the paper's bank does anyway and is not counted.
+    pub fn robust_only_keys_set(&self) -> Vec<(&'static str, &'static str)> {
+        let set = [
+            self.d_floor_m.is_some(),
+            self.d_ceiling_m.is_some(),
+            self.phase.is_some_and(|p| p != PhaseSetting::On),
+            self.prune.is_some(),
+            self.prune_nats.is_some(),
+            self.lost_window_s.is_some(),
+            self.lost_window.is_some(),
+            self.lost_p.is_some(),
+        ];
+        ROBUST_ONLY_KEYS
+            .iter()
+            .zip(set)
+            .filter_map(|(&k, set)| set.then_some(k))
+            .collect()
+    }
+
+    /// The bank's parameters: the keys set, the bank's defaults for the others.
+    pub fn bank_params(&self) -> BankParams {
+        use crate::filter::bank::{FilterKind as Kind, PhaseMode};
+        let d = BankParams::default();
+        BankParams {
+            bank: self.bank,
+            kind: match self.kind {
+                FilterKind::Mhukf => Kind::Mhukf,
+                FilterKind::Mhekf => Kind::Mhekf,
             },
-            prune: b.prune,
-            prune_nats: b.prune_nats,
-            lost_window: b.lost_window as u32,
-            lost_p: b.lost_p,
+            hypotheses: self.hypotheses as usize,
+            d_min_m: self.d_min_m,
+            d_max_m: self.d_max_m,
+            d_floor_m: self.d_floor_m.unwrap_or(d.d_floor_m),
+            d_ceiling_m: self.d_ceiling_m.unwrap_or(d.d_ceiling_m),
+            sigma_rssi_db: self.sigma_rssi_db,
+            sigma_phase_deg: self.sigma_phase_deg,
+            sigma_v0_mps: self.sigma_v0_mps,
+            sigma_dv_mps: self.sigma_dv_mps,
+            phase: match self.phase {
+                None => d.phase,
+                Some(PhaseSetting::Auto) => PhaseMode::Auto,
+                Some(PhaseSetting::On) => PhaseMode::On,
+                Some(PhaseSetting::Off) => PhaseMode::Off,
+            },
+            prune: self.prune.unwrap_or(d.prune),
+            prune_nats: self.prune_nats.unwrap_or(d.prune_nats),
+            lost_window_s: self.lost_window_s.unwrap_or(d.lost_window_s),
+            lost_window: self.lost_window.map_or(d.lost_window, |w| w as usize),
+            lost_p: self.lost_p.unwrap_or(d.lost_p),
         }
     }
 }

@@ -33,7 +33,10 @@ fn shipped_file_parses_validates_and_is_documented() {
     assert_eq!(pair.probe_epc.to_hex(), "E28011700000020A0B0C0D01");
     // The shipped values are the defaults, apart from the example region, frequency and pair.
     assert_eq!(pair.model, ModelConfig::default());
-    assert_eq!(pair.filter, FilterConfig::default());
+    assert_eq!(
+        pair.filter.bank_params(),
+        FilterConfig::default().bank_params()
+    );
     assert_eq!(config.output, OutputConfig::default());
     assert_eq!(config.serial, SerialConfig::default());
     // Every key of every section appears in the shipped file, each after a comment line.
@@ -66,6 +69,8 @@ fn shipped_file_parses_validates_and_is_documented() {
     for key in ["channel_phi0_rad", "near_field"] {
         all.push(key.into());
     }
+    // The robust bank's own keys are not serialised when unset.
+    all.extend(ROBUST_ONLY_KEYS.iter().map(|(k, _)| k.to_string()));
     let lines: Vec<&str> = SHIPPED.lines().collect();
     for key in all {
         let i = lines

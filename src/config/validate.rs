@@ -378,73 +378,90 @@ fn filter(c: &mut Check, i: usize, f: &FilterConfig) {
             ),
         );
     }
+    let paper = f.bank == BankMode::Paper;
+    if paper {
+        for (key, why) in f.robust_only_keys_set() {
+            c.push(
+                &at(key),
+                format!(
+                    "does not apply to bank = \"paper\": {why}; delete the line, or use \
+                     bank = \"robust\""
+                ),
+            );
+        }
+    }
+    // The effective values (the bank's defaults for keys not set).
+    let b = f.bank_params();
     let problems = c.problems.len();
-    for (x, k) in [f.d_floor_m, f.d_min_m, f.d_max_m, f.d_ceiling_m]
+    for (x, k) in [b.d_floor_m, b.d_min_m, b.d_max_m, b.d_ceiling_m]
         .into_iter()
         .zip(["d_floor_m", "d_min_m", "d_max_m", "d_ceiling_m"])
     {
         c.within(&at(k), x, &DISTANCE_M, "m");
     }
     if c.problems.len() == problems {
-        if f.d_ceiling_m <= f.d_floor_m {
-            c.push(
-                &at("d_ceiling_m"),
-                format!(
-                    "expected d_ceiling_m > d_floor_m ({}), got {}",
-                    f.d_floor_m, f.d_ceiling_m
-                ),
-            );
-        }
-        if f.d_min_m >= f.d_max_m {
+        if b.d_min_m >= b.d_max_m {
             c.push(
                 &at("d_max_m"),
                 format!(
                     "expected d_max_m > d_min_m ({}), got {}",
-                    f.d_min_m, f.d_max_m
+                    b.d_min_m, b.d_max_m
+                ),
+            );
+        }
+    }
+    if c.problems.len() == problems && !paper {
+        if b.d_ceiling_m <= b.d_floor_m {
+            c.push(
+                &at("d_ceiling_m"),
+                format!(
+                    "expected d_ceiling_m > d_floor_m ({}), got {}",
+                    b.d_floor_m, b.d_ceiling_m
                 ),
             );
         }
         // Strictly: the bank trusts no hypothesis at the floor itself.
-        if f.d_min_m <= f.d_floor_m {
+        if b.d_min_m <= b.d_floor_m {
             c.push(
                 &at("d_min_m"),
                 format!(
                     "expected d_min_m > d_floor_m ({}), got {}",
-                    f.d_floor_m, f.d_min_m
+                    b.d_floor_m, b.d_min_m
                 ),
             );
         }
-        if f.d_max_m > f.d_ceiling_m {
+        if b.d_max_m > b.d_ceiling_m {
             c.push(
                 &at("d_max_m"),
                 format!(
                     "expected d_max_m <= d_ceiling_m ({}), got {}",
-                    f.d_ceiling_m, f.d_max_m
+                    b.d_ceiling_m, b.d_max_m
                 ),
             );
         }
     }
-    c.within(&at("sigma_rssi_db"), f.sigma_rssi_db, &SIGMA_RSSI_DB, "dB");
+    c.within(&at("sigma_rssi_db"), b.sigma_rssi_db, &SIGMA_RSSI_DB, "dB");
     c.within(
         &at("sigma_phase_deg"),
-        f.sigma_phase_deg,
+        b.sigma_phase_deg,
         &SIGMA_PHASE_DEG,
         "degrees",
     );
-    c.within(&at("sigma_v0_mps"), f.sigma_v0_mps, &SIGMA_V0_MPS, "m/s");
-    c.within(&at("sigma_dv_mps"), f.sigma_dv_mps, &SIGMA_DV_MPS, "m/s");
-    c.within(&at("prune_nats"), f.prune_nats, &PRUNE_NATS, "nats");
-    let max_window = crate::filter::bank::MAX_WINDOW as u32;
-    if f.lost_window < 2 || f.lost_window > max_window {
+    c.within(&at("sigma_v0_mps"), b.sigma_v0_mps, &SIGMA_V0_MPS, "m/s");
+    c.within(&at("sigma_dv_mps"), b.sigma_dv_mps, &SIGMA_DV_MPS, "m/s");
+    c.within(&at("prune_nats"), b.prune_nats, &PRUNE_NATS, "nats");
+    c.within(&at("lost_window_s"), b.lost_window_s, &LOST_WINDOW_S, "s");
+    let max_window = crate::filter::bank::MAX_WINDOW;
+    if b.lost_window < 2 || b.lost_window > max_window {
         c.push(
             &at("lost_window"),
-            format!("expected 2..={max_window} reads, got {}", f.lost_window),
+            format!("expected 2..={max_window} reads, got {}", b.lost_window),
         );
     }
-    if !(f.lost_p > 0.0 && f.lost_p < 0.5) {
+    if !(b.lost_p > 0.0 && b.lost_p < 0.5) {
         c.push(
             &at("lost_p"),
-            format!("expected a probability in (0, 0.5), got {}", f.lost_p),
+            format!("expected a probability in (0, 0.5), got {}", b.lost_p),
         );
     }
 }

@@ -58,6 +58,7 @@ impl Filter for Ekf {
         let nis_rssi;
         let nis_phase;
         let ln_det_s;
+        let s_diag;
         let dim;
         match obs.phase_rad {
             Some(phase) => {
@@ -90,6 +91,7 @@ impl Filter for Ekf {
                 nis_rssi = dr * dr / srr;
                 nis_phase = dp * dp / spp;
                 ln_det_s = (srr * spp - srp * srp).ln();
+                s_diag = (srr, spp);
                 dim = 2;
             }
             None => {
@@ -113,6 +115,7 @@ impl Filter for Ekf {
                 nis_rssi = nis;
                 nis_phase = 0.0;
                 ln_det_s = srr.ln();
+                s_diag = (srr, 0.0);
                 dim = 1;
             }
         }
@@ -131,6 +134,8 @@ impl Filter for Ekf {
             dim,
             nis_rssi,
             nis_phase,
+            s_rssi: s_diag.0,
+            s_phase: s_diag.1,
             ln_det_s,
         })
     }

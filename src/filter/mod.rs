@@ -52,8 +52,8 @@ pub mod linalg;
 pub mod ukf;
 
 pub use bank::{
-    Bank, BankCounters, BankError, BankMode, BankParams, BankState, Estimate, FilterKind, HypothesisBank,
-    HypothesisView, PhaseMode, ProbeRead, ReadError,
+    Bank, BankCounters, BankError, BankMode, BankParams, BankState, Estimate, FilterKind,
+    HypothesisBank, HypothesisView, PhaseMode, ProbeRead, ReadError,
 };
 pub use ekf::Ekf;
 pub use linalg::Cov2;
@@ -90,6 +90,10 @@ pub struct Innovation {
     pub nis_rssi: f64,
     /// Δz_φ² / S_φφ (0 phase-less).
     pub nis_phase: f64,
+    /// S's diagonal: the predicted variances of the RSSI (dB²) and of the phase (rad², 0
+    /// phase-less), R included.
+    pub s_rssi: f64,
+    pub s_phase: f64,
     /// ln det S: with the NIS, the Gaussian log-likelihood of the read,
     /// −½(Δzᵀ S⁻¹ Δz + ln det S + dim·ln 2π).
     pub ln_det_s: f64,

@@ -134,6 +134,7 @@ impl Filter for Ukf {
         let nis_rssi;
         let nis_phase;
         let ln_det_s;
+        let s_diag;
         let dim;
         match obs.phase_rad {
             Some(phase) => {
@@ -177,6 +178,7 @@ impl Filter for Ukf {
                 nis_rssi = dr * dr / srr;
                 nis_phase = dp * dp / spp;
                 ln_det_s = (srr * spp - srp * srp).ln();
+                s_diag = (srr, spp);
                 dim = 2;
             }
             None => {
@@ -204,6 +206,7 @@ impl Filter for Ukf {
                 nis_rssi = nis;
                 nis_phase = 0.0;
                 ln_det_s = srr.ln();
+                s_diag = (srr, 0.0);
                 dim = 1;
             }
         }
@@ -223,6 +226,8 @@ impl Filter for Ukf {
             dim,
             nis_rssi,
             nis_phase,
+            s_rssi: s_diag.0,
+            s_phase: s_diag.1,
             ln_det_s,
         })
     }

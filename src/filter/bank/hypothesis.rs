@@ -1,36 +1,56 @@
 //! One hypothesis of the bank: a filter instance with its weight and the bookkeeping the bank's
-//! tests look at (age, probation, its last normalised innovations).
+//! tests look at (age, probation, its last innovation, its innovation window).
 
-use super::MAX_WINDOW;
 use crate::filter::{Filter, Innovation};
+
+/// The motion a hypothesis assumes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Motion {
+    /// Constant velocity with the velocity random walk σ_dv.
+    Moving,
+    /// Held still: v = 0 with a random walk a tenth of σ_dv ([`HELD_DV_FRACTION`]), so a hold
+    /// is estimated as a hold (the mean of its reads), not as a slow drift.
+    Held,
+}
+
+/// A held hypothesis' velocity random walk, as a fraction of σ_dv.
+pub(super) const HELD_DV_FRACTION: f64 = 0.1;
 
 /// A filter instance and what the bank knows of it.
 #[derive(Debug, Clone)]
 pub(super) struct Hypothesis<F> {
     pub(super) filter: F,
-    /// Log-space weight w̄ (eqs. 12/20), relative to the leader (≤ 0).
+    pub(super) motion: Motion,
+    /// Log-space weight (eqs. 12/20), relative to the leader (≤ 0).
     pub(super) log_w: f64,
     /// Reads since the hypothesis was (re)seeded.
     pub(super) age: u32,
+    /// Read time at which it was (re)seeded, seconds (−∞ for the initial ones).
+    pub(super) born_s: f64,
     /// Re-seeded or spawned (on probation for its first reads), not an initial one.
     pub(super) fresh: bool,
-    /// Re-seeded from the grid (a distance unrelated to the track), not spawned or initial.
-    pub(super) reseeded: bool,
-    /// The last read's normalised squared innovation components: RSSI and phase.
-    pub(super) last_nis: [f64; 2],
-    /// Its normalised innovations over the last reads, for the window test.
+    /// The last read's innovation.
+    pub(super) last: Option<Innovation>,
+    /// Its normalised innovations over the recent reads, for the lost test.
     pub(super) window: NisWindow,
 }
 
 impl<F: Filter> Hypothesis<F> {
-    pub(super) fn new(filter: F, log_w: f64, fresh: bool, reseeded: bool) -> Hypothesis<F> {
+    pub(super) fn new(
+        filter: F,
+        motion: Motion,
+        log_w: f64,
+        fresh: bool,
+        born_s: f64,
+    ) -> Hypothesis<F> {
         Hypothesis {
             filter,
+            motion,
             log_w,
             age: 0,
+            born_s,
             fresh,
-            reseeded,
-            last_nis: [0.0; 2],
+            last: None,
             window: NisWindow::default(),
         }
     }
@@ -41,56 +61,40 @@ impl<F: Filter> Hypothesis<F> {
     }
 
     /// Credits one step's innovation: the weight update −½(NIS + `ln_det_s`) (eqs. 12/20 with
-    /// `ln_det_s` = 0) and the window.
-    pub(super) fn credit(&mut self, inn: &Innovation, ln_det_s: f64) {
+    /// `ln_det_s` = 0), and the window with forgetting factor `lambda`.
+    pub(super) fn credit(&mut self, inn: &Innovation, ln_det_s: f64, lambda: f64) {
         self.log_w -= 0.5 * (inn.nis + ln_det_s);
-        self.window.push(inn.nis, inn.dim);
-        self.last_nis = [inn.nis_rssi, inn.nis_phase];
+        self.window.push(inn.nis, inn.dim, lambda);
+        self.last = Some(*inn);
         self.age = self.age.saturating_add(1);
     }
-
-    /// The sum of the last `n` normalised innovations (`n` ≤ its age and ≤ [`MAX_WINDOW`]),
-    /// newest first, and of their measurement dimensions.
-    pub(super) fn window_sum(&self, n: usize) -> (f64, usize) {
-        debug_assert!(n <= self.age as usize);
-        self.window.sum_last(n)
-    }
 }
 
-/// The last [`MAX_WINDOW`] normalised innovations and their dimensions, a ring.
-#[derive(Debug, Clone)]
+/// An exponentially forgetting window of normalised innovations: Q = Σ λ^k NIS_k, with the
+/// weighted measurement dimensions M = Σ λ^k dim_k and V = Σ λ^2k dim_k. If the hypothesis
+/// explains the reads, each NIS is χ²(dim) and Q has mean M and variance 2V, which
+/// Satterthwaite's approximation turns into a scaled χ²: Q ≈ (V/M)·χ²(M²/V).
+#[derive(Debug, Clone, Copy, Default)]
 pub(super) struct NisWindow {
-    nis: [f64; MAX_WINDOW],
-    dim: [u8; MAX_WINDOW],
-    /// Where the next one goes.
-    next: usize,
-}
-
-impl Default for NisWindow {
-    fn default() -> Self {
-        NisWindow {
-            nis: [0.0; MAX_WINDOW],
-            dim: [0; MAX_WINDOW],
-            next: 0,
-        }
-    }
+    q: f64,
+    m: f64,
+    v: f64,
 }
 
 impl NisWindow {
-    fn push(&mut self, nis: f64, dim: u8) {
-        self.nis[self.next] = nis;
-        self.dim[self.next] = dim;
-        self.next = (self.next + 1) % MAX_WINDOW;
+    fn push(&mut self, nis: f64, dim: u8, lambda: f64) {
+        let dim = f64::from(dim);
+        self.q = lambda * self.q + nis;
+        self.m = lambda * self.m + dim;
+        self.v = lambda * lambda * self.v + dim;
     }
 
-    fn sum_last(&self, n: usize) -> (f64, usize) {
-        let n = n.min(MAX_WINDOW);
-        let (mut sum, mut k) = (0.0, 0usize);
-        for j in 1..=n {
-            let i = (self.next + MAX_WINDOW - j) % MAX_WINDOW;
-            sum += self.nis[i];
-            k += self.dim[i] as usize;
+    /// Whether Q stays within its upper `p` quantile (see the type's doc).
+    pub(super) fn passes(&self, p: f64) -> bool {
+        if self.m <= 0.0 {
+            return true;
         }
-        (sum, k)
+        let scale = self.v / self.m;
+        self.q <= scale * super::lost::chi2_quantile(self.m / scale, p)
     }
 }

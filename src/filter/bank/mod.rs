@@ -46,6 +46,7 @@
 mod hypothesis;
 mod io;
 mod lost;
+mod noise;
 mod params;
 mod reseed;
 mod select;
@@ -56,25 +57,26 @@ pub use io::{
     BankCounters, BankState, Estimate, HypothesisView, ProbeRead, ReadError, FREQ_MAX_KHZ,
     FREQ_MIN_KHZ,
 };
-pub use lost::NOISE_SCALE_MAX;
+pub use noise::{NOISE_SCALE_MAX, NOISE_SCALE_MIN};
 pub use params::{
-    BankError, BankMode, BankParams, FilterKind, PhaseMode, MAX_WINDOW, PAPER_DT_S, PAPER_D_FLOOR_M,
-    PHASE_AUTO_READS,
+    BankError, BankMode, BankParams, FilterKind, PhaseMode, MAX_WINDOW, PAPER_DT_S,
+    PAPER_D_FLOOR_M, PHASE_AUTO_READS,
 };
 
 use super::linalg::Cov2;
 use super::{Ekf, Filter, FilterError, MeasNoise, Observation, Ukf};
 use crate::model::{wrap_mod_pi, Model, ModelParams};
-use hypothesis::Hypothesis;
-use lost::{chi2_quantile, NOISE_SCALE_PRIOR_READS};
-use reseed::{GRID, RESEED_CANDIDATES, SPAWN_EVERY_S};
+use hypothesis::{Hypothesis, Motion, HELD_DV_FRACTION};
+use noise::NoiseScale;
+use reseed::{GRID, MAX_RECENT, RESEED_CANDIDATES, SPAWN_EVERY_S, SPAWN_MIN_READS};
 
 /// Weight needed on hypotheses agreeing with the selected one's distance (with a passing
 /// innovation test) for `tracking`.
 const CONF_TRACKING: f64 = 0.5;
-/// A re-seeded or spawned hypothesis is not selected before it has seen this many reads (one
-/// lucky read must not make the estimate jump).
+/// A re-seeded or spawned hypothesis is not selected before it has seen this many reads over
+/// at least [`PROBATION_S`] (one lucky read must not make the estimate jump).
 const PROBATION_READS: u32 = 3;
+const PROBATION_S: f64 = 0.25;
 
 /// The multi-hypothesis bank over filter type `F` (use [`Bank`] to pick at run time).
 #[derive(Debug, Clone)]
@@ -87,28 +89,26 @@ pub struct HypothesisBank<F: Filter> {
     noise: MeasNoise,
     /// The R of the parameters (`sigma_rssi_db`, `sigma_phase_deg`).
     noise_base: MeasNoise,
-    /// Running means of the selected hypothesis' clipped normalised squared innovations
-    /// (RSSI, phase), in units of the base R, and how many reads they hold.
-    noise_mean: [f64; 2],
-    noise_reads: f64,
+    /// The inferred factors on `noise_base`.
+    noise_scale: NoiseScale,
     t_prev: Option<f64>,
     phase_on: bool,
     /// Auto phase detection: still undecided, and the reads seen so far.
     phase_undecided: bool,
     first_reads: Vec<ProbeRead>,
-    /// The last [`MAX_WINDOW`] reads (for re-seeding), oldest first.
+    /// The last [`MAX_RECENT`] reads (for re-seeding), oldest first.
     recent: std::collections::VecDeque<ProbeRead>,
     /// Grid costs for re-seeding.
     grid_cost: Vec<f64>,
     cands: Vec<f64>,
     selected: usize,
     lost: bool,
-    /// Read time of the last spawn.
+    /// Read time of the last spawn, and reads since.
     t_spawn: Option<f64>,
-    /// Reads since the last re-seeding.
+    reads_since_spawn: u32,
+    /// Read time of the last re-seeding, and reads since.
+    t_reseed: Option<f64>,
     reads_since_reseed: u32,
-    /// χ² bound for the window test, per measurement dimension sum (index = Σ dims).
-    chi2_bound: Vec<f64>,
     counters: BankCounters,
     last: Option<Estimate>,
 }
@@ -205,12 +205,6 @@ impl<F: Filter> HypothesisBank<F> {
             var_rssi: params.sigma_rssi_db.powi(2),
             var_phase: params.sigma_phase_deg.to_radians().powi(2),
         };
-        let chi2_bound = (0..=2 * MAX_WINDOW)
-            .map(|k| match k {
-                0 => f64::INFINITY,
-                k => chi2_quantile(k as f64, params.lost_p),
-            })
-            .collect();
         let mut bank = HypothesisBank {
             model,
             slots: vec![None; params.hypotheses],
@@ -219,17 +213,17 @@ impl<F: Filter> HypothesisBank<F> {
             first_reads: Vec::with_capacity(PHASE_AUTO_READS),
             noise,
             noise_base: noise,
-            noise_mean: [1.0; 2],
-            noise_reads: NOISE_SCALE_PRIOR_READS,
+            noise_scale: NoiseScale::default(),
             t_prev: None,
-            recent: std::collections::VecDeque::with_capacity(MAX_WINDOW),
+            recent: std::collections::VecDeque::with_capacity(MAX_RECENT),
             grid_cost: vec![0.0; GRID],
             cands: Vec::with_capacity(RESEED_CANDIDATES),
             selected: 0,
             lost: false,
             t_spawn: None,
+            reads_since_spawn: 0,
+            t_reseed: None,
             reads_since_reseed: 0,
-            chi2_bound,
             counters: BankCounters::default(),
             last: None,
             params,
@@ -258,10 +252,18 @@ impl<F: Filter> HypothesisBank<F> {
         for (i, slot) in self.slots.iter_mut().enumerate() {
             // Centres of n equal segments of [d_min, d_max].
             let d = p.d_min_m + span * (i as f64 + 0.5) / n as f64;
-            *slot = Some(Hypothesis::new(F::init(d, 0.0, cov), 0.0, false, false));
+            *slot = Some(Hypothesis::new(
+                F::init(d, 0.0, cov),
+                Motion::Moving,
+                0.0,
+                false,
+                f64::NEG_INFINITY,
+            ));
         }
         self.t_prev = None;
         self.t_spawn = None;
+        self.reads_since_spawn = 0;
+        self.t_reseed = None;
         self.reads_since_reseed = 0;
         // The paper's bank always uses the phase.
         let paper = p.bank == BankMode::Paper;
@@ -273,8 +275,7 @@ impl<F: Filter> HypothesisBank<F> {
         self.lost = false;
         self.last = None;
         self.noise = self.noise_base;
-        self.noise_mean = [1.0; 2];
-        self.noise_reads = NOISE_SCALE_PRIOR_READS;
+        self.noise_scale = NoiseScale::default();
     }
 
     /// Slot `i`, when live (e.g. to record per-hypothesis trajectories for offline selection:
@@ -398,7 +399,8 @@ impl<F: Filter> HypothesisBank<F> {
                 .phase_on
                 .then(|| wrap_mod_pi(read.phase_deg.to_radians())),
         };
-        let (wmax, dropped) = self.step_hypotheses(dt, q_vv, &obs, read.freq_khz);
+        let lambda = self.lost_lambda(dt);
+        let (wmax, dropped) = self.step_hypotheses(dt, q_vv, &obs, read.freq_khz, lambda);
         self.t_prev = Some(read.t_s);
         self.push_recent(read);
         if wmax == f64::NEG_INFINITY {
@@ -417,11 +419,12 @@ impl<F: Filter> HypothesisBank<F> {
             self.selected = self.best_slot();
             return Ok(self.estimate(read.t_s));
         }
-        let leader = self.rebase_and_prune(wmax);
-        self.selected = self.select(leader);
+        self.update_noise_scale(dt, wmax);
+        let leader = self.rebase_and_prune(wmax, read.t_s);
+        self.selected = leader.unwrap_or_else(|| self.best_slot());
         self.merge_duplicates();
 
-        // Windowed normalised-innovation test on the selected hypothesis.
+        // The innovation-window test on the selected hypothesis.
         let was_lost = self.lost;
         if let Some(ok) = self.window_ok(self.selected) {
             self.lost = !ok;
@@ -429,21 +432,24 @@ impl<F: Filter> HypothesisBank<F> {
         if self.lost && !was_lost {
             self.counters.lost += 1;
         }
-        self.update_noise_scale();
         // Re-seed when the selection is lost (and again every window while it stays lost), or
         // when most slots have been dropped.
         self.reads_since_reseed = self.reads_since_reseed.saturating_add(1);
-        let retry = self.reads_since_reseed as usize >= self.params.lost_window;
+        let retry = self.reads_since_reseed as usize >= self.params.lost_window
+            && self
+                .t_reseed
+                .is_none_or(|t| read.t_s - t >= self.params.lost_window_s);
         if (self.lost && (!was_lost || retry))
             || (dropped && self.live_count() < self.slots.len() / 4)
         {
-            self.reseed();
+            self.reseed(read.t_s);
         }
+        self.reads_since_spawn = self.reads_since_spawn.saturating_add(1);
         if !self.lost && self.sel().age >= PROBATION_READS {
-            let due = self.t_spawn.is_none_or(|t| read.t_s - t >= SPAWN_EVERY_S);
+            let due = self.reads_since_spawn >= SPAWN_MIN_READS
+                && self.t_spawn.is_none_or(|t| read.t_s - t >= SPAWN_EVERY_S);
             if due {
-                self.spawn();
-                self.t_spawn = Some(read.t_s);
+                self.spawn(read.t_s);
             }
         }
         Ok(self.estimate(read.t_s))
@@ -458,6 +464,7 @@ impl<F: Filter> HypothesisBank<F> {
         q_vv: f64,
         obs: &Observation,
         freq_khz: u32,
+        lambda: f64,
     ) -> (f64, bool) {
         let ch = self.model.channel(freq_khz);
         let paper = self.params.bank == BankMode::Paper;
@@ -468,9 +475,14 @@ impl<F: Filter> HypothesisBank<F> {
         // A P_dd beyond the physical range squared knows nothing any more.
         let span2 = (ceiling - floor).powi(2);
         let (mut wmax, mut dropped) = (f64::NEG_INFINITY, false);
+        let q_held = q_vv * HELD_DV_FRACTION * HELD_DV_FRACTION;
         for slot in self.slots.iter_mut() {
             let Some(h) = slot else { continue };
-            match h.filter.step(dt, q_vv, obs, &ch, &self.noise) {
+            let q = match h.motion {
+                Motion::Moving => q_vv,
+                Motion::Held => q_held,
+            };
+            match h.filter.step(dt, q, obs, &ch, &self.noise) {
                 Ok(inn) => {
                     let d = h.d_m();
                     if d < floor || d > ceiling || h.filter.cov().dd > span2 {
@@ -482,7 +494,7 @@ impl<F: Filter> HypothesisBank<F> {
                         // whole Gaussian log-likelihood, so that a vague hypothesis (large S,
                         // small NIS) cannot overtake a tight one that explains the read.
                         let ln_det = if paper { 0.0 } else { inn.ln_det_s };
-                        h.credit(&inn, ln_det);
+                        h.credit(&inn, ln_det, lambda);
                         wmax = wmax.max(h.log_w);
                     }
                 }
@@ -528,7 +540,8 @@ impl<F: Filter> HypothesisBank<F> {
         let p = sel.filter.cov();
         let conf = ((sel.log_w - wmax).exp() / total).clamp(0.0, 1.0);
         // The paper's bank has no innovation test: its state is the weights' alone.
-        let explains = self.params.bank == BankMode::Paper || self.window_ok(self.selected) == Some(true);
+        let explains =
+            self.params.bank == BankMode::Paper || self.window_ok(self.selected) == Some(true);
         let state = if self.lost {
             BankState::Lost
         } else if explains

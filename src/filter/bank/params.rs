@@ -27,11 +27,13 @@ impl FilterKind {
 }
 
 /// Which multi-hypothesis algorithm runs over the filters (`[pair.filter] bank`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum BankMode {
     /// `"robust"` (default): the paper's bank with what real reads need added
     /// (docs/estimator.md): physical hypotheses, the full Gaussian likelihood in the weights,
     /// inferred noise, lost detection and recovery, "motion changed" hypotheses, merging.
+    #[default]
     Robust,
     /// `"paper"`: the paper's algorithm exactly (Sec. III): n_f instances over
     /// [d_min, d_max], a predict before every update (the first over the paper's ΔT = 1 s),
@@ -99,7 +101,7 @@ impl PhaseMode {
 /// Reads looked at by [`PhaseMode::Auto`] before deciding that the phase is junk.
 pub const PHASE_AUTO_READS: usize = 24;
 
-/// Longest `lost_window` (and the recent-read buffer used to re-seed).
+/// Largest `lost_window`, reads.
 pub const MAX_WINDOW: usize = 32;
 
 /// The bank's parameters: `[pair.filter]` in the configuration (docs/interfaces.md). The defaults are the
@@ -150,7 +152,12 @@ pub struct BankParams {
     pub prune: bool,
     /// `prune_nats`: how far behind (in log-weight) an instance is hopeless. Default 50.
     pub prune_nats: f64,
-    /// `lost_window`: reads in the normalised-innovation test. Default 8.
+    /// `lost_window_s`: the span of read time the lost test's normalised innovations are
+    /// summed over (an exponentially forgetting window). Default 1 s.
+    pub lost_window_s: f64,
+    /// `lost_window`: the fewest reads that window holds (at a low read rate it spans longer
+    /// than `lost_window_s`), and the reads a hypothesis must have seen before it is tested.
+    /// Default 8.
     pub lost_window: usize,
     /// `lost_p`: false-alarm probability of that test per read, if the selection is right.
     /// Default 1e-4.
@@ -174,6 +181,7 @@ impl Default for BankParams {
             phase: PhaseMode::Auto,
             prune: false,
             prune_nats: 50.0,
+            lost_window_s: 1.0,
             lost_window: 8,
             lost_p: 1e-4,
         }
@@ -240,6 +248,7 @@ impl BankParams {
         check_positive("sigma_v0_mps", self.sigma_v0_mps)?;
         check_positive("sigma_dv_mps", self.sigma_dv_mps)?;
         check_positive("prune_nats", self.prune_nats)?;
+        check_positive("lost_window_s", self.lost_window_s)?;
         if !(2..=MAX_WINDOW).contains(&self.lost_window) {
             return Err(BankError::LostWindow(self.lost_window));
         }

@@ -1,7 +1,7 @@
 //! Re-seeding from the recent reads (recovery) and spawned "the motion changed" hypotheses.
 
-use super::hypothesis::Hypothesis;
-use super::{HypothesisBank, ProbeRead, MAX_WINDOW};
+use super::hypothesis::{Hypothesis, Motion, HELD_DV_FRACTION};
+use super::{HypothesisBank, ProbeRead};
 use crate::filter::linalg::Cov2;
 use crate::filter::Filter;
 use crate::model::{wrap_mod_pi, wrap_phase_residual};
@@ -13,19 +13,23 @@ const RESEED_PENALTY_NATS: f64 = 6.0;
 const SPAWN_PENALTY_NATS: f64 = 3.0;
 /// Distance grid for re-seeding, over [d_floor, d_ceiling].
 pub(super) const GRID: usize = 256;
-/// Recent reads considered when re-seeding: those within this many seconds of the newest.
+/// Recent reads considered when re-seeding: those within this many seconds of the newest, but
+/// no fewer than [`RESEED_MIN_READS`] (when there are as many) and no more than [`MAX_RECENT`].
 const RESEED_SPAN_S: f64 = 1.0;
+const RESEED_MIN_READS: usize = 8;
+pub(super) const MAX_RECENT: usize = 64;
 /// Candidate distances taken per re-seeding event.
 pub(super) const RESEED_CANDIDATES: usize = 6;
-/// How often, in seconds of read time, a "the motion changed" hypothesis is spawned at the
-/// selected one's distance with v = 0 and the initial velocity uncertainty.
+/// How often, in seconds of read time and in no fewer reads, a "the motion changed" hypothesis
+/// is spawned at the selected one's distance with v = 0 and the initial velocity uncertainty.
 pub(super) const SPAWN_EVERY_S: f64 = 1.0;
+pub(super) const SPAWN_MIN_READS: u32 = 2;
 /// Only slots at least this far behind the leader (nats) are recycled for spawning.
 const SPAWN_RECYCLE_NATS: f64 = 10.0;
 
 impl<F: Filter> HypothesisBank<F> {
     pub(super) fn push_recent(&mut self, read: &ProbeRead) {
-        if self.recent.len() == MAX_WINDOW {
+        if self.recent.len() == MAX_RECENT {
             self.recent.pop_front();
         }
         self.recent.push_back(*read);
@@ -48,8 +52,8 @@ impl<F: Filter> HypothesisBank<F> {
         weakest
     }
 
-    /// The cost Σ (Δz/σ)² of every grid distance held still over the recent reads (those
-    /// within [`RESEED_SPAN_S`] of the newest), into `grid_cost`.
+    /// The cost Σ (Δz/σ)² of every grid distance held still over the recent reads (see
+    /// [`RESEED_SPAN_S`]), into `grid_cost`.
     fn grid_costs(&mut self, lo: f64, step: f64) {
         self.grid_cost.fill(0.0);
         let Some(t_new) = self.recent.back().map(|r| r.t_s) else {
@@ -57,7 +61,7 @@ impl<F: Filter> HypothesisBank<F> {
         };
         let (var_rssi, var_phase) = (self.noise.var_rssi, self.noise.var_phase);
         for (j, r) in self.recent.iter().rev().enumerate() {
-            if t_new - r.t_s > RESEED_SPAN_S && j > 0 {
+            if t_new - r.t_s > RESEED_SPAN_S && j >= RESEED_MIN_READS {
                 break;
             }
             let ch = self.model.channel(r.freq_khz);
@@ -74,9 +78,10 @@ impl<F: Filter> HypothesisBank<F> {
 
     /// Re-seed free slots (and, when there are too few, the weakest ones, never the selected
     /// hypothesis) at the distances that best explain the recent reads.
-    pub(super) fn reseed(&mut self) {
+    pub(super) fn reseed(&mut self, t_s: f64) {
         self.counters.reseeds += 1;
         self.reads_since_reseed = 0;
+        self.t_reseed = Some(t_s);
         let (lo, hi) = (self.params.d_floor_m, self.params.d_ceiling_m);
         let step = (hi - lo) / (GRID as f64 - 1.0);
         self.grid_costs(lo, step);
@@ -120,30 +125,43 @@ impl<F: Filter> HypothesisBank<F> {
             };
             self.slots[slot] = Some(Hypothesis::new(
                 F::init(d, 0.0, cov),
+                Motion::Moving,
                 -RESEED_PENALTY_NATS,
                 true,
-                true,
+                t_s,
             ));
             self.counters.reseeded += 1;
         }
     }
 
-    /// Spawn a "the motion changed" hypothesis: the selected one's distance, v = 0, the initial
-    /// velocity uncertainty, in a free or hopeless slot. It takes over if the target stops or
-    /// turns, instead of the selection overshooting.
-    pub(super) fn spawn(&mut self) {
-        let Some(slot) = self.slot_to_reuse(-SPAWN_RECYCLE_NATS) else {
-            return;
-        };
+    /// Spawn "the motion changed" hypotheses at the selected one's distance, in free or
+    /// hopeless slots: a moving one with v = 0 and the initial velocity uncertainty (the target
+    /// started, stopped or turned), and, when the selection is moving, a held one (the target
+    /// stopped). The one that explains the next reads better takes over, instead of the
+    /// selection overshooting or drifting through a hold.
+    pub(super) fn spawn(&mut self, t_s: f64) {
+        self.t_spawn = Some(t_s);
+        self.reads_since_spawn = 0;
         let sel = self.sel();
-        let (d, p_dd) = (sel.d_m(), sel.filter.cov().dd);
+        let (d, p_dd, motion) = (sel.d_m(), sel.filter.cov().dd, sel.motion);
         let sv0 = self.params.sigma_v0_mps;
-        self.slots[slot] = Some(Hypothesis::new(
-            F::init(d, 0.0, Cov2::diag(p_dd, sv0 * sv0)),
-            -SPAWN_PENALTY_NATS,
-            true,
-            false,
-        ));
-        self.counters.spawned += 1;
+        let s_held = self.params.sigma_dv_mps * HELD_DV_FRACTION;
+        let mut new = vec![(Motion::Moving, sv0)];
+        if motion == Motion::Moving {
+            new.push((Motion::Held, s_held));
+        }
+        for (motion, sv) in new {
+            let Some(slot) = self.slot_to_reuse(-SPAWN_RECYCLE_NATS) else {
+                return;
+            };
+            self.slots[slot] = Some(Hypothesis::new(
+                F::init(d, 0.0, Cov2::diag(p_dd, sv * sv)),
+                motion,
+                -SPAWN_PENALTY_NATS,
+                true,
+                t_s,
+            ));
+            self.counters.spawned += 1;
+        }
     }
 }

@@ -128,8 +128,8 @@ fn initial_seeding_is_the_papers() {
 
 /// The bank is a loop over reference instances: every slot never merged, spawned into or
 /// re-seeded holds exactly what an independent instance fed the same reads, with the R the
-/// bank uses for each read, holds. With phase noise 2° (as assumed or less) that R is the
-/// configured one throughout; with 5° the bank inflates it.
+/// bank uses for each read, holds. With phase noise 2° (less than the 3° assumed) the bank
+/// learns a smaller phase R; with 5° a larger one.
 fn bank_equals_reference_loop<F: Filter + std::fmt::Debug>(sigma_phase_deg: f64) {
     let m = model();
     let p = BankParams::default();
@@ -148,16 +148,10 @@ fn bank_equals_reference_loop<F: Filter + std::fmt::Debug>(sigma_phase_deg: f64)
     };
     let mut t_prev = None;
     let mut compared = 0;
-    let mut inflated = 0;
-    let mut max_phase_scale: f64 = 1.0;
+    let mut phase_scale = 1.0;
     for (k, r) in rs.iter().enumerate() {
         let noise = bank.meas_noise();
-        assert!(noise.var_rssi >= configured.var_rssi);
-        assert!(noise.var_phase >= configured.var_phase);
-        if noise != configured {
-            inflated += 1;
-        }
-        max_phase_scale = max_phase_scale.max(noise.var_phase / configured.var_phase);
+        phase_scale = noise.var_phase / configured.var_phase;
         bank.step(r).unwrap();
         let dt = t_prev.map_or(0.0, |t0| r.t_s - t0);
         t_prev = Some(r.t_s);
@@ -189,11 +183,12 @@ fn bank_equals_reference_loop<F: Filter + std::fmt::Debug>(sigma_phase_deg: f64)
         }
     }
     assert!(compared >= 500, "only {compared} comparisons");
-    if sigma_phase_deg <= p.sigma_phase_deg {
-        assert!(max_phase_scale < 1.1, "phase R inflated ×{max_phase_scale}");
-    } else {
-        assert!(inflated > 100, "R inflated on only {inflated} reads");
-    }
+    // Read noise plus the integer-degree rounding, against the 3° assumed.
+    let true_scale = (sigma_phase_deg.powi(2) + 1.0 / 12.0) / p.sigma_phase_deg.powi(2);
+    assert!(
+        (phase_scale / true_scale - 1.0).abs() < 0.35,
+        "phase R ×{phase_scale}, the reads' ×{true_scale}"
+    );
 }
 
 #[test]
@@ -498,7 +493,7 @@ fn reseeding_finds_the_distance_the_reads_point_to() {
         for r in &rs {
             let _ = bank.step(r);
         }
-        bank.reseed();
+        bank.reseed(0.0);
         let p = &bank.params;
         let step = (p.d_ceiling_m - p.d_floor_m) / (GRID as f64 - 1.0);
         let best = bank.cands[0];
