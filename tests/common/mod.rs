@@ -3,6 +3,8 @@
 //! modulo 180). A stable named generator (ChaCha8) so every run is reproducible.
 #![allow(dead_code)]
 
+pub mod matrix;
+
 use m6e_track::filter::{Bank, BankParams, Estimate, FilterKind, ProbeRead};
 use m6e_track::model::{Model, ModelParams};
 use rand_chacha::rand_core::{RngCore, SeedableRng};
