@@ -21,7 +21,9 @@ pub const RATES_HZ: [f64; 4] = [1.0, 3.0, 10.0, 50.0];
 /// Phase noise before quantization, degrees.
 pub const PHASE_NOISE_DEG: [f64; 2] = [2.0, 10.0];
 /// The oracle's candidate velocity random walks, m/s per √s (q_vv = σ_dv²·Δt).
-pub const ORACLE_SIGMA_DV: [f64; 4] = [1e-4, 3e-4, 1e-3, 3e-3];
+pub const ORACLE_SIGMA_DV: [f64; N_SIGMA_DV] = [1e-4, 3e-4, 1e-3, 3e-3];
+/// How many σ_dv the oracle tries.
+pub const N_SIGMA_DV: usize = 4;
 /// Estimates from this read time on are scored, s.
 pub const SETTLE_S: f64 = 5.0;
 /// Runs per case unless `M6E_MATRIX_RUNS` says otherwise.
@@ -322,7 +324,7 @@ pub fn oracle_run(
 struct RunResult {
     bank: RunScore,
     refused: u64,
-    oracle: [RunScore; 4],
+    oracle: [RunScore; N_SIGMA_DV],
 }
 
 fn run_case(model: &Model, params: &BankParams, case: Case, run: usize) -> RunResult {
@@ -358,7 +360,10 @@ pub struct Row {
     /// The oracle's winning σ_dv, m/s per √s.
     pub oracle_sigma_dv: f64,
     /// The oracle's mean error for each of [`ORACLE_SIGMA_DV`].
-    pub oracle_means_m: [f64; 4],
+    pub oracle_means_m: [f64; N_SIGMA_DV],
+    /// The largest per-run worst error of the oracle with its best σ_dv (large where even the
+    /// oracle loses the track: its ratio is then no bound on the bank).
+    pub oracle_worst_m: f64,
     /// Reads the bank refused, over all runs.
     pub refused: u64,
 }
@@ -432,11 +437,11 @@ pub fn evaluate(params: &BankParams, cases: &[Case], runs: usize) -> Vec<Row> {
 fn summarize(case: Case, rs: &[RunResult]) -> Row {
     let n = rs.len() as f64;
     let bank_mean_m = rs.iter().map(|r| r.bank.mean_m).sum::<f64>() / n;
-    let oracle_means_m: [f64; 4] =
+    let oracle_means_m: [f64; N_SIGMA_DV] =
         std::array::from_fn(|i| rs.iter().map(|r| r.oracle[i].mean_m).sum::<f64>() / n);
-    let best = (0..4)
+    let best = (0..N_SIGMA_DV)
         .min_by(|&a, &b| oracle_means_m[a].total_cmp(&oracle_means_m[b]))
-        .expect("four candidates");
+        .expect("at least one σ_dv");
     Row {
         trajectory: trajectories()[case.traj].name,
         rate_hz: RATES_HZ[case.rate],
@@ -449,16 +454,23 @@ fn summarize(case: Case, rs: &[RunResult]) -> Row {
         bank_final_max_m: rs.iter().map(|r| r.bank.final_m).fold(0.0, f64::max),
         oracle_sigma_dv: ORACLE_SIGMA_DV[best],
         oracle_means_m,
+        oracle_worst_m: rs
+            .iter()
+            .map(|r| r.oracle[best].worst_m)
+            .fold(0.0, f64::max),
         refused: rs.iter().map(|r| r.refused).sum(),
     }
 }
 
 /// The table (errors in mm), one row per case, then how many cases meet each requirement.
+/// Columns: the bank's mean error (mean over runs), the oracle's (best σ_dv), their ratio, the
+/// bank's worst run (largest per-run worst error), its largest final error, the oracle's σ_dv
+/// (m/s per √s) and worst run, the oracle's mean error for each σ_dv of [`ORACLE_SIGMA_DV`].
 pub fn table(rows: &[Row]) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "{:<18} {:>5} {:>4} {:>9} {:>10} {:>6} {:>9} {:>9} {:>10} {:>4}  fails",
+        "{:<18} {:>5} {:>4} {:>8} {:>9} {:>6} {:>8} {:>8} {:>10} {:>9} {:>27} {:>4}  fails",
         "trajectory",
         "rate",
         "σφ°",
@@ -468,12 +480,14 @@ pub fn table(rows: &[Row]) -> String {
         "worst mm",
         "final mm",
         "oracle σdv",
+        "oracle wst",
+        "oracle mm per σdv",
         "runs"
     );
     for r in rows {
         let _ = writeln!(
             s,
-            "{:<18} {:>5} {:>4} {:>9.2} {:>10.2} {:>6.2} {:>9.1} {:>9.1} {:>10.0e} {:>4}  {}",
+            "{:<18} {:>5} {:>4} {:>8.2} {:>9.2} {:>6.2} {:>8.1} {:>8.1} {:>10.0e} {:>9.1} {:>27} {:>4}  {}",
             r.trajectory,
             format!("{}/s", r.rate_hz),
             r.phase_noise_deg,
@@ -483,6 +497,8 @@ pub fn table(rows: &[Row]) -> String {
             r.bank_worst_m * 1e3,
             r.bank_final_max_m * 1e3,
             r.oracle_sigma_dv,
+            r.oracle_worst_m * 1e3,
+            r.oracle_means_m.map(|m| format!("{:.1}", m * 1e3)).join("/"),
             r.runs,
             r.failures().join(", ")
         );
