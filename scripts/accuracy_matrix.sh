@@ -6,6 +6,7 @@
 #
 #   scripts/accuracy_matrix.sh
 #   M6E_MATRIX_RUNS=50 scripts/accuracy_matrix.sh      # more runs per case
+#   M6E_MATRIX_HYPOTHESES=200 scripts/accuracy_matrix.sh   # the bank with n_f = 200
 set -euo pipefail
 cd "$(dirname "$0")/.."
 M6E_MATRIX=full cargo test --release --locked --test accuracy_matrix -- \

@@ -7,14 +7,15 @@
 //! M6E_MATRIX=full cargo test --release --test accuracy_matrix -- --nocapture full_matrix
 //! scripts/accuracy_matrix.sh                                               # the whole table
 //! ```
-//! `M6E_MATRIX_RUNS=N` changes the runs per case (default 20).
+//! `M6E_MATRIX_RUNS=N` changes the runs per case (default 20), `M6E_MATRIX_HYPOTHESES=N` the
+//! bank's n_f in the full matrix (default: the shipped 50).
 
 mod common;
 
 use common::matrix::{
-    all_cases, case_reads, ci_cases, evaluate, oracle_run, runs_from_env, schedule, table,
-    trajectories, true_noise, Case, Row, ORACLE_SIGMA_DV, PHASE_NOISE_DEG, RATES_HZ,
-    SINGLE_CHANNEL_KHZ,
+    all_cases, case_reads, ci_cases, evaluate, oracle_run, params_from_env, runs_from_env,
+    schedule, table, trajectories, true_noise, Case, Row, ORACLE_SIGMA_DV, PHASE_NOISE_DEG,
+    RATES_HZ, SINGLE_CHANNEL_KHZ,
 };
 use common::{default_model, Noise, EU_CHANNELS_KHZ};
 use m6e_track::filter::{BankParams, MeasNoise};
@@ -62,11 +63,12 @@ fn full_matrix_meets_the_requirements() {
         );
         return;
     }
-    assert_requirements(&evaluate(
-        &BankParams::default(),
-        &all_cases(),
-        runs_from_env(),
-    ));
+    let params = params_from_env();
+    println!(
+        "bank: BankParams::default() with hypotheses = {}",
+        params.hypotheses
+    );
+    assert_requirements(&evaluate(&params, &all_cases(), runs_from_env()));
 }
 
 // The harness itself.

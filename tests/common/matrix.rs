@@ -368,21 +368,26 @@ pub struct Row {
     pub refused: u64,
 }
 
+/// `x ≤ max`, false for NaN (a case without a scored estimate fails).
+fn at_most(x: f64, max: f64) -> bool {
+    x <= max
+}
+
 impl Row {
     /// What this row misses of the requirements (empty if it meets them all).
     pub fn failures(&self) -> Vec<String> {
         let mut out = Vec::new();
-        if !(self.ratio <= MAX_RATIO) {
+        if !at_most(self.ratio, MAX_RATIO) {
             out.push(format!("ratio {:.2} > {MAX_RATIO}", self.ratio));
         }
-        if !(self.bank_worst_m <= MAX_WORST_M) {
+        if !at_most(self.bank_worst_m, MAX_WORST_M) {
             out.push(format!(
                 "worst {:.1} mm > {:.0} mm",
                 self.bank_worst_m * 1e3,
                 MAX_WORST_M * 1e3
             ));
         }
-        if !(self.bank_final_max_m <= MAX_FINAL_M) {
+        if !at_most(self.bank_final_max_m, MAX_FINAL_M) {
             out.push(format!(
                 "final {:.1} mm > {:.0} mm",
                 self.bank_final_max_m * 1e3,
@@ -533,4 +538,17 @@ pub fn runs_from_env() -> usize {
         },
         Err(_) => DEFAULT_RUNS,
     }
+}
+
+/// The bank under test: `BankParams::default()`, with `hypotheses` from `M6E_MATRIX_HYPOTHESES`
+/// if set (a positive integer).
+pub fn params_from_env() -> BankParams {
+    let mut params = BankParams::default();
+    if let Ok(v) = std::env::var("M6E_MATRIX_HYPOTHESES") {
+        params.hypotheses = match v.trim().parse::<usize>() {
+            Ok(n) if n > 0 => n,
+            _ => panic!("M6E_MATRIX_HYPOTHESES must be a positive integer, got {v:?}"),
+        };
+    }
+    params
 }
