@@ -364,6 +364,9 @@ pub struct Row {
     /// The largest per-run worst error of the oracle with its best σ_dv (large where even the
     /// oracle loses the track: its ratio is then no bound on the bank).
     pub oracle_worst_m: f64,
+    /// The largest final error of the oracle with its best σ_dv (where it is over 1 cm too, the
+    /// final-error requirement asks more than the oracle does).
+    pub oracle_final_max_m: f64,
     /// Reads the bank refused, over all runs.
     pub refused: u64,
 }
@@ -463,6 +466,10 @@ fn summarize(case: Case, rs: &[RunResult]) -> Row {
             .iter()
             .map(|r| r.oracle[best].worst_m)
             .fold(0.0, f64::max),
+        oracle_final_max_m: rs
+            .iter()
+            .map(|r| r.oracle[best].final_m)
+            .fold(0.0, f64::max),
         refused: rs.iter().map(|r| r.refused).sum(),
     }
 }
@@ -470,12 +477,13 @@ fn summarize(case: Case, rs: &[RunResult]) -> Row {
 /// The table (errors in mm), one row per case, then how many cases meet each requirement.
 /// Columns: the bank's mean error (mean over runs), the oracle's (best σ_dv), their ratio, the
 /// bank's worst run (largest per-run worst error), its largest final error, the oracle's σ_dv
-/// (m/s per √s) and worst run, the oracle's mean error for each σ_dv of [`ORACLE_SIGMA_DV`].
+/// (m/s per √s), its worst run and largest final error, its mean error for each σ_dv of
+/// [`ORACLE_SIGMA_DV`].
 pub fn table(rows: &[Row]) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "{:<18} {:>5} {:>4} {:>8} {:>9} {:>6} {:>8} {:>8} {:>10} {:>9} {:>27} {:>4}  fails",
+        "{:<18} {:>5} {:>4} {:>8} {:>9} {:>6} {:>8} {:>8} {:>10} {:>9} {:>9} {:>27} {:>4}  fails",
         "trajectory",
         "rate",
         "σφ°",
@@ -485,14 +493,15 @@ pub fn table(rows: &[Row]) -> String {
         "worst mm",
         "final mm",
         "oracle σdv",
-        "oracle wst",
+        "orc worst",
+        "orc final",
         "oracle mm per σdv",
         "runs"
     );
     for r in rows {
         let _ = writeln!(
             s,
-            "{:<18} {:>5} {:>4} {:>8.2} {:>9.2} {:>6.2} {:>8.1} {:>8.1} {:>10.0e} {:>9.1} {:>27} {:>4}  {}",
+            "{:<18} {:>5} {:>4} {:>8.2} {:>9.2} {:>6.2} {:>8.1} {:>8.1} {:>10.0e} {:>9.1} {:>9.1} {:>27} {:>4}  {}",
             r.trajectory,
             format!("{}/s", r.rate_hz),
             r.phase_noise_deg,
@@ -503,6 +512,7 @@ pub fn table(rows: &[Row]) -> String {
             r.bank_final_max_m * 1e3,
             r.oracle_sigma_dv,
             r.oracle_worst_m * 1e3,
+            r.oracle_final_max_m * 1e3,
             r.oracle_means_m.map(|m| format!("{:.1}", m * 1e3)).join("/"),
             r.runs,
             r.failures().join(", ")
