@@ -532,6 +532,15 @@ pub fn table(rows: &[Row]) -> String {
         count(&|r| r.bank_final_max_m <= MAX_FINAL_M),
         count(&|r| r.failures().is_empty()),
     );
+    let lost = count(&|r| r.oracle_worst_m > MAX_WORST_M);
+    if lost > 0 {
+        let _ = writeln!(
+            s,
+            "the oracle itself is off by over {:.0} cm in some run of {lost} cases (orc worst): \
+             there the oracle loses the track and the ratio is no bound",
+            MAX_WORST_M * 1e2
+        );
+    }
     let refused: u64 = rows.iter().map(|r| r.refused).sum();
     if refused > 0 {
         let _ = writeln!(s, "reads the bank refused (no estimate): {refused}");
