@@ -11,10 +11,26 @@ pub(super) enum Motion {
     /// Held still: v = 0 with a random walk a tenth of σ_dv ([`HELD_DV_FRACTION`]), so a hold
     /// is estimated as a hold (the mean of its reads), not as a slow drift.
     Held,
+    /// Manoeuvring: a random walk [`AGILE_DV_FACTOR`] times σ_dv, for a target that speeds
+    /// up, slows down or turns faster than smooth motion allows.
+    Agile,
+}
+
+impl Motion {
+    /// The factor on σ_dv² of this motion's velocity random walk.
+    pub(super) fn q_factor(self) -> f64 {
+        match self {
+            Motion::Moving => 1.0,
+            Motion::Held => HELD_DV_FRACTION * HELD_DV_FRACTION,
+            Motion::Agile => AGILE_DV_FACTOR * AGILE_DV_FACTOR,
+        }
+    }
 }
 
 /// A held hypothesis' velocity random walk, as a fraction of σ_dv.
 pub(super) const HELD_DV_FRACTION: f64 = 0.1;
+/// An agile hypothesis' velocity random walk, as a multiple of σ_dv.
+pub(super) const AGILE_DV_FACTOR: f64 = 10.0;
 
 /// A filter instance and what the bank knows of it.
 #[derive(Debug, Clone)]
@@ -27,8 +43,8 @@ pub(super) struct Hypothesis<F> {
     pub(super) age: u32,
     /// Read time at which it was (re)seeded, seconds (−∞ for the initial ones).
     pub(super) born_s: f64,
-    /// Re-seeded or spawned (on probation for its first reads), not an initial one.
-    pub(super) fresh: bool,
+    /// Re-seeded at a distance unrelated to the track: on probation for its first reads.
+    pub(super) reseeded: bool,
     /// The last read's innovation.
     pub(super) last: Option<Innovation>,
     /// Its normalised innovations over the recent reads, for the lost test.
@@ -40,7 +56,7 @@ impl<F: Filter> Hypothesis<F> {
         filter: F,
         motion: Motion,
         log_w: f64,
-        fresh: bool,
+        reseeded: bool,
         born_s: f64,
     ) -> Hypothesis<F> {
         Hypothesis {
@@ -49,7 +65,7 @@ impl<F: Filter> Hypothesis<F> {
             log_w,
             age: 0,
             born_s,
-            fresh,
+            reseeded,
             last: None,
             window: NisWindow::default(),
         }

@@ -66,15 +66,16 @@ pub use params::{
 use super::linalg::Cov2;
 use super::{Ekf, Filter, FilterError, MeasNoise, Observation, Ukf};
 use crate::model::{wrap_mod_pi, Model, ModelParams};
-use hypothesis::{Hypothesis, Motion, HELD_DV_FRACTION};
+use hypothesis::{Hypothesis, Motion};
 use noise::NoiseScale;
 use reseed::{GRID, MAX_RECENT, RESEED_CANDIDATES, SPAWN_EVERY_S, SPAWN_MIN_READS};
 
 /// Weight needed on hypotheses agreeing with the selected one's distance (with a passing
 /// innovation test) for `tracking`.
 const CONF_TRACKING: f64 = 0.5;
-/// A re-seeded or spawned hypothesis is not selected before it has seen this many reads over
-/// at least [`PROBATION_S`] (one lucky read must not make the estimate jump).
+/// A re-seeded hypothesis is not selected before it has seen this many reads over at least
+/// [`PROBATION_S`] (one lucky read must not make the estimate jump to another distance).
+/// Spawned ones start at the selection's distance and need none.
 const PROBATION_READS: u32 = 3;
 const PROBATION_S: f64 = 0.25;
 
@@ -421,7 +422,7 @@ impl<F: Filter> HypothesisBank<F> {
         }
         self.update_noise_scale(dt, wmax);
         let leader = self.rebase_and_prune(wmax, read.t_s);
-        self.selected = leader.unwrap_or_else(|| self.best_slot());
+        self.selected = self.select(leader.unwrap_or_else(|| self.best_slot()));
         self.merge_duplicates();
 
         // The innovation-window test on the selected hypothesis.
@@ -475,13 +476,9 @@ impl<F: Filter> HypothesisBank<F> {
         // A P_dd beyond the physical range squared knows nothing any more.
         let span2 = (ceiling - floor).powi(2);
         let (mut wmax, mut dropped) = (f64::NEG_INFINITY, false);
-        let q_held = q_vv * HELD_DV_FRACTION * HELD_DV_FRACTION;
         for slot in self.slots.iter_mut() {
             let Some(h) = slot else { continue };
-            let q = match h.motion {
-                Motion::Moving => q_vv,
-                Motion::Held => q_held,
-            };
+            let q = q_vv * h.motion.q_factor();
             match h.filter.step(dt, q, obs, &ch, &self.noise) {
                 Ok(inn) => {
                     let d = h.d_m();
@@ -536,16 +533,22 @@ impl<F: Filter> HypothesisBank<F> {
             (n + 1, s + (h.log_w - wmax).exp())
         });
         let sel = self.sel();
+        let conf = ((sel.log_w - wmax).exp() / total).clamp(0.0, 1.0);
         let [d, v] = sel.filter.mean();
         let p = sel.filter.cov();
-        let conf = ((sel.log_w - wmax).exp() / total).clamp(0.0, 1.0);
         // The paper's bank has no innovation test: its state is the weights' alone.
         let explains =
             self.params.bank == BankMode::Paper || self.window_ok(self.selected) == Some(true);
+        // Once tracking, the selection stays so while no other hypothesis leads it by the
+        // selection's own switching margin (it is kept as the estimate until then).
+        let kept = self.last.is_some_and(|e| e.state == BankState::Tracking)
+            && sel.log_w - wmax > -select::SWITCH_NATS;
         let state = if self.lost {
             BankState::Lost
         } else if explains
-            && (conf >= CONF_TRACKING || self.agreement(d, p.dd, wmax) >= CONF_TRACKING * total)
+            && (kept
+                || conf >= CONF_TRACKING
+                || self.agreement(d, p.dd, wmax) >= CONF_TRACKING * total)
         {
             BankState::Tracking
         } else {

@@ -137,13 +137,13 @@ pub struct BankParams {
     /// Default 0.01 m/s: instances start at v = 0 while the target may already move at a cm/s
     /// or so; the paper's 1e-4..1e-3 m/s makes the start (and every recovery) lag.
     pub sigma_v0_mps: f64,
-    /// `sigma_dv_mps`: velocity random walk, sd sigma_dv_mps·√(Δt/1 s). Default 0.0007 m/s:
-    /// smooth motion between changes. Stops and turns are not left to this random walk (a
-    /// single filter with a tight σ_dv lags by centimetres at every turn, one with a loose σ_dv
-    /// is noisy everywhere): the bank spawns "motion changed" hypotheses (v = 0, σ_v0) once a
-    /// second and switches to one when the target stopped or turned. Measured on the paper's
-    /// trajectories (tests/accuracy.rs): 0.004 m/s costs ~40% more error on constant motion,
-    /// 0.0005 m/s starts to lag.
+    /// `sigma_dv_mps`: velocity random walk of a moving hypothesis, sd sigma_dv_mps·√(Δt/1 s).
+    /// Default 0.0003 m/s: smooth motion. Stops, starts and manoeuvres are not left to this
+    /// random walk (a single filter with a tight σ_dv lags by centimetres at every turn, one
+    /// with a loose σ_dv is noisy everywhere): once a second the bank adds "motion changed"
+    /// hypotheses at the selected one's distance, a held one (a tenth of σ_dv), a restarted
+    /// one (v = 0, σ_v0) and an agile one (ten times σ_dv), and the one that explains the reads
+    /// best takes over.
     pub sigma_dv_mps: f64,
     /// `phase`: use the phase, or not, or detect ("auto", default).
     pub phase: PhaseMode,
@@ -177,11 +177,11 @@ impl Default for BankParams {
             sigma_rssi_db: 0.6,
             sigma_phase_deg: 3.0,
             sigma_v0_mps: 0.01,
-            sigma_dv_mps: 0.0007,
+            sigma_dv_mps: 0.0003,
             phase: PhaseMode::Auto,
             prune: false,
             prune_nats: 50.0,
-            lost_window_s: 1.0,
+            lost_window_s: 0.25,
             lost_window: 8,
             lost_p: 1e-4,
         }

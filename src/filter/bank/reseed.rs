@@ -15,7 +15,7 @@ const SPAWN_PENALTY_NATS: f64 = 3.0;
 pub(super) const GRID: usize = 256;
 /// Recent reads considered when re-seeding: those within this many seconds of the newest, but
 /// no fewer than [`RESEED_MIN_READS`] (when there are as many) and no more than [`MAX_RECENT`].
-const RESEED_SPAN_S: f64 = 1.0;
+const RESEED_SPAN_S: f64 = 0.25;
 const RESEED_MIN_READS: usize = 8;
 pub(super) const MAX_RECENT: usize = 64;
 /// Candidate distances taken per re-seeding event.
@@ -143,22 +143,25 @@ impl<F: Filter> HypothesisBank<F> {
         self.t_spawn = Some(t_s);
         self.reads_since_spawn = 0;
         let sel = self.sel();
-        let (d, p_dd, motion) = (sel.d_m(), sel.filter.cov().dd, sel.motion);
+        let ([d, v], p, motion) = (sel.filter.mean(), sel.filter.cov(), sel.motion);
         let sv0 = self.params.sigma_v0_mps;
         let s_held = self.params.sigma_dv_mps * HELD_DV_FRACTION;
-        let mut new = vec![(Motion::Moving, sv0)];
-        if motion == Motion::Moving {
-            new.push((Motion::Held, s_held));
-        }
-        for (motion, sv) in new {
+        let new = [
+            // Started, stopped or turned: v = 0, velocity unknown again.
+            Some((Motion::Moving, 0.0, sv0 * sv0)),
+            (motion != Motion::Held).then_some((Motion::Held, 0.0, s_held * s_held)),
+            // Manoeuvring: the selected velocity, made uncertain.
+            (motion != Motion::Agile).then_some((Motion::Agile, v, p.vv + sv0 * sv0)),
+        ];
+        for (motion, v, p_vv) in new.into_iter().flatten() {
             let Some(slot) = self.slot_to_reuse(-SPAWN_RECYCLE_NATS) else {
                 return;
             };
             self.slots[slot] = Some(Hypothesis::new(
-                F::init(d, 0.0, Cov2::diag(p_dd, sv * sv)),
+                F::init(d, v, Cov2::diag(p.dd, p_vv)),
                 motion,
                 -SPAWN_PENALTY_NATS,
-                true,
+                false,
                 t_s,
             ));
             self.counters.spawned += 1;

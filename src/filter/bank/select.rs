@@ -7,6 +7,11 @@ use crate::filter::Filter;
 /// has lost by e^-1000: it is dropped and its slot reused (spawning, re-seeding), which keeps
 /// the time per read down without touching any hypothesis that could still win.
 pub(super) const W_FLOOR: f64 = -1e3;
+/// Two hypotheses are "far apart" beyond this many sds of their combined d uncertainty.
+const FAR_SDS: f64 = 3.0;
+/// A far leader replaces the selection only when it leads by this many nats.
+pub(super) const SWITCH_NATS: f64 = 3.0;
+const NEAR_SWITCH_NATS: f64 = 1.0;
 /// Two hypotheses are duplicates within this many of the selected one's sds, in d and v.
 const MERGE_SDS: f64 = 0.25;
 
@@ -27,13 +32,37 @@ impl<F: Filter> HypothesisBank<F> {
                 self.counters.pruned += 1;
                 continue;
             }
-            let eligible = !h.fresh || (h.age >= PROBATION_READS && t_s - h.born_s >= PROBATION_S);
+            let eligible =
+                !h.reseeded || (h.age >= PROBATION_READS && t_s - h.born_s >= PROBATION_S);
             if eligible && w > bw {
                 bw = w;
                 best = Some(i);
             }
         }
         best
+    }
+
+    /// The online selection given the leader among the eligible: the leader, unless it is far
+    /// from the current selection (beyond [`FAR_SDS`] of their combined sd) and leads it by
+    /// less than [`SWITCH_NATS`]. Where the reads leave the distance ambiguous (the phase
+    /// repeats every λ/4, the model flattens with distance) two branches can trade the lead
+    /// read after read; the estimate jumps to the other branch only when the evidence for it is
+    /// clear (a sequential test at odds e^SWITCH_NATS).
+    pub(super) fn select(&self, leader: usize) -> usize {
+        let (Some(b), Some(c)) = (&self.slots[leader], &self.slots[self.selected]) else {
+            return leader;
+        };
+        if leader == self.selected || b.log_w - c.log_w >= SWITCH_NATS {
+            return leader;
+        }
+        let sd = c.filter.cov().dd.max(0.0).sqrt();
+        let near = (b.d_m() - c.d_m()).abs() <= FAR_SDS * sd;
+        let margin = if near { NEAR_SWITCH_NATS } else { SWITCH_NATS };
+        if b.log_w - c.log_w >= margin {
+            leader
+        } else {
+            self.selected
+        }
     }
 
     /// The live slot with the largest weight (offline selection after the last read).
