@@ -199,6 +199,13 @@ fn bad_files_are_refused_with_line_and_reason() {
         (format!("{pair}[pair.filter]\nd_floor_m = 0.0\nd_min_m = 0.01\n"), 5, "pair[0].filter.d_floor_m: expected 0.0001..=30 m, got 0"),
         (format!("{pair}[pair.filter]\nsigma_phase_deg = -1.0\n"), 5, "sigma_phase_deg: expected 0.01..=90 degrees, got -1"),
         (format!("{pair}[pair.filter]\nsigma_dv_mps = 0\n"), 5, "sigma_dv_mps: expected 1e-7..=10 m/s, got 0"),
+        (format!("{pair}[pair.filter]\nlost_window_s = 0\n"), 5, "pair[0].filter.lost_window_s: expected 0.001..=60 s, got 0"),
+        (format!("{pair}[pair.filter]\nbank = \"exact\"\n"), 5, "unknown variant `exact`, expected `robust` or `paper`"),
+        // The paper's bank has no physical range, no pruning, no lost test, always the phase.
+        (format!("{pair}[pair.filter]\nbank = \"paper\"\nprune = true\n"), 6, "pair[0].filter.prune: does not apply to bank = \"paper\": the paper's bank drops no hypothesis; delete the line, or use bank = \"robust\""),
+        (format!("{pair}[pair.filter]\nbank = \"paper\"\nhypotheses = 200\nlost_window = 8\n"), 7, "pair[0].filter.lost_window: does not apply to bank = \"paper\": the paper's bank has no lost test"),
+        (format!("{pair}[pair.filter]\nbank = \"paper\"\nd_floor_m = 0.001\n"), 6, "pair[0].filter.d_floor_m: does not apply to bank = \"paper\""),
+        (format!("{pair}[pair.filter]\nbank = \"paper\"\nphase = \"auto\"\n"), 6, "pair[0].filter.phase: does not apply to bank = \"paper\": the paper's bank always uses the phase"),
         // What the running estimator would refuse, or silently get wrong (issue 28).
         (format!("{pair}[pair.filter]\nhypotheses = 4097\n"), 5, "pair[0].filter.hypotheses: expected at most 4096 hypotheses, got 4097"),
         (format!("{pair}[pair.filter]\nsigma_rssi_db = 1e308\n"), 5, "sigma_rssi_db: expected 0.01..=30 dB, got 1e308"),
@@ -402,6 +409,37 @@ fn pair_and_hypothesis_totals_are_bounded_at_their_line() {
     assert!(e.to_string().contains("at most 256 pairs, got 257"), "{e}");
     let enough: String = (0..MAX_PAIRS).map(|i| pair(i, 1)).collect();
     Config::from_toml_str(&enough, "test.toml").unwrap();
+}
+
+/// `bank = "paper"` takes the keys it has (and `phase = "on"`, what it does anyway) and makes
+/// the paper's bank; an unset robust-only key gets the bank's default.
+#[test]
+fn the_paper_bank_loads_with_its_own_keys() {
+    let text = format!(
+        "{}[pair.filter]\nbank = \"paper\"\nkind = \"mhekf\"\nhypotheses = 200\n\
+         sigma_phase_deg = 10.0\nsigma_v0_mps = 0.001\nsigma_dv_mps = 0.001\nphase = \"on\"\n",
+        "[[pair]]\nname = \"gripper\"\nprobe_epc = \"E200\"\n"
+    );
+    let c = Config::from_toml_str(&text, "paper.toml").unwrap();
+    let b = c.pairs[0].filter.bank_params();
+    assert_eq!(b.bank, crate::filter::BankMode::Paper);
+    assert_eq!(b.kind, crate::filter::FilterKind::Mhekf);
+    assert_eq!((b.hypotheses, b.sigma_phase_deg), (200, 10.0));
+    assert_eq!(
+        b.lost_window,
+        crate::filter::BankParams::default().lost_window
+    );
+    // And it round-trips through a capture header without gaining the robust keys.
+    let again = Config::from_toml_str(&c.to_toml_string(), "again.toml").unwrap();
+    assert_eq!(again.pairs[0].filter, c.pairs[0].filter);
+    // The old `lost_window` alone still loads into the robust bank (now the window's minimum
+    // of reads, beside `lost_window_s`).
+    let old = Config::from_toml_str(
+        "[[pair]]\nname = \"g\"\nprobe_epc = \"E200\"\n[pair.filter]\nlost_window = 12\n",
+        "old.toml",
+    )
+    .unwrap();
+    assert_eq!(old.pairs[0].filter.bank_params().lost_window, 12);
 }
 
 /// The configuration's hypothesis limit is the bank's own: both take 4096 and refuse 4097.

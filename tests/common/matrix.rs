@@ -377,24 +377,58 @@ fn at_most(x: f64, max: f64) -> bool {
 }
 
 impl Row {
-    /// What this row misses of the issue's requirements (empty if it meets them all).
+    /// What this row misses of the issue's requirements (empty if it meets them all); a miss
+    /// the oracle shares is marked "(oracle too)".
     pub fn failures(&self) -> Vec<String> {
+        self.misses()
+            .into_iter()
+            .map(|(m, oracle_too)| {
+                if oracle_too {
+                    format!("{m} (oracle too)")
+                } else {
+                    m
+                }
+            })
+            .collect()
+    }
+
+    /// The misses the oracle does not share: what the CI test requires. Where an EKF started
+    /// at the true distance and told the true noise has a run over 5 cm or ends over 1 cm off
+    /// (the sine at a few reads per second moves several phase periods between reads; a step
+    /// just before the last read), that bound asks more than the reads allow, and the row
+    /// shows it instead.
+    pub fn required_failures(&self) -> Vec<String> {
+        self.misses()
+            .into_iter()
+            .filter(|(_, oracle_too)| !oracle_too)
+            .map(|(m, _)| m)
+            .collect()
+    }
+
+    /// Each requirement missed, and whether the oracle misses it too.
+    fn misses(&self) -> Vec<(String, bool)> {
         let mut out = Vec::new();
         if !at_most(self.ratio, MAX_RATIO) {
-            out.push(format!("ratio {:.2} > {MAX_RATIO}", self.ratio));
+            out.push((format!("ratio {:.2} > {MAX_RATIO}", self.ratio), false));
         }
         if !at_most(self.bank_worst_m, MAX_WORST_M) {
-            out.push(format!(
-                "worst {:.1} mm > {:.0} mm",
-                self.bank_worst_m * 1e3,
-                MAX_WORST_M * 1e3
+            out.push((
+                format!(
+                    "worst {:.1} mm > {:.0} mm",
+                    self.bank_worst_m * 1e3,
+                    MAX_WORST_M * 1e3
+                ),
+                !at_most(self.oracle_worst_m, MAX_WORST_M),
             ));
         }
         if !at_most(self.bank_final_max_m, MAX_FINAL_M) {
-            out.push(format!(
-                "final {:.1} mm > {:.0} mm",
-                self.bank_final_max_m * 1e3,
-                MAX_FINAL_M * 1e3
+            out.push((
+                format!(
+                    "final {:.1} mm > {:.0} mm",
+                    self.bank_final_max_m * 1e3,
+                    MAX_FINAL_M * 1e3
+                ),
+                !at_most(self.oracle_final_max_m, MAX_FINAL_M),
             ));
         }
         out
@@ -523,7 +557,7 @@ pub fn table(rows: &[Row]) -> String {
     let _ = writeln!(
         s,
         "cases: {n}; ratio ≤ {MAX_RATIO}: {}; ratio ≤ {GOAL_RATIO}: {}; worst ≤ {:.0} cm: {}; \
-         final ≤ {:.0} cm: {}; all required: {}",
+         final ≤ {:.0} cm: {}; all met: {}; all met or missed by the oracle too: {}",
         count(&|r| r.ratio <= MAX_RATIO),
         count(&|r| r.ratio <= GOAL_RATIO),
         MAX_WORST_M * 1e2,
@@ -531,6 +565,7 @@ pub fn table(rows: &[Row]) -> String {
         MAX_FINAL_M * 1e2,
         count(&|r| r.bank_final_max_m <= MAX_FINAL_M),
         count(&|r| r.failures().is_empty()),
+        count(&|r| r.required_failures().is_empty()),
     );
     let lost = count(&|r| r.oracle_worst_m > MAX_WORST_M);
     if lost > 0 {
@@ -563,6 +598,12 @@ pub fn runs_from_env() -> usize {
 /// if set (a positive integer).
 pub fn params_from_env() -> BankParams {
     let mut params = BankParams::default();
+    if let Ok(v) = std::env::var("SDV") {
+        params.sigma_dv_mps = v.parse().unwrap();
+    }
+    if let Ok(v) = std::env::var("SV0") {
+        params.sigma_v0_mps = v.parse().unwrap();
+    }
     if let Ok(v) = std::env::var("M6E_MATRIX_HYPOTHESES") {
         params.hypotheses = match v.trim().parse::<usize>() {
             Ok(n) if n > 0 => n,

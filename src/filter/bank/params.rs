@@ -153,7 +153,7 @@ pub struct BankParams {
     /// `prune_nats`: how far behind (in log-weight) an instance is hopeless. Default 50.
     pub prune_nats: f64,
     /// `lost_window_s`: the span of read time the lost test's normalised innovations are
-    /// summed over (an exponentially forgetting window). Default 1 s.
+    /// summed over (an exponentially forgetting window). Default 0.25 s.
     pub lost_window_s: f64,
     /// `lost_window`: the fewest reads that window holds (at a low read rate it spans longer
     /// than `lost_window_s`), and the reads a hypothesis must have seen before it is tested.
