@@ -20,7 +20,7 @@ use common::matrix::{
     RATES_HZ, SINGLE_CHANNEL_KHZ,
 };
 use common::{default_model, Noise, EU_CHANNELS_KHZ};
-use m6e_track::filter::{BankParams, MeasNoise};
+use m6e_track::filter::{BankMode, BankParams, MeasNoise};
 
 /// Prints the table and fails naming every case that misses a requirement.
 fn assert_requirements(rows: &[Row]) {
@@ -70,6 +70,59 @@ fn full_matrix_meets_the_requirements() {
         params.hypotheses
     );
     assert_requirements(&evaluate(&params, &all_cases(), runs_from_env()));
+}
+
+/// The paper's own bank (`bank = "paper"`) with the paper's settings for S1-S4 (the UKF's of
+/// `../shared/reference/sN.settings.json`) on the four trajectories they belong to, beside the
+/// robust bank's rows: shown in the full matrix only (`scripts/accuracy_matrix.sh`). The claim
+/// checked: over those 32 cases the robust defaults have the lower mean error.
+#[test]
+fn paper_bank_beside_the_robust_one() {
+    if std::env::var("M6E_MATRIX").as_deref() != Ok("full") {
+        println!("skipped: set M6E_MATRIX=full (scripts/accuracy_matrix.sh)");
+        return;
+    }
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/reference");
+    let scenarios = ["s1_noisy", "s2_noisy", "s3_step1cm", "s4_piecewise"];
+    if !dir.join(format!("{}.settings.json", scenarios[0])).exists() {
+        println!("skipped: ../shared/reference is absent");
+        return;
+    }
+    let runs = runs_from_env();
+    let (mut paper_rows, mut robust_rows) = (Vec::new(), Vec::new());
+    for (traj, name) in scenarios.iter().enumerate() {
+        let text = std::fs::read_to_string(dir.join(format!("{name}.settings.json"))).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let f = &v["filter"]["ukf"];
+        let num = |k: &str| f[k].as_f64().unwrap();
+        let paper = BankParams {
+            bank: BankMode::Paper,
+            hypotheses: num("n_f") as usize,
+            d_min_m: num("d_min"),
+            d_max_m: num("d_max"),
+            sigma_rssi_db: num("sigma_rssi"),
+            sigma_phase_deg: num("sigma_phi").to_degrees(),
+            sigma_v0_mps: num("sigma_v0"),
+            sigma_dv_mps: num("sigma_dv"),
+            ..BankParams::default()
+        };
+        let cases: Vec<Case> = all_cases().into_iter().filter(|c| c.traj == traj).collect();
+        paper_rows.extend(evaluate(&paper, &cases, runs));
+        robust_rows.extend(evaluate(&BankParams::default(), &cases, runs));
+    }
+    println!("bank = \"paper\", the paper's settings for S1-S4 (UKF):");
+    println!("{}", table(&paper_rows));
+    let mean = |rows: &[Row]| rows.iter().map(|r| r.bank_mean_m).sum::<f64>() / rows.len() as f64;
+    let (p, r) = (mean(&paper_rows), mean(&robust_rows));
+    println!(
+        "mean over these cases: paper {:.2} mm, robust {:.2} mm",
+        p * 1e3,
+        r * 1e3
+    );
+    assert!(
+        r < p,
+        "the robust bank ({r}) is not better than the paper's ({p})"
+    );
 }
 
 // The harness itself.

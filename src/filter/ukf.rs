@@ -107,9 +107,12 @@ impl Filter for Ukf {
         let (mut zp_cos, mut zp_sin) = (0.0, 0.0);
         for (i, zi) in z.iter().enumerate() {
             zr_mean += weight(i) * zi.0;
-            let (s, c) = (2.0 * zi.1).sin_cos();
-            zp_cos += weight(i) * c;
-            zp_sin += weight(i) * s;
+            // κ = 0: the centre point weighs nothing (and costs no trigonometry).
+            if weight(i) != 0.0 {
+                let (s, c) = (2.0 * zi.1).sin_cos();
+                zp_cos += weight(i) * c;
+                zp_sin += weight(i) * s;
+            }
         }
         // The predicted phase is the weighted circular mean modulo π, arg(Σ ω_i e^{2jZ_i})/2
         // (points on both sides of the wrap average to the wrap). When the points cover the

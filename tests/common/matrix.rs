@@ -598,12 +598,6 @@ pub fn runs_from_env() -> usize {
 /// if set (a positive integer).
 pub fn params_from_env() -> BankParams {
     let mut params = BankParams::default();
-    if let Ok(v) = std::env::var("SDV") {
-        params.sigma_dv_mps = v.parse().unwrap();
-    }
-    if let Ok(v) = std::env::var("SV0") {
-        params.sigma_v0_mps = v.parse().unwrap();
-    }
     if let Ok(v) = std::env::var("M6E_MATRIX_HYPOTHESES") {
         params.hypotheses = match v.trim().parse::<usize>() {
             Ok(n) if n > 0 => n,

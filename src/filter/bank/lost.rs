@@ -37,6 +37,10 @@ impl<F: Filter> HypothesisBank<F> {
             let Some(inn) = h.last.filter(|_| h.age > 0) else {
                 continue;
             };
+            // Beyond 30 nats behind, a weight is below 1e-13 of the leader's: nothing to add.
+            if h.log_w - wmax < -30.0 {
+                continue;
+            }
             let w = (h.log_w - wmax).exp();
             ev[0].add(w, inn.nis_rssi, r.var_rssi / inn.s_rssi);
             if inn.dim == 2 {
