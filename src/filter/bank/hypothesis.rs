@@ -32,6 +32,18 @@ pub(super) const HELD_DV_FRACTION: f64 = 0.1;
 /// An agile hypothesis' velocity random walk, as a multiple of σ_dv.
 pub(super) const AGILE_DV_FACTOR: f64 = 10.0;
 
+/// Where a hypothesis came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Origin {
+    /// One of the n_f the bank starts with (paper Sec. III-A).
+    Initial,
+    /// Re-seeded where the recent reads point, a distance unrelated to the track: on probation
+    /// for its first reads.
+    Reseeded,
+    /// A "motion changed" hypothesis spawned at the selection's distance.
+    Spawned,
+}
+
 /// A filter instance and what the bank knows of it.
 #[derive(Debug, Clone)]
 pub(super) struct Hypothesis<F> {
@@ -43,8 +55,7 @@ pub(super) struct Hypothesis<F> {
     pub(super) age: u32,
     /// Read time at which it was (re)seeded, seconds (−∞ for the initial ones).
     pub(super) born_s: f64,
-    /// Re-seeded at a distance unrelated to the track: on probation for its first reads.
-    pub(super) reseeded: bool,
+    pub(super) origin: Origin,
     /// The last read's innovation.
     pub(super) last: Option<Innovation>,
     /// Its normalised innovations over the recent reads, for the lost test.
@@ -56,7 +67,7 @@ impl<F: Filter> Hypothesis<F> {
         filter: F,
         motion: Motion,
         log_w: f64,
-        reseeded: bool,
+        origin: Origin,
         born_s: f64,
     ) -> Hypothesis<F> {
         Hypothesis {
@@ -65,7 +76,7 @@ impl<F: Filter> Hypothesis<F> {
             log_w,
             age: 0,
             born_s,
-            reseeded,
+            origin,
             last: None,
             window: NisWindow::default(),
         }

@@ -66,7 +66,7 @@ pub use params::{
 use super::linalg::Cov2;
 use super::{Ekf, Filter, FilterError, MeasNoise, Observation, Ukf};
 use crate::model::{wrap_mod_pi, Model, ModelParams};
-use hypothesis::{Hypothesis, Motion};
+use hypothesis::{Hypothesis, Motion, Origin};
 use noise::NoiseScale;
 use reseed::{GRID, MAX_RECENT, RESEED_CANDIDATES, SPAWN_EVERY_S, SPAWN_MIN_READS};
 
@@ -257,7 +257,7 @@ impl<F: Filter> HypothesisBank<F> {
                 F::init(d, 0.0, cov),
                 Motion::Moving,
                 0.0,
-                false,
+                Origin::Initial,
                 f64::NEG_INFINITY,
             ));
         }

@@ -1,6 +1,6 @@
 //! Re-seeding from the recent reads (recovery) and spawned "the motion changed" hypotheses.
 
-use super::hypothesis::{Hypothesis, Motion, HELD_DV_FRACTION};
+use super::hypothesis::{Hypothesis, Motion, Origin, HELD_DV_FRACTION};
 use super::{HypothesisBank, ProbeRead};
 use crate::filter::linalg::Cov2;
 use crate::filter::Filter;
@@ -127,7 +127,7 @@ impl<F: Filter> HypothesisBank<F> {
                 F::init(d, 0.0, cov),
                 Motion::Moving,
                 -RESEED_PENALTY_NATS,
-                true,
+                Origin::Reseeded,
                 t_s,
             ));
             self.counters.reseeded += 1;
@@ -161,7 +161,7 @@ impl<F: Filter> HypothesisBank<F> {
                 F::init(d, v, Cov2::diag(p.dd, p_vv)),
                 motion,
                 -SPAWN_PENALTY_NATS,
-                false,
+                Origin::Spawned,
                 t_s,
             ));
             self.counters.spawned += 1;

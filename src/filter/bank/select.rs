@@ -1,5 +1,6 @@
 //! Weights, selection (online and offline), merging of duplicates and pruning.
 
+use super::hypothesis::Origin;
 use super::{HypothesisBank, PROBATION_READS, PROBATION_S};
 use crate::filter::Filter;
 
@@ -7,6 +8,9 @@ use crate::filter::Filter;
 /// has lost by e^-1000: it is dropped and its slot reused (spawning, re-seeding), which keeps
 /// the time per read down without touching any hypothesis that could still win.
 pub(super) const W_FLOOR: f64 = -1e3;
+/// A spawned hypothesis further than this behind the leader is dropped (nats): spawns are
+/// renewed every second, so one that far behind will not be the one that wins.
+const SPAWN_KEEP_NATS: f64 = 30.0;
 /// Two hypotheses are "far apart" beyond this many sds of their combined d uncertainty.
 const FAR_SDS: f64 = 3.0;
 /// A far leader replaces the selection only when it leads by this many nats.
@@ -27,13 +31,16 @@ impl<F: Filter> HypothesisBank<F> {
             let Some(h) = slot else { continue };
             h.log_w -= wmax;
             let w = h.log_w;
-            if w <= W_FLOOR || prune.is_some_and(|p| w < p) {
+            // A spawned hypothesis this far behind lost its bet on the motion; the next spawn
+            // renews it.
+            let spent = h.origin == Origin::Spawned && w < -SPAWN_KEEP_NATS;
+            if w <= W_FLOOR || spent || prune.is_some_and(|p| w < p) {
                 *slot = None;
                 self.counters.pruned += 1;
                 continue;
             }
-            let eligible =
-                !h.reseeded || (h.age >= PROBATION_READS && t_s - h.born_s >= PROBATION_S);
+            let eligible = h.origin != Origin::Reseeded
+                || (h.age >= PROBATION_READS && t_s - h.born_s >= PROBATION_S);
             if eligible && w > bw {
                 bw = w;
                 best = Some(i);
