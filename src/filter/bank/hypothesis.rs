@@ -8,8 +8,8 @@ use crate::filter::{Filter, Innovation};
 pub(super) enum Motion {
     /// Constant velocity with the velocity random walk σ_dv.
     Moving,
-    /// Held still: v = 0 with a random walk a tenth of σ_dv ([`HELD_DV_FRACTION`]), so a hold
-    /// is estimated as a hold (the mean of its reads), not as a slow drift.
+    /// Held still: v = 0 with a random walk a hundredth of σ_dv ([`HELD_DV_FRACTION`]), so a
+    /// hold is estimated as a hold (the mean of its reads), not as a slow drift.
     Held,
     /// Manoeuvring: a random walk [`AGILE_DV_FACTOR`] times σ_dv, for a target that speeds
     /// up, slows down or turns faster than smooth motion allows.
@@ -27,8 +27,12 @@ impl Motion {
     }
 }
 
-/// A held hypothesis' velocity random walk, as a fraction of σ_dv.
-pub(super) const HELD_DV_FRACTION: f64 = 0.1;
+/// A held hypothesis' velocity random walk, as a fraction of σ_dv: small enough that a hold is
+/// averaged over its whole length. The position sd a velocity random walk σ adds over a hold of
+/// T seconds is σ·T^1.5/√3: at the default σ_dv (0.0003 m/s per √s) and this fraction, under a
+/// millimetre over a one-minute hold (a tenth would let it wander by 8 mm). A target that moves
+/// again is taken over by the restarted and agile hypotheses spawned beside it.
+pub(super) const HELD_DV_FRACTION: f64 = 0.01;
 /// An agile hypothesis' velocity random walk, as a multiple of σ_dv.
 pub(super) const AGILE_DV_FACTOR: f64 = 10.0;
 

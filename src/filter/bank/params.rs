@@ -141,7 +141,7 @@ pub struct BankParams {
     /// Default 0.0003 m/s: smooth motion. Stops, starts and manoeuvres are not left to this
     /// random walk (a single filter with a tight σ_dv lags by centimetres at every turn, one
     /// with a loose σ_dv is noisy everywhere): once a second the bank adds "motion changed"
-    /// hypotheses at the selected one's distance, a held one (a tenth of σ_dv), a restarted
+    /// hypotheses at the selected one's distance, a held one (a hundredth of σ_dv), a restarted
     /// one (v = 0, σ_v0) and an agile one (ten times σ_dv), and the one that explains the reads
     /// best takes over.
     pub sigma_dv_mps: f64,
