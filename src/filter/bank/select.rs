@@ -11,7 +11,8 @@ pub(super) const W_FLOOR: f64 = -1e3;
 /// A spawned hypothesis further than this behind the leader is dropped (nats): spawns are
 /// renewed every second, so one that far behind will not be the one that wins.
 const SPAWN_KEEP_NATS: f64 = 30.0;
-/// Two hypotheses are "far apart" beyond this many sds of their combined d uncertainty.
+/// A leader is "far" from the selection beyond this many of the selection's d sds (its own sd
+/// is left out: a vague leader must not count as near and switch on the smaller margin).
 const FAR_SDS: f64 = 3.0;
 /// A far leader replaces the selection only when it leads by this many nats.
 pub(super) const SWITCH_NATS: f64 = 3.0;
@@ -50,7 +51,7 @@ impl<F: Filter> HypothesisBank<F> {
     }
 
     /// The online selection given the leader among the eligible: the leader, unless it is far
-    /// from the current selection (beyond [`FAR_SDS`] of their combined sd) and leads it by
+    /// from the current selection (beyond [`FAR_SDS`] of the selection's sd) and leads it by
     /// less than [`SWITCH_NATS`]. Where the reads leave the distance ambiguous (the phase
     /// repeats every λ/4, the model flattens with distance) two branches can trade the lead
     /// read after read; the estimate jumps to the other branch only when the evidence for it is
