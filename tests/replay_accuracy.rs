@@ -169,7 +169,10 @@ fn fixtures_replay_within_bounds_of_the_truth() {
             // The real capture's reads match the model: never "lost" (issue 27). A simulated
             // fixture with jumps may be, for a moment now and then.
             if name == "run1" && p.lost > 0 {
-                failures.push(format!("run1/{}: {} estimates in state lost", p.name, p.lost));
+                failures.push(format!(
+                    "run1/{}: {} estimates in state lost",
+                    p.name, p.lost
+                ));
             }
             if p.lost * 50 > n {
                 failures.push(format!(

@@ -399,16 +399,14 @@ fn filter(c: &mut Check, i: usize, f: &FilterConfig) {
     {
         c.within(&at(k), x, &DISTANCE_M, "m");
     }
-    if c.problems.len() == problems {
-        if b.d_min_m >= b.d_max_m {
-            c.push(
-                &at("d_max_m"),
-                format!(
-                    "expected d_max_m > d_min_m ({}), got {}",
-                    b.d_min_m, b.d_max_m
-                ),
-            );
-        }
+    if c.problems.len() == problems && b.d_min_m >= b.d_max_m {
+        c.push(
+            &at("d_max_m"),
+            format!(
+                "expected d_max_m > d_min_m ({}), got {}",
+                b.d_min_m, b.d_max_m
+            ),
+        );
     }
     if c.problems.len() == problems && !paper {
         if b.d_ceiling_m <= b.d_floor_m {
