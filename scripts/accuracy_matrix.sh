@@ -11,8 +11,15 @@
 #   M6E_MATRIX_HYPOTHESES=200 scripts/accuracy_matrix.sh   # the bank with n_f = 200
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# Both tests run, whatever the first says; the script fails if either does.
+status=0
 for t in full_matrix_meets_the_requirements paper_bank_beside_the_robust_one; do
+    set +e
     M6E_MATRIX=full cargo test --release --locked --test accuracy_matrix -- \
         --nocapture --test-threads 1 --exact "$t" 2>&1 |
-        grep -v -E '^(running|test result|$)|Running|Finished|Compiling'
+        grep -v -E '^(running|test result|$)|Running|Finished|Compiling|^ +[0-9]+: |^ +at '
+    codes=("${PIPESTATUS[@]}")
+    set -e
+    [ "${codes[0]}" -eq 0 ] || status=1
 done
+exit "$status"
