@@ -1,47 +1,44 @@
-//! The multi-hypothesis bank (paper Sec. III-A/B "MHEKF"/"MHUKF"), made robust.
+//! The multi-hypothesis bank (paper Sec. III-A/B "MHEKF"/"MHUKF"): the paper's own
+//! (`bank = "paper"`) and the robust one (`bank = "robust"`, default), options of one
+//! implementation (docs/estimator.md).
 //!
 //! n_f filter instances start evenly over [d_min, d_max] with σ_d0 = (d_max − d_min)/n_f/6 and
-//! v = 0 (paper Sec. III-A). Each read steps every live instance and adds −½·NIS to its
-//! log-space weight (eqs. 12 and 20); weights are kept bounded by subtracting the maximum. The
-//! online estimate is the instance with the largest weight at each read; the offline one is the
-//! instance with the largest final weight ([`Bank::best_slot`]).
+//! v = 0 (paper Sec. III-A). Each read steps every live instance and updates its log-space
+//! weight, kept bounded by subtracting the maximum. The online estimate is the selected
+//! instance; the offline one is the instance with the largest final weight
+//! ([`Bank::best_slot`]).
 //!
-//! Beyond the paper (docs/estimator.md):
-//! - **Physical hypotheses.** An instance whose d leaves [d_floor, d_ceiling] (or whose filter
-//!   fails) is dropped; [d_min, d_max] is only where instances start and are re-seeded, so a
-//!   target may be tracked beyond d_max.
-//! - **Noise scale inferred.** The configured σ_RSSI and σ_φ are a floor: a robust running mean
-//!   of the selected instance's per-component normalised squared innovations inflates R (up to
-//!   [`NOISE_SCALE_MAX`]×) when the reads are noisier than assumed. A σ assumed too small makes
-//!   every weight update (eqs. 12/20) overconfident, so that one noisy read moves a far-off
-//!   hypothesis ahead by many nats, and makes the absolute χ² lost test below fail on a good
-//!   track.
-//! - **Lost detection.** The selected instance's normalised innovations over the last
-//!   `lost_window` reads are tested against the χ² bound they would meet if it explained the
-//!   reads; failing it makes the state `lost`.
-//! - **Recovery.** Losing (or losing most slots) triggers re-seeding: the distances that best
-//!   explain the recent reads are found on a grid over [d_floor, d_ceiling] and free or hopeless
-//!   slots restart there, some nats behind the leader, so they take over only if they explain
-//!   the next reads clearly better. A good track is never replaced by this.
-//! - **Motion changes.** The paper's bank collapses onto one track that overshoots when the
-//!   target stops or turns. Once a second (of read time) a "the motion changed" hypothesis is
-//!   spawned at the selected one's distance with v = 0 and the initial velocity uncertainty,
-//!   in a hopeless slot; if the target stopped or turned it explains the next reads better and
-//!   takes over.
-//! - **Probation.** A re-seeded or spawned hypothesis is not selected before it has seen a few
-//!   reads, so one lucky read cannot make the estimate jump; a re-seeded one far from an
-//!   established selection must moreover explain its reads clearly better than the selection.
-//! - **Duplicates merged.** Instances that have collapsed onto the selected one (within a fraction
-//!   of its standard deviation) are merged into it (weights added), which makes `conf` mean
-//!   "how much of the belief is on this track", and frees their slots.
-//! - **Optional pruning.** Instances far behind the leader are dropped; recovery re-seeds
-//!   slots when needed.
-//! - **Phase-less mode.** With a reader that reports no phase, the bank runs on RSSI alone
+//! **Paper** ([`BankMode::Paper`]): a predict before every update (the first over
+//! [`PAPER_DT_S`]), the model clamped at [`PAPER_D_FLOOR_M`], the weight update −½·NIS of eqs.
+//! 12/20, the largest weight selected; nothing else.
+//!
+//! **Robust** ([`BankMode::Robust`]), beyond the paper:
+//! - **The whole Gaussian likelihood** −½(NIS + ln det S) in the weights: a spread-out
+//!   hypothesis cannot overtake a tight one by having a small normalised innovation.
+//! - **Noise inferred** (`noise.rs`): the configured σ_RSSI and σ_φ are where a Fisher scoring of
+//!   the real noise factors over the posterior mixture starts (a third to five times σ).
+//! - **Physical hypotheses**: an instance whose d leaves [d_floor, d_ceiling] (or whose filter
+//!   fails) is dropped; [d_min, d_max] is only where instances start.
+//! - **Lost detection** (`lost.rs`): the selected instance's normalised innovations over a
+//!   window of `lost_window_s` and at least `lost_window` reads, against the χ² bound they would
+//!   meet if it explained the reads.
+//! - **Recovery** (`reseed.rs`): losing (or losing most slots) re-seeds free or hopeless slots
+//!   where the recent reads point, some nats behind the leader and on probation.
+//! - **Motion changes**: once a second "the motion changed" hypotheses are spawned at the
+//!   selected one's distance, held, restarted and agile (`hypothesis.rs`); the one that
+//!   explains the next reads best takes over.
+//! - **Selection with hysteresis** (`select.rs`): a far leader (another phase branch) must lead
+//!   by more than a near one before the estimate jumps to it.
+//! - **Duplicates merged** into the selected one (weights added), so `conf` means "how much of
+//!   the belief is on this track"; **optional pruning**.
+//! - **Phase-less mode**: with a reader that reports no phase, the bank runs on RSSI alone
 //!   ([`PhaseMode`]); `auto` detects a constant phase over the first reads and says so in
 //!   [`Estimate::phase_used`].
 //!
-//! The slots are a plain vector, one [`Hypothesis`] or none per slot; a slot's index is the
-//! `hyp` of the output. Every buffer is sized in [`HypothesisBank::new`].
+//! Every window and period is a span of read time with a minimum number of reads, so the bank
+//! behaves alike at 1 and at 100 reads/s. The slots are a plain vector, one `Hypothesis` or
+//! none per slot; a slot's index is the `hyp` of the output. Every buffer is sized in
+//! [`HypothesisBank::new`].
 
 mod hypothesis;
 mod io;
@@ -183,8 +180,9 @@ impl Bank {
 }
 
 impl<F: Filter> HypothesisBank<F> {
-    /// A bank of `params.hypotheses` instances of `F` over `model`. The model's own floor is
-    /// raised to `d_floor_m` if lower, so no hypothesis is ever evaluated nearer the pole.
+    /// A bank of `params.hypotheses` instances of `F` over `model`. The robust bank raises the
+    /// model's floor to `d_floor_m` if lower, so no hypothesis is ever evaluated nearer the
+    /// pole; the paper's sets it to [`PAPER_D_FLOOR_M`].
     pub fn new(model: Model, params: BankParams) -> Result<HypothesisBank<F>, BankError> {
         params.validate()?;
         // The robust bank raises the model's floor to its own, so no hypothesis is ever

@@ -130,8 +130,9 @@ pub struct BankParams {
     /// `sigma_phase_deg`: phase noise assumed. Default 3°: about 2° of read noise plus the
     /// integer-degree quantization and some model mismatch; the paper's simulations' 10°
     /// throws away most of the phase's information, its experiments' 0.2° (Sec. V) trusts the
-    /// model far beyond what it is. Both σ are floors: the bank inflates them when the
-    /// innovations show noisier reads (a phase noise of 5° is then handled, see the module doc).
+    /// model far beyond what it is. Both σ are where the robust bank's noise inference starts:
+    /// it learns the reads' own noise, from a third to five times σ (the paper's bank uses
+    /// them as given).
     pub sigma_phase_deg: f64,
     /// `sigma_v0_mps`: initial velocity sd, also that of re-seeded and spawned hypotheses.
     /// Default 0.01 m/s: instances start at v = 0 while the target may already move at a cm/s
