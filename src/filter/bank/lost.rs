@@ -1,9 +1,8 @@
-//! The lost test (the selected hypothesis' innovation window against its χ² bound), the
-//! inferred noise, and the forgetting factor that defines every window in time.
+//! The lost test (the selected hypothesis' innovation window against its χ² bound) and the
+//! forgetting factor that defines every window in time.
 
-use super::noise::{Evidence, NOISE_MIN_READS, NOISE_SPAN_S};
 use super::HypothesisBank;
-use crate::filter::{Filter, MeasNoise};
+use crate::filter::Filter;
 
 /// The per-read forgetting factor of a window that spans `span_s` seconds of reads, but no
 /// fewer than `min_reads` reads: Σ λ^k = max(span/Δt, min_reads) at a steady rate, so the
@@ -14,48 +13,6 @@ pub(super) fn forgetting(dt_s: f64, span_s: f64, min_reads: f64) -> f64 {
 }
 
 impl<F: Filter> HypothesisBank<F> {
-    /// The measurement noise the next read will be processed with: the configured R times the
-    /// inferred factors (see [`Self::noise_scale`]).
-    pub fn meas_noise(&self) -> MeasNoise {
-        self.noise
-    }
-
-    /// The inferred noise scale (RSSI, phase): variance factors in
-    /// [`NOISE_SCALE_MIN`](super::noise::NOISE_SCALE_MIN)..=[`NOISE_SCALE_MAX`](super::NOISE_SCALE_MAX)
-    /// applied to the configured σ².
-    pub fn noise_scale(&self) -> [f64; 2] {
-        self.noise_scale.k()
-    }
-
-    /// Updates the inferred noise from this read's innovations of every live hypothesis,
-    /// weighted by its posterior weight (`wmax`: the largest log-weight), and sets the R of
-    /// the next read.
-    pub(super) fn update_noise_scale(&mut self, dt_s: f64, wmax: f64) {
-        let mut ev = [Evidence::default(); 2];
-        let r = self.noise;
-        for (_, h) in self.live() {
-            let Some(inn) = h.last.filter(|_| h.age > 0) else {
-                continue;
-            };
-            // Beyond 30 nats behind, a weight is below 1e-13 of the leader's: nothing to add.
-            if h.log_w - wmax < -30.0 {
-                continue;
-            }
-            let w = (h.log_w - wmax).exp();
-            ev[0].add(w, inn.nis_rssi, r.var_rssi / inn.s_rssi);
-            if inn.dim == 2 {
-                ev[1].add(w, inn.nis_phase, r.var_phase / inn.s_phase);
-            }
-        }
-        let lambda = forgetting(dt_s, NOISE_SPAN_S, NOISE_MIN_READS);
-        self.noise_scale.update(ev, lambda);
-        let k = self.noise_scale.k();
-        self.noise = MeasNoise {
-            var_rssi: self.noise_base.var_rssi * k[0],
-            var_phase: self.noise_base.var_phase * k[1],
-        };
-    }
-
     /// `Some(passes)` once slot `i` has seen the window's minimum number of reads.
     pub(super) fn window_ok(&self, i: usize) -> Option<bool> {
         let h = self.slots[i].as_ref()?;

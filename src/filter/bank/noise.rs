@@ -11,6 +11,10 @@
 //! normalised innovation. Each u/S is clipped (an outlier moves the estimate by a bounded step);
 //! the mean of the clipped χ²(1) is what is expected when k is right.
 
+use super::lost::forgetting;
+use super::HypothesisBank;
+use crate::filter::{Filter, MeasNoise};
+
 /// Range of the inferred variance factor: σ from a third of the configured one (a reader
 /// quieter than assumed) to five times it (4× noisier is well inside).
 pub const NOISE_SCALE_MIN: f64 = 1.0 / 9.0;
@@ -22,9 +26,52 @@ const CLIPPED_MEAN: f64 = 0.9950;
 /// Prior information, in reads at f = 1 (the first reads cannot swing the estimate).
 const PRIOR_READS: f64 = 4.0;
 /// The information is forgotten over this span of read time...
-pub(super) const NOISE_SPAN_S: f64 = 30.0;
+const NOISE_SPAN_S: f64 = 30.0;
 /// ... and over no fewer reads.
-pub(super) const NOISE_MIN_READS: f64 = 30.0;
+const NOISE_MIN_READS: f64 = 30.0;
+
+impl<F: Filter> HypothesisBank<F> {
+    /// The measurement noise the next read will be processed with: the configured R times the
+    /// inferred factors (see [`Self::noise_scale`]).
+    pub fn meas_noise(&self) -> MeasNoise {
+        self.noise
+    }
+
+    /// The inferred noise scale (RSSI, phase): variance factors in
+    /// [`NOISE_SCALE_MIN`]..=[`NOISE_SCALE_MAX`] applied to the configured σ².
+    pub fn noise_scale(&self) -> [f64; 2] {
+        self.noise_scale.k()
+    }
+
+    /// Updates the inferred noise from this read's innovations of every live hypothesis,
+    /// weighted by its posterior weight (`wmax`: the largest log-weight), and sets the R of
+    /// the next read.
+    pub(super) fn update_noise_scale(&mut self, dt_s: f64, wmax: f64) {
+        let mut ev = [Evidence::default(); 2];
+        let r = self.noise;
+        for (_, h) in self.live() {
+            let Some(inn) = h.last.filter(|_| h.age > 0) else {
+                continue;
+            };
+            // Beyond 30 nats behind, a weight is below 1e-13 of the leader's: nothing to add.
+            if h.log_w - wmax < -30.0 {
+                continue;
+            }
+            let w = (h.log_w - wmax).exp();
+            ev[0].add(w, inn.nis_rssi, r.var_rssi / inn.s_rssi);
+            if inn.dim == 2 {
+                ev[1].add(w, inn.nis_phase, r.var_phase / inn.s_phase);
+            }
+        }
+        let lambda = forgetting(dt_s, NOISE_SPAN_S, NOISE_MIN_READS);
+        self.noise_scale.update(ev, lambda);
+        let k = self.noise_scale.k();
+        self.noise = MeasNoise {
+            var_rssi: self.noise_base.var_rssi * k[0],
+            var_phase: self.noise_base.var_phase * k[1],
+        };
+    }
+}
 
 /// The estimate of the noise variance factors (RSSI, phase).
 #[derive(Debug, Clone, Copy)]
