@@ -166,8 +166,9 @@ fn fixtures_replay_within_bounds_of_the_truth() {
                 last * 1e3,
                 p.lost
             );
-            // The real capture's reads match the model: never "lost" (issue 27). A simulated
-            // fixture with jumps may be, for a moment now and then.
+            // run1's reads match the model (a smooth sweep, simulated with the model's own
+            // parameters): never "lost" (issue 27). A fixture with jumps may be, for a moment
+            // now and then.
             if name == "run1" && p.lost > 0 {
                 failures.push(format!(
                     "run1/{}: {} estimates in state lost",
