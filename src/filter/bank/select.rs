@@ -14,8 +14,9 @@ const SPAWN_KEEP_NATS: f64 = 30.0;
 /// A leader is "far" from the selection beyond this many of the selection's d sds (its own sd
 /// is left out: a vague leader must not count as near and switch on the smaller margin).
 const FAR_SDS: f64 = 3.0;
-/// A far leader replaces the selection only when it leads by this many nats.
+/// A far leader replaces the selection only when it leads it by this many nats...
 pub(super) const SWITCH_NATS: f64 = 3.0;
+/// ... a near one (the same track, e.g. a spawned sibling) by this many.
 const NEAR_SWITCH_NATS: f64 = 1.0;
 /// Two hypotheses are duplicates within this many of the selected one's sds, in d and v.
 const MERGE_SDS: f64 = 0.25;
@@ -50,9 +51,10 @@ impl<F: Filter> HypothesisBank<F> {
         best
     }
 
-    /// The online selection given the leader among the eligible: the leader, unless it is far
-    /// from the current selection (beyond [`FAR_SDS`] of the selection's sd) and leads it by
-    /// less than [`SWITCH_NATS`]. Where the reads leave the distance ambiguous (the phase
+    /// The online selection given the leader among the eligible: the leader once it leads the
+    /// current selection by [`NEAR_SWITCH_NATS`] (within [`FAR_SDS`] of the selection's sd) or
+    /// by [`SWITCH_NATS`] (further), else the current selection. Where the reads leave the
+    /// distance ambiguous (the phase
     /// repeats every λ/4, the model flattens with distance) two branches can trade the lead
     /// read after read; the estimate jumps to the other branch only when the evidence for it is
     /// clear (a sequential test at odds e^SWITCH_NATS).
