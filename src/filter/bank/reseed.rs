@@ -136,9 +136,10 @@ impl<F: Filter> HypothesisBank<F> {
 
     /// Spawn "the motion changed" hypotheses at the selected one's distance, in free or
     /// hopeless slots: a moving one with v = 0 and the initial velocity uncertainty (the target
-    /// started, stopped or turned), and, when the selection is moving, a held one (the target
-    /// stopped). The one that explains the next reads better takes over, instead of the
-    /// selection overshooting or drifting through a hold.
+    /// started, stopped or turned); unless the selection is held, a held one (the target
+    /// stopped); unless it is agile, an agile one with the selected velocity made uncertain
+    /// (the target speeds up or slows down). The one that explains the next reads best takes
+    /// over, instead of the selection overshooting, lagging or drifting through a hold.
     pub(super) fn spawn(&mut self, t_s: f64) {
         self.t_spawn = Some(t_s);
         self.reads_since_spawn = 0;
