@@ -19,8 +19,8 @@ use common::matrix::{
     schedule, table, trajectories, true_noise, Case, Row, ORACLE_SIGMA_DV, PHASE_NOISE_DEG,
     RATES_HZ, SINGLE_CHANNEL_KHZ,
 };
-use common::{default_model, Noise, EU_CHANNELS_KHZ};
-use m6e_track::filter::{BankMode, BankParams, MeasNoise};
+use common::{default_model, reference, Noise, EU_CHANNELS_KHZ};
+use m6e_track::filter::{BankParams, MeasNoise};
 
 /// Prints the table and fails naming every case that misses a requirement.
 fn assert_requirements(rows: &[Row]) {
@@ -82,30 +82,14 @@ fn paper_bank_beside_the_robust_one() {
         println!("skipped: set M6E_MATRIX=full (scripts/accuracy_matrix.sh)");
         return;
     }
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/reference");
-    let scenarios = ["s1_noisy", "s2_noisy", "s3_step1cm", "s4_piecewise"];
-    if !dir.join(format!("{}.settings.json", scenarios[0])).exists() {
+    let Some(dir) = reference::dir() else {
         println!("skipped: ../shared/reference is absent");
         return;
-    }
+    };
     let runs = runs_from_env();
     let (mut paper_rows, mut robust_rows) = (Vec::new(), Vec::new());
-    for (traj, name) in scenarios.iter().enumerate() {
-        let text = std::fs::read_to_string(dir.join(format!("{name}.settings.json"))).unwrap();
-        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
-        let f = &v["filter"]["ukf"];
-        let num = |k: &str| f[k].as_f64().unwrap();
-        let paper = BankParams {
-            bank: BankMode::Paper,
-            hypotheses: num("n_f") as usize,
-            d_min_m: num("d_min"),
-            d_max_m: num("d_max"),
-            sigma_rssi_db: num("sigma_rssi"),
-            sigma_phase_deg: num("sigma_phi").to_degrees(),
-            sigma_v0_mps: num("sigma_v0"),
-            sigma_dv_mps: num("sigma_dv"),
-            ..BankParams::default()
-        };
+    for (traj, name) in reference::SCENARIOS.iter().enumerate() {
+        let paper = reference::paper_params(&reference::settings(&dir, name), "ukf");
         let cases: Vec<Case> = all_cases().into_iter().filter(|c| c.traj == traj).collect();
         paper_rows.extend(evaluate(&paper, &cases, runs));
         robust_rows.extend(evaluate(&BankParams::default(), &cases, runs));

@@ -11,23 +11,17 @@
 //!
 //! `cargo test --release --test reference_traces -- --nocapture` prints the comparison.
 
-use std::path::{Path, PathBuf};
+mod common;
 
-use m6e_track::filter::{Bank, BankMode, BankParams, FilterKind, ProbeRead};
-use m6e_track::model::{Model, ModelParams};
-use serde_json::Value;
+use std::path::Path;
+
+use common::reference::{self, SCENARIOS};
+use m6e_track::filter::{Bank, BankMode, BankParams, ProbeRead};
 
 /// Hypotheses within this many nats of the leader must match.
 const NEAR_NATS: f64 = 50.0;
 const REL_TOL: f64 = 1e-9;
 const ABS_TOL: f64 = 1e-12;
-
-const SCENARIOS: [&str; 4] = ["s1_noisy", "s2_noisy", "s3_step1cm", "s4_piecewise"];
-
-fn reference_dir() -> Option<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/reference");
-    dir.join("README.md").exists().then_some(dir)
-}
 
 /// A CSV of numbers with a header line: the rows, each as its numbers.
 fn csv(path: &Path) -> Vec<Vec<f64>> {
@@ -45,46 +39,6 @@ fn csv(path: &Path) -> Vec<Vec<f64>> {
                 .collect()
         })
         .collect()
-}
-
-fn num(v: &Value, key: &str) -> f64 {
-    v[key]
-        .as_f64()
-        .unwrap_or_else(|| panic!("settings: {key} is not a number"))
-}
-
-/// The model and the paper-bank parameters of one scenario and filter kind.
-fn setup(settings: &Value, kind: &str) -> (Model, BankParams) {
-    let m = &settings["model"];
-    let model = Model::new(ModelParams {
-        d0_m: num(m, "D0"),
-        rssi0_dbm: num(m, "RSSI0"),
-        gamma0: num(m, "Gamma0"),
-        phi_gamma0_rad: num(m, "PhiGamma0"),
-        phi0_rad: num(m, "phi0"),
-        d_floor_m: num(m, "d_floor"),
-        fixed_beta_rad_per_m: Some(num(m, "beta")),
-        ..ModelParams::default()
-    })
-    .unwrap();
-    let f = &settings["filter"][kind];
-    let params = BankParams {
-        bank: BankMode::Paper,
-        kind: match kind {
-            "ekf" => FilterKind::Mhekf,
-            _ => FilterKind::Mhukf,
-        },
-        hypotheses: num(f, "n_f") as usize,
-        d_min_m: num(f, "d_min"),
-        d_max_m: num(f, "d_max"),
-        sigma_rssi_db: num(f, "sigma_rssi"),
-        sigma_phase_deg: num(f, "sigma_phi").to_degrees(),
-        sigma_v0_mps: num(f, "sigma_v0"),
-        // m per step at ΔT = 1 s: the same number per √s.
-        sigma_dv_mps: num(f, "sigma_dv"),
-        ..BankParams::default()
-    };
-    (model, params)
 }
 
 /// |a − b| relative to the larger, or 0 when within the absolute tolerance.
@@ -115,11 +69,11 @@ struct Comparison {
 }
 
 fn compare(dir: &Path, scenario: &str, kind: &str) -> Comparison {
-    let settings: Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.join(format!("{scenario}.settings.json"))).unwrap(),
-    )
-    .unwrap();
-    let (model, params) = setup(&settings, kind);
+    let settings = reference::settings(dir, scenario);
+    let (model, params) = (
+        reference::model(&settings),
+        reference::paper_params(&settings, kind),
+    );
     let n_f = params.hypotheses;
     let meas = csv(&dir.join(format!("{scenario}.measurements.csv")));
     let hyps = csv(&dir.join(format!("{scenario}.{kind}.hypotheses.csv")));
@@ -199,7 +153,7 @@ fn compare(dir: &Path, scenario: &str, kind: &str) -> Comparison {
 
 #[test]
 fn the_paper_bank_reproduces_the_reference_traces() {
-    let Some(dir) = reference_dir() else {
+    let Some(dir) = reference::dir() else {
         eprintln!("../shared/reference is absent: nothing to compare against");
         return;
     };
@@ -242,13 +196,14 @@ fn the_paper_bank_reproduces_the_reference_traces() {
 /// (its weights carry the log-determinant, among the rest).
 #[test]
 fn the_robust_bank_does_not_reproduce_them() {
-    let Some(dir) = reference_dir() else {
+    let Some(dir) = reference::dir() else {
         return;
     };
-    let settings: Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("s1_noisy.settings.json")).unwrap())
-            .unwrap();
-    let (model, params) = setup(&settings, "ukf");
+    let settings = reference::settings(&dir, SCENARIOS[0]);
+    let (model, params) = (
+        reference::model(&settings),
+        reference::paper_params(&settings, "ukf"),
+    );
     let mut bank = Bank::new(
         model,
         BankParams {

@@ -85,6 +85,17 @@ pub const REMOVED_SERIAL_KEYS: &[(&str, &str)] = &[
     ),
 ];
 
+/// The `(key, why)` entries of `keys` whose flag in `set` (same order) is true.
+fn keys_set(
+    keys: &'static [(&'static str, &'static str)],
+    set: &[bool],
+) -> Vec<(&'static str, &'static str)> {
+    keys.iter()
+        .zip(set)
+        .filter_map(|(&k, &set)| set.then_some(k))
+        .collect()
+}
+
 impl SerialConfig {
     /// The removed keys this `[serial]` sets, with what to do instead.
     pub fn removed_keys(&self) -> Vec<(&'static str, &'static str)> {
@@ -93,11 +104,7 @@ impl SerialConfig {
             self.removed_prefetch.is_some(),
             self.removed_cpu_latency_us.is_some(),
         ];
-        REMOVED_SERIAL_KEYS
-            .iter()
-            .zip(set)
-            .filter_map(|(&k, set)| set.then_some(k))
-            .collect()
+        keys_set(REMOVED_SERIAL_KEYS, &set)
     }
 
     /// Forgets the removed keys (a capture header's, after the warning).
@@ -498,11 +505,7 @@ impl FilterConfig {
             self.lost_window.is_some(),
             self.lost_p.is_some(),
         ];
-        ROBUST_ONLY_KEYS
-            .iter()
-            .zip(set)
-            .filter_map(|(&k, set)| set.then_some(k))
-            .collect()
+        keys_set(ROBUST_ONLY_KEYS, &set)
     }
 
     /// The bank's parameters: the keys set, the bank's defaults for the others.

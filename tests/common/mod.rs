@@ -4,6 +4,7 @@
 #![allow(dead_code)]
 
 pub mod matrix;
+pub mod reference;
 
 use m6e_track::filter::{Bank, BankParams, Estimate, FilterKind, ProbeRead};
 use m6e_track::model::{Model, ModelParams};

@@ -60,7 +60,7 @@ pub(super) struct Hypothesis<F> {
     /// Read time at which it was (re)seeded, seconds (−∞ for the initial ones).
     pub(super) born_s: f64,
     pub(super) origin: Origin,
-    /// The last read's innovation.
+    /// The last read's innovation (`None` until its first read).
     pub(super) last: Option<Innovation>,
     /// Its normalised innovations over the recent reads, for the lost test.
     pub(super) window: NisWindow,

@@ -50,7 +50,7 @@ impl<F: Filter> HypothesisBank<F> {
         let mut ev = [Evidence::default(); 2];
         let r = self.noise;
         for (_, h) in self.live() {
-            let Some(inn) = h.last.filter(|_| h.age > 0) else {
+            let Some(inn) = h.last else {
                 continue;
             };
             // Beyond 30 nats behind, a weight is below 1e-13 of the leader's: nothing to add.

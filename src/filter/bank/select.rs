@@ -62,7 +62,7 @@ impl<F: Filter> HypothesisBank<F> {
         let (Some(b), Some(c)) = (&self.slots[leader], &self.slots[self.selected]) else {
             return leader;
         };
-        if leader == self.selected || b.log_w - c.log_w >= SWITCH_NATS {
+        if leader == self.selected {
             return leader;
         }
         let sd = c.filter.cov().dd.max(0.0).sqrt();
