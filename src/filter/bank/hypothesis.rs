@@ -31,7 +31,7 @@ impl Motion {
 /// averaged over its whole length. The position sd a velocity random walk σ adds over a hold of
 /// T seconds is σ·T^1.5/√3: at the default σ_dv (0.0003 m/s per √s) and this fraction, under a
 /// millimetre over a one-minute hold (a tenth would let it wander by 8 mm). A target that moves
-/// again is taken over by the restarted and agile hypotheses spawned beside it.
+/// again is taken over by the restarted, agile and turned hypotheses spawned beside it.
 pub(super) const HELD_DV_FRACTION: f64 = 0.01;
 /// An agile hypothesis' velocity random walk, as a multiple of σ_dv.
 pub(super) const AGILE_DV_FACTOR: f64 = 10.0;

@@ -11,6 +11,8 @@ use crate::model::{wrap_mod_pi, wrap_phase_residual};
 const RESEED_PENALTY_NATS: f64 = 6.0;
 /// A spawned "motion changed" hypothesis starts this many nats behind the leader.
 const SPAWN_PENALTY_NATS: f64 = 3.0;
+/// A turned one starts this many behind.
+const TURN_PENALTY_NATS: f64 = 4.5;
 /// Distance grid for re-seeding, over [d_floor, d_ceiling].
 pub(super) const GRID: usize = 256;
 /// Recent reads considered when re-seeding: those within this many seconds of the newest, but
@@ -26,6 +28,9 @@ pub(super) const SPAWN_EVERY_S: f64 = 1.0;
 pub(super) const SPAWN_MIN_READS: u32 = 2;
 /// Only slots at least this far behind the leader (nats) are recycled for spawning.
 const SPAWN_RECYCLE_NATS: f64 = 10.0;
+/// A turned hypothesis is spawned only while the selected velocity is this many of its sds
+/// from 0: a target that may be still has no direction to reverse (the restarted one covers it).
+const TURN_MIN_SDS: f64 = 3.0;
 
 impl<F: Filter> HypothesisBank<F> {
     pub(super) fn push_recent(&mut self, read: &ProbeRead) {
@@ -136,10 +141,12 @@ impl<F: Filter> HypothesisBank<F> {
 
     /// Spawn "the motion changed" hypotheses at the selected one's distance, in free or
     /// hopeless slots: a moving one with v = 0 and the initial velocity uncertainty (the target
-    /// started, stopped or turned); unless the selection is held, a held one (the target
-    /// stopped); unless it is agile, an agile one with the selected velocity made uncertain
-    /// (the target speeds up or slows down). The one that explains the next reads best takes
-    /// over, instead of the selection overshooting, lagging or drifting through a hold.
+    /// started or stopped); unless the selection is held, a held one (the target stopped);
+    /// unless it is agile, an agile one with the selected velocity made uncertain (the target
+    /// speeds up or slows down); while the selection is clearly moving, a turned one with the
+    /// selected velocity reversed (the target came back). The one that explains the next reads
+    /// best takes over, instead of the selection overshooting, lagging or drifting through a
+    /// hold.
     pub(super) fn spawn(&mut self, t_s: f64) {
         self.t_spawn = Some(t_s);
         self.reads_since_spawn = 0;
@@ -148,20 +155,41 @@ impl<F: Filter> HypothesisBank<F> {
         let sv0 = self.params.sigma_v0_mps;
         let s_held = self.params.sigma_dv_mps * HELD_DV_FRACTION;
         let new = [
-            // Started, stopped or turned: v = 0, velocity unknown again.
-            Some((Motion::Moving, 0.0, sv0 * sv0)),
-            (motion != Motion::Held).then_some((Motion::Held, 0.0, s_held * s_held)),
+            // Started or stopped: v = 0, velocity unknown again.
+            Some((Motion::Moving, 0.0, sv0 * sv0, SPAWN_PENALTY_NATS)),
+            (motion != Motion::Held).then_some((
+                Motion::Held,
+                0.0,
+                s_held * s_held,
+                SPAWN_PENALTY_NATS,
+            )),
             // Manoeuvring: the selected velocity, made uncertain.
-            (motion != Motion::Agile).then_some((Motion::Agile, v, p.vv + sv0 * sv0)),
+            (motion != Motion::Agile).then_some((
+                Motion::Agile,
+                v,
+                p.vv + sv0 * sv0,
+                SPAWN_PENALTY_NATS,
+            )),
+            // Turned: the same speed the other way. Where the phase is symmetric about a turn
+            // (the reads say little beyond the near field), the track that carries on and the
+            // one that came back explain the first reads after it alike, and one that has to
+            // learn −v from v = 0 lags a centimetre behind; with this one at hand the reads
+            // decide as soon as the two part.
+            (v.abs() > TURN_MIN_SDS * p.vv.max(0.0).sqrt()).then_some((
+                Motion::Moving,
+                -v,
+                p.vv,
+                TURN_PENALTY_NATS,
+            )),
         ];
-        for (motion, v, p_vv) in new.into_iter().flatten() {
+        for (motion, v, p_vv, penalty) in new.into_iter().flatten() {
             let Some(slot) = self.slot_to_reuse(-SPAWN_RECYCLE_NATS) else {
                 return;
             };
             self.slots[slot] = Some(Hypothesis::new(
                 F::init(d, v, Cov2::diag(p.dd, p_vv)),
                 motion,
-                -SPAWN_PENALTY_NATS,
+                -penalty,
                 Origin::Spawned,
                 t_s,
             ));

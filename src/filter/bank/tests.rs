@@ -506,3 +506,44 @@ fn reseeding_finds_the_distance_the_reads_point_to() {
         assert!(bank.grid_cost.iter().all(|&c| c >= 0.0));
     }
 }
+
+/// The spawned "motion changed" hypotheses: held, restarted and agile at the selected
+/// distance; turned (the selected velocity reversed) only while the selection clearly moves.
+#[test]
+fn spawning_adds_a_turned_hypothesis_only_while_moving() {
+    let spawned = |v_mps: f64, sd_v_mps: f64| {
+        let mut bank = HypothesisBank::<Ukf>::new(model(), BankParams::default()).unwrap();
+        bank.slots.iter_mut().for_each(|s| *s = None);
+        bank.slots[0] = Some(Hypothesis::new(
+            Ukf::init(0.15, v_mps, Cov2::diag(1e-6, sd_v_mps * sd_v_mps)),
+            Motion::Moving,
+            0.0,
+            Origin::Initial,
+            0.0,
+        ));
+        bank.selected = 0;
+        bank.spawn(1.0);
+        bank.live()
+            .filter(|(_, h)| h.origin == Origin::Spawned)
+            .map(|(_, h)| (h.motion, h.filter.mean()))
+            .collect::<Vec<_>>()
+    };
+    let moving = spawned(0.01, 0.001);
+    assert_eq!(moving.len(), 4, "{moving:?}");
+    for (motion, [d, _]) in &moving {
+        assert_eq!(*d, 0.15, "{motion:?} spawned away from the selection");
+    }
+    let turned = |s: &[(Motion, [f64; 2])]| {
+        s.iter()
+            .any(|(m, [_, v])| *m == Motion::Moving && (*v + 0.01).abs() < 1e-15)
+    };
+    assert!(turned(&moving), "{moving:?}");
+    assert!(moving.iter().any(|(m, _)| *m == Motion::Held));
+    assert!(moving
+        .iter()
+        .any(|(m, [_, v])| *m == Motion::Agile && *v == 0.01));
+    // 1 cm/s known to ±1 cm/s: it may be still, there is no direction to reverse.
+    let unsure = spawned(0.01, 0.01);
+    assert_eq!(unsure.len(), 3, "{unsure:?}");
+    assert!(!turned(&unsure), "{unsure:?}");
+}
