@@ -9,8 +9,10 @@ use crate::filter::Filter;
 /// the time per read down without touching any hypothesis that could still win.
 pub(super) const W_FLOOR: f64 = -1e3;
 /// A spawned hypothesis further than this behind the leader is dropped (nats): spawns are
-/// renewed every second, so one that far behind will not be the one that wins.
-const SPAWN_KEEP_NATS: f64 = 30.0;
+/// renewed every second, and if the leader explains the reads, the odds that one that far
+/// behind ever leads again are below e^-20 (the likelihood ratio is a martingale: Ville's
+/// inequality). Every live hypothesis costs a filter step per read.
+const SPAWN_KEEP_NATS: f64 = 20.0;
 /// A leader is "far" from the selection beyond this many of the selection's d sds (its own sd
 /// is left out: a vague leader must not count as near and switch on the smaller margin).
 const FAR_SDS: f64 = 3.0;
