@@ -11,7 +11,9 @@ use crate::model::{wrap_mod_pi, wrap_phase_residual};
 const RESEED_PENALTY_NATS: f64 = 6.0;
 /// A spawned "motion changed" hypothesis starts this many nats behind the leader.
 const SPAWN_PENALTY_NATS: f64 = 3.0;
-/// A turned one starts this many behind.
+/// A turned one starts this many behind: a reversal is a rarer event than a change of speed,
+/// and beyond the near field the turned track mirrors the true one, so at 3 nats it wins by
+/// chance more often than the others.
 const TURN_PENALTY_NATS: f64 = 4.5;
 /// Distance grid for re-seeding, over [d_floor, d_ceiling].
 pub(super) const GRID: usize = 256;
