@@ -185,8 +185,6 @@ impl<F: Filter> HypothesisBank<F> {
     /// pole; the paper's sets it to [`PAPER_D_FLOOR_M`].
     pub fn new(model: Model, params: BankParams) -> Result<HypothesisBank<F>, BankError> {
         params.validate()?;
-        // The robust bank raises the model's floor to its own, so no hypothesis is ever
-        // evaluated nearer the pole; the paper's clamps it at 1 mm.
         let floor = match params.bank {
             BankMode::Robust => model.d_floor_m().max(params.d_floor_m),
             BankMode::Paper => PAPER_D_FLOOR_M,

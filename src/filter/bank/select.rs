@@ -56,10 +56,9 @@ impl<F: Filter> HypothesisBank<F> {
     /// The online selection given the leader among the eligible: the leader once it leads the
     /// current selection by [`NEAR_SWITCH_NATS`] (within [`FAR_SDS`] of the selection's sd) or
     /// by [`SWITCH_NATS`] (further), else the current selection. Where the reads leave the
-    /// distance ambiguous (the phase
-    /// repeats every λ/4, the model flattens with distance) two branches can trade the lead
-    /// read after read; the estimate jumps to the other branch only when the evidence for it is
-    /// clear (a sequential test at odds e^SWITCH_NATS).
+    /// distance ambiguous (the phase repeats every λ/4, the model flattens with distance) two
+    /// branches can trade the lead read after read; the estimate jumps to the other branch only
+    /// when the evidence for it is clear (a sequential test at odds e^SWITCH_NATS).
     pub(super) fn select(&self, leader: usize) -> usize {
         let (Some(b), Some(c)) = (&self.slots[leader], &self.slots[self.selected]) else {
             return leader;
