@@ -14,6 +14,9 @@ pub(super) enum Motion {
     /// Manoeuvring: a random walk [`AGILE_DV_FACTOR`] times σ_dv, for a target that speeds
     /// up, slows down or turns faster than smooth motion allows.
     Agile,
+    /// Moving steadily: a random walk [`STEADY_DV_FRACTION`] of σ_dv, for a target whose
+    /// velocity changes less than σ_dv allows (a conveyor, a slow sweep).
+    Steady,
 }
 
 impl Motion {
@@ -23,6 +26,7 @@ impl Motion {
             Motion::Moving => 1.0,
             Motion::Held => HELD_DV_FRACTION * HELD_DV_FRACTION,
             Motion::Agile => AGILE_DV_FACTOR * AGILE_DV_FACTOR,
+            Motion::Steady => STEADY_DV_FRACTION * STEADY_DV_FRACTION,
         }
     }
 }
@@ -31,10 +35,14 @@ impl Motion {
 /// averaged over its whole length. The position sd a velocity random walk σ adds over a hold of
 /// T seconds is σ·T^1.5/√3: at the default σ_dv (0.0003 m/s per √s) and this fraction, under a
 /// millimetre over a one-minute hold (a tenth would let it wander by 8 mm). A target that moves
-/// again is taken over by the restarted, agile and turned hypotheses spawned beside it.
+/// again is taken over by the restarted and agile hypotheses spawned beside it.
 pub(super) const HELD_DV_FRACTION: f64 = 0.01;
 /// An agile hypothesis' velocity random walk, as a multiple of σ_dv.
 pub(super) const AGILE_DV_FACTOR: f64 = 10.0;
+/// A steady hypothesis' velocity random walk, as a fraction of σ_dv. The best σ_dv for steady
+/// motion is often smaller than the default's, which also has to follow changes: a third of it
+/// is the best of the matrix's oracle on steps and sweeps (tests/common/matrix.rs).
+pub(super) const STEADY_DV_FRACTION: f64 = 1.0 / 3.0;
 
 /// Where a hypothesis came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -144,7 +144,8 @@ pub struct BankParams {
     /// with a loose σ_dv is noisy everywhere): once a second the bank adds "motion changed"
     /// hypotheses at the selected one's distance, a held one (a hundredth of σ_dv), a restarted
     /// one (v = 0, σ_v0), an agile one (ten times σ_dv) and, while it moves, a turned one (the
-    /// selected velocity reversed), and the one that explains the reads best takes over.
+    /// selected velocity reversed) and a steady one (a third of σ_dv), and the one that explains
+    /// the reads best takes over.
     pub sigma_dv_mps: f64,
     /// `phase`: use the phase, or not, or detect ("auto", default).
     pub phase: PhaseMode,

@@ -30,9 +30,11 @@ pub(super) const SPAWN_EVERY_S: f64 = 1.0;
 pub(super) const SPAWN_MIN_READS: u32 = 2;
 /// Only slots at least this far behind the leader (nats) are recycled for spawning.
 const SPAWN_RECYCLE_NATS: f64 = 10.0;
-/// A turned hypothesis is spawned only while the selected velocity is this many of its sds
-/// from 0: a target that may be still has no direction to reverse (the restarted one covers it).
-const TURN_MIN_SDS: f64 = 3.0;
+/// The selection is "clearly moving" while its velocity is this many of its sds from 0: only
+/// then are a turned and a steady hypothesis spawned. A target that may be still has no
+/// direction to reverse (the restarted one covers it), and a held one, not a steady one, is what
+/// a hold is estimated with.
+const MOVING_MIN_SDS: f64 = 3.0;
 
 impl<F: Filter> HypothesisBank<F> {
     pub(super) fn push_recent(&mut self, read: &ProbeRead) {
@@ -146,9 +148,10 @@ impl<F: Filter> HypothesisBank<F> {
     /// started or stopped); unless the selection is held, a held one (the target stopped);
     /// unless it is agile, an agile one with the selected velocity made uncertain (the target
     /// speeds up or slows down); while the selection is clearly moving, a turned one with the
-    /// selected velocity reversed (the target came back). The one that explains the next reads
-    /// best takes over, instead of the selection overshooting, lagging or drifting through a
-    /// hold.
+    /// selected velocity reversed (the target came back) and, if it is moving (not agile), a
+    /// steady one: the same state with a smaller velocity random walk (the target moves more
+    /// smoothly than σ_dv allows). The one that explains the next reads best takes over,
+    /// instead of the selection overshooting, lagging, wandering or drifting through a hold.
     pub(super) fn spawn(&mut self, t_s: f64) {
         self.t_spawn = Some(t_s);
         self.reads_since_spawn = 0;
@@ -156,6 +159,7 @@ impl<F: Filter> HypothesisBank<F> {
         let ([d, v], p, motion) = (sel.filter.mean(), sel.filter.cov(), sel.motion);
         let sv0 = self.params.sigma_v0_mps;
         let s_held = self.params.sigma_dv_mps * HELD_DV_FRACTION;
+        let clearly_moving = v.abs() > MOVING_MIN_SDS * p.vv.max(0.0).sqrt();
         let new = [
             // Started or stopped: v = 0, velocity unknown again.
             Some((Motion::Moving, 0.0, sv0 * sv0, SPAWN_PENALTY_NATS)),
@@ -172,17 +176,16 @@ impl<F: Filter> HypothesisBank<F> {
                 p.vv + sv0 * sv0,
                 SPAWN_PENALTY_NATS,
             )),
+            // Steady: the same track under a smoother motion. This is no event that the target
+            // could be spared (it is the same state, only the prior on how its velocity changes
+            // differs), so it starts level with the selection, and the reads decide.
+            (motion == Motion::Moving && clearly_moving).then_some((Motion::Steady, v, p.vv, 0.0)),
             // Turned: the same speed the other way. Where the phase is symmetric about a turn
             // (the reads say little beyond the near field), the track that carries on and the
             // one that came back explain the first reads after it alike, and one that has to
             // learn −v from v = 0 lags a centimetre behind; with this one at hand the reads
             // decide as soon as the two part.
-            (v.abs() > TURN_MIN_SDS * p.vv.max(0.0).sqrt()).then_some((
-                Motion::Moving,
-                -v,
-                p.vv,
-                TURN_PENALTY_NATS,
-            )),
+            clearly_moving.then_some((Motion::Moving, -v, p.vv, TURN_PENALTY_NATS)),
         ];
         for (motion, v, p_vv, penalty) in new.into_iter().flatten() {
             let Some(slot) = self.slot_to_reuse(-SPAWN_RECYCLE_NATS) else {

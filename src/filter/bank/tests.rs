@@ -508,15 +508,16 @@ fn reseeding_finds_the_distance_the_reads_point_to() {
 }
 
 /// The spawned "motion changed" hypotheses: held, restarted and agile at the selected
-/// distance; turned (the selected velocity reversed) only while the selection clearly moves.
+/// distance; turned (the selected velocity reversed) and steady (the selected state, level with
+/// it) only while the selection clearly moves, steady only from a moving selection.
 #[test]
-fn spawning_adds_a_turned_hypothesis_only_while_moving() {
-    let spawned = |v_mps: f64, sd_v_mps: f64| {
+fn spawning_adds_turned_and_steady_hypotheses_only_while_moving() {
+    let spawned = |motion: Motion, v_mps: f64, sd_v_mps: f64| {
         let mut bank = HypothesisBank::<Ukf>::new(model(), BankParams::default()).unwrap();
         bank.slots.iter_mut().for_each(|s| *s = None);
         bank.slots[0] = Some(Hypothesis::new(
             Ukf::init(0.15, v_mps, Cov2::diag(1e-6, sd_v_mps * sd_v_mps)),
-            Motion::Moving,
+            motion,
             0.0,
             Origin::Initial,
             0.0,
@@ -525,25 +526,37 @@ fn spawning_adds_a_turned_hypothesis_only_while_moving() {
         bank.spawn(1.0);
         bank.live()
             .filter(|(_, h)| h.origin == Origin::Spawned)
-            .map(|(_, h)| (h.motion, h.filter.mean()))
+            .map(|(_, h)| (h.motion, h.filter.mean(), h.log_w))
             .collect::<Vec<_>>()
     };
-    let moving = spawned(0.01, 0.001);
-    assert_eq!(moving.len(), 4, "{moving:?}");
-    for (motion, [d, _]) in &moving {
+    let moving = spawned(Motion::Moving, 0.01, 0.001);
+    assert_eq!(moving.len(), 5, "{moving:?}");
+    for (motion, [d, _], log_w) in &moving {
         assert_eq!(*d, 0.15, "{motion:?} spawned away from the selection");
+        // Only the steady one starts level with the selection; the motion changes behind.
+        assert_eq!(*log_w == 0.0, *motion == Motion::Steady, "{moving:?}");
     }
-    let turned = |s: &[(Motion, [f64; 2])]| {
+    let turned = |s: &[(Motion, [f64; 2], f64)]| {
         s.iter()
-            .any(|(m, [_, v])| *m == Motion::Moving && (*v + 0.01).abs() < 1e-15)
+            .any(|(m, [_, v], _)| *m == Motion::Moving && (*v + 0.01).abs() < 1e-15)
+    };
+    let steady = |s: &[(Motion, [f64; 2], f64)]| {
+        s.iter()
+            .any(|(m, [_, v], _)| *m == Motion::Steady && *v == 0.01)
     };
     assert!(turned(&moving), "{moving:?}");
-    assert!(moving.iter().any(|(m, _)| *m == Motion::Held));
+    assert!(steady(&moving), "{moving:?}");
+    assert!(moving.iter().any(|(m, _, _)| *m == Motion::Held));
     assert!(moving
         .iter()
-        .any(|(m, [_, v])| *m == Motion::Agile && *v == 0.01));
-    // 1 cm/s known to ±1 cm/s: it may be still, there is no direction to reverse.
-    let unsure = spawned(0.01, 0.01);
+        .any(|(m, [_, v], _)| *m == Motion::Agile && *v == 0.01));
+    // 1 cm/s known to ±1 cm/s: it may be still, there is no direction to reverse, and a hold
+    // is the held hypothesis' to estimate.
+    let unsure = spawned(Motion::Moving, 0.01, 0.01);
     assert_eq!(unsure.len(), 3, "{unsure:?}");
-    assert!(!turned(&unsure), "{unsure:?}");
+    assert!(!turned(&unsure) && !steady(&unsure), "{unsure:?}");
+    // An agile selection is turned, but not made steady (nor agile again).
+    let agile = spawned(Motion::Agile, 0.01, 0.001);
+    assert_eq!(agile.len(), 3, "{agile:?}");
+    assert!(turned(&agile) && !steady(&agile), "{agile:?}");
 }
