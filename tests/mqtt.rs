@@ -65,11 +65,20 @@ impl Broker {
         let store = dir.join("store");
         std::fs::create_dir_all(&store).unwrap();
         // Persistence and queued QoS 0 messages so that a subscriber's session (and what it
-        // missed) lives through a broker restart.
+        // missed) lives through a broker restart. Started as root, mosquitto switches to the
+        // user `mosquitto`, which cannot write the store in our private temporary directory:
+        // the session would then be lost at the restart, and with it what the bridge sent
+        // before the subscriber was back. So it stays root when we are.
+        use std::os::unix::fs::MetadataExt;
+        let stay_root = if std::fs::metadata(&store).unwrap().uid() == 0 {
+            "user root\n"
+        } else {
+            ""
+        };
         std::fs::write(
             &conf,
             format!(
-                "persistence true\npersistence_location {}/\nqueue_qos0_messages true\n\
+                "{stay_root}persistence true\npersistence_location {}/\nqueue_qos0_messages true\n\
                  max_queued_messages 0\nlog_dest stderr\nlog_type error\nlog_type warning\n\
                  {listeners}\n",
                 store.display()
