@@ -39,9 +39,10 @@ impl Motion {
 pub(super) const HELD_DV_FRACTION: f64 = 0.01;
 /// An agile hypothesis' velocity random walk, as a multiple of σ_dv.
 pub(super) const AGILE_DV_FACTOR: f64 = 10.0;
-/// A steady hypothesis' velocity random walk, as a fraction of σ_dv. The best σ_dv for steady
-/// motion is often smaller than the default's, which also has to follow changes: a third of it
-/// is the best of the matrix's oracle on steps and sweeps (tests/common/matrix.rs).
+/// A steady hypothesis' velocity random walk, as a fraction of σ_dv. Steady motion is followed
+/// best with a smaller σ_dv than the default, which also has to let a track follow changes: on
+/// the matrix's steps and sweeps at 3 reads/s and more the oracle does best with a third of it
+/// (tests/common/matrix.rs).
 pub(super) const STEADY_DV_FRACTION: f64 = 1.0 / 3.0;
 
 /// Where a hypothesis came from.

@@ -176,9 +176,9 @@ impl<F: Filter> HypothesisBank<F> {
                 p.vv + sv0 * sv0,
                 SPAWN_PENALTY_NATS,
             )),
-            // Steady: the same track under a smoother motion. This is no event that the target
-            // could be spared (it is the same state, only the prior on how its velocity changes
-            // differs), so it starts level with the selection, and the reads decide.
+            // Steady: the same track under a smoother prior on its velocity. It is no motion
+            // event (the state is the selection's own), so it pays no penalty: it starts level
+            // with the selection and the reads decide.
             (motion == Motion::Moving && clearly_moving).then_some((Motion::Steady, v, p.vv, 0.0)),
             // Turned: the same speed the other way. Where the phase is symmetric about a turn
             // (the reads say little beyond the near field), the track that carries on and the

@@ -533,7 +533,7 @@ fn spawning_adds_turned_and_steady_hypotheses_only_while_moving() {
     assert_eq!(moving.len(), 5, "{moving:?}");
     for (motion, [d, _], log_w) in &moving {
         assert_eq!(*d, 0.15, "{motion:?} spawned away from the selection");
-        // Only the steady one starts level with the selection; the motion changes behind.
+        // Only the steady one starts level with the selection; the motion changes start behind.
         assert_eq!(*log_w == 0.0, *motion == Motion::Steady, "{moving:?}");
     }
     let turned = |s: &[(Motion, [f64; 2], f64)]| {
