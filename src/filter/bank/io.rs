@@ -68,7 +68,7 @@ pub struct Estimate {
     pub t_s: f64,
     /// `d`: distance probe-target, metres.
     pub d_m: f64,
-    /// `d_sd`: of the selected hypothesis, metres.
+    /// `d_sd`: of the selected hypothesis (robust bank: of its branch), metres.
     pub d_sd_m: f64,
     /// `v`: rate of change of d, m/s.
     pub v_mps: f64,

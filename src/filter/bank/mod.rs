@@ -5,7 +5,7 @@
 //! n_f filter instances start evenly over [d_min, d_max] with σ_d0 = (d_max − d_min)/n_f/6 and
 //! v = 0 (paper Sec. III-A). Each read steps every live instance and updates its log-space
 //! weight, kept bounded by subtracting the maximum. The online estimate is the selected
-//! instance; the offline one is the instance with the largest final weight
+//! instance (the robust bank: with its branch, [`HypothesisBank::branch`]); the offline one is the instance with the largest final weight
 //! ([`Bank::best_slot`]).
 //!
 //! **Paper** ([`BankMode::Paper`]): a predict before every update (the first over
@@ -506,17 +506,33 @@ impl<F: Filter> HypothesisBank<F> {
         (wmax, dropped)
     }
 
-    /// Weight (relative to the largest, unnormalised) of the live hypotheses that put the
-    /// distance where the selected one does, within 2σ of the two together: a "motion changed"
-    /// sibling that shares the weight at a turn does not make the distance any less certain.
-    fn agreement(&self, d_m: f64, var_dd: f64, wmax: f64) -> f64 {
-        self.live()
-            .filter(|(_, h)| {
-                let dd = h.d_m() - d_m;
-                dd * dd <= 4.0 * (var_dd + h.filter.cov().dd).max(0.0)
-            })
-            .map(|(_, h)| (h.log_w - wmax).exp())
-            .sum()
+    /// The selected hypothesis' branch: the live hypotheses that put the distance where it
+    /// does, within 2σ of the two together (its held, moving and agile siblings), with their
+    /// weights relative to the largest (unnormalised).
+    fn branch(&self, wmax: f64) -> Branch {
+        let sel = self.sel();
+        let p0 = sel.filter.cov();
+        let mut b = Branch {
+            origin: sel.filter.mean(),
+            origin_var: [p0.dd, p0.vv],
+            ..Branch::default()
+        };
+        let var0 = p0.dd;
+        for (_, h) in self.live() {
+            let p = h.filter.cov();
+            let [d, v] = h.filter.mean();
+            let dev = [d - b.origin[0], v - b.origin[1]];
+            if dev[0] * dev[0] > 4.0 * (var0 + p.dd).max(0.0) {
+                continue;
+            }
+            let w = (h.log_w - wmax).exp();
+            b.weight += w;
+            for (i, var) in [p.dd, p.vv].into_iter().enumerate() {
+                b.dev[i] += w * dev[i];
+                b.second[i] += w * (var.max(0.0) + dev[i] * dev[i]);
+            }
+        }
+        b
     }
 
     fn estimate(&mut self, t_s: f64) -> Estimate {
@@ -531,8 +547,7 @@ impl<F: Filter> HypothesisBank<F> {
         });
         let sel = self.sel();
         let conf = ((sel.log_w - wmax).exp() / total).clamp(0.0, 1.0);
-        let [d, v] = sel.filter.mean();
-        let p = sel.filter.cov();
+        let branch = self.branch(wmax);
         // The paper's bank has no innovation test: its state is the weights' alone.
         let explains =
             self.params.bank == BankMode::Paper || self.window_ok(self.selected) == Some(true);
@@ -543,20 +558,28 @@ impl<F: Filter> HypothesisBank<F> {
         let state = if self.lost {
             BankState::Lost
         } else if explains
-            && (kept
-                || conf >= CONF_TRACKING
-                || self.agreement(d, p.dd, wmax) >= CONF_TRACKING * total)
+            && (kept || conf >= CONF_TRACKING || branch.weight >= CONF_TRACKING * total)
         {
             BankState::Tracking
         } else {
             BankState::Converging
         };
+        // The paper's estimate is the selected instance; the robust bank's is the posterior
+        // mean of its branch, so that a hold and the ramp through it that share the weight
+        // at the end of a step are averaged, not picked between (docs/estimator.md).
+        let ([d, v], [var_dd, var_vv]) = match self.params.bank {
+            BankMode::Paper => {
+                let p = self.sel().filter.cov();
+                (self.sel().filter.mean(), [p.dd, p.vv])
+            }
+            BankMode::Robust => branch.moments(),
+        };
         let e = Estimate {
             t_s,
             d_m: d,
-            d_sd_m: p.dd.max(0.0).sqrt(),
+            d_sd_m: var_dd.max(0.0).sqrt(),
             v_mps: v,
-            v_sd_mps: p.vv.max(0.0).sqrt(),
+            v_sd_mps: var_vv.max(0.0).sqrt(),
             state,
             hyp: self.selected as u32,
             hyps: hyps as u32,
@@ -565,5 +588,35 @@ impl<F: Filter> HypothesisBank<F> {
         };
         self.last = Some(e);
         e
+    }
+}
+
+/// Weighted sums over a branch of hypotheses (see [`HypothesisBank::branch`]), about the
+/// selected one's mean (no cancellation in the variances).
+#[derive(Debug, Default)]
+struct Branch {
+    /// The selected hypothesis' mean [d (m), v (m/s)].
+    origin: [f64; 2],
+    /// Its variances [P_dd, P_vv].
+    origin_var: [f64; 2],
+    /// Σ w.
+    weight: f64,
+    /// Σ w·δ, δ = x − origin, for [d, v].
+    dev: [f64; 2],
+    /// Σ w·(P_ii + δ²) for [d, v].
+    second: [f64; 2],
+}
+
+impl Branch {
+    /// Mean [d (m), v (m/s)] and variances [m², (m/s)²] of the mixture (moment matching); the
+    /// selected hypothesis' own if the weights underflow (it sits at the floor while lost).
+    fn moments(&self) -> ([f64; 2], [f64; 2]) {
+        if self.weight <= 0.0 || !self.weight.is_finite() {
+            return (self.origin, self.origin_var);
+        }
+        let shift = self.dev.map(|x| x / self.weight);
+        let m = [0, 1].map(|i| self.origin[i] + shift[i]);
+        let var = [0, 1].map(|i| self.second[i] / self.weight - shift[i] * shift[i]);
+        (m, var)
     }
 }

@@ -560,3 +560,52 @@ fn spawning_adds_turned_and_steady_hypotheses_only_while_moving() {
     assert_eq!(agile.len(), 3, "{agile:?}");
     assert!(turned(&agile) && !steady(&agile), "{agile:?}");
 }
+
+#[test]
+fn the_robust_estimate_is_the_selected_branch_moment_matched() {
+    // The selection at 15 cm, a held sibling at 15.2 cm with half its weight, and a hypothesis
+    // on another branch (9 cm further) nearly level with it.
+    let estimate = |bank_mode: BankMode| {
+        let params = BankParams {
+            bank: bank_mode,
+            ..BankParams::default()
+        };
+        let mut bank = HypothesisBank::<Ukf>::new(model(), params).unwrap();
+        bank.slots.iter_mut().for_each(|s| *s = None);
+        let mut put = |i: usize, d: f64, v: f64, motion: Motion, log_w: f64| {
+            let p = Cov2::diag(1e-6, 4e-6);
+            bank.slots[i] = Some(Hypothesis::new(
+                Ukf::init(d, v, p),
+                motion,
+                log_w,
+                Origin::Initial,
+                0.0,
+            ));
+        };
+        put(0, 0.15, 0.01, Motion::Moving, 0.0);
+        put(1, 0.152, 0.0, Motion::Held, 0.5f64.ln());
+        put(2, 0.24, 0.0, Motion::Moving, -0.1);
+        bank.selected = 0;
+        bank.estimate(1.0)
+    };
+    let e = estimate(BankMode::Robust);
+    let (w0, w1) = (1.0f64, 0.5f64);
+    let d: f64 = (w0 * 0.15 + w1 * 0.152) / (w0 + w1);
+    let v: f64 = (w0 * 0.01) / (w0 + w1);
+    let var_d = 1e-6 + (w0 * (0.15 - d).powi(2) + w1 * (0.152 - d).powi(2)) / (w0 + w1);
+    let var_v = 4e-6 + (w0 * (0.01 - v).powi(2) + w1 * v * v) / (w0 + w1);
+    assert!((e.d_m - d).abs() < 1e-15, "{e:?} vs d {d}");
+    assert!((e.v_mps - v).abs() < 1e-15, "{e:?} vs v {v}");
+    assert!((e.d_sd_m - var_d.sqrt()).abs() < 1e-12, "{e:?}");
+    assert!((e.v_sd_mps - var_v.sqrt()).abs() < 1e-12, "{e:?}");
+    // `hyp` and `conf` stay the selected hypothesis' own: 1 of 1 + 0.5 + e^-0.1.
+    assert_eq!(e.hyp, 0);
+    assert!(
+        (e.conf - 1.0 / (1.5 + (-0.1f64).exp())).abs() < 1e-12,
+        "{e:?}"
+    );
+    // The paper's bank reports the selected instance alone.
+    let p = estimate(BankMode::Paper);
+    assert_eq!((p.d_m, p.v_mps), (0.15, 0.01));
+    assert!((p.d_sd_m - 1e-3).abs() < 1e-15 && (p.v_sd_mps - 2e-3).abs() < 1e-15);
+}
