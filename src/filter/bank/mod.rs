@@ -5,7 +5,7 @@
 //! n_f filter instances start evenly over [d_min, d_max] with σ_d0 = (d_max − d_min)/n_f/6 and
 //! v = 0 (paper Sec. III-A). Each read steps every live instance and updates its log-space
 //! weight, kept bounded by subtracting the maximum. The online estimate is the selected
-//! instance (the robust bank: with its branch, [`HypothesisBank::branch`]); the offline one is the instance with the largest final weight
+//! instance (the robust bank: with its branch, `HypothesisBank::branch`); the offline one is the instance with the largest final weight
 //! ([`Bank::best_slot`]).
 //!
 //! **Paper** ([`BankMode::Paper`]): a predict before every update (the first over
@@ -29,7 +29,8 @@
 //!   track with a smaller σ_dv (`hypothesis.rs`, `reseed.rs`); the one that explains the next
 //!   reads best takes over.
 //! - **Selection with hysteresis** (`select.rs`): a far leader (another phase branch) must lead
-//!   by more than a near one before the estimate jumps to it.
+//!   by more than a near one before the estimate jumps to it; a hypothesis too vague to pick a
+//!   branch (`VAGUE_BRANCH_FRACTION`) is not selected.
 //! - **Duplicates merged** into the selected one (weights added), so `conf` means "how much of
 //!   the belief is on this track"; **optional pruning**.
 //! - **Phase-less mode**: with a reader that reports no phase, the bank runs on RSSI alone
@@ -67,6 +68,7 @@ use crate::model::{wrap_mod_pi, Model, ModelParams};
 use hypothesis::{Hypothesis, Motion, Origin};
 use noise::NoiseScale;
 use reseed::{GRID, MAX_RECENT, RESEED_CANDIDATES, SPAWN_EVERY_S, SPAWN_MIN_READS};
+use std::f64::consts::PI;
 
 /// Weight needed on hypotheses agreeing with the selected one's distance (with a passing
 /// innovation test) for `tracking`.
@@ -76,6 +78,12 @@ const CONF_TRACKING: f64 = 0.5;
 /// Spawned ones start at the selection's distance and need none.
 const PROBATION_READS: u32 = 3;
 const PROBATION_S: f64 = 0.25;
+/// A hypothesis whose distance sd exceeds this fraction of a phase branch (λ/4, where the
+/// phase repeats) is not selected while the phase is used: its Gaussian spans the branches
+/// instead of picking one, its predicted phase is a blur that absorbs any stray read, and as
+/// an estimate it would say nothing. It keeps its weight and can be selected once reads
+/// narrow it.
+const VAGUE_BRANCH_FRACTION: f64 = 0.5;
 
 /// The multi-hypothesis bank over filter type `F` (use [`Bank`] to pick at run time).
 #[derive(Debug, Clone)]
@@ -418,8 +426,13 @@ impl<F: Filter> HypothesisBank<F> {
             return Ok(self.estimate(read.t_s));
         }
         self.update_noise_scale(dt, wmax);
-        let leader = self.rebase_and_prune(wmax, read.t_s);
-        self.selected = self.select(leader.unwrap_or_else(|| self.best_slot()));
+        let vague_sd_m = match self.phase_on {
+            // λ/4 = π/(2β).
+            true => VAGUE_BRANCH_FRACTION * PI / (2.0 * self.model.channel(read.freq_khz).beta()),
+            false => f64::INFINITY,
+        };
+        let leader = self.rebase_and_prune(wmax, read.t_s, vague_sd_m);
+        self.selected = self.select(leader.unwrap_or_else(|| self.best_slot()), vague_sd_m);
         self.merge_duplicates();
 
         // The innovation-window test on the selected hypothesis.

@@ -25,9 +25,15 @@ const MERGE_SDS: f64 = 0.25;
 
 impl<F: Filter> HypothesisBank<F> {
     /// Bounded log-weights: leader at 0, floor at W_FLOOR; prune the hopeless if asked. Returns
-    /// the live slot with the largest weight among those off probation at read time `t_s`, if
-    /// any (the first in slot order on a tie): the online selection.
-    pub(super) fn rebase_and_prune(&mut self, wmax: f64, t_s: f64) -> Option<usize> {
+    /// the live slot with the largest weight among those off probation at read time `t_s` and
+    /// with a distance sd within `vague_sd_m`, if any (the first in slot order on a tie): the
+    /// online selection.
+    pub(super) fn rebase_and_prune(
+        &mut self,
+        wmax: f64,
+        t_s: f64,
+        vague_sd_m: f64,
+    ) -> Option<usize> {
         let prune = self.params.prune.then_some(-self.params.prune_nats);
         let mut best = None;
         let mut bw = f64::NEG_INFINITY;
@@ -43,8 +49,10 @@ impl<F: Filter> HypothesisBank<F> {
                 self.counters.pruned += 1;
                 continue;
             }
-            let eligible = h.origin != Origin::Reseeded
-                || (h.age >= PROBATION_READS && t_s - h.born_s >= PROBATION_S);
+            let on_probation = h.origin == Origin::Reseeded
+                && (h.age < PROBATION_READS || t_s - h.born_s < PROBATION_S);
+            let vague = h.filter.cov().dd > vague_sd_m * vague_sd_m;
+            let eligible = !on_probation && !vague;
             if eligible && w > bw {
                 bw = w;
                 best = Some(i);
@@ -53,20 +61,22 @@ impl<F: Filter> HypothesisBank<F> {
         best
     }
 
-    /// The online selection given the leader among the eligible: the leader once it leads the
-    /// current selection by [`NEAR_SWITCH_NATS`] (within [`FAR_SDS`] of the selection's sd) or
+    /// The online selection given the leader among the eligible: the leader if the current
+    /// selection has grown vague (its d sd beyond `vague_sd_m`), or once it leads the current
+    /// selection by [`NEAR_SWITCH_NATS`] (within [`FAR_SDS`] of the selection's sd) or
     /// by [`SWITCH_NATS`] (further), else the current selection. Where the reads leave the
     /// distance ambiguous (the phase repeats every λ/4, the model flattens with distance) two
     /// branches can trade the lead read after read; the estimate jumps to the other branch only
     /// when the evidence for it is clear (a sequential test at odds e^SWITCH_NATS).
-    pub(super) fn select(&self, leader: usize) -> usize {
+    pub(super) fn select(&self, leader: usize, vague_sd_m: f64) -> usize {
         let (Some(b), Some(c)) = (&self.slots[leader], &self.slots[self.selected]) else {
             return leader;
         };
-        if leader == self.selected {
+        let sd = c.filter.cov().dd.max(0.0).sqrt();
+        // A selection grown vague is not kept against an eligible leader.
+        if leader == self.selected || sd > vague_sd_m {
             return leader;
         }
-        let sd = c.filter.cov().dd.max(0.0).sqrt();
         let near = (b.d_m() - c.d_m()).abs() <= FAR_SDS * sd;
         let margin = if near { NEAR_SWITCH_NATS } else { SWITCH_NATS };
         if b.log_w - c.log_w >= margin {

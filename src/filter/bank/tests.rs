@@ -609,3 +609,38 @@ fn the_robust_estimate_is_the_selected_branch_moment_matched() {
     assert_eq!((p.d_m, p.v_mps), (0.15, 0.01));
     assert!((p.d_sd_m - 1e-3).abs() < 1e-15 && (p.v_sd_mps - 2e-3).abs() < 1e-15);
 }
+
+#[test]
+fn a_hypothesis_spanning_phase_branches_is_not_selected() {
+    // A tight hypothesis at 43 cm and, 4 nats ahead of it, one at 18 cm whose distance sd
+    // (51 mm) spans more than half a phase branch (λ/8 ≈ 43 mm).
+    let bank_with = |selected: usize| {
+        let mut bank = HypothesisBank::<Ukf>::new(model(), BankParams::default()).unwrap();
+        bank.slots.iter_mut().for_each(|s| *s = None);
+        let mut put = |i: usize, d: f64, sd: f64, log_w: f64| {
+            bank.slots[i] = Some(Hypothesis::new(
+                Ukf::init(d, 0.0, Cov2::diag(sd * sd, 1e-4)),
+                Motion::Moving,
+                log_w,
+                Origin::Initial,
+                0.0,
+            ));
+        };
+        put(0, 0.43, 0.010, -4.0);
+        put(1, 0.18, 0.051, 0.0);
+        bank.selected = selected;
+        bank
+    };
+    let half_branch_m = 0.5 * PI_F / (2.0 * Model::beta(866_500));
+    assert!((half_branch_m - 0.0433).abs() < 1e-3, "{half_branch_m}");
+    let mut bank = bank_with(0);
+    let leader = bank.rebase_and_prune(0.0, 1.0, half_branch_m);
+    assert_eq!(leader, Some(0), "the vague leader is not eligible");
+    assert_eq!(bank.select(0, half_branch_m), 0);
+    // A selection that has grown vague gives way to the eligible leader at once.
+    let bank = bank_with(1);
+    assert_eq!(bank.select(0, half_branch_m), 0);
+    // Without the phase there are no branches: the largest weight leads.
+    let mut bank = bank_with(0);
+    assert_eq!(bank.rebase_and_prune(0.0, 1.0, f64::INFINITY), Some(1));
+}
