@@ -5,8 +5,8 @@
 //! n_f filter instances start evenly over [d_min, d_max] with σ_d0 = (d_max − d_min)/n_f/6 and
 //! v = 0 (paper Sec. III-A). Each read steps every live instance and updates its log-space
 //! weight, kept bounded by subtracting the maximum. The online estimate is the selected
-//! instance (the robust bank: with its branch, `HypothesisBank::branch`); the offline one is the instance with the largest final weight
-//! ([`Bank::best_slot`]).
+//! instance (the robust bank: with its branch, `HypothesisBank::branch`); the offline one is
+//! the instance with the largest final weight ([`Bank::best_slot`]).
 //!
 //! **Paper** ([`BankMode::Paper`]): a predict before every update (the first over
 //! [`PAPER_DT_S`]), the model clamped at [`PAPER_D_FLOOR_M`], the weight update −½·NIS of eqs.
