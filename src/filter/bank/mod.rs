@@ -25,9 +25,9 @@
 //! - **Recovery** (`reseed.rs`): losing (or losing most slots) re-seeds free or hopeless slots
 //!   where the recent reads point, some nats behind the leader and on probation.
 //! - **Motion changes**: once a second "the motion changed" hypotheses are spawned at the
-//!   selected one's distance, held, restarted, agile and turned, and a steady one, the same
-//!   track with a smaller σ_dv (`hypothesis.rs`, `reseed.rs`); the one that explains the next
-//!   reads best takes over.
+//!   selected one's distance, held, restarted (fast and slow), agile and turned, and a steady
+//!   one, the same track with a smaller σ_dv (`hypothesis.rs`, `reseed.rs`); the one that
+//!   explains the next reads best takes over.
 //! - **Selection with hysteresis** (`select.rs`): a far leader (another phase branch) must lead
 //!   by more than a near one before the estimate jumps to it; a hypothesis too vague to pick a
 //!   branch (`VAGUE_BRANCH_FRACTION`) is not selected.

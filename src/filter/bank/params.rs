@@ -142,8 +142,8 @@ pub struct BankParams {
     /// Default 0.0003 m/s: smooth motion. Stops, starts and manoeuvres are not left to this
     /// random walk (a single filter with a tight σ_dv lags by centimetres at every turn, one
     /// with a loose σ_dv is noisy everywhere): once a second the bank adds "motion changed"
-    /// hypotheses at the selected one's distance, a held one (a hundredth of σ_dv), a restarted
-    /// one (v = 0, σ_v0), an agile one (ten times σ_dv) and, while it moves, a turned one (the
+    /// hypotheses at the selected one's distance, a held one (a hundredth of σ_dv), two
+    /// restarted ones (v = 0, σ_v0 and a quarter of it), an agile one (ten times σ_dv) and, while it moves, a turned one (the
     /// selected velocity reversed) and a steady one (a third of σ_dv), and the one that explains
     /// the reads best takes over.
     pub sigma_dv_mps: f64,

@@ -15,6 +15,12 @@ const SPAWN_PENALTY_NATS: f64 = 3.0;
 /// and beyond the near field the turned track mirrors the true one, so at 3 nats it wins by
 /// chance more often than the others.
 const TURN_PENALTY_NATS: f64 = 4.5;
+/// A restarted hypothesis' velocity sd, as fractions of σ_v0: a fast start and a slow one. A
+/// start is as likely to be a creep as a jerk, and one Gaussian cannot say both: beyond the
+/// near field, where the reads say little, a restart at σ_v0 spreads so fast that a held
+/// hypothesis still tight but already centimetres behind keeps the lead, while one at a
+/// quarter of σ_v0 stays as tight as the slow target's track.
+const RESTART_V_FRACTIONS: [f64; 2] = [1.0, 0.25];
 /// Distance grid for re-seeding, over [d_floor, d_ceiling].
 pub(super) const GRID: usize = 256;
 /// Recent reads considered when re-seeding: those within this many seconds of the newest, but
@@ -160,9 +166,14 @@ impl<F: Filter> HypothesisBank<F> {
         let sv0 = self.params.sigma_v0_mps;
         let s_held = self.params.sigma_dv_mps * HELD_DV_FRACTION;
         let clearly_moving = v.abs() > MOVING_MIN_SDS * p.vv.max(0.0).sqrt();
+        let restart = |i: usize| {
+            let sd = RESTART_V_FRACTIONS[i] * sv0;
+            Some((Motion::Moving, 0.0, sd * sd, SPAWN_PENALTY_NATS))
+        };
         let new = [
-            // Started or stopped: v = 0, velocity unknown again.
-            Some((Motion::Moving, 0.0, sv0 * sv0, SPAWN_PENALTY_NATS)),
+            // Started or stopped: v = 0, velocity unknown again (fast or slow).
+            restart(0),
+            restart(1),
             (motion != Motion::Held).then_some((
                 Motion::Held,
                 0.0,

@@ -507,12 +507,12 @@ fn reseeding_finds_the_distance_the_reads_point_to() {
     }
 }
 
-/// The spawned "motion changed" hypotheses: held, restarted and agile at the selected
-/// distance; turned (the selected velocity reversed) and steady (the selected state, level with
+/// The spawned "motion changed" hypotheses: held, restarted (fast and slow) and agile at the
+/// selected distance; turned (the selected velocity reversed) and steady (the selected state, level with
 /// it) only while the selection clearly moves, steady only from a moving selection.
 #[test]
 fn spawning_adds_turned_and_steady_hypotheses_only_while_moving() {
-    let spawned = |motion: Motion, v_mps: f64, sd_v_mps: f64| {
+    let spawn_from = |motion: Motion, v_mps: f64, sd_v_mps: f64| {
         let mut bank = HypothesisBank::<Ukf>::new(model(), BankParams::default()).unwrap();
         bank.slots.iter_mut().for_each(|s| *s = None);
         bank.slots[0] = Some(Hypothesis::new(
@@ -524,13 +524,17 @@ fn spawning_adds_turned_and_steady_hypotheses_only_while_moving() {
         ));
         bank.selected = 0;
         bank.spawn(1.0);
-        bank.live()
+        bank
+    };
+    let spawned = |motion: Motion, v_mps: f64, sd_v_mps: f64| {
+        spawn_from(motion, v_mps, sd_v_mps)
+            .live()
             .filter(|(_, h)| h.origin == Origin::Spawned)
             .map(|(_, h)| (h.motion, h.filter.mean(), h.log_w))
             .collect::<Vec<_>>()
     };
     let moving = spawned(Motion::Moving, 0.01, 0.001);
-    assert_eq!(moving.len(), 5, "{moving:?}");
+    assert_eq!(moving.len(), 6, "{moving:?}");
     for (motion, [d, _], log_w) in &moving {
         assert_eq!(*d, 0.15, "{motion:?} spawned away from the selection");
         // Only the steady one starts level with the selection; the motion changes start behind.
@@ -547,17 +551,31 @@ fn spawning_adds_turned_and_steady_hypotheses_only_while_moving() {
     assert!(turned(&moving), "{moving:?}");
     assert!(steady(&moving), "{moving:?}");
     assert!(moving.iter().any(|(m, _, _)| *m == Motion::Held));
+    // Restarted twice at v = 0: fast (σ_v0) and slow (a quarter of it).
+    let sv0 = BankParams::default().sigma_v0_mps;
+    let mut restart_sds: Vec<f64> = spawn_from(Motion::Moving, 0.01, 0.001)
+        .live()
+        .filter(|(_, h)| h.motion == Motion::Moving && h.filter.mean()[1] == 0.0)
+        .map(|(_, h)| h.filter.cov().vv.sqrt())
+        .collect();
+    restart_sds.sort_by(f64::total_cmp);
+    assert_eq!(restart_sds.len(), 2, "{restart_sds:?}");
+    assert!(
+        (restart_sds[0] - 0.25 * sv0).abs() < 1e-12,
+        "{restart_sds:?}"
+    );
+    assert!((restart_sds[1] - sv0).abs() < 1e-12, "{restart_sds:?}");
     assert!(moving
         .iter()
         .any(|(m, [_, v], _)| *m == Motion::Agile && *v == 0.01));
     // 1 cm/s known to ±1 cm/s: it may be still, there is no direction to reverse, and a hold
     // is the held hypothesis' to estimate.
     let unsure = spawned(Motion::Moving, 0.01, 0.01);
-    assert_eq!(unsure.len(), 3, "{unsure:?}");
+    assert_eq!(unsure.len(), 4, "{unsure:?}");
     assert!(!turned(&unsure) && !steady(&unsure), "{unsure:?}");
     // An agile selection is turned, but not made steady (nor agile again).
     let agile = spawned(Motion::Agile, 0.01, 0.001);
-    assert_eq!(agile.len(), 3, "{agile:?}");
+    assert_eq!(agile.len(), 4, "{agile:?}");
     assert!(turned(&agile) && !steady(&agile), "{agile:?}");
 }
 
