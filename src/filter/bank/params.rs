@@ -143,9 +143,9 @@ pub struct BankParams {
     /// random walk (a single filter with a tight σ_dv lags by centimetres at every turn, one
     /// with a loose σ_dv is noisy everywhere): once a second the bank adds "motion changed"
     /// hypotheses at the selected one's distance, a held one (a hundredth of σ_dv), two
-    /// restarted ones (v = 0, σ_v0 and a quarter of it), an agile one (ten times σ_dv) and, while it moves, a turned one (the
-    /// selected velocity reversed) and a steady one (a third of σ_dv), and the one that explains
-    /// the reads best takes over.
+    /// restarted ones (v = 0, σ_v0 and a quarter of it), an agile one (ten times σ_dv) and,
+    /// while it moves, a turned one (the selected velocity reversed) and a steady one (a third
+    /// of σ_dv), and the one that explains the reads best takes over.
     pub sigma_dv_mps: f64,
     /// `phase`: use the phase, or not, or detect ("auto", default).
     pub phase: PhaseMode,
