@@ -38,7 +38,7 @@ pub(super) const SPAWN_MIN_READS: u32 = 2;
 const SPAWN_RECYCLE_NATS: f64 = 10.0;
 /// The selection is "clearly moving" while its velocity is this many of its sds from 0: only
 /// then are a turned and a steady hypothesis spawned. A target that may be still has no
-/// direction to reverse (the restarted one covers it), and a held one, not a steady one, is what
+/// direction to reverse (the restarted ones cover it), and a held one, not a steady one, is what
 /// a hold is estimated with.
 const MOVING_MIN_SDS: f64 = 3.0;
 
