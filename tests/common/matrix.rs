@@ -367,6 +367,11 @@ pub struct Row {
     /// The largest final error of the oracle with its best σ_dv (where it is over 1 cm too, the
     /// final-error requirement asks more than the oracle does).
     pub oracle_final_max_m: f64,
+    /// Runs whose worst error after [`SETTLE_S`] is over [`MAX_WORST_M`]: the bank's, the
+    /// oracle's (best σ_dv). The requirement is on the largest; these say how often.
+    pub runs_over_worst: [usize; 2],
+    /// Runs whose final error is over [`MAX_FINAL_M`]: the bank's, the oracle's.
+    pub runs_over_final: [usize; 2],
     /// Reads the bank refused, over all runs.
     pub refused: u64,
 }
@@ -484,6 +489,12 @@ fn summarize(case: Case, rs: &[RunResult]) -> Row {
     let best = (0..N_SIGMA_DV)
         .min_by(|&a, &b| oracle_means_m[a].total_cmp(&oracle_means_m[b]))
         .expect("at least one σ_dv");
+    let runs_over = |f: &dyn Fn(&RunScore) -> bool| {
+        [
+            rs.iter().filter(|r| f(&r.bank)).count(),
+            rs.iter().filter(|r| f(&r.oracle[best])).count(),
+        ]
+    };
     Row {
         trajectory: trajectories()[case.traj].name,
         rate_hz: RATES_HZ[case.rate],
@@ -504,6 +515,8 @@ fn summarize(case: Case, rs: &[RunResult]) -> Row {
             .iter()
             .map(|r| r.oracle[best].final_m)
             .fold(0.0, f64::max),
+        runs_over_worst: runs_over(&|r| !at_most(r.worst_m, MAX_WORST_M)),
+        runs_over_final: runs_over(&|r| !at_most(r.final_m, MAX_FINAL_M)),
         refused: rs.iter().map(|r| r.refused).sum(),
     }
 }
@@ -512,12 +525,13 @@ fn summarize(case: Case, rs: &[RunResult]) -> Row {
 /// Columns: the bank's mean error (mean over runs), the oracle's (best σ_dv), their ratio, the
 /// bank's worst run (largest per-run worst error), its largest final error, the oracle's σ_dv
 /// (m/s per √s), its worst run and largest final error, its mean error for each σ_dv of
-/// [`ORACLE_SIGMA_DV`].
+/// [`ORACLE_SIGMA_DV`], and how many runs of the bank and of the oracle go over the worst and
+/// the final bounds ("b/o").
 pub fn table(rows: &[Row]) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "{:<18} {:>5} {:>4} {:>8} {:>9} {:>6} {:>8} {:>8} {:>10} {:>9} {:>9} {:>27} {:>4}  fails",
+        "{:<18} {:>5} {:>4} {:>8} {:>9} {:>6} {:>8} {:>8} {:>10} {:>9} {:>9} {:>27} {:>9} {:>9} {:>4}  fails",
         "trajectory",
         "rate",
         "σφ°",
@@ -530,12 +544,14 @@ pub fn table(rows: &[Row]) -> String {
         "orc worst",
         "orc final",
         "oracle mm per σdv",
+        ">5cm b/o",
+        ">1cm b/o",
         "runs"
     );
     for r in rows {
         let _ = writeln!(
             s,
-            "{:<18} {:>5} {:>4} {:>8.2} {:>9.2} {:>6.2} {:>8.1} {:>8.1} {:>10.0e} {:>9.1} {:>9.1} {:>27} {:>4}  {}",
+            "{:<18} {:>5} {:>4} {:>8.2} {:>9.2} {:>6.2} {:>8.1} {:>8.1} {:>10.0e} {:>9.1} {:>9.1} {:>27} {:>9} {:>9} {:>4}  {}",
             r.trajectory,
             format!("{}/s", r.rate_hz),
             r.phase_noise_deg,
@@ -548,6 +564,8 @@ pub fn table(rows: &[Row]) -> String {
             r.oracle_worst_m * 1e3,
             r.oracle_final_max_m * 1e3,
             r.oracle_means_m.map(|m| format!("{:.1}", m * 1e3)).join("/"),
+            format!("{}/{}", r.runs_over_worst[0], r.runs_over_worst[1]),
+            format!("{}/{}", r.runs_over_final[0], r.runs_over_final[1]),
             r.runs,
             r.failures().join(", ")
         );
