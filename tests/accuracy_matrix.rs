@@ -16,8 +16,8 @@ mod common;
 
 use common::matrix::{
     all_cases, case_reads, ci_cases, evaluate, oracle_run, params_from_env, runs_from_env,
-    schedule, table, trajectories, true_noise, Case, Row, ORACLE_SIGMA_DV, PHASE_NOISE_DEG,
-    RATES_HZ, SINGLE_CHANNEL_KHZ,
+    schedule, table, trajectories, true_noise, Case, Row, MAX_FINAL_M, MAX_WORST_M,
+    ORACLE_SIGMA_DV, PHASE_NOISE_DEG, RATES_HZ, SINGLE_CHANNEL_KHZ,
 };
 use common::{default_model, reference, Noise, EU_CHANNELS_KHZ};
 use m6e_track::filter::{BankParams, MeasNoise};
@@ -25,6 +25,34 @@ use m6e_track::filter::{BankParams, MeasNoise};
 /// Prints the table and fails naming every case that misses a requirement.
 fn assert_requirements(rows: &[Row]) {
     println!("{}", table(rows));
+    // The run counts and the largest values are two views of the same runs.
+    for r in rows {
+        assert!(r
+            .runs_over_worst
+            .iter()
+            .chain(&r.runs_over_final)
+            .all(|&n| n <= r.runs));
+        assert_eq!(
+            r.runs_over_worst[0] > 0,
+            r.bank_worst_m > MAX_WORST_M,
+            "{r:?}"
+        );
+        assert_eq!(
+            r.runs_over_worst[1] > 0,
+            r.oracle_worst_m > MAX_WORST_M,
+            "{r:?}"
+        );
+        assert_eq!(
+            r.runs_over_final[0] > 0,
+            r.bank_final_max_m > MAX_FINAL_M,
+            "{r:?}"
+        );
+        assert_eq!(
+            r.runs_over_final[1] > 0,
+            r.oracle_final_max_m > MAX_FINAL_M,
+            "{r:?}"
+        );
+    }
     let failing: Vec<String> = rows
         .iter()
         .filter(|r| !r.required_failures().is_empty())
