@@ -27,31 +27,16 @@ fn assert_requirements(rows: &[Row]) {
     println!("{}", table(rows));
     // The run counts and the largest values are two views of the same runs.
     for r in rows {
-        assert!(r
-            .runs_over_worst
-            .iter()
-            .chain(&r.runs_over_final)
-            .all(|&n| n <= r.runs));
-        assert_eq!(
-            r.runs_over_worst[0] > 0,
-            r.bank_worst_m > MAX_WORST_M,
-            "{r:?}"
-        );
-        assert_eq!(
-            r.runs_over_worst[1] > 0,
-            r.oracle_worst_m > MAX_WORST_M,
-            "{r:?}"
-        );
-        assert_eq!(
-            r.runs_over_final[0] > 0,
-            r.bank_final_max_m > MAX_FINAL_M,
-            "{r:?}"
-        );
-        assert_eq!(
-            r.runs_over_final[1] > 0,
-            r.oracle_final_max_m > MAX_FINAL_M,
-            "{r:?}"
-        );
+        let views = [
+            (r.runs_over_worst[0], r.bank_worst_m, MAX_WORST_M),
+            (r.runs_over_worst[1], r.oracle_worst_m, MAX_WORST_M),
+            (r.runs_over_final[0], r.bank_final_max_m, MAX_FINAL_M),
+            (r.runs_over_final[1], r.oracle_final_max_m, MAX_FINAL_M),
+        ];
+        for (runs_over, largest_m, bound_m) in views {
+            assert!(runs_over <= r.runs, "{r:?}");
+            assert_eq!(runs_over > 0, largest_m > bound_m, "{r:?}");
+        }
     }
     let failing: Vec<String> = rows
         .iter()

@@ -508,8 +508,8 @@ fn reseeding_finds_the_distance_the_reads_point_to() {
 }
 
 /// The spawned "motion changed" hypotheses: held, restarted (fast and slow) and agile at the
-/// selected distance; turned (the selected velocity reversed) and steady (the selected state, level with
-/// it) only while the selection clearly moves, steady only from a moving selection.
+/// selected distance; turned (the selected velocity reversed) and steady (the selected state,
+/// level with it) only while the selection clearly moves, steady only from a moving selection.
 #[test]
 fn spawning_adds_turned_and_steady_hypotheses_only_while_moving() {
     let spawn_from = |motion: Motion, v_mps: f64, sd_v_mps: f64| {
