@@ -581,10 +581,7 @@ impl<F: Filter> HypothesisBank<F> {
         // mean of its branch, so that a hold and the ramp through it that share the weight
         // at the end of a step are averaged, not picked between (docs/estimator.md).
         let ([d, v], [var_dd, var_vv]) = match self.params.bank {
-            BankMode::Paper => {
-                let p = self.sel().filter.cov();
-                (self.sel().filter.mean(), [p.dd, p.vv])
-            }
+            BankMode::Paper => (branch.origin, branch.origin_var),
             BankMode::Robust => branch.moments(),
         };
         let e = Estimate {

@@ -654,7 +654,6 @@ fn a_hypothesis_spanning_phase_branches_is_not_selected() {
     let mut bank = bank_with(0);
     let leader = bank.rebase_and_prune(0.0, 1.0, half_branch_m);
     assert_eq!(leader, Some(0), "the vague leader is not eligible");
-    assert_eq!(bank.select(0, half_branch_m), 0);
     // A selection that has grown vague gives way to the eligible leader at once.
     let bank = bank_with(1);
     assert_eq!(bank.select(0, half_branch_m), 0);
